@@ -1,0 +1,133 @@
+//! The one error type of the crate.
+//!
+//! Every fallible function returns `Result<_, qilc::Error>`. Each variant names what was wrong
+//! and where (the trial, the sample, the joint or the field), so a user can find the offending
+//! value in their data without a debugger.
+
+/// Everything that can go wrong in qilc.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Error {
+    /// A scalar setting is outside its valid range (e.g. `dt ≤ 0`, `N = 0`, a negative gain).
+    #[error("invalid {name} = {value}: {reason}")]
+    InvalidParameter {
+        /// The setting, as the API or the file names it.
+        name: &'static str,
+        /// The offending value.
+        value: f64,
+        /// What the valid range is.
+        reason: &'static str,
+    },
+
+    /// Two sequences that must have the same length do not.
+    #[error("length mismatch in {what}: expected {expected} samples, found {found}")]
+    LengthMismatch {
+        /// Which sequence.
+        what: &'static str,
+        /// The length it must have.
+        expected: usize,
+        /// The length it has.
+        found: usize,
+    },
+
+    /// A user-supplied value (reference, input, measurement, parameter) is NaN or infinite.
+    #[error("non-finite value in {what} at sample {sample}, component {component}")]
+    NonFiniteInput {
+        /// Which sequence or field.
+        what: &'static str,
+        /// The sample index (0 for scalar fields).
+        sample: usize,
+        /// The joint or state component.
+        component: usize,
+    },
+
+    /// A weight matrix is not (semi-)definite as the law requires, or is not finite.
+    #[error("weight {name} for joint {joint} is {value}: {reason}")]
+    InvalidWeight {
+        /// `Q`, `W` or `R`.
+        name: &'static str,
+        /// The joint (diagonal entry).
+        joint: usize,
+        /// The offending value.
+        value: f64,
+        /// What is required.
+        reason: &'static str,
+    },
+
+    /// The simulation of a trial produced a non-finite state (overflow, a singular mass matrix).
+    #[error(
+        "simulation went non-finite in trial {trial} at sample {sample} (state overflow or a mass matrix that is not positive definite)"
+    )]
+    SimulationDiverged {
+        /// The trial (0 is the initial input); `usize::MAX` outside the trial loop.
+        trial: usize,
+        /// The first output sample (1..=N) whose state is not finite.
+        sample: usize,
+    },
+
+    /// The tracking error grew beyond the experiment's divergence limit.
+    #[error("trial {trial} diverged: error norm {norm:.3e} exceeds {limit:.3e}")]
+    TrialDiverged {
+        /// The trial.
+        trial: usize,
+        /// The error norm measured (sum of per-joint 2-norms of e_θ).
+        norm: f64,
+        /// The configured limit.
+        limit: f64,
+    },
+
+    /// A matrix that must be positive definite (a Riccati `R + BᵀPB`, the dense normal matrix)
+    /// is not, numerically.
+    #[error("{what} is not positive definite at sample {sample}")]
+    NotPositiveDefinite {
+        /// Which matrix.
+        what: &'static str,
+        /// The sample it belongs to (0 for a whole-trial matrix).
+        sample: usize,
+    },
+}
+
+/// Shorthand for `Result<T, qilc::Error>`.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// Check that a scalar setting is finite and strictly positive.
+pub(crate) fn positive(name: &'static str, value: f64) -> Result<f64> {
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(Error::InvalidParameter {
+            name,
+            value,
+            reason: "must be finite and > 0",
+        })
+    }
+}
+
+/// Check that a scalar setting is finite and non-negative.
+pub(crate) fn non_negative(name: &'static str, value: f64) -> Result<f64> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(value)
+    } else {
+        Err(Error::InvalidParameter {
+            name,
+            value,
+            reason: "must be finite and ≥ 0",
+        })
+    }
+}
+
+/// Check that every entry of a sequence of vectors is finite.
+pub(crate) fn check_finite<'a, I, const N: usize>(what: &'static str, samples: I) -> Result<()>
+where
+    I: IntoIterator<Item = &'a nalgebra::SVector<f64, N>>,
+{
+    for (sample, v) in samples.into_iter().enumerate() {
+        if let Some(component) = v.iter().position(|x| !x.is_finite()) {
+            return Err(Error::NonFiniteInput {
+                what,
+                sample,
+                component,
+            });
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,341 @@
+//! The trial loop — the only place that knows the order of things in a trial:
+//! run the trial → score it → form the error → linearize → learning step → next input.
+
+use std::time::{Duration, Instant};
+
+use nalgebra::SVector;
+
+use crate::discrete::{Pd, StepMap, check_input};
+use crate::error::{Error, Result};
+use crate::ilc::{Law, QIlc, Weights};
+use crate::model::Manipulator;
+use crate::plant::{Plant, TrialData};
+use crate::reference::{Reference, split};
+
+/// The feed-forward of the first trial (trial 0).
+#[derive(Debug, Clone, PartialEq)]
+pub enum FirstInput<const NQ: usize> {
+    /// `u = 0`: the servo loop alone.
+    Zero,
+    /// `u(t) = D(q_d(t))` on the nominal model: gravity compensation of the reference.
+    GravityCompensation,
+    /// `u(t) = M q̈_d + C q̇_d + D` on the nominal model: computed torque of the reference.
+    ComputedTorque,
+    /// A given input `u(0..N−1)` (e.g. the last input of an earlier session).
+    Given(Vec<SVector<f64, NQ>>),
+}
+
+/// The trajectory the step map is linearized along.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LinearizeAlong {
+    /// The measured states of the last trial (default).
+    #[default]
+    Measured,
+    /// The nominal model's own simulation under the last input.
+    Model,
+}
+
+/// The scores of one trial.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrialRecord<const NQ: usize> {
+    /// Trial index; 0 is the initial input.
+    pub index: usize,
+    /// ‖e_θ,j‖₂ over the trial, per joint (rad), from the true states where known.
+    pub e_theta: SVector<f64, NQ>,
+    /// ‖e_v,j‖₂ over the trial, per joint (rad/s).
+    pub e_v: SVector<f64, NQ>,
+    /// RMS angle error per joint (rad).
+    pub rms_theta: SVector<f64, NQ>,
+    /// Largest |e_θ| per joint (rad).
+    pub max_theta: SVector<f64, NQ>,
+    /// ‖u_k − u_{k−1}‖₂ of the update that produced this trial's input (0 for trial 0).
+    pub du_norm: f64,
+    /// Largest |τ| applied in the trial over all joints and samples (N·m).
+    pub peak_torque: f64,
+    /// Time spent computing this trial's input from the last trial (linearize + solve).
+    pub update_time: Duration,
+    /// The weights that update used (`None` for trial 0).
+    pub weights: Option<Weights<NQ>>,
+}
+
+impl<const NQ: usize> TrialRecord<NQ> {
+    /// Σ_j ‖e_θ,j‖₂, the scalar error norm the schedules and summaries use (rad).
+    pub fn e_theta_sum(&self) -> f64 {
+        self.e_theta.sum()
+    }
+}
+
+/// What an experiment returns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Run<const NQ: usize, const NX: usize> {
+    /// The law that ran.
+    pub law: Law,
+    /// One record per trial, trial 0 first.
+    pub trials: Vec<TrialRecord<NQ>>,
+    /// The input of the last trial.
+    pub last_input: Vec<SVector<f64, NQ>>,
+    /// The data of the last trial.
+    pub last_trial: TrialData<NQ, NX>,
+}
+
+/// Per-joint 2-norms, RMS and maxima of angle and velocity errors.
+fn score<const NQ: usize, const NX: usize>(
+    reference: &Reference<NQ>,
+    states: &[SVector<f64, NX>],
+) -> (
+    SVector<f64, NQ>,
+    SVector<f64, NQ>,
+    SVector<f64, NQ>,
+    SVector<f64, NQ>,
+) {
+    let mut sq_theta = SVector::<f64, NQ>::zeros();
+    let mut sq_v = SVector::<f64, NQ>::zeros();
+    let mut max_theta = SVector::<f64, NQ>::zeros();
+    for (t, x) in states.iter().enumerate() {
+        let (q, qd) = split::<f64, NQ, NX>(x);
+        let et = reference.q(t + 1) - q;
+        let ev = reference.qd(t + 1) - qd;
+        sq_theta += et.component_mul(&et);
+        sq_v += ev.component_mul(&ev);
+        max_theta = max_theta.zip_map(&et, |m, e| m.max(e.abs()));
+    }
+    let n = states.len() as f64;
+    let e_theta = sq_theta.map(f64::sqrt);
+    (e_theta, sq_v.map(f64::sqrt), e_theta / n.sqrt(), max_theta)
+}
+
+/// An observer called after every trial (progress bars, logging).
+pub type Observer<'o, const NQ: usize> = Box<dyn FnMut(&TrialRecord<NQ>) + 'o>;
+
+/// One ILC experiment: a nominal model (what we believe), its servo loop, the reference, the
+/// law, and the loop settings. Run it on any [`Plant`].
+///
+/// ```
+/// use qilc::prelude::*;
+/// let truth = TwoLinkArm::paper();
+/// let nominal = truth.with_inertias([0.1, 1.0]);
+/// let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
+/// let grid = Grid::new(0.01, 100)?;
+/// let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
+/// let law = QIlc::improved(Weights::diagonal(1000.0, 200.0, 1.0));
+/// let mut plant = SimulatedPlant::new(truth, servo);
+/// let run = Experiment::new(nominal, servo, reference, law)
+///     .first_input(FirstInput::GravityCompensation)
+///     .trials(5)
+///     .run(&mut plant)?;
+/// assert!(run.trials[5].e_theta_sum() < 0.2 * run.trials[0].e_theta_sum());
+/// # Ok::<(), qilc::Error>(())
+/// ```
+pub struct Experiment<'o, M, const NQ: usize, const NX: usize, const NP: usize> {
+    model: M,
+    servo: Pd<NQ>,
+    reference: Reference<NQ>,
+    law: QIlc<NQ, NX>,
+    first_input: FirstInput<NQ>,
+    trials: usize,
+    along: LinearizeAlong,
+    divergence_factor: f64,
+    observers: Vec<Observer<'o, NQ>>,
+}
+
+impl<'o, M, const NQ: usize, const NX: usize, const NP: usize> Experiment<'o, M, NQ, NX, NP>
+where
+    M: Manipulator<NQ, NX, NP>,
+{
+    /// An experiment with 10 trials, a zero first input, linearization along the measurements
+    /// and a divergence limit of 100× the first trial's error.
+    pub fn new(model: M, servo: Pd<NQ>, reference: Reference<NQ>, law: QIlc<NQ, NX>) -> Self {
+        Self {
+            model,
+            servo,
+            reference,
+            law,
+            first_input: FirstInput::Zero,
+            trials: 10,
+            along: LinearizeAlong::Measured,
+            divergence_factor: 100.0,
+            observers: Vec::new(),
+        }
+    }
+
+    /// The first trial's input.
+    pub fn first_input(mut self, first: FirstInput<NQ>) -> Self {
+        self.first_input = first;
+        self
+    }
+
+    /// Number of learning trials after trial 0 (records: `trials + 1`).
+    pub fn trials(mut self, trials: usize) -> Self {
+        self.trials = trials;
+        self
+    }
+
+    /// Which trajectory to linearize along.
+    pub fn linearize_along(mut self, along: LinearizeAlong) -> Self {
+        self.along = along;
+        self
+    }
+
+    /// Stop with [`Error::TrialDiverged`] when a trial's error norm exceeds `factor` × trial 0's.
+    pub fn divergence_factor(mut self, factor: f64) -> Self {
+        self.divergence_factor = factor;
+        self
+    }
+
+    /// Call `f` after every trial.
+    pub fn observe(mut self, f: impl FnMut(&TrialRecord<NQ>) + 'o) -> Self {
+        self.observers.push(Box::new(f));
+        self
+    }
+
+    /// The nominal model.
+    pub fn model(&self) -> &M {
+        &self.model
+    }
+
+    /// The reference.
+    pub fn reference(&self) -> &Reference<NQ> {
+        &self.reference
+    }
+
+    /// The input of trial 0.
+    pub fn initial_input(&self) -> Result<Vec<SVector<f64, NQ>>> {
+        let n = self.reference.grid().len();
+        let theta = self.model.parameters();
+        let r = &self.reference;
+        let u: Vec<_> = match &self.first_input {
+            FirstInput::Zero => vec![SVector::zeros(); n],
+            FirstInput::GravityCompensation => {
+                (0..n).map(|t| self.model.gravity(&r.q(t), &theta)).collect()
+            }
+            FirstInput::ComputedTorque => (0..n)
+                .map(|t| {
+                    self.model
+                        .inverse_dynamics(&r.q(t), &r.qd(t), &r.qdd(t), &theta)
+                })
+                .collect(),
+            FirstInput::Given(u) => u.clone(),
+        };
+        check_input(&u, n)?;
+        Ok(u)
+    }
+
+    /// One learning update from a finished trial: the error `e = r − y` of the measured data,
+    /// the linearization along the chosen trajectory, the law's step. Returns the next input
+    /// and the weights the step used.
+    pub fn learn(
+        &mut self,
+        u: &[SVector<f64, NQ>],
+        data: &TrialData<NQ, NX>,
+        error_norm: f64,
+    ) -> Result<(Vec<SVector<f64, NQ>>, Weights<NQ>)> {
+        let n = self.reference.grid().len();
+        check_input(u, n)?;
+        if data.measured.len() != n {
+            return Err(Error::LengthMismatch {
+                what: "measured states",
+                expected: n,
+                found: data.measured.len(),
+            });
+        }
+        crate::error::check_finite("measured states", data.measured.iter())?;
+        let error: Vec<SVector<f64, NX>> = data
+            .measured
+            .iter()
+            .enumerate()
+            .map(|(t, y)| self.reference.state::<NX>(t + 1) - y)
+            .collect();
+        let map = StepMap::new(&self.model, &self.servo, self.reference.grid().dt());
+        let theta = self.model.parameters();
+        let along: Vec<SVector<f64, NX>> = match self.along {
+            LinearizeAlong::Measured => std::iter::once(self.reference.state::<NX>(0))
+                .chain(data.measured[..n - 1].iter().copied())
+                .collect(),
+            LinearizeAlong::Model => map.simulate(&self.reference, u, &theta)?.states,
+        };
+        let lin = map.linearize(&self.reference, &along, u, &theta)?;
+        let (du, weights) = self.law.step(&lin, &error, error_norm)?;
+        Ok((u.iter().zip(&du).map(|(a, b)| a + b).collect(), weights))
+    }
+
+    /// Run trial 0 and `trials` learning trials on `plant`.
+    pub fn run<P: Plant<NQ, NX>>(mut self, plant: &mut P) -> Result<Run<NQ, NX>> {
+        self.servo.validate()?;
+        self.law.validate()?;
+        let mut u = self.initial_input()?;
+        let mut records = Vec::with_capacity(self.trials + 1);
+        let mut du_norm = 0.0;
+        let mut update_time = Duration::ZERO;
+        let mut weights = None;
+        let mut limit = f64::INFINITY;
+        loop {
+            let k = records.len();
+            let data = plant
+                .run_trial(&self.reference, &u)
+                .map_err(|e| with_trial(e, k))?;
+            let scored = data.truth.as_ref().unwrap_or(&data.measured);
+            let (e_theta, e_v, rms_theta, max_theta) = score(&self.reference, scored);
+            let peak_torque = data
+                .torques
+                .iter()
+                .flat_map(|t| t.iter())
+                .fold(0.0f64, |m, v| m.max(v.abs()));
+            let record = TrialRecord {
+                index: k,
+                e_theta,
+                e_v,
+                rms_theta,
+                max_theta,
+                du_norm,
+                peak_torque,
+                update_time,
+                weights,
+            };
+            let norm = record.e_theta_sum();
+            for obs in &mut self.observers {
+                obs(&record);
+            }
+            records.push(record);
+            if k == 0 {
+                limit = self.divergence_factor * norm;
+            } else if !(norm <= limit) {
+                return Err(Error::TrialDiverged {
+                    trial: k,
+                    norm,
+                    limit,
+                });
+            }
+            if k == self.trials {
+                return Ok(Run {
+                    law: self.law.law(),
+                    trials: records,
+                    last_input: u,
+                    last_trial: data,
+                });
+            }
+            // The measured error norm drives the schedule (the truth is not known on a robot).
+            let (measured_theta, ..) = score(&self.reference, &data.measured);
+            let start = Instant::now();
+            let (next, used) = self
+                .learn(&u, &data, measured_theta.sum())
+                .map_err(|e| with_trial(e, k))?;
+            weights = Some(used);
+            update_time = start.elapsed();
+            du_norm = next
+                .iter()
+                .zip(&u)
+                .map(|(a, b)| (a - b).norm_squared())
+                .sum::<f64>()
+                .sqrt();
+            u = next;
+        }
+    }
+}
+
+/// Put the trial index into a simulation error raised inside the loop.
+fn with_trial(e: Error, trial: usize) -> Error {
+    match e {
+        Error::SimulationDiverged { sample, .. } => Error::SimulationDiverged { trial, sample },
+        other => other,
+    }
+}

@@ -1,0 +1,53 @@
+//! The paper's dense formula, `Δu = (GᵀQG + HᵀWH + R)⁻¹ (GᵀQ e_θ + HᵀW e_v)`, by Cholesky.
+//! `O(N³)`: the oracle in tests, usable for N up to a few hundred.
+
+use nalgebra::{DMatrix, DVector, SVector};
+
+use super::{StepProblem, StepSolver};
+use crate::error::{Error, Result};
+
+/// Forms `G`, `H` and solves the normal equations by Cholesky.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Dense;
+
+impl<const NQ: usize, const NX: usize> StepSolver<NQ, NX> for Dense {
+    fn name(&self) -> &'static str {
+        "dense"
+    }
+
+    fn solve(&self, problem: &StepProblem<'_, NQ, NX>) -> Result<Vec<SVector<f64, NQ>>> {
+        let n = problem.len();
+        let m = n * NQ;
+        let lifted = problem.linearization().lifted();
+        let w = problem.weights();
+        let e = problem.error();
+        // Stacked weights and errors, sample-major then joint.
+        let qd = DVector::from_fn(m, |i, _| w.q[i % NQ]);
+        let wd = DVector::from_fn(m, |i, _| w.w[i % NQ]);
+        let e_theta = DVector::from_fn(m, |i, _| e[i / NQ][i % NQ]);
+        let e_v = DVector::from_fn(m, |i, _| e[i / NQ][NQ + i % NQ]);
+        let qg = scale_rows(&lifted.g, &qd);
+        let wh = scale_rows(&lifted.h, &wd);
+        let mut normal = lifted.g.tr_mul(&qg) + lifted.h.tr_mul(&wh);
+        for i in 0..m {
+            normal[(i, i)] += w.r[i % NQ];
+        }
+        let rhs = qg.tr_mul(&e_theta) + wh.tr_mul(&e_v);
+        let chol = normal.cholesky().ok_or(Error::NotPositiveDefinite {
+            what: "dense normal matrix GᵀQG + HᵀWH + R",
+            sample: 0,
+        })?;
+        let du = chol.solve(&rhs);
+        Ok((0..n)
+            .map(|t| SVector::from_fn(|j, _| du[t * NQ + j]))
+            .collect())
+    }
+}
+
+fn scale_rows(a: &DMatrix<f64>, d: &DVector<f64>) -> DMatrix<f64> {
+    let mut out = a.clone();
+    for (i, mut row) in out.row_iter_mut().enumerate() {
+        row *= d[i];
+    }
+    out
+}

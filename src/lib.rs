@@ -1,0 +1,64 @@
+//! # qilc — estimation-based quadratic iterative learning control for robot manipulators
+//!
+//! A robot that repeats one motion can learn from each trial's tracking error. qilc implements
+//! the norm-optimal (quadratic) ILC of the paper *Estimation-Based Quadratic Iterative Learning
+//! Control for Trajectory Tracking of Robotic Manipulator With Uncertain Parameters*, and goes
+//! past it:
+//!
+//! * dynamics written once, generic over dual numbers ([`model::Manipulator`]), so every
+//!   derivative — per-step Jacobians, lifted sensitivities `G`, `H` — comes from forward-mode
+//!   automatic differentiation ([`linearize`]);
+//! * the original Q-ILC (position error) and the improved Q-ILC (position + velocity error)
+//!   ([`ilc`]), with a dense solver (the paper's formula) and an `O(N)` Riccati solver;
+//! * a trial loop ([`experiment`]) over any [`plant::Plant`] — a simulated robot or your
+//!   hardware driver.
+//!
+//! Conventions (DESIGN.md §2): state `x = [q; q̇]`, input `u` = the learned feed-forward torque,
+//! `u(0..N−1)` held over each sample, outputs `x(1..N)`, errors `e = r − x`, SI units.
+//!
+//! ```
+//! use qilc::prelude::*;
+//!
+//! let truth = TwoLinkArm::paper();                    // what the robot is
+//! let nominal = truth.with_inertias([0.1, 1.0]);      // what we believe
+//! let grid = Grid::new(0.01, 200)?;                   // dt, N
+//! let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
+//! let servo = Pd::diagonal([50.0, 50.0], [10.0, 10.0]);
+//!
+//! let mut plant = SimulatedPlant::new(truth, servo);
+//! let law = QIlc::improved(Weights::diagonal(1000.0, 200.0, 1.0)).solver(Riccati);
+//! let run = Experiment::new(nominal, servo, reference, law)
+//!     .first_input(FirstInput::GravityCompensation)
+//!     .trials(10)
+//!     .run(&mut plant)?;
+//! let (first, last) = (&run.trials[0], &run.trials[10]);
+//! assert!(last.e_theta_sum() < 0.05 * first.e_theta_sum());
+//! # Ok::<(), qilc::Error>(())
+//! ```
+
+pub mod discrete;
+pub mod error;
+pub mod experiment;
+pub mod ilc;
+pub mod linearize;
+pub mod model;
+pub mod plant;
+pub mod reference;
+pub mod report;
+pub mod studies;
+
+pub use error::{Error, Result};
+
+/// Everything a typical experiment needs.
+pub mod prelude {
+    pub use crate::discrete::{Pd, StepMap, TorqueLimit, Trajectory};
+    pub use crate::error::{Error, Result};
+    pub use crate::experiment::{Experiment, FirstInput, LinearizeAlong, Run, TrialRecord};
+    pub use crate::ilc::{
+        Constant, Dense, Law, QIlc, Riccati, Schedule, StepProblem, StepSolver, SwitchR, Weights,
+    };
+    pub use crate::linearize::{Difference, Lifted, Linearization};
+    pub use crate::model::{Manipulator, Scalar, TwoLinkArm};
+    pub use crate::plant::{Plant, SimulatedPlant, TrialData};
+    pub use crate::reference::{Grid, Reference};
+}

@@ -1,0 +1,225 @@
+//! Linearization of the step map along a trial, by forward-mode automatic differentiation.
+//!
+//! Per step (DESIGN.md §3.1): `A_t = ∂F/∂x`, `B_t = ∂F/∂u` at `(x̄(t), u(t))`, exact to round-off
+//! via `num_dual::jacobian` on the generic step map. Lifted sensitivities (paper eq. 5, 12–15):
+//! block `(i, j)` of the map from `u(j)` to `x(i)` is `Φ(i, j+1) B_j` for `i ≥ j+1`, with
+//! `Φ(i, s) = A_{i−1} ⋯ A_s`; `G` keeps the angle rows, `H` the velocity rows. They are built by
+//! propagating each input column forward, never by re-simulating. Finite-difference versions
+//! are kept as references for tests and benchmarks.
+
+use nalgebra::{DMatrix, SMatrix, SVector};
+use num_dual::{DualSVec64, jacobian};
+
+use crate::discrete::{StepMap, check_input};
+use crate::error::{Error, Result};
+use crate::model::Manipulator;
+use crate::reference::Reference;
+
+/// The per-step Jacobians `A_t`, `B_t`, `t = 0..N−1`, of the step map along one trial.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Linearization<const NQ: usize, const NX: usize> {
+    /// `A_t = ∂F/∂x (x̄(t), u(t))`.
+    pub a: Vec<SMatrix<f64, NX, NX>>,
+    /// `B_t = ∂F/∂u (x̄(t), u(t))`.
+    pub b: Vec<SMatrix<f64, NX, NQ>>,
+}
+
+/// The lifted (stacked) sensitivities of one trial: `δq = G δu`, `δq̇ = H δu`, each
+/// `(N·NQ) × (N·NQ)`, block lower triangular. Rows: output samples 1..N; columns: input samples
+/// 0..N−1; within a block, joints.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Lifted {
+    /// Angle sensitivity `G` (paper eq. 5).
+    pub g: DMatrix<f64>,
+    /// Velocity sensitivity `H` (paper eq. 15).
+    pub h: DMatrix<f64>,
+}
+
+/// Finite-difference scheme for the reference Jacobians.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Difference {
+    /// `(F(x + h e_i) − F(x)) / h`.
+    Forward,
+    /// `(F(x + h e_i) − F(x − h e_i)) / 2h`.
+    Central,
+}
+
+impl<'a, M, const NQ: usize, const NX: usize, const NP: usize> StepMap<'a, M, NQ, NX, NP>
+where
+    M: Manipulator<NQ, NX, NP>,
+{
+    /// `(A, B)` at one sample by forward-mode AD.
+    pub fn jacobians(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NQ>,
+        r: &SVector<f64, NX>,
+        theta: &SVector<f64, NP>,
+    ) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NQ>) {
+        let (_, a) = jacobian(
+            |xd: SVector<DualSVec64<NX>, NX>| {
+                self.step(&xd, &u.map(DualSVec64::from), r, &theta.map(DualSVec64::from))
+            },
+            x,
+        );
+        let (_, b) = jacobian(
+            |ud: SVector<DualSVec64<NQ>, NQ>| {
+                self.step(&x.map(DualSVec64::from), &ud, r, &theta.map(DualSVec64::from))
+            },
+            u,
+        );
+        (a, b)
+    }
+
+    /// `(A, B)` at one sample by finite differences with step `h` (a reference only).
+    pub fn jacobians_fd(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NQ>,
+        r: &SVector<f64, NX>,
+        theta: &SVector<f64, NP>,
+        h: f64,
+        scheme: Difference,
+    ) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NQ>) {
+        let f0 = self.step(x, u, r, theta);
+        let diff = |plus: SVector<f64, NX>, minus: SVector<f64, NX>| match scheme {
+            Difference::Forward => (plus - f0) / h,
+            Difference::Central => (plus - minus) / (2.0 * h),
+        };
+        let want_minus = scheme == Difference::Central;
+        let a = SMatrix::<f64, NX, NX>::from_columns(&std::array::from_fn::<_, NX, _>(|i| {
+            let mut xp = *x;
+            xp[i] += h;
+            let mut xm = *x;
+            xm[i] -= h;
+            let minus = if want_minus {
+                self.step(&xm, u, r, theta)
+            } else {
+                f0
+            };
+            diff(self.step(&xp, u, r, theta), minus)
+        }));
+        let b = SMatrix::<f64, NX, NQ>::from_columns(&std::array::from_fn::<_, NQ, _>(|i| {
+            let mut up = *u;
+            up[i] += h;
+            let mut um = *u;
+            um[i] -= h;
+            let minus = if want_minus {
+                self.step(x, &um, r, theta)
+            } else {
+                f0
+            };
+            diff(self.step(x, &up, r, theta), minus)
+        }));
+        (a, b)
+    }
+
+    /// Linearize along a trial: `states` holds `x̄(0..N−1)` (extra trailing samples are
+    /// ignored), `u` the feed-forward `u(0..N−1)`.
+    pub fn linearize(
+        &self,
+        reference: &Reference<NQ>,
+        states: &[SVector<f64, NX>],
+        u: &[SVector<f64, NQ>],
+        theta: &SVector<f64, NP>,
+    ) -> Result<Linearization<NQ, NX>> {
+        let n = reference.grid().len();
+        check_input(u, n)?;
+        if states.len() < n {
+            return Err(Error::LengthMismatch {
+                what: "linearization trajectory x̄",
+                expected: n,
+                found: states.len(),
+            });
+        }
+        crate::error::check_finite("linearization trajectory x̄", states[..n].iter())?;
+        let mut a = Vec::with_capacity(n);
+        let mut b = Vec::with_capacity(n);
+        for t in 0..n {
+            let (at, bt) = self.jacobians(&states[t], &u[t], &reference.state(t), theta);
+            a.push(at);
+            b.push(bt);
+        }
+        Ok(Linearization { a, b })
+    }
+
+    /// Finite-difference lifted sensitivities: perturb each input sample by `±h`, re-simulate
+    /// from that sample on, difference the outputs. `O(N²)` simulated steps per joint; a
+    /// reference for tests and benchmarks only.
+    pub fn lifted_fd(
+        &self,
+        reference: &Reference<NQ>,
+        u: &[SVector<f64, NQ>],
+        theta: &SVector<f64, NP>,
+        h: f64,
+    ) -> Result<Lifted> {
+        let nominal = self.simulate(reference, u, theta)?;
+        let n = u.len();
+        let mut g = DMatrix::zeros(n * NQ, n * NQ);
+        let mut hv = DMatrix::zeros(n * NQ, n * NQ);
+        let run_from = |j: usize, uj: SVector<f64, NQ>| {
+            let mut out = Vec::with_capacity(n - j);
+            let mut x = nominal.states[j];
+            x = self.step(&x, &uj, &reference.state(j), theta);
+            out.push(x);
+            for t in (j + 1)..n {
+                x = self.step(&x, &u[t], &reference.state(t), theta);
+                out.push(x);
+            }
+            out
+        };
+        for j in 0..n {
+            for c in 0..NQ {
+                let mut up = u[j];
+                up[c] += h;
+                let mut um = u[j];
+                um[c] -= h;
+                let (xp, xm) = (run_from(j, up), run_from(j, um));
+                for (k, (p, m)) in xp.iter().zip(&xm).enumerate() {
+                    let i = j + 1 + k; // output sample
+                    let d = (p - m) / (2.0 * h);
+                    for r in 0..NQ {
+                        g[((i - 1) * NQ + r, j * NQ + c)] = d[r];
+                        hv[((i - 1) * NQ + r, j * NQ + c)] = d[NQ + r];
+                    }
+                }
+            }
+        }
+        Ok(Lifted { g, h: hv })
+    }
+}
+
+impl<const NQ: usize, const NX: usize> Linearization<NQ, NX> {
+    /// Number of samples `N`.
+    pub fn len(&self) -> usize {
+        self.a.len()
+    }
+
+    /// True if the linearization has no samples.
+    pub fn is_empty(&self) -> bool {
+        self.a.is_empty()
+    }
+
+    /// The lifted `G` and `H` by forward column propagation:
+    /// `S ← B_j; for i = j+1..N: block(i, j) = C S; S ← A_i S`. `O(N²)` small products.
+    pub fn lifted(&self) -> Lifted {
+        let n = self.len();
+        let mut g = DMatrix::zeros(n * NQ, n * NQ);
+        let mut h = DMatrix::zeros(n * NQ, n * NQ);
+        for j in 0..n {
+            let mut s = self.b[j];
+            for i in (j + 1)..=n {
+                for c in 0..NQ {
+                    for r in 0..NQ {
+                        g[((i - 1) * NQ + r, j * NQ + c)] = s[(r, c)];
+                        h[((i - 1) * NQ + r, j * NQ + c)] = s[(NQ + r, c)];
+                    }
+                }
+                if i < n {
+                    s = self.a[i] * s;
+                }
+            }
+        }
+        Lifted { g, h }
+    }
+}

@@ -1,0 +1,153 @@
+//! Continuous-time manipulator dynamics, written once and generic over dual numbers.
+//!
+//! A model implements [`Manipulator`]: the mass matrix `M(q; θ)` and the bias torques
+//! `C(q, q̇) q̇ + D(q)` of
+//!
+//! ```text
+//! M(q; θ) q̈ + C(q, q̇; θ) q̇ + D(q; θ) = τ          (paper eq. 69)
+//! ```
+//!
+//! as functions of any scalar `D: DualNum<Primitive = f64> + Copy`. With `D = f64` they
+//! simulate; with `D = DualSVec64<K>` the same code yields exact derivatives with respect to the
+//! state, the input or the uncertain parameters `θ`, by forward-mode automatic differentiation.
+//!
+//! Const parameters: `NQ` joints (= inputs), `NX = 2·NQ` states `x = [q; q̇]` (checked at compile
+//! time wherever a step map is built), `NP` uncertain parameters.
+
+pub mod two_link;
+
+use nalgebra::{SMatrix, SVector};
+use num_dual::DualNum;
+
+pub use two_link::TwoLinkArm;
+
+/// A scalar the dynamics can be evaluated on: `f64` or a forward-mode dual number.
+pub trait Scalar: DualNum<Primitive = f64> + Copy {}
+impl<D: DualNum<Primitive = f64> + Copy> Scalar for D {}
+
+/// A rigid-body manipulator `M(q) q̈ + C(q, q̇) q̇ + D(q) = τ` with `NQ` actuated joints and `NP`
+/// uncertain parameters `θ` (passed separately so they can be dual numbers too).
+///
+/// Implement [`mass_matrix`](Manipulator::mass_matrix) and [`bias`](Manipulator::bias); the
+/// forward and inverse dynamics follow. `NX` must equal `2·NQ` (the state is `[q; q̇]`).
+///
+/// ```
+/// use nalgebra::{SMatrix, SVector};
+/// use qilc::model::{Manipulator, Scalar};
+///
+/// /// One joint, a mass on a spring: m q̈ + c q̇ + k q = τ, with θ = [m].
+/// #[derive(Clone)]
+/// struct Spring { c: f64, k: f64, m: f64 }
+///
+/// impl Manipulator<1, 2, 1> for Spring {
+///     fn parameters(&self) -> SVector<f64, 1> { SVector::from([self.m]) }
+///     fn mass_matrix<D: Scalar>(&self, _q: &SVector<D, 1>, th: &SVector<D, 1>) -> SMatrix<D, 1, 1> {
+///         SMatrix::from([[th[0]]])
+///     }
+///     fn bias<D: Scalar>(&self, q: &SVector<D, 1>, qd: &SVector<D, 1>, _th: &SVector<D, 1>) -> SVector<D, 1> {
+///         SVector::from([qd[0] * self.c + q[0] * self.k])
+///     }
+/// }
+///
+/// let s = Spring { c: 0.5, k: 2.0, m: 2.0 };
+/// let qdd = s.forward_dynamics(&SVector::from([1.0]), &SVector::from([0.0]),
+///                              &SVector::from([4.0]), &s.parameters());
+/// assert!((qdd[0] - 1.0).abs() < 1e-15); // (4 − 2·1) / 2
+/// ```
+pub trait Manipulator<const NQ: usize, const NX: usize, const NP: usize>: Clone + Send + Sync {
+    /// The values of the uncertain parameters `θ` this model instance holds.
+    fn parameters(&self) -> SVector<f64, NP>;
+
+    /// Names of the parameters, for records and files (default `theta1`, `theta2`, ...).
+    fn parameter_names(&self) -> [String; NP] {
+        std::array::from_fn(|i| format!("theta{}", i + 1))
+    }
+
+    /// The mass (inertia) matrix `M(q; θ)`, symmetric positive definite for physical `θ`.
+    fn mass_matrix<D: Scalar>(&self, q: &SVector<D, NQ>, theta: &SVector<D, NP>)
+    -> SMatrix<D, NQ, NQ>;
+
+    /// The bias torques `C(q, q̇; θ) q̇ + D(q; θ)` (Coriolis, centrifugal, gravity, friction).
+    fn bias<D: Scalar>(
+        &self,
+        q: &SVector<D, NQ>,
+        qd: &SVector<D, NQ>,
+        theta: &SVector<D, NP>,
+    ) -> SVector<D, NQ>;
+
+    /// Forward dynamics `q̈ = M⁻¹ (τ − C q̇ − D)`, by a Cholesky solve. A mass matrix that is
+    /// not positive definite gives NaN, which every caller reports as an error.
+    fn forward_dynamics<D: Scalar>(
+        &self,
+        q: &SVector<D, NQ>,
+        qd: &SVector<D, NQ>,
+        tau: &SVector<D, NQ>,
+        theta: &SVector<D, NP>,
+    ) -> SVector<D, NQ> {
+        let m = self.mass_matrix(q, theta);
+        let rhs = tau - self.bias(q, qd, theta);
+        cholesky_solve(&m, &rhs)
+    }
+
+    /// Inverse dynamics `τ = M q̈ + C q̇ + D` (for computed-torque inputs).
+    fn inverse_dynamics<D: Scalar>(
+        &self,
+        q: &SVector<D, NQ>,
+        qd: &SVector<D, NQ>,
+        qdd: &SVector<D, NQ>,
+        theta: &SVector<D, NP>,
+    ) -> SVector<D, NQ> {
+        self.mass_matrix(q, theta) * qdd + self.bias(q, qd, theta)
+    }
+
+    /// Static torque `D(q; θ)` (the bias at rest), for gravity-compensation inputs.
+    fn gravity<D: Scalar>(&self, q: &SVector<D, NQ>, theta: &SVector<D, NP>) -> SVector<D, NQ> {
+        self.bias(q, &SVector::from_element(D::from(0.0)), theta)
+    }
+}
+
+/// Solve `M a = b` for symmetric positive definite `M` by an unpivoted Cholesky factorisation,
+/// generic over the scalar so derivatives flow through it. Returns NaN if `M` is not positive
+/// definite (a pivot ≤ 0), so the failure cannot go unnoticed.
+pub fn cholesky_solve<D: Scalar, const N: usize>(
+    m: &SMatrix<D, N, N>,
+    b: &SVector<D, N>,
+) -> SVector<D, N> {
+    let mut l = SMatrix::<D, N, N>::from_element(D::from(0.0));
+    for j in 0..N {
+        let mut d = m[(j, j)];
+        for k in 0..j {
+            d -= l[(j, k)] * l[(j, k)];
+        }
+        if d.re() <= 0.0 || !d.re().is_finite() {
+            return SVector::from_element(D::from(f64::NAN));
+        }
+        let djj = d.sqrt();
+        l[(j, j)] = djj;
+        for i in (j + 1)..N {
+            let mut s = m[(i, j)];
+            for k in 0..j {
+                s -= l[(i, k)] * l[(j, k)];
+            }
+            l[(i, j)] = s / djj;
+        }
+    }
+    // L y = b, then Lᵀ a = y.
+    let mut y = *b;
+    for i in 0..N {
+        let mut s = y[i];
+        for k in 0..i {
+            s -= l[(i, k)] * y[k];
+        }
+        y[i] = s / l[(i, i)];
+    }
+    let mut a = y;
+    for i in (0..N).rev() {
+        let mut s = a[i];
+        for k in (i + 1)..N {
+            s -= l[(k, i)] * a[k];
+        }
+        a[i] = s / l[(i, i)];
+    }
+    a
+}

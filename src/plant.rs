@@ -1,0 +1,132 @@
+//! What a trial runs on. [`Plant`] is the seam a hardware driver implements; [`SimulatedPlant`]
+//! is the model with the true parameters, optional Gaussian measurement noise from a seeded RNG,
+//! and the actuator saturation of its servo loop.
+
+use nalgebra::SVector;
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand_distr::{Distribution, StandardNormal};
+
+use crate::discrete::{Pd, StepMap};
+use crate::error::{Error, Result, non_negative};
+use crate::model::Manipulator;
+use crate::reference::Reference;
+
+/// The data one trial returns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrialData<const NQ: usize, const NX: usize> {
+    /// Measured states `y(t) = x(t) + v(t)`, `t = 1..N`.
+    pub measured: Vec<SVector<f64, NX>>,
+    /// Applied torques `τ(t)`, `t = 0..N−1` (feed-forward + servo, after saturation).
+    pub torques: Vec<SVector<f64, NQ>>,
+    /// The true states `x(1..N)` where known (simulation); used only to score the trial.
+    pub truth: Option<Vec<SVector<f64, NX>>>,
+}
+
+/// Something that runs one trial of the repeated motion under a feed-forward input.
+pub trait Plant<const NQ: usize, const NX: usize> {
+    /// Run the trial from `x0 = r(0)` under `u(0..N−1)` and return what was measured.
+    fn run_trial(
+        &mut self,
+        reference: &Reference<NQ>,
+        u: &[nalgebra::SVector<f64, NQ>],
+    ) -> Result<TrialData<NQ, NX>>;
+}
+
+/// A simulated robot: the model with its true parameters under a servo loop, plus optional
+/// zero-mean Gaussian measurement noise with per-state standard deviation `σ`.
+///
+/// ```
+/// use qilc::prelude::*;
+/// let grid = Grid::new(0.01, 50)?;
+/// let reference = Reference::cosine_swing(&grid, [0.5, 0.5]);
+/// let mut plant = SimulatedPlant::new(TwoLinkArm::paper(), Pd::diagonal([50.0; 2], [10.0; 2]))
+///     .measurement_noise([0.01; 4])?
+///     .seed(7);
+/// let u = vec![nalgebra::SVector::<f64, 2>::zeros(); 50];
+/// let data = plant.run_trial(&reference, &u)?;
+/// assert_eq!(data.measured.len(), 50);
+/// # Ok::<(), qilc::Error>(())
+/// ```
+#[derive(Debug)]
+pub struct SimulatedPlant<M, const NQ: usize, const NX: usize, const NP: usize> {
+    model: M,
+    servo: Pd<NQ>,
+    noise: Option<SVector<f64, NX>>,
+    rng: StdRng,
+}
+
+impl<M, const NQ: usize, const NX: usize, const NP: usize> SimulatedPlant<M, NQ, NX, NP>
+where
+    M: Manipulator<NQ, NX, NP>,
+{
+    /// A noise-free plant (seed 0).
+    pub fn new(model: M, servo: Pd<NQ>) -> Self {
+        Self {
+            model,
+            servo,
+            noise: None,
+            rng: StdRng::seed_from_u64(0),
+        }
+    }
+
+    /// Gaussian measurement noise with standard deviation `sigma[i]` on state `i`.
+    pub fn measurement_noise(mut self, sigma: [f64; NX]) -> Result<Self> {
+        for s in sigma {
+            non_negative("measurement noise σ", s)?;
+        }
+        self.noise = Some(SVector::from(sigma));
+        Ok(self)
+    }
+
+    /// Seed the noise generator (ChaCha12, reproducible across platforms).
+    pub fn seed(mut self, seed: u64) -> Self {
+        self.rng = StdRng::seed_from_u64(seed);
+        self
+    }
+
+    /// The true model.
+    pub fn model(&self) -> &M {
+        &self.model
+    }
+}
+
+impl<M, const NQ: usize, const NX: usize, const NP: usize> Plant<NQ, NX>
+    for SimulatedPlant<M, NQ, NX, NP>
+where
+    M: Manipulator<NQ, NX, NP>,
+{
+    fn run_trial(
+        &mut self,
+        reference: &Reference<NQ>,
+        u: &[SVector<f64, NQ>],
+    ) -> Result<TrialData<NQ, NX>> {
+        self.servo.validate()?;
+        let map = StepMap::new(&self.model, &self.servo, reference.grid().dt());
+        let traj = map.simulate(reference, u, &self.model.parameters())?;
+        let truth: Vec<_> = traj.states[1..].to_vec();
+        let measured = match &self.noise {
+            None => truth.clone(),
+            Some(sigma) => truth
+                .iter()
+                .map(|x| {
+                    x + SVector::<f64, NX>::from_fn(|i, _| {
+                        let z: f64 = StandardNormal.sample(&mut self.rng);
+                        sigma[i] * z
+                    })
+                })
+                .collect(),
+        };
+        if let Some(bad) = measured.iter().position(|y| y.iter().any(|v| !v.is_finite())) {
+            return Err(Error::SimulationDiverged {
+                trial: usize::MAX,
+                sample: bad + 1,
+            });
+        }
+        Ok(TrialData {
+            measured,
+            torques: traj.torques,
+            truth: Some(truth),
+        })
+    }
+}

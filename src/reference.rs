@@ -1,0 +1,189 @@
+//! The time grid of a trial and the desired trajectory `q_d, q̇_d` sampled on it.
+
+use nalgebra::SVector;
+
+use crate::error::{Error, Result, check_finite, positive};
+
+/// The sampling grid of one trial: period `dt` and `N` samples. Inputs are `u(0..N−1)`, held
+/// constant over `[t·dt, (t+1)·dt)`; outputs are `x(1..N)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Grid {
+    dt: f64,
+    n: usize,
+}
+
+impl Grid {
+    /// A grid of `n` samples of period `dt`.
+    ///
+    /// ```
+    /// use qilc::prelude::*;
+    /// let grid = Grid::new(0.01, 200)?;
+    /// assert!((grid.duration() - 2.0).abs() < 1e-12);
+    /// assert!(matches!(Grid::new(0.0, 200), Err(Error::InvalidParameter { name: "dt", .. })));
+    /// # Ok::<(), qilc::Error>(())
+    /// ```
+    pub fn new(dt: f64, n: usize) -> Result<Self> {
+        positive("dt", dt)?;
+        if n == 0 {
+            return Err(Error::InvalidParameter {
+                name: "N",
+                value: 0.0,
+                reason: "a trial needs at least one sample",
+            });
+        }
+        Ok(Self { dt, n })
+    }
+
+    /// Sampling period `dt` (s).
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    /// Number of samples `N`.
+    pub fn len(&self) -> usize {
+        self.n
+    }
+
+    /// Always false: a grid has at least one sample.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Trial duration `T = N·dt` (s).
+    pub fn duration(&self) -> f64 {
+        self.n as f64 * self.dt
+    }
+
+    /// Time of sample `t` (s).
+    pub fn time(&self, t: usize) -> f64 {
+        t as f64 * self.dt
+    }
+}
+
+/// A desired joint trajectory on a grid: `q_d(t), q̇_d(t), q̈_d(t)` for `t = 0..=N`.
+///
+/// Sample 0 is the common initial condition `x0 = [q_d(0); q̇_d(0)]` of every trial (the ILC
+/// identical-initial-condition assumption); samples `1..=N` are what the trial must track.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reference<const NQ: usize> {
+    grid: Grid,
+    q: Vec<SVector<f64, NQ>>,
+    qd: Vec<SVector<f64, NQ>>,
+    qdd: Vec<SVector<f64, NQ>>,
+}
+
+impl<const NQ: usize> Reference<NQ> {
+    /// The smooth rest-to-rest swing of the presets,
+    /// `q_d(t) = (a/2)(1 − cos(2πt/T))`, with its exact derivatives. It starts and ends at rest
+    /// at `q = 0` after passing through `q = a` at `t = T/2`.
+    ///
+    /// ```
+    /// use qilc::prelude::*;
+    /// let grid = Grid::new(0.01, 200)?;
+    /// let r = Reference::cosine_swing(&grid, [1.0, 0.8]);
+    /// assert!((r.q(100)[0] - 1.0).abs() < 1e-12);
+    /// assert_eq!(r.q(0)[1], 0.0);
+    /// # Ok::<(), qilc::Error>(())
+    /// ```
+    pub fn cosine_swing(grid: &Grid, amplitude: [f64; NQ]) -> Self {
+        let a = SVector::from(amplitude);
+        let w = 2.0 * std::f64::consts::PI / grid.duration();
+        let sample = |t: usize| {
+            let (s, c) = (w * grid.time(t)).sin_cos();
+            (a * (0.5 * (1.0 - c)), a * (0.5 * w * s), a * (0.5 * w * w * c))
+        };
+        let (mut q, mut qd, mut qdd) = (Vec::new(), Vec::new(), Vec::new());
+        for t in 0..=grid.len() {
+            let (p, v, acc) = sample(t);
+            q.push(p);
+            qd.push(v);
+            qdd.push(acc);
+        }
+        Self {
+            grid: *grid,
+            q,
+            qd,
+            qdd,
+        }
+    }
+
+    /// A reference from user samples `q_d(0..=N)` and `q̇_d(0..=N)` (N + 1 samples each). The
+    /// accelerations (used only by computed-torque inputs) are taken by central differences of
+    /// `q̇_d` (one-sided at the ends).
+    pub fn from_samples(
+        grid: &Grid,
+        q: Vec<SVector<f64, NQ>>,
+        qd: Vec<SVector<f64, NQ>>,
+    ) -> Result<Self> {
+        let expected = grid.len() + 1;
+        for (what, v) in [("reference q_d", &q), ("reference q̇_d", &qd)] {
+            if v.len() != expected {
+                return Err(Error::LengthMismatch {
+                    what,
+                    expected,
+                    found: v.len(),
+                });
+            }
+            check_finite(what, v.iter())?;
+        }
+        let n = grid.len();
+        let qdd = (0..=n)
+            .map(|t| {
+                let (a, b) = (t.saturating_sub(1), (t + 1).min(n));
+                (qd[b] - qd[a]) / (grid.time(b) - grid.time(a))
+            })
+            .collect();
+        Ok(Self {
+            grid: *grid,
+            q,
+            qd,
+            qdd,
+        })
+    }
+
+    /// The grid.
+    pub fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    /// `q_d(t)`, `t = 0..=N`.
+    pub fn q(&self, t: usize) -> SVector<f64, NQ> {
+        self.q[t]
+    }
+
+    /// `q̇_d(t)`.
+    pub fn qd(&self, t: usize) -> SVector<f64, NQ> {
+        self.qd[t]
+    }
+
+    /// `q̈_d(t)`.
+    pub fn qdd(&self, t: usize) -> SVector<f64, NQ> {
+        self.qdd[t]
+    }
+
+    /// The desired state `r(t) = [q_d(t); q̇_d(t)]`. `NX` must be `2·NQ`.
+    pub fn state<const NX: usize>(&self, t: usize) -> SVector<f64, NX> {
+        const { assert!(NX == 2 * NQ, "the state is [q; q̇]: NX must be 2·NQ") };
+        join(&self.q[t], &self.qd[t])
+    }
+}
+
+/// Stack `[q; q̇]` into a state vector (`NX = 2·NQ`).
+pub fn join<D: nalgebra::Scalar + Copy, const NQ: usize, const NX: usize>(
+    q: &SVector<D, NQ>,
+    qd: &SVector<D, NQ>,
+) -> SVector<D, NX> {
+    const { assert!(NX == 2 * NQ, "the state is [q; q̇]: NX must be 2·NQ") };
+    SVector::from_fn(|i, _| if i < NQ { q[i] } else { qd[i - NQ] })
+}
+
+/// Split a state `[q; q̇]` into its halves.
+pub fn split<D: nalgebra::Scalar + Copy, const NQ: usize, const NX: usize>(
+    x: &SVector<D, NX>,
+) -> (SVector<D, NQ>, SVector<D, NQ>) {
+    const { assert!(NX == 2 * NQ, "the state is [q; q̇]: NX must be 2·NQ") };
+    (
+        SVector::from_fn(|i, _| x[i]),
+        SVector::from_fn(|i, _| x[i + NQ]),
+    )
+}
