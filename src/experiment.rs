@@ -7,7 +7,8 @@ use nalgebra::SVector;
 
 use crate::discrete::{Pd, StepMap, check_input};
 use crate::error::{Error, Result};
-use crate::ilc::{Law, QIlc, Weights};
+use crate::estimate::{Estimate, Estimator};
+use crate::ilc::{Law, QIlc, TrialContext, Weights};
 use crate::model::Manipulator;
 use crate::plant::{Plant, TrialData};
 use crate::reference::{Reference, split};
@@ -52,10 +53,13 @@ pub struct TrialRecord<const NQ: usize> {
     pub du_norm: f64,
     /// Largest |τ| applied in the trial over all joints and samples (N·m).
     pub peak_torque: f64,
-    /// Time spent computing this trial's input from the last trial (linearize + solve).
+    /// Time spent computing this trial's input from the last trial (estimate + linearize +
+    /// solve).
     pub update_time: Duration,
     /// The weights that update used (`None` for trial 0).
     pub weights: Option<Weights<NQ>>,
+    /// The parameter estimate `θ̂` after this trial, when an estimator runs.
+    pub theta_hat: Option<Vec<f64>>,
 }
 
 impl<const NQ: usize> TrialRecord<NQ> {
@@ -70,12 +74,25 @@ impl<const NQ: usize> TrialRecord<NQ> {
 pub struct Run<const NQ: usize, const NX: usize> {
     /// The law that ran.
     pub law: Law,
+    /// The estimator's name, if one ran.
+    pub estimator: Option<&'static str>,
     /// One record per trial, trial 0 first.
     pub trials: Vec<TrialRecord<NQ>>,
     /// The input of the last trial.
     pub last_input: Vec<SVector<f64, NQ>>,
     /// The data of the last trial.
     pub last_trial: TrialData<NQ, NX>,
+}
+
+/// One learning update's result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Learned<const NQ: usize, const NX: usize, const NP: usize> {
+    /// The input of the next trial, `u_{k+1} = u_k + Δu`.
+    pub next_input: Vec<SVector<f64, NQ>>,
+    /// The weights the step used.
+    pub weights: Weights<NQ>,
+    /// The estimate the step used, when an estimator runs.
+    pub estimate: Option<Estimate<NX, NP>>,
 }
 
 /// Per-joint 2-norms, RMS and maxima of angle and velocity errors.
@@ -136,6 +153,8 @@ pub struct Experiment<'o, M, const NQ: usize, const NX: usize, const NP: usize> 
     along: LinearizeAlong,
     divergence_factor: f64,
     observers: Vec<Observer<'o, NQ>>,
+    estimator: Option<Box<dyn Estimator<M, NQ, NX, NP> + 'o>>,
+    theta: SVector<f64, NP>,
 }
 
 impl<'o, M, const NQ: usize, const NX: usize, const NP: usize> Experiment<'o, M, NQ, NX, NP>
@@ -145,6 +164,7 @@ where
     /// An experiment with 10 trials, a zero first input, linearization along the measurements
     /// and a divergence limit of 100× the first trial's error.
     pub fn new(model: M, servo: Pd<NQ>, reference: Reference<NQ>, law: QIlc<NQ, NX>) -> Self {
+        let theta = model.parameters();
         Self {
             model,
             servo,
@@ -155,7 +175,21 @@ where
             along: LinearizeAlong::Measured,
             divergence_factor: 100.0,
             observers: Vec::new(),
+            estimator: None,
+            theta,
         }
+    }
+
+    /// Feed the law from an estimator (observer-based Q-ILC, paper eq. 28): the error is
+    /// `r − x̂`, the linearization runs along `x̂` with the parameters `θ̂`.
+    pub fn estimator(mut self, estimator: impl Estimator<M, NQ, NX, NP> + 'o) -> Self {
+        self.estimator = Some(Box::new(estimator));
+        self
+    }
+
+    /// The parameters the next linearization uses (the nominal model's, or the latest `θ̂`).
+    pub fn theta(&self) -> &SVector<f64, NP> {
+        &self.theta
     }
 
     /// The first trial's input.
@@ -205,9 +239,9 @@ where
         let r = &self.reference;
         let u: Vec<_> = match &self.first_input {
             FirstInput::Zero => vec![SVector::zeros(); n],
-            FirstInput::GravityCompensation => {
-                (0..n).map(|t| self.model.gravity(&r.q(t), &theta)).collect()
-            }
+            FirstInput::GravityCompensation => (0..n)
+                .map(|t| self.model.gravity(&r.q(t), &theta))
+                .collect(),
             FirstInput::ComputedTorque => (0..n)
                 .map(|t| {
                     self.model
@@ -220,42 +254,100 @@ where
         Ok(u)
     }
 
-    /// One learning update from a finished trial: the error `e = r − y` of the measured data,
-    /// the linearization along the chosen trajectory, the law's step. Returns the next input
-    /// and the weights the step used.
+    /// Estimate a finished trial, if an estimator is set; updates the parameters `θ` the next
+    /// linearization uses.
+    pub fn estimate(
+        &mut self,
+        u: &[SVector<f64, NQ>],
+        data: &TrialData<NQ, NX>,
+    ) -> Result<Option<Estimate<NX, NP>>> {
+        self.check_data(u, data)?;
+        let Some(estimator) = self.estimator.as_mut() else {
+            return Ok(None);
+        };
+        let est = estimator.estimate(&self.model, &self.servo, &self.reference, u, data)?;
+        self.theta = est.theta;
+        Ok(Some(est))
+    }
+
+    fn check_data(&self, u: &[SVector<f64, NQ>], data: &TrialData<NQ, NX>) -> Result<()> {
+        let n = self.reference.grid().len();
+        check_input(u, n)?;
+        for (what, len) in [
+            ("measured states", data.measured.len()),
+            ("applied torques", data.torques.len()),
+        ] {
+            if len != n {
+                return Err(Error::LengthMismatch {
+                    what,
+                    expected: n,
+                    found: len,
+                });
+            }
+        }
+        crate::error::check_finite("measured states", data.measured.iter())?;
+        crate::error::check_finite("applied torques", data.torques.iter())
+    }
+
+    /// The learning step after a trial (and its estimate, if any): error `ê = r − x̂` (or
+    /// `r − y` without an estimator), linearization along the chosen trajectory with the
+    /// current `θ`, the law's step. Returns the next input and the weights used.
+    pub fn update(
+        &mut self,
+        u: &[SVector<f64, NQ>],
+        data: &TrialData<NQ, NX>,
+        estimate: Option<&Estimate<NX, NP>>,
+    ) -> Result<(Vec<SVector<f64, NQ>>, Weights<NQ>)> {
+        self.check_data(u, data)?;
+        let n = self.reference.grid().len();
+        let states = estimate.map_or(&data.measured, |e| &e.states);
+        if states.len() != n {
+            return Err(Error::LengthMismatch {
+                what: "estimated states",
+                expected: n,
+                found: states.len(),
+            });
+        }
+        let error: Vec<SVector<f64, NX>> = states
+            .iter()
+            .enumerate()
+            .map(|(t, x)| self.reference.state::<NX>(t + 1) - x)
+            .collect();
+        let error_norm: f64 = (0..NQ)
+            .map(|j| error.iter().map(|e| e[j] * e[j]).sum::<f64>().sqrt())
+            .sum();
+        let map = StepMap::new(&self.model, &self.servo, self.reference.grid().dt());
+        let along: Vec<SVector<f64, NX>> = match self.along {
+            LinearizeAlong::Measured => std::iter::once(self.reference.state::<NX>(0))
+                .chain(states[..n - 1].iter().copied())
+                .collect(),
+            LinearizeAlong::Model => map.simulate(&self.reference, u, &self.theta)?.states,
+        };
+        let lin = map.linearize(&self.reference, &along, u, &self.theta)?;
+        let context = TrialContext {
+            input: u,
+            torques: &data.torques,
+            states,
+            servo: &self.servo,
+        };
+        let (du, weights) = self.law.step(&lin, &error, error_norm, Some(context))?;
+        Ok((u.iter().zip(&du).map(|(a, b)| a + b).collect(), weights))
+    }
+
+    /// One whole learning update between trials, as a robot would run it: estimate (if an
+    /// estimator is set), then [`update`](Self::update).
     pub fn learn(
         &mut self,
         u: &[SVector<f64, NQ>],
         data: &TrialData<NQ, NX>,
-        error_norm: f64,
-    ) -> Result<(Vec<SVector<f64, NQ>>, Weights<NQ>)> {
-        let n = self.reference.grid().len();
-        check_input(u, n)?;
-        if data.measured.len() != n {
-            return Err(Error::LengthMismatch {
-                what: "measured states",
-                expected: n,
-                found: data.measured.len(),
-            });
-        }
-        crate::error::check_finite("measured states", data.measured.iter())?;
-        let error: Vec<SVector<f64, NX>> = data
-            .measured
-            .iter()
-            .enumerate()
-            .map(|(t, y)| self.reference.state::<NX>(t + 1) - y)
-            .collect();
-        let map = StepMap::new(&self.model, &self.servo, self.reference.grid().dt());
-        let theta = self.model.parameters();
-        let along: Vec<SVector<f64, NX>> = match self.along {
-            LinearizeAlong::Measured => std::iter::once(self.reference.state::<NX>(0))
-                .chain(data.measured[..n - 1].iter().copied())
-                .collect(),
-            LinearizeAlong::Model => map.simulate(&self.reference, u, &theta)?.states,
-        };
-        let lin = map.linearize(&self.reference, &along, u, &theta)?;
-        let (du, weights) = self.law.step(&lin, &error, error_norm)?;
-        Ok((u.iter().zip(&du).map(|(a, b)| a + b).collect(), weights))
+    ) -> Result<Learned<NQ, NX, NP>> {
+        let estimate = self.estimate(u, data)?;
+        let (next_input, weights) = self.update(u, data, estimate.as_ref())?;
+        Ok(Learned {
+            next_input,
+            weights,
+            estimate,
+        })
     }
 
     /// Run trial 0 and `trials` learning trials on `plant`.
@@ -273,6 +365,9 @@ where
             let data = plant
                 .run_trial(&self.reference, &u)
                 .map_err(|e| with_trial(e, k))?;
+            let start = Instant::now();
+            let estimate = self.estimate(&u, &data).map_err(|e| with_trial(e, k))?;
+            let estimate_time = start.elapsed();
             let scored = data.truth.as_ref().unwrap_or(&data.measured);
             let (e_theta, e_v, rms_theta, max_theta) = score(&self.reference, scored);
             let peak_torque = data
@@ -290,6 +385,7 @@ where
                 peak_torque,
                 update_time,
                 weights,
+                theta_hat: estimate.as_ref().map(|e| e.theta.iter().copied().collect()),
             };
             let norm = record.e_theta_sum();
             for obs in &mut self.observers {
@@ -308,19 +404,18 @@ where
             if k == self.trials {
                 return Ok(Run {
                     law: self.law.law(),
+                    estimator: self.estimator.as_ref().map(|e| e.name()),
                     trials: records,
                     last_input: u,
                     last_trial: data,
                 });
             }
-            // The measured error norm drives the schedule (the truth is not known on a robot).
-            let (measured_theta, ..) = score(&self.reference, &data.measured);
             let start = Instant::now();
             let (next, used) = self
-                .learn(&u, &data, measured_theta.sum())
+                .update(&u, &data, estimate.as_ref())
                 .map_err(|e| with_trial(e, k))?;
+            update_time = estimate_time + start.elapsed();
             weights = Some(used);
-            update_time = start.elapsed();
             du_norm = next
                 .iter()
                 .zip(&u)

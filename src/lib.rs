@@ -38,6 +38,7 @@
 
 pub mod discrete;
 pub mod error;
+pub mod estimate;
 pub mod experiment;
 pub mod ilc;
 pub mod linearize;
@@ -53,9 +54,13 @@ pub use error::{Error, Result};
 pub mod prelude {
     pub use crate::discrete::{Pd, StepMap, TorqueLimit, Trajectory};
     pub use crate::error::{Error, Result};
-    pub use crate::experiment::{Experiment, FirstInput, LinearizeAlong, Run, TrialRecord};
+    pub use crate::estimate::{Estimate, Estimator};
+    pub use crate::experiment::{
+        Experiment, FirstInput, Learned, LinearizeAlong, Run, TrialRecord,
+    };
     pub use crate::ilc::{
-        Constant, Dense, Law, QIlc, Riccati, Schedule, StepProblem, StepSolver, SwitchR, Weights,
+        Constant, Dense, Law, QIlc, Riccati, Schedule, StepProblem, StepSolver, SwitchR,
+        TrialContext, Weights,
     };
     pub use crate::linearize::{Difference, Lifted, Linearization};
     pub use crate::model::{Manipulator, Scalar, TwoLinkArm};

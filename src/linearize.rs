@@ -58,13 +58,23 @@ where
     ) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NQ>) {
         let (_, a) = jacobian(
             |xd: SVector<DualSVec64<NX>, NX>| {
-                self.step(&xd, &u.map(DualSVec64::from), r, &theta.map(DualSVec64::from))
+                self.step(
+                    &xd,
+                    &u.map(DualSVec64::from),
+                    r,
+                    &theta.map(DualSVec64::from),
+                )
             },
             x,
         );
         let (_, b) = jacobian(
             |ud: SVector<DualSVec64<NQ>, NQ>| {
-                self.step(&x.map(DualSVec64::from), &ud, r, &theta.map(DualSVec64::from))
+                self.step(
+                    &x.map(DualSVec64::from),
+                    &ud,
+                    r,
+                    &theta.map(DualSVec64::from),
+                )
             },
             u,
         );

@@ -7,7 +7,11 @@ use clap::{Parser, Subcommand};
 use qilc::studies::ConvergencePreset;
 
 #[derive(Parser)]
-#[command(name = "qilc", version, about = "Estimation-based quadratic ILC for robot manipulators")]
+#[command(
+    name = "qilc",
+    version,
+    about = "Estimation-based quadratic ILC for robot manipulators"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -117,7 +117,10 @@ where
                 })
                 .collect(),
         };
-        if let Some(bad) = measured.iter().position(|y| y.iter().any(|v| !v.is_finite())) {
+        if let Some(bad) = measured
+            .iter()
+            .position(|y| y.iter().any(|v| !v.is_finite()))
+        {
             return Err(Error::SimulationDiverged {
                 trial: usize::MAX,
                 sample: bad + 1,

@@ -90,7 +90,11 @@ impl<const NQ: usize> Reference<NQ> {
         let w = 2.0 * std::f64::consts::PI / grid.duration();
         let sample = |t: usize| {
             let (s, c) = (w * grid.time(t)).sin_cos();
-            (a * (0.5 * (1.0 - c)), a * (0.5 * w * s), a * (0.5 * w * w * c))
+            (
+                a * (0.5 * (1.0 - c)),
+                a * (0.5 * w * s),
+                a * (0.5 * w * w * c),
+            )
         };
         let (mut q, mut qd, mut qdd) = (Vec::new(), Vec::new(), Vec::new());
         for t in 0..=grid.len() {

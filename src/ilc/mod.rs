@@ -22,6 +22,7 @@ pub use schedule::{Constant, Schedule, SwitchR};
 
 use nalgebra::SVector;
 
+use crate::discrete::Pd;
 use crate::error::{Error, Result, check_finite};
 use crate::linearize::Linearization;
 
@@ -110,13 +111,28 @@ impl Law {
     }
 }
 
+/// What the last trial was, beyond its error: what constrained solvers need to express limits
+/// on the feed-forward, the applied torque and the predicted states.
+#[derive(Debug, Clone, Copy)]
+pub struct TrialContext<'a, const NQ: usize, const NX: usize> {
+    /// The feed-forward `u(0..N−1)` of the last trial.
+    pub input: &'a [SVector<f64, NQ>],
+    /// The torque applied in the last trial `τ(0..N−1)` (feed-forward + servo).
+    pub torques: &'a [SVector<f64, NQ>],
+    /// The trajectory the step was linearized along, `x̄(1..N)` (measured or estimated).
+    pub states: &'a [SVector<f64, NX>],
+    /// The servo loop (its gains enter the applied-torque prediction).
+    pub servo: &'a Pd<NQ>,
+}
+
 /// The data of one learning step: the linearization along the last trial, its error
-/// `e(t) = r(t) − x(t)` for `t = 1..N`, and the weights in force.
+/// `e(t) = r(t) − x(t)` for `t = 1..N`, the weights in force, and optionally the trial context.
 #[derive(Debug, Clone, Copy)]
 pub struct StepProblem<'a, const NQ: usize, const NX: usize> {
     linearization: &'a Linearization<NQ, NX>,
     error: &'a [SVector<f64, NX>],
     weights: Weights<NQ>,
+    context: Option<TrialContext<'a, NQ, NX>>,
 }
 
 impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
@@ -155,7 +171,36 @@ impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
             linearization,
             error,
             weights,
+            context: None,
         })
+    }
+
+    /// Attach the last trial's context (checked: every sequence has `N` samples, all finite).
+    pub fn with_context(mut self, context: TrialContext<'a, NQ, NX>) -> Result<Self> {
+        let n = self.len();
+        for (what, len) in [
+            ("trial context: input u", context.input.len()),
+            ("trial context: applied torques", context.torques.len()),
+            ("trial context: states", context.states.len()),
+        ] {
+            if len != n {
+                return Err(Error::LengthMismatch {
+                    what,
+                    expected: n,
+                    found: len,
+                });
+            }
+        }
+        check_finite("trial context: input u", context.input.iter())?;
+        check_finite("trial context: applied torques", context.torques.iter())?;
+        check_finite("trial context: states", context.states.iter())?;
+        self.context = Some(context);
+        Ok(self)
+    }
+
+    /// The trial context, if attached.
+    pub fn context(&self) -> Option<&TrialContext<'a, NQ, NX>> {
+        self.context.as_ref()
     }
 
     /// The linearization.
@@ -203,7 +248,10 @@ impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
             .iter()
             .map(|e| e.component_mul(e).dot(&qbar))
             .sum();
-        let effort: f64 = du.iter().map(|d| d.component_mul(d).dot(&self.weights.r)).sum();
+        let effort: f64 = du
+            .iter()
+            .map(|d| d.component_mul(d).dot(&self.weights.r))
+            .sum();
         tracking + effort
     }
 }
@@ -305,15 +353,20 @@ impl<const NQ: usize, const NX: usize> QIlc<NQ, NX> {
     }
 
     /// One learning step: `Δu` from the linearization along the last trial and its error
-    /// `e(1..N)`, with the weights for `error_norm`. Returns `Δu` and the weights used.
+    /// `e(1..N)`, with the weights for `error_norm` and the optional trial context (needed by
+    /// constrained solvers). Returns `Δu` and the weights used.
     pub fn step(
         &mut self,
         linearization: &Linearization<NQ, NX>,
         error: &[SVector<f64, NX>],
         error_norm: f64,
+        context: Option<TrialContext<'_, NQ, NX>>,
     ) -> Result<(Vec<SVector<f64, NQ>>, Weights<NQ>)> {
         let weights = self.weights_for(error_norm);
-        let problem = StepProblem::new(linearization, error, weights)?;
+        let mut problem = StepProblem::new(linearization, error, weights)?;
+        if let Some(ctx) = context {
+            problem = problem.with_context(ctx)?;
+        }
         Ok((self.solver.solve(&problem)?, weights))
     }
 

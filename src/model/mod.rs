@@ -54,7 +54,9 @@ impl<D: DualNum<Primitive = f64> + Copy> Scalar for D {}
 ///                              &SVector::from([4.0]), &s.parameters());
 /// assert!((qdd[0] - 1.0).abs() < 1e-15); // (4 − 2·1) / 2
 /// ```
-pub trait Manipulator<const NQ: usize, const NX: usize, const NP: usize>: Clone + Send + Sync {
+pub trait Manipulator<const NQ: usize, const NX: usize, const NP: usize>:
+    Clone + Send + Sync
+{
     /// The values of the uncertain parameters `θ` this model instance holds.
     fn parameters(&self) -> SVector<f64, NP>;
 
@@ -64,8 +66,11 @@ pub trait Manipulator<const NQ: usize, const NX: usize, const NP: usize>: Clone 
     }
 
     /// The mass (inertia) matrix `M(q; θ)`, symmetric positive definite for physical `θ`.
-    fn mass_matrix<D: Scalar>(&self, q: &SVector<D, NQ>, theta: &SVector<D, NP>)
-    -> SMatrix<D, NQ, NQ>;
+    fn mass_matrix<D: Scalar>(
+        &self,
+        q: &SVector<D, NQ>,
+        theta: &SVector<D, NP>,
+    ) -> SMatrix<D, NQ, NQ>;
 
     /// The bias torques `C(q, q̇; θ) q̇ + D(q; θ)` (Coriolis, centrifugal, gravity, friction).
     fn bias<D: Scalar>(

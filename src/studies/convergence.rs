@@ -1,10 +1,9 @@
-//! The built-in studies behind `qilc reproduce`, as library functions so the command line hides
-//! no logic the library lacks. Each preset records its numbers in code, not in prose.
+//! Paper simulation 2: convergence of the original and improved laws without noise.
 
+use crate::discrete::Pd;
 use crate::error::Result;
 use crate::experiment::{Experiment, FirstInput, Run};
 use crate::ilc::{Law, QIlc, Weights};
-use crate::discrete::Pd;
 use crate::model::TwoLinkArm;
 use crate::plant::SimulatedPlant;
 use crate::reference::{Grid, Reference};

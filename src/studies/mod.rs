@@ -1,0 +1,6 @@
+//! The built-in studies behind `qilc reproduce`, as library functions so the command line hides
+//! no logic the library lacks. Each preset records its numbers in code, not in prose.
+
+mod convergence;
+
+pub use convergence::ConvergencePreset;
