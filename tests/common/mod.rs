@@ -1,0 +1,84 @@
+//! Shared test fixtures.
+#![allow(dead_code)]
+
+use nalgebra::{SMatrix, SVector};
+use qilc::prelude::*;
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+
+/// Decoupled mass–spring–damper joints `m q̈ + c q̇ + k q = τ`: a linear (LTI) manipulator,
+/// with θ = the masses.
+#[derive(Debug, Clone, Copy)]
+pub struct Lti {
+    pub m: [f64; 2],
+    pub c: [f64; 2],
+    pub k: [f64; 2],
+}
+
+impl Manipulator<2, 4, 2> for Lti {
+    fn parameters(&self) -> SVector<f64, 2> {
+        SVector::from(self.m)
+    }
+    fn mass_matrix<D: Scalar>(&self, _q: &SVector<D, 2>, th: &SVector<D, 2>) -> SMatrix<D, 2, 2> {
+        let z = D::from(0.0);
+        SMatrix::from([[th[0], z], [z, th[1]]])
+    }
+    fn bias<D: Scalar>(
+        &self,
+        q: &SVector<D, 2>,
+        qd: &SVector<D, 2>,
+        _th: &SVector<D, 2>,
+    ) -> SVector<D, 2> {
+        SVector::from_fn(|j, _| qd[j] * self.c[j] + q[j] * self.k[j])
+    }
+}
+
+pub fn rng(seed: u64) -> StdRng {
+    StdRng::seed_from_u64(seed)
+}
+
+pub fn uniform(rng: &mut StdRng, lo: f64, hi: f64) -> f64 {
+    lo + (hi - lo) * rng.random::<f64>()
+}
+
+/// A random LTV system of `n` samples: `A_t = I + dt·(random)`, `B_t` random, and a random error.
+pub fn random_ltv(rng: &mut StdRng, n: usize) -> (Linearization<2, 4>, Vec<SVector<f64, 4>>) {
+    let mut a = Vec::new();
+    let mut b = Vec::new();
+    let mut e = Vec::new();
+    for _ in 0..n {
+        let mut at = SMatrix::<f64, 4, 4>::identity();
+        for v in at.iter_mut() {
+            *v += 0.1 * uniform(rng, -1.0, 1.0);
+        }
+        a.push(at);
+        b.push(SMatrix::<f64, 4, 2>::from_fn(|_, _| {
+            uniform(rng, -0.1, 0.1)
+        }));
+        e.push(SVector::<f64, 4>::from_fn(|_, _| uniform(rng, -1.0, 1.0)));
+    }
+    (Linearization { a, b }, e)
+}
+
+/// Largest |a − b| over the largest |b|.
+pub fn rel_diff<'a>(
+    a: impl IntoIterator<Item = &'a f64>,
+    b: impl IntoIterator<Item = &'a f64>,
+) -> f64 {
+    let (mut num, mut den) = (0.0f64, 0.0f64);
+    for (x, y) in a.into_iter().zip(b) {
+        num = num.max((x - y).abs());
+        den = den.max(y.abs());
+    }
+    num / den
+}
+
+/// The convergence preset's setting on a shorter grid.
+pub fn arm_setup(n: usize) -> (TwoLinkArm, Pd<2>, Reference<2>) {
+    let grid = Grid::new(0.01, n).unwrap();
+    (
+        TwoLinkArm::paper(),
+        Pd::diagonal([50.0; 2], [10.0; 2]),
+        Reference::cosine_swing(&grid, [1.0, 0.8]),
+    )
+}
