@@ -123,6 +123,40 @@ impl<const NQ: usize> Pd<NQ> {
     }
 }
 
+impl<const NQ: usize> Pd<NQ> {
+    /// The torques the servo applied in a trial, reconstructed from the feed-forward `u(0..N−1)`
+    /// and the measured states `y(1..N)`: `τ(0)` from the exact `x0 = r(0)`, `τ(t)` from `y(t)`.
+    /// This is what a [`SimulatedPlant`](crate::plant::SimulatedPlant) reports, to the bit.
+    pub fn torques_from_measurements<const NX: usize>(
+        &self,
+        reference: &Reference<NQ>,
+        u: &[SVector<f64, NQ>],
+        measured: &[SVector<f64, NX>],
+    ) -> Result<Vec<SVector<f64, NQ>>> {
+        let n = reference.grid().len();
+        check_input(u, n)?;
+        if measured.len() != n {
+            return Err(Error::LengthMismatch {
+                what: "measured states",
+                expected: n,
+                found: measured.len(),
+            });
+        }
+        check_finite("measured states", measured.iter())?;
+        Ok(u.iter()
+            .enumerate()
+            .map(|(t, ut)| {
+                let y = if t == 0 {
+                    reference.state::<NX>(0)
+                } else {
+                    measured[t - 1]
+                };
+                self.applied(ut, &y, &reference.state::<NX>(t))
+            })
+            .collect())
+    }
+}
+
 /// One simulated trial: states `x(0..=N)` (with `x(0) = x0`) and applied torques `τ(0..N−1)`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Trajectory<const NQ: usize, const NX: usize> {

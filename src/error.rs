@@ -84,6 +84,47 @@ pub enum Error {
         /// The sample it belongs to (0 for a whole-trial matrix).
         sample: usize,
     },
+
+    /// A scenario file could not be parsed: the line and column (1-based) and what was wrong
+    /// there (the field name is in the message: unknown, missing or of the wrong type).
+    #[error("scenario file, line {line}, column {column}: {message}")]
+    ScenarioParse {
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// The parser's message, naming the field.
+        message: String,
+    },
+
+    /// A scenario parsed but a field holds a value the experiment cannot use.
+    #[error("scenario field `{field}`: {reason}")]
+    ScenarioInvalid {
+        /// Dotted path of the field, e.g. `grid.dt` or `run[1].r`.
+        field: String,
+        /// What is wrong, with the underlying error.
+        reason: String,
+    },
+
+    /// A data file (CSV, state file) is malformed: the file, the line (1-based) and the column.
+    #[error("{file}, line {line}: {reason}")]
+    DataFile {
+        /// The file's path or role.
+        file: String,
+        /// 1-based line number (0 for the whole file).
+        line: usize,
+        /// What is wrong (a missing column, a value that does not parse or is not finite ...).
+        reason: String,
+    },
+
+    /// Reading or writing a file failed.
+    #[error("{path}: {reason}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The operating system's or the encoder's message.
+        reason: String,
+    },
 }
 
 /// Shorthand for `Result<T, qilc::Error>`.

@@ -192,6 +192,28 @@ where
         &self.theta
     }
 
+    /// Set the parameters the next linearization uses (e.g. restored between processes).
+    pub fn set_theta(&mut self, theta: SVector<f64, NP>) -> Result<()> {
+        crate::error::check_finite("parameters θ", std::iter::once(&theta))?;
+        self.theta = theta;
+        Ok(())
+    }
+
+    /// The learning law.
+    pub fn law(&self) -> &QIlc<NQ, NX> {
+        &self.law
+    }
+
+    /// The learning law, mutably (e.g. to restore its schedule's state).
+    pub fn law_mut(&mut self) -> &mut QIlc<NQ, NX> {
+        &mut self.law
+    }
+
+    /// The servo loop.
+    pub fn servo(&self) -> &Pd<NQ> {
+        &self.servo
+    }
+
     /// The first trial's input.
     pub fn first_input(mut self, first: FirstInput<NQ>) -> Self {
         self.first_input = first;

@@ -40,12 +40,15 @@ pub mod discrete;
 pub mod error;
 pub mod estimate;
 pub mod experiment;
+pub mod figures;
+pub mod hardware;
 pub mod ilc;
 pub mod linearize;
 pub mod model;
 pub mod plant;
 pub mod reference;
 pub mod report;
+pub mod scenario;
 pub mod studies;
 
 pub use error::{Error, Result};

@@ -1,10 +1,15 @@
-//! The `qilc` command line.
+//! The `qilc` command line: a thin layer over the library (every study is a
+//! [`Scenario`](qilc::scenario::Scenario); nothing here the library lacks).
 
-use std::path::PathBuf;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use qilc::studies::ConvergencePreset;
+use indicatif::{ProgressBar, ProgressStyle};
+use qilc::hardware::{LearningState, Stepper, write_atomically};
+use qilc::report;
+use qilc::scenario::Scenario;
 
 #[derive(Parser)]
 #[command(
@@ -19,18 +24,77 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run the built-in studies on the paper's presets and write CSV results.
+    /// Run every built-in study; write CSVs, SVG figures and DIR/report.md.
     Reproduce {
         /// Output directory.
         #[arg(long, default_value = "results")]
         out: PathBuf,
     },
+    /// Print a built-in preset as TOML (a starting point for `qilc run`).
+    Scenario {
+        /// Preset name; omit to list them.
+        name: Option<String>,
+    },
+    /// Run the experiment described in a scenario file; write the same files as `reproduce`.
+    Run {
+        /// Scenario TOML file (`-` or /dev/stdin for standard input).
+        file: PathBuf,
+        /// Output directory.
+        #[arg(long, default_value = "results")]
+        out: PathBuf,
+    },
+    /// One learning step between trials on a real robot: read the last trial's feed-forward
+    /// and measurements and the learning state, write the next feed-forward and the new state.
+    Step {
+        /// Scenario TOML file.
+        #[arg(long)]
+        scenario: PathBuf,
+        /// Which run of the scenario (needed when it has several).
+        #[arg(long)]
+        run: Option<String>,
+        /// Learning-state file (written atomically).
+        #[arg(long)]
+        state: PathBuf,
+        /// Start: write the first trial's input and a fresh state (refuses to overwrite a state).
+        #[arg(long)]
+        init: bool,
+        /// The last trial's applied feed-forward, CSV `t,u1,u2` (N rows).
+        #[arg(long, required_unless_present = "init")]
+        input: Option<PathBuf>,
+        /// The last trial's measurements, CSV `t,q1,q2,qd1,qd2` (N rows, t = dt..N·dt).
+        #[arg(long, required_unless_present = "init")]
+        measured: Option<PathBuf>,
+        /// Where to write the next feed-forward CSV.
+        #[arg(long)]
+        output: PathBuf,
+    },
 }
+
+type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Reproduce { out } => reproduce(&out),
+        Command::Scenario { name } => print_scenario(name.as_deref()),
+        Command::Run { file, out } => run_file(&file, &out),
+        Command::Step {
+            scenario,
+            run,
+            state,
+            init,
+            input,
+            measured,
+            output,
+        } => step(
+            &scenario,
+            run.as_deref(),
+            &state,
+            init,
+            input,
+            measured,
+            &output,
+        ),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -41,28 +105,159 @@ fn main() -> ExitCode {
     }
 }
 
-fn reproduce(out: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
-    let preset = ConvergencePreset::default();
-    let runs = preset.run_both()?;
-    let path = out.join("convergence").join("trials.csv");
-    qilc::report::write_file(&path, &qilc::report::trials_csv(&runs))?;
-    println!("convergence study (paper simulation 2): Σ_j ‖e_θ,j‖₂ in rad");
-    println!("{:>5} {:>12} {:>12}", "trial", "original", "improved");
-    for k in 0..=preset.trials {
+fn read(path: &Path) -> Res<String> {
+    let text = if path == Path::new("-") {
+        std::io::read_to_string(std::io::stdin())
+    } else {
+        std::fs::read_to_string(path)
+    };
+    text.map_err(|e| format!("{}: {e}", path.display()).into())
+}
+
+/// A progress bar on a terminal, nothing otherwise.
+fn progress(total: u64) -> ProgressBar {
+    if std::io::stderr().is_terminal() {
+        let bar = ProgressBar::new(total);
+        bar.set_style(
+            ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} trials {msg}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        bar
+    } else {
+        ProgressBar::hidden()
+    }
+}
+
+fn run_scenario(scenario: &Scenario, out: &Path, bar: &ProgressBar) -> Res<String> {
+    bar.set_prefix(scenario.name.clone());
+    let results = scenario.run(|_, rec| {
+        bar.inc(1);
+        bar.set_message(format!("Σ‖e_θ‖ = {:.4}", rec.e_theta_sum()));
+    })?;
+    let md = report::write_scenario(out, scenario, &results)?;
+    println!("{}: Σ_j ‖e_θ,j‖₂ (rad) at trial 0 → last", scenario.name);
+    for r in &results {
+        let (first, last) = (&r.run.trials[0], r.run.trials.last().expect("trial 0"));
         println!(
-            "{:>5} {:>12.5} {:>12.5}",
-            k,
-            runs[0].trials[k].e_theta_sum(),
-            runs[1].trials[k].e_theta_sum()
+            "  {:<14} {:>9.4} → {:>9.4}  ({:.2} %)",
+            r.name,
+            first.e_theta_sum(),
+            last.e_theta_sum(),
+            100.0 * last.e_theta_sum() / first.e_theta_sum()
         );
     }
-    let (o, i) = (&runs[0].trials, &runs[1].trials);
-    let last = preset.trials;
-    println!(
-        "improved at trial {last}: {:.2}% of trial 0, {:.3}× the original law's",
-        100.0 * i[last].e_theta_sum() / i[0].e_theta_sum(),
-        i[last].e_theta_sum() / o[last].e_theta_sum()
+    Ok(md)
+}
+
+fn trial_count(s: &Scenario) -> u64 {
+    (s.runs.len() * (s.learning.trials + 1)) as u64
+}
+
+fn reproduce(out: &Path) -> Res<()> {
+    let start = std::time::Instant::now();
+    let scenarios: Vec<Scenario> = Scenario::preset_names()
+        .iter()
+        .map(|n| Scenario::preset(n).expect("listed presets exist"))
+        .collect();
+    let bar = progress(scenarios.iter().map(trial_count).sum());
+    let mut md = String::from(
+        "# qilc reproduce\n\nEvery study of `qilc reproduce`, run on its built-in preset \
+         (`qilc scenario NAME` prints it). Error norms are Σ_j ‖e_θ,j‖₂ over the trial, from the \
+         plant's true states.\n\n",
     );
-    println!("wrote {}", path.display());
+    for s in &scenarios {
+        md.push_str(&run_scenario(s, out, &bar)?);
+    }
+    bar.finish_and_clear();
+    report::write_file(&out.join("report.md"), &md)
+        .map_err(|e| format!("{}: {e}", out.display()))?;
+    println!(
+        "wrote {} ({:.1} s)",
+        out.join("report.md").display(),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+fn print_scenario(name: Option<&str>) -> Res<()> {
+    let names = Scenario::preset_names().join(", ");
+    match name {
+        None => {
+            println!("{names}");
+            Ok(())
+        }
+        Some(n) => {
+            let s = Scenario::preset(n).ok_or(format!("no preset `{n}`; presets: {names}"))?;
+            print!("{}", s.to_toml());
+            Ok(())
+        }
+    }
+}
+
+fn run_file(file: &Path, out: &Path) -> Res<()> {
+    let scenario =
+        Scenario::from_toml(&read(file)?).map_err(|e| format!("{}: {e}", file.display()))?;
+    let bar = progress(trial_count(&scenario));
+    run_scenario(&scenario, out, &bar)?;
+    bar.finish_and_clear();
+    Ok(())
+}
+
+fn step(
+    scenario_file: &Path,
+    run: Option<&str>,
+    state_file: &Path,
+    init: bool,
+    input: Option<PathBuf>,
+    measured: Option<PathBuf>,
+    output: &Path,
+) -> Res<()> {
+    let scenario = Scenario::from_toml(&read(scenario_file)?)
+        .map_err(|e| format!("{}: {e}", scenario_file.display()))?;
+    let stepper = Stepper::new(&scenario, run)?;
+    let dt = scenario.grid.dt;
+    if init {
+        if state_file.exists() {
+            return Err(format!(
+                "{} exists: refusing to overwrite a learning state (delete it to start over)",
+                state_file.display()
+            )
+            .into());
+        }
+        let (u, state) = stepper.init()?;
+        write_atomically(output, &report::input_csv(&u, dt))?;
+        write_atomically(state_file, &state.to_toml())?;
+        println!(
+            "trial 0 input → {}; state → {}",
+            output.display(),
+            state_file.display()
+        );
+        return Ok(());
+    }
+    let (input, measured) = (
+        input.expect("clap requires it"),
+        measured.expect("clap requires it"),
+    );
+    let state = LearningState::from_toml(&read(state_file)?)
+        .map_err(|e| format!("{}: {e}", state_file.display()))?;
+    let name = |p: &Path| p.display().to_string();
+    let u = report::parse_columns(&name(&input), &read(&input)?, ["u1", "u2"])?;
+    let y = report::parse_columns(
+        &name(&measured),
+        &read(&measured)?,
+        ["q1", "q2", "qd1", "qd2"],
+    )?;
+    let (next, new_state) = stepper.step(&state, &u, &y)?;
+    // Input first, then state: a crash in between leaves the old state, and re-running the
+    // step recomputes the same input.
+    write_atomically(output, &report::input_csv(&next, dt))?;
+    write_atomically(state_file, &new_state.to_toml())?;
+    println!(
+        "learned from trial {} → input for trial {} in {}",
+        state.trial,
+        new_state.trial,
+        output.display()
+    );
     Ok(())
 }

@@ -36,6 +36,12 @@ pub trait Plant<const NQ: usize, const NX: usize> {
 /// A simulated robot: the model with its true parameters under a servo loop, plus optional
 /// zero-mean Gaussian measurement noise with per-state standard deviation `σ`.
 ///
+/// As on a real robot, the servo loop acts on the *measured* state: at sample `t ≥ 1` the
+/// applied torque is `τ(t) = sat(u(t) + Kp(q_d − y_q(t)) + Kd(q̇_d − y_q̇(t)))`, so sensor noise
+/// enters the loop (at `t = 0` it sees the exact `x0`). The reported torques are therefore a
+/// function of `u` and the measurements alone ([`Pd::torques_from_measurements`]), which is what
+/// a learner on hardware can reconstruct.
+///
 /// ```
 /// use qilc::prelude::*;
 /// let grid = Grid::new(0.01, 50)?;
@@ -102,33 +108,41 @@ where
         u: &[SVector<f64, NQ>],
     ) -> Result<TrialData<NQ, NX>> {
         self.servo.validate()?;
+        let n = reference.grid().len();
+        crate::discrete::check_input(u, n)?;
         let map = StepMap::new(&self.model, &self.servo, reference.grid().dt());
-        let traj = map.simulate(reference, u, &self.model.parameters())?;
-        let truth: Vec<_> = traj.states[1..].to_vec();
-        let measured = match &self.noise {
-            None => truth.clone(),
-            Some(sigma) => truth
-                .iter()
-                .map(|x| {
+        let theta = self.model.parameters();
+        let mut x = reference.state::<NX>(0);
+        // The servo sees the exact x0 at t = 0 (identical initial condition), then the sensor.
+        let mut y = x;
+        let mut truth = Vec::with_capacity(n);
+        let mut measured = Vec::with_capacity(n);
+        let mut torques = Vec::with_capacity(n);
+        for (t, ut) in u.iter().enumerate() {
+            let tau = self.servo.applied(ut, &y, &reference.state::<NX>(t));
+            x = map.rk4(&x, &tau, &theta);
+            if x.iter().any(|v| !v.is_finite()) {
+                return Err(Error::SimulationDiverged {
+                    trial: usize::MAX,
+                    sample: t + 1,
+                });
+            }
+            y = match &self.noise {
+                None => x,
+                Some(sigma) => {
                     x + SVector::<f64, NX>::from_fn(|i, _| {
                         let z: f64 = StandardNormal.sample(&mut self.rng);
                         sigma[i] * z
                     })
-                })
-                .collect(),
-        };
-        if let Some(bad) = measured
-            .iter()
-            .position(|y| y.iter().any(|v| !v.is_finite()))
-        {
-            return Err(Error::SimulationDiverged {
-                trial: usize::MAX,
-                sample: bad + 1,
-            });
+                }
+            };
+            torques.push(tau);
+            truth.push(x);
+            measured.push(y);
         }
         Ok(TrialData {
             measured,
-            torques: traj.torques,
+            torques,
             truth: Some(truth),
         })
     }

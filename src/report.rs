@@ -18,29 +18,8 @@ use crate::experiment::Run;
 /// # Ok::<(), qilc::Error>(())
 /// ```
 pub fn trials_csv<const NQ: usize, const NX: usize>(runs: &[Run<NQ, NX>]) -> String {
-    let mut out = String::from("law,trial");
-    for name in ["e_theta", "e_v"] {
-        for j in 1..=NQ {
-            let _ = write!(out, ",{name}_j{j}");
-        }
-    }
-    out.push_str(",du_norm,peak_torque,update_ms\n");
-    for run in runs {
-        for rec in &run.trials {
-            let _ = write!(out, "{},{}", run.law.name(), rec.index);
-            for v in rec.e_theta.iter().chain(rec.e_v.iter()) {
-                let _ = write!(out, ",{v:.9e}");
-            }
-            let _ = writeln!(
-                out,
-                ",{:.9e},{:.9e},{:.3}",
-                rec.du_norm,
-                rec.peak_torque,
-                rec.update_time.as_secs_f64() * 1e3
-            );
-        }
-    }
-    out
+    let named: Vec<(&str, &Run<NQ, NX>)> = runs.iter().map(|r| (r.law.name(), r)).collect();
+    named_trials_csv(&named)
 }
 
 /// Write `contents` to `path`, creating parent directories.
@@ -49,4 +28,234 @@ pub fn write_file(path: &Path, contents: &str) -> std::io::Result<()> {
         std::fs::create_dir_all(dir)?;
     }
     std::fs::write(path, contents)
+}
+
+/// The per-trial CSV of named runs (the `law` column holds the run's name).
+pub fn named_trials_csv<const NQ: usize, const NX: usize>(runs: &[(&str, &Run<NQ, NX>)]) -> String {
+    let mut out = trials_header::<NQ>();
+    for (name, run) in runs {
+        for rec in &run.trials {
+            push_record(&mut out, name, rec);
+        }
+    }
+    out
+}
+
+fn trials_header<const NQ: usize>() -> String {
+    let mut out = String::from("law,trial");
+    for name in ["e_theta", "e_v"] {
+        for j in 1..=NQ {
+            let _ = write!(out, ",{name}_j{j}");
+        }
+    }
+    out.push_str(",du_norm,peak_torque,update_ms\n");
+    out
+}
+
+fn push_record<const NQ: usize>(
+    out: &mut String,
+    name: &str,
+    rec: &crate::experiment::TrialRecord<NQ>,
+) {
+    let _ = write!(out, "{},{}", name, rec.index);
+    for v in rec.e_theta.iter().chain(rec.e_v.iter()) {
+        let _ = write!(out, ",{v:.9e}");
+    }
+    let _ = writeln!(
+        out,
+        ",{:.9e},{:.9e},{:.3}",
+        rec.du_norm,
+        rec.peak_torque,
+        rec.update_time.as_secs_f64() * 1e3
+    );
+}
+
+/// A feed-forward input as CSV, `t,u1,u2,...`, one row per sample `t = 0..N−1`, values in
+/// their shortest exact decimal form (parsing gives back the same bits).
+pub fn input_csv<const NQ: usize>(u: &[nalgebra::SVector<f64, NQ>], dt: f64) -> String {
+    let mut out = String::from("t");
+    for j in 1..=NQ {
+        let _ = write!(out, ",u{j}");
+    }
+    out.push('\n');
+    for (t, ut) in u.iter().enumerate() {
+        let _ = write!(out, "{}", t as f64 * dt);
+        for v in ut.iter() {
+            let _ = write!(out, ",{v}");
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// Measured states as CSV, `t,q1,..,qd1,..`, one row per output sample `t = 1..N`.
+pub fn measured_csv<const NX: usize>(y: &[nalgebra::SVector<f64, NX>], dt: f64) -> String {
+    let nq = NX / 2;
+    let mut out = String::from("t");
+    for j in 1..=nq {
+        let _ = write!(out, ",q{j}");
+    }
+    for j in 1..=nq {
+        let _ = write!(out, ",qd{j}");
+    }
+    out.push('\n');
+    for (t, yt) in y.iter().enumerate() {
+        let _ = write!(out, "{}", (t + 1) as f64 * dt);
+        for v in yt.iter() {
+            let _ = write!(out, ",{v}");
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// Parse a CSV of `K` named columns (plus a leading `t` column, which is checked to be finite
+/// but otherwise ignored) into one vector per row. Column order in the file is free; extra
+/// columns are ignored. Errors name the file, the line and the column.
+pub fn parse_columns<const K: usize>(
+    file: &str,
+    text: &str,
+    columns: [&str; K],
+) -> crate::Result<Vec<nalgebra::SVector<f64, K>>> {
+    use crate::error::Error;
+    let bad = |line: usize, reason: String| Error::DataFile {
+        file: file.to_string(),
+        line,
+        reason,
+    };
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let (_, header) = lines
+        .next()
+        .ok_or_else(|| bad(0, "the file is empty".into()))?;
+    let names: Vec<&str> = header.split(',').map(str::trim).collect();
+    let mut index = [0usize; K];
+    for (k, col) in columns.iter().enumerate() {
+        index[k] = names
+            .iter()
+            .position(|n| n == col)
+            .ok_or_else(|| bad(1, format!("missing column `{col}` (header: `{header}`)")))?;
+    }
+    let t_index = names.iter().position(|n| *n == "t");
+    let mut rows = Vec::new();
+    for (i, line) in lines {
+        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+        if cells.len() != names.len() {
+            return Err(bad(
+                i + 1,
+                format!("{} fields, the header has {}", cells.len(), names.len()),
+            ));
+        }
+        let parse = |c: usize| -> crate::Result<f64> {
+            let v: f64 = cells[c].parse().map_err(|_| {
+                bad(
+                    i + 1,
+                    format!("column `{}`: `{}` is not a number", names[c], cells[c]),
+                )
+            })?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(bad(
+                    i + 1,
+                    format!("column `{}`: value is not finite", names[c]),
+                ))
+            }
+        };
+        if let Some(t) = t_index {
+            parse(t)?;
+        }
+        let mut v = nalgebra::SVector::<f64, K>::zeros();
+        for k in 0..K {
+            v[k] = parse(index[k])?;
+        }
+        rows.push(v);
+    }
+    Ok(rows)
+}
+
+/// Write a scenario's results under `dir/<name>/`: `trials.csv`, one `input_<run>.csv` per
+/// run (the last trial's feed-forward), and the figures `error_norms.svg` (one per figure
+/// group) and `tracking.svg`. Returns the Markdown section of `report.md` for it.
+pub fn write_scenario(
+    dir: &Path,
+    scenario: &crate::scenario::Scenario,
+    results: &[crate::scenario::RunResult],
+) -> crate::Result<String> {
+    let io = |path: &Path| {
+        let path = path.display().to_string();
+        move |e: std::io::Error| crate::Error::Io {
+            path,
+            reason: e.to_string(),
+        }
+    };
+    let base = dir.join(&scenario.name);
+    let named: Vec<(&str, &Run<2, 4>)> =
+        results.iter().map(|r| (r.name.as_str(), &r.run)).collect();
+    let trials = base.join("trials.csv");
+    write_file(&trials, &named_trials_csv(&named)).map_err(io(&trials))?;
+    let dt = scenario.grid.dt;
+    for r in results {
+        let p = base.join(format!("input_{}.csv", r.name));
+        write_file(&p, &input_csv(&r.run.last_input, dt)).map_err(io(&p))?;
+    }
+    let mut groups: Vec<&str> = Vec::new();
+    for r in results {
+        if !groups.contains(&r.group.as_str()) {
+            groups.push(&r.group);
+        }
+    }
+    let mut md = format!("## {}\n\n{}\n\n", scenario.name, scenario.description);
+    for g in &groups {
+        let members: Vec<(&str, &Run<2, 4>)> = results
+            .iter()
+            .filter(|r| r.group == *g)
+            .map(|r| (r.name.as_str(), &r.run))
+            .collect();
+        let file = if g.is_empty() {
+            "error_norms.svg".to_string()
+        } else {
+            format!("error_norms_{g}.svg")
+        };
+        let title = if g.is_empty() {
+            format!("{}: tracking-error norm per trial", scenario.name)
+        } else {
+            format!("{} ({g}): tracking-error norm per trial", scenario.name)
+        };
+        crate::figures::error_norms(&base.join(&file), &title, &members)?;
+        let _ = writeln!(md, "![{title}]({}/{file})\n", scenario.name);
+    }
+    let reference = scenario.reference()?;
+    crate::figures::tracking(
+        &base.join("tracking.svg"),
+        &format!("{}: last trial vs reference", scenario.name),
+        &reference,
+        &named,
+    )?;
+    let _ = writeln!(
+        md,
+        "![last trial vs reference]({}/tracking.svg)\n",
+        scenario.name
+    );
+    md.push_str(
+        "| run | Σ‖e_θ‖ trial 0 (rad) | Σ‖e_θ‖ last (rad) | last / first | RMS e_θ last (deg) | peak τ last (N·m) |\n",
+    );
+    md.push_str("|---|---:|---:|---:|---:|---:|\n");
+    for (name, run) in &named {
+        let (first, last) = (&run.trials[0], run.trials.last().expect("trial 0 exists"));
+        let _ = writeln!(
+            md,
+            "| {name} | {:.4} | {:.4} | {:.2} % | {:.3}, {:.3} | {:.2} |",
+            first.e_theta_sum(),
+            last.e_theta_sum(),
+            100.0 * last.e_theta_sum() / first.e_theta_sum(),
+            last.rms_theta[0].to_degrees(),
+            last.rms_theta[1].to_degrees(),
+            last.peak_torque
+        );
+    }
+    md.push('\n');
+    Ok(md)
 }

@@ -370,6 +370,16 @@ impl<const NQ: usize, const NX: usize> QIlc<NQ, NX> {
         Ok((self.solver.solve(&problem)?, weights))
     }
 
+    /// The schedule's state (see [`Schedule::state`]).
+    pub fn schedule_state(&self) -> Vec<f64> {
+        self.schedule.state()
+    }
+
+    /// Restore the schedule's state.
+    pub fn restore_schedule(&mut self, state: &[f64]) -> Result<()> {
+        self.schedule.restore(state)
+    }
+
     /// Check the base weights (called by the experiment before any trial runs).
     pub fn validate(&self) -> Result<()> {
         let mut w = self.weights;

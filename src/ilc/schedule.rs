@@ -3,6 +3,7 @@
 use nalgebra::SVector;
 
 use super::Weights;
+use crate::error::{Error, Result};
 
 /// A weight schedule. Called once per learning step with the base weights and the error norm of
 /// the trial just run (Σ_j ‖e_θ,j‖₂, rad); returns the weights for this step. May keep state.
@@ -11,6 +12,23 @@ pub trait Schedule<const NQ: usize>: Send + Sync {
     fn name(&self) -> &'static str;
     /// The weights for this step.
     fn weights(&mut self, base: &Weights<NQ>, error_norm: f64) -> Weights<NQ>;
+    /// The schedule's internal state as numbers, to save between processes (`qilc step`).
+    /// Default: stateless.
+    fn state(&self) -> Vec<f64> {
+        Vec::new()
+    }
+    /// Restore a state saved by [`state`](Schedule::state). Default: accepts only an empty one.
+    fn restore(&mut self, state: &[f64]) -> Result<()> {
+        if state.is_empty() {
+            Ok(())
+        } else {
+            Err(Error::InvalidParameter {
+                name: "schedule state",
+                value: state.len() as f64,
+                reason: "this schedule keeps no state",
+            })
+        }
+    }
 }
 
 /// Constant weights.
@@ -71,5 +89,21 @@ impl<const NQ: usize> Schedule<NQ> for SwitchR {
             w.r = SVector::from_element(self.r_after);
         }
         w
+    }
+    fn state(&self) -> Vec<f64> {
+        vec![if self.switched { 1.0 } else { 0.0 }]
+    }
+    fn restore(&mut self, state: &[f64]) -> Result<()> {
+        match state {
+            [s] if *s == 0.0 || *s == 1.0 => {
+                self.switched = *s == 1.0;
+                Ok(())
+            }
+            _ => Err(Error::InvalidParameter {
+                name: "switch-r schedule state",
+                value: state.first().copied().unwrap_or(f64::NAN),
+                reason: "must be [0] (not switched) or [1] (switched)",
+            }),
+        }
     }
 }

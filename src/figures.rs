@@ -1,0 +1,234 @@
+//! SVG figures of the studies (plotters' SVG backend: no system fonts or libraries needed).
+
+use std::path::Path;
+
+use plotters::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::experiment::Run;
+use crate::reference::Reference;
+
+/// A named series of `(x, y)` points.
+pub struct Series<'a> {
+    /// Legend label.
+    pub label: &'a str,
+    /// Points.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// One panel of a figure.
+pub struct Panel<'a> {
+    /// Panel title.
+    pub title: String,
+    /// X-axis label with unit.
+    pub x_label: &'a str,
+    /// Y-axis label with unit.
+    pub y_label: &'a str,
+    /// Logarithmic y axis.
+    pub log_y: bool,
+    /// The lines.
+    pub series: Vec<Series<'a>>,
+    /// Dashed horizontal lines (limits), with labels.
+    pub hlines: Vec<(&'a str, f64)>,
+}
+
+fn io(path: &Path) -> impl Fn(String) -> Error + '_ {
+    move |reason| Error::Io {
+        path: path.display().to_string(),
+        reason,
+    }
+}
+
+fn bounds(panel: &Panel<'_>) -> (f64, f64, f64, f64) {
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for s in &panel.series {
+        for &(x, y) in &s.points {
+            if !x.is_finite() || !y.is_finite() || (panel.log_y && y <= 0.0) {
+                continue;
+            }
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+    }
+    for &(_, y) in &panel.hlines {
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if !x0.is_finite() {
+        return (0.0, 1.0, 0.1, 1.0);
+    }
+    if x1 <= x0 {
+        x1 = x0 + 1.0;
+    }
+    if panel.log_y {
+        (x0, x1, y0 / 1.5, y1 * 1.5)
+    } else {
+        let pad = 0.05 * (y1 - y0).max(1e-9);
+        (x0, x1, y0 - pad, y1 + pad)
+    }
+}
+
+/// Draw panels side by side (`columns` per row) into an SVG file.
+pub fn draw(path: &Path, title: &str, panels: &[Panel<'_>], columns: usize) -> Result<()> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| io(path)(e.to_string()))?;
+    }
+    let columns = columns.max(1).min(panels.len().max(1));
+    let rows = panels.len().div_ceil(columns).max(1);
+    let size = (460 * columns as u32, 340 * rows as u32 + 40);
+    let root = SVGBackend::new(path, size).into_drawing_area();
+    let err = |e: String| io(path)(e);
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let root = root
+        .titled(title, ("sans-serif", 20))
+        .map_err(|e| err(e.to_string()))?;
+    let areas = root.split_evenly((rows, columns));
+    for (panel, area) in panels.iter().zip(areas.iter()) {
+        let (x0, x1, y0, y1) = bounds(panel);
+        let mut builder = ChartBuilder::on(area);
+        builder
+            .caption(&panel.title, ("sans-serif", 15))
+            .margin(8)
+            .x_label_area_size(36)
+            .y_label_area_size(64);
+        macro_rules! finish {
+            ($chart:expr) => {{
+                let mut chart = $chart;
+                chart
+                    .configure_mesh()
+                    .x_desc(panel.x_label)
+                    .y_desc(panel.y_label)
+                    .draw()
+                    .map_err(|e| err(e.to_string()))?;
+                for (i, s) in panel.series.iter().enumerate() {
+                    let color = Palette99::pick(i).to_rgba();
+                    let pts: Vec<(f64, f64)> = s
+                        .points
+                        .iter()
+                        .copied()
+                        .filter(|&(_, y)| y.is_finite() && (!panel.log_y || y > 0.0))
+                        .collect();
+                    chart
+                        .draw_series(LineSeries::new(pts, color.stroke_width(2)))
+                        .map_err(|e| err(e.to_string()))?
+                        .label(s.label)
+                        .legend(move |(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+                        });
+                }
+                for &(label, y) in &panel.hlines {
+                    let style = BLACK.mix(0.6).stroke_width(1);
+                    chart
+                        .draw_series(DashedLineSeries::new(vec![(x0, y), (x1, y)], 6, 4, style))
+                        .map_err(|e| err(e.to_string()))?
+                        .label(label)
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], style));
+                }
+                chart
+                    .configure_series_labels()
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK)
+                    .position(SeriesLabelPosition::UpperRight)
+                    .draw()
+                    .map_err(|e| err(e.to_string()))?;
+            }};
+        }
+        if panel.log_y {
+            finish!(
+                builder
+                    .build_cartesian_2d(x0..x1, (y0..y1).log_scale())
+                    .map_err(|e| err(e.to_string()))?
+            );
+        } else {
+            finish!(
+                builder
+                    .build_cartesian_2d(x0..x1, y0..y1)
+                    .map_err(|e| err(e.to_string()))?
+            );
+        }
+    }
+    root.present().map_err(|e| err(e.to_string()))
+}
+
+/// Error norm per joint vs trial (log scale), one line per run: `‖e_θ,j‖₂` panels per joint.
+pub fn error_norms(path: &Path, title: &str, runs: &[(&str, &Run<2, 4>)]) -> Result<()> {
+    let panels: Vec<Panel<'_>> = (0..2)
+        .map(|j| Panel {
+            title: format!("joint {}: ‖e_θ‖₂ over the trial", j + 1),
+            x_label: "trial",
+            y_label: "‖e_θ‖₂ (rad)",
+            log_y: true,
+            series: runs
+                .iter()
+                .map(|(name, run)| Series {
+                    label: name,
+                    points: run
+                        .trials
+                        .iter()
+                        .map(|t| (t.index as f64, t.e_theta[j]))
+                        .collect(),
+                })
+                .collect(),
+            hlines: vec![],
+        })
+        .collect();
+    draw(path, title, &panels, 2)
+}
+
+/// Last-trial joint angles vs the reference, one panel per joint.
+pub fn tracking(
+    path: &Path,
+    title: &str,
+    reference: &Reference<2>,
+    runs: &[(&str, &Run<2, 4>)],
+) -> Result<()> {
+    let grid = *reference.grid();
+    let panels: Vec<Panel<'_>> = (0..2)
+        .map(|j| {
+            let mut series = vec![Series {
+                label: "reference q_d",
+                points: (0..=grid.len())
+                    .map(|t| (grid.time(t), reference.q(t)[j].to_degrees()))
+                    .collect(),
+            }];
+            for (name, run) in runs {
+                let states = run
+                    .last_trial
+                    .truth
+                    .as_ref()
+                    .unwrap_or(&run.last_trial.measured);
+                series.push(Series {
+                    label: name,
+                    points: std::iter::once((0.0, reference.q(0)[j].to_degrees()))
+                        .chain(
+                            states
+                                .iter()
+                                .enumerate()
+                                .map(|(t, x)| (grid.time(t + 1), x[j].to_degrees())),
+                        )
+                        .collect(),
+                });
+            }
+            Panel {
+                title: format!(
+                    "joint {}: last trial (trial {})",
+                    j + 1,
+                    runs.first().map_or(0, |r| r.1.trials.len() - 1)
+                ),
+                x_label: "time (s)",
+                y_label: "q (deg)",
+                log_y: false,
+                series,
+                hlines: vec![],
+            }
+        })
+        .collect();
+    draw(path, title, &panels, 2)
+}

@@ -1,0 +1,573 @@
+//! Whole experiments as data: serde types read from and written to TOML, the built-in presets
+//! behind `qilc reproduce`, and the runner that turns a scenario into trial records.
+//!
+//! A scenario describes one robot (true and nominal parameters), one grid, reference, servo
+//! loop and plant, and a list of learning runs (`[[run]]`) that share them — e.g. the original
+//! and the improved law of the convergence study. `qilc scenario NAME` prints a preset;
+//! `qilc run FILE` runs any scenario; `qilc reproduce` runs the presets through the same code,
+//! so a printed preset run from its file gives the same CSVs.
+//!
+//! ```
+//! use qilc::scenario::Scenario;
+//! let preset = Scenario::preset("convergence").unwrap();
+//! let text = preset.to_toml();
+//! assert_eq!(Scenario::from_toml(&text)?, preset);
+//! let bad = text.replace("samples = 200", "samples = \"many\"");
+//! let err = Scenario::from_toml(&bad).unwrap_err();
+//! assert!(matches!(err, qilc::Error::ScenarioParse { .. }), "{err}");
+//! # Ok::<(), qilc::Error>(())
+//! ```
+
+use serde::{Deserialize, Serialize};
+
+use crate::discrete::{Pd, TorqueLimit};
+use crate::error::{Error, Result};
+use crate::experiment::{Experiment, FirstInput, LinearizeAlong, Run, TrialRecord};
+use crate::ilc::{Constant, Dense, Law, QIlc, Riccati, SwitchR, Weights};
+use crate::model::TwoLinkArm;
+use crate::plant::SimulatedPlant;
+use crate::reference::{Grid, Reference};
+
+/// A whole experiment (see the module docs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Name; results go to `DIR/<name>/`.
+    pub name: String,
+    /// One line on what the scenario shows.
+    #[serde(default)]
+    pub description: String,
+    /// The true robot (the plant).
+    pub robot: RobotSpec,
+    /// What the learner believes.
+    pub nominal: NominalSpec,
+    /// Sampling grid.
+    pub grid: GridSpec,
+    /// Desired trajectory.
+    pub reference: ReferenceSpec,
+    /// Inner servo loop (shared by plant and learner).
+    pub servo: ServoSpec,
+    /// Plant noise and seed.
+    #[serde(default)]
+    pub plant: PlantSpec,
+    /// Loop settings shared by every run.
+    pub learning: LearningSpec,
+    /// The learning runs.
+    #[serde(rename = "run")]
+    pub runs: Vec<RunSpec>,
+}
+
+/// The 2-link arm's geometry and true inertias.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSpec {
+    /// Link masses (kg).
+    pub m: [f64; 2],
+    /// Length of link 1 (m).
+    pub l1: f64,
+    /// Centre-of-mass distances (m).
+    pub lc: [f64; 2],
+    /// True inertias `[I1, I2]` (kg·m²).
+    pub inertia: [f64; 2],
+    /// Gravity (m/s²).
+    pub g: f64,
+}
+
+impl From<TwoLinkArm> for RobotSpec {
+    fn from(a: TwoLinkArm) -> Self {
+        Self {
+            m: a.m,
+            l1: a.l1,
+            lc: a.lc,
+            inertia: a.inertia,
+            g: a.g,
+        }
+    }
+}
+
+impl From<RobotSpec> for TwoLinkArm {
+    fn from(r: RobotSpec) -> Self {
+        Self {
+            m: r.m,
+            l1: r.l1,
+            lc: r.lc,
+            inertia: r.inertia,
+            g: r.g,
+        }
+    }
+}
+
+/// The learner's belief about the uncertain parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NominalSpec {
+    /// Nominal inertias `[I1, I2]` (kg·m²).
+    pub inertia: [f64; 2],
+}
+
+/// Sampling grid.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GridSpec {
+    /// Sampling period (s).
+    pub dt: f64,
+    /// Samples per trial `N`.
+    pub samples: usize,
+}
+
+/// Desired trajectory.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ReferenceSpec {
+    /// `q_d = (a/2)(1 − cos 2πt/T)`.
+    CosineSwing {
+        /// Amplitude per joint (rad).
+        amplitude: [f64; 2],
+    },
+}
+
+/// Inner servo loop.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServoSpec {
+    /// Proportional gains (N·m/rad).
+    pub kp: [f64; 2],
+    /// Derivative gains (N·m·s/rad).
+    pub kd: [f64; 2],
+    /// Symmetric actuator limit |τ_j| ≤ value (N·m); none if absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torque_limit: Option<[f64; 2]>,
+}
+
+/// Plant noise and seed.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantSpec {
+    /// Measurement-noise standard deviations `[q1, q2, q̇1, q̇2]` (rad, rad/s); none if absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise_sigma: Option<[f64; 4]>,
+    /// Seed of the noise generator (each run starts from it).
+    #[serde(default)]
+    pub seed: u64,
+}
+
+/// Loop settings shared by every run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearningSpec {
+    /// Learning trials after trial 0.
+    pub trials: usize,
+    /// Input of trial 0.
+    pub first_input: FirstInputSpec,
+    /// Trajectory to linearize along.
+    #[serde(default)]
+    pub linearize_along: AlongSpec,
+}
+
+/// Input of trial 0.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FirstInputSpec {
+    /// `u = 0`.
+    Zero,
+    /// Gravity compensation of `q_d` on the nominal model.
+    GravityCompensation,
+    /// Computed torque of the reference on the nominal model.
+    ComputedTorque,
+}
+
+/// Trajectory to linearize along.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AlongSpec {
+    /// The measured (or estimated) states.
+    #[default]
+    Measured,
+    /// The nominal model's simulation.
+    Model,
+}
+
+/// One learning run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSpec {
+    /// Name, the `law` column of the results.
+    pub name: String,
+    /// Figure group (runs of one group share a plot); empty: one plot for all.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub group: String,
+    /// Which law.
+    pub law: LawSpec,
+    /// Angle-error weight `Q` per joint.
+    pub q: [f64; 2],
+    /// Velocity-error weight `W` per joint (ignored by the original law).
+    pub w: [f64; 2],
+    /// Input-change weight `R` per joint.
+    pub r: [f64; 2],
+    /// Weight schedule.
+    #[serde(default)]
+    pub schedule: ScheduleSpec,
+    /// Step solver.
+    #[serde(default)]
+    pub solver: SolverSpec,
+}
+
+/// Which law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LawSpec {
+    /// Angle error only.
+    Original,
+    /// Angle and velocity error.
+    Improved,
+}
+
+impl From<LawSpec> for Law {
+    fn from(l: LawSpec) -> Self {
+        match l {
+            LawSpec::Original => Law::Original,
+            LawSpec::Improved => Law::Improved,
+        }
+    }
+}
+
+/// Weight schedule.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ScheduleSpec {
+    /// Constant weights.
+    #[default]
+    Constant,
+    /// The paper's rule: `R := r_after·I` once Σ_j ‖e_θ,j‖₂ < threshold.
+    SwitchR {
+        /// Error-norm threshold (rad).
+        threshold: f64,
+        /// R after the switch.
+        r_after: f64,
+    },
+}
+
+/// Step solver.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SolverSpec {
+    /// `O(N)` Riccati recursion.
+    #[default]
+    Riccati,
+    /// The paper's dense formula.
+    Dense,
+}
+
+/// One run's records and last trial.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunResult {
+    /// The run's name.
+    pub name: String,
+    /// Its figure group.
+    pub group: String,
+    /// What the experiment returned.
+    pub run: Run<2, 4>,
+}
+
+fn invalid(field: impl Into<String>) -> impl FnOnce(Error) -> Error {
+    let field = field.into();
+    move |e| Error::ScenarioInvalid {
+        field,
+        reason: e.to_string(),
+    }
+}
+
+impl Scenario {
+    /// Parse TOML; errors name the line, column and field.
+    pub fn from_toml(text: &str) -> Result<Self> {
+        let scenario: Scenario = toml::from_str(text).map_err(|e| {
+            let (line, column) = e
+                .span()
+                .map(|s| line_column(text, s.start))
+                .unwrap_or((0, 0));
+            Error::ScenarioParse {
+                line,
+                column,
+                message: e.message().to_string(),
+            }
+        })?;
+        scenario.validate()?;
+        Ok(scenario)
+    }
+
+    /// Render as TOML (floats in their shortest exact form, so parsing gives back the same
+    /// scenario bit for bit).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a scenario always serialises")
+    }
+
+    /// Check every field the experiment will use; errors name the field.
+    pub fn validate(&self) -> Result<()> {
+        if self.name.is_empty() || self.name.contains(['/', '\\']) || self.name.starts_with('.') {
+            return Err(Error::ScenarioInvalid {
+                field: "name".into(),
+                reason: "must be a non-empty file name (no '/', not starting with '.')".into(),
+            });
+        }
+        self.grid().map_err(invalid("grid"))?;
+        self.servo().validate().map_err(invalid("servo"))?;
+        if let Some(sigma) = self.plant.noise_sigma {
+            for s in sigma {
+                crate::error::non_negative("noise_sigma", s)
+                    .map_err(invalid("plant.noise_sigma"))?;
+            }
+        }
+        for (what, v) in [
+            ("robot.inertia", self.robot.inertia),
+            ("nominal.inertia", self.nominal.inertia),
+        ] {
+            for x in v {
+                crate::error::positive("inertia", x).map_err(invalid(what))?;
+            }
+        }
+        if self.runs.is_empty() {
+            return Err(Error::ScenarioInvalid {
+                field: "run".into(),
+                reason: "a scenario needs at least one [[run]]".into(),
+            });
+        }
+        for (i, run) in self.runs.iter().enumerate() {
+            let mut w = run.weights();
+            if run.law == LawSpec::Original {
+                w.w = nalgebra::SVector::zeros();
+            }
+            w.validate().map_err(invalid(format!("run[{i}]")))?;
+            if run.name.is_empty() || run.name.contains([',', '/', '"']) {
+                return Err(Error::ScenarioInvalid {
+                    field: format!("run[{i}].name"),
+                    reason: "must be non-empty without ',', '/' or '\"'".into(),
+                });
+            }
+            if let ScheduleSpec::SwitchR { threshold, r_after } = run.schedule {
+                crate::error::non_negative("threshold", threshold)
+                    .map_err(invalid(format!("run[{i}].schedule.threshold")))?;
+                crate::error::positive("r_after", r_after)
+                    .map_err(invalid(format!("run[{i}].schedule.r_after")))?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The grid.
+    pub fn grid(&self) -> Result<Grid> {
+        Grid::new(self.grid.dt, self.grid.samples)
+    }
+
+    /// The reference.
+    pub fn reference(&self) -> Result<Reference<2>> {
+        let grid = self.grid()?;
+        Ok(match self.reference {
+            ReferenceSpec::CosineSwing { amplitude } => Reference::cosine_swing(&grid, amplitude),
+        })
+    }
+
+    /// The servo loop.
+    pub fn servo(&self) -> Pd<2> {
+        let pd = Pd::diagonal(self.servo.kp, self.servo.kd);
+        match self.servo.torque_limit {
+            Some(max) => pd.with_limit(TorqueLimit::symmetric(max)),
+            None => pd,
+        }
+    }
+
+    /// The true arm.
+    pub fn truth(&self) -> TwoLinkArm {
+        self.robot.into()
+    }
+
+    /// The learner's nominal arm.
+    pub fn nominal(&self) -> TwoLinkArm {
+        self.truth().with_inertias(self.nominal.inertia)
+    }
+
+    /// The simulated plant of one run (fresh noise generator from the seed).
+    pub fn plant(&self) -> Result<SimulatedPlant<TwoLinkArm, 2, 4, 2>> {
+        let plant = SimulatedPlant::new(self.truth(), self.servo()).seed(self.plant.seed);
+        match self.plant.noise_sigma {
+            Some(sigma) => plant.measurement_noise(sigma),
+            None => Ok(plant),
+        }
+    }
+
+    /// The experiment of run `index` (without observers).
+    pub fn experiment<'o>(&self, index: usize) -> Result<Experiment<'o, TwoLinkArm, 2, 4, 2>> {
+        let spec = self.runs.get(index).ok_or(Error::ScenarioInvalid {
+            field: format!("run[{index}]"),
+            reason: format!("the scenario has {} runs", self.runs.len()),
+        })?;
+        let mut law = QIlc::new(spec.law.into(), spec.weights());
+        law = match spec.schedule {
+            ScheduleSpec::Constant => law.schedule(Constant),
+            ScheduleSpec::SwitchR { threshold, r_after } => {
+                law.schedule(SwitchR::below(threshold, r_after))
+            }
+        };
+        law = match spec.solver {
+            SolverSpec::Riccati => law.solver(Riccati),
+            SolverSpec::Dense => law.solver(Dense),
+        };
+        let first = match self.learning.first_input {
+            FirstInputSpec::Zero => FirstInput::Zero,
+            FirstInputSpec::GravityCompensation => FirstInput::GravityCompensation,
+            FirstInputSpec::ComputedTorque => FirstInput::ComputedTorque,
+        };
+        let along = match self.learning.linearize_along {
+            AlongSpec::Measured => LinearizeAlong::Measured,
+            AlongSpec::Model => LinearizeAlong::Model,
+        };
+        Ok(
+            Experiment::new(self.nominal(), self.servo(), self.reference()?, law)
+                .first_input(first)
+                .linearize_along(along)
+                .trials(self.learning.trials),
+        )
+    }
+
+    /// Run every run of the scenario, calling `progress(run_index, record)` after each trial.
+    pub fn run(&self, mut progress: impl FnMut(usize, &TrialRecord<2>)) -> Result<Vec<RunResult>> {
+        self.validate()?;
+        let mut out = Vec::with_capacity(self.runs.len());
+        for (i, spec) in self.runs.iter().enumerate() {
+            let mut plant = self.plant()?;
+            let run = self
+                .experiment(i)?
+                .observe(|rec| progress(i, rec))
+                .run(&mut plant)?;
+            out.push(RunResult {
+                name: spec.name.clone(),
+                group: spec.group.clone(),
+                run,
+            });
+        }
+        Ok(out)
+    }
+
+    /// Names of the built-in presets.
+    pub fn preset_names() -> &'static [&'static str] {
+        &["convergence", "weights"]
+    }
+
+    /// A built-in preset by name.
+    pub fn preset(name: &str) -> Option<Self> {
+        match name {
+            "convergence" => Some(convergence()),
+            "weights" => Some(weights()),
+            _ => None,
+        }
+    }
+}
+
+impl RunSpec {
+    /// The run's weights.
+    pub fn weights(&self) -> Weights<2> {
+        Weights::per_joint(self.q, self.w, self.r)
+    }
+
+    fn new(name: &str, group: &str, law: LawSpec, q: f64, w: f64, r: f64) -> Self {
+        Self {
+            name: name.into(),
+            group: group.into(),
+            law,
+            q: [q; 2],
+            w: [w; 2],
+            r: [r; 2],
+            schedule: ScheduleSpec::Constant,
+            solver: SolverSpec::Riccati,
+        }
+    }
+}
+
+/// 1-based line and column of a byte offset.
+fn line_column(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+    (line, column)
+}
+
+/// The shared setting of the paper's simulations 2–4 (DESIGN.md §7): the arm, `dt = 0.01 s`,
+/// `N = 200`, the cosine swing `a = [1.0, 0.8]` rad, PD `Kp = 50`, `Kd = 10`, gravity
+/// compensation first, nominal inertias `[0.1, 1.0]`, 15 trials.
+fn paper_setting(name: &str, description: &str, runs: Vec<RunSpec>) -> Scenario {
+    Scenario {
+        name: name.into(),
+        description: description.into(),
+        robot: TwoLinkArm::paper().into(),
+        nominal: NominalSpec {
+            inertia: [0.1, 1.0],
+        },
+        grid: GridSpec {
+            dt: 0.01,
+            samples: 200,
+        },
+        reference: ReferenceSpec::CosineSwing {
+            amplitude: [1.0, 0.8],
+        },
+        servo: ServoSpec {
+            kp: [50.0; 2],
+            kd: [10.0; 2],
+            torque_limit: None,
+        },
+        plant: PlantSpec::default(),
+        learning: LearningSpec {
+            trials: 15,
+            first_input: FirstInputSpec::GravityCompensation,
+            linearize_along: AlongSpec::Measured,
+        },
+        runs,
+    }
+}
+
+/// Paper simulation 2: original vs improved Q-ILC without noise (`Q = 1000`, `W = 200`,
+/// `R = 1`).
+fn convergence() -> Scenario {
+    paper_setting(
+        "convergence",
+        "Paper simulation 2: original vs improved Q-ILC, no noise, nominal inertias [0.1, 1.0]",
+        vec![
+            RunSpec::new("original", "", LawSpec::Original, 1000.0, 200.0, 1.0),
+            RunSpec::new("improved", "", LawSpec::Improved, 1000.0, 200.0, 1.0),
+        ],
+    )
+}
+
+/// Paper simulation 3, the weight studies, with the paper's weights scaled to our `G`: the
+/// paper's `Q = I, W = 0.2 I` become `Q = 100, W = 20` (the ratios to `R` are what matter; at
+/// this scale `R = 1` learns slowly, as the paper's case 1 does). Groups: R switching (`R = 1`
+/// constant vs the paper's rule `R := 0.01` once Σ‖e_θ‖ < 1 rad), `R ∈ {0.1, 0.5, 1}`, and
+/// `Q ∈ {10, 50, 100}` (the paper's `{0.1, 0.5, 1}`) with R switching.
+fn weights() -> Scenario {
+    let switch = ScheduleSpec::SwitchR {
+        threshold: 1.0,
+        r_after: 0.01,
+    };
+    let improved = |name: &str, group: &str, q: f64, r: f64, schedule| RunSpec {
+        schedule,
+        ..RunSpec::new(name, group, LawSpec::Improved, q, 20.0, r)
+    };
+    paper_setting(
+        "weights",
+        "Paper simulation 3: R switching, the influence of R, the influence of Q (improved Q-ILC)",
+        vec![
+            improved(
+                "r1-constant",
+                "switching",
+                100.0,
+                1.0,
+                ScheduleSpec::Constant,
+            ),
+            improved("r1-switched", "switching", 100.0, 1.0, switch),
+            improved("r0.1", "r", 100.0, 0.1, ScheduleSpec::Constant),
+            improved("r0.5", "r", 100.0, 0.5, ScheduleSpec::Constant),
+            improved("r1", "r", 100.0, 1.0, ScheduleSpec::Constant),
+            improved("q10", "q", 10.0, 1.0, switch),
+            improved("q50", "q", 50.0, 1.0, switch),
+            improved("q100", "q", 100.0, 1.0, switch),
+        ],
+    )
+}
