@@ -1,0 +1,433 @@
+//! The command-line workflow: presets round-trip through TOML and `qilc run`; `qilc step`
+//! driven by the simulated plant reproduces `qilc run`; bad input leaves every file untouched.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use nalgebra::SVector;
+use qilc::prelude::*;
+use qilc::report;
+use qilc::scenario::Scenario;
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("qilc-wf-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn qilc(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_qilc"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn ok(out: &Output) -> String {
+    assert!(
+        out.status.success(),
+        "qilc failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout.clone()).unwrap()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// The trials CSV without its timing column (the only column that changes between runs).
+fn without_timing(csv: &str) -> String {
+    csv.lines()
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[test]
+fn every_preset_round_trips_through_toml_and_qilc_run() {
+    let dir = tmp("roundtrip");
+    let (a, b) = (dir.join("reproduce"), dir.join("run"));
+    ok(&qilc(&["reproduce", "--out", s(&a)]));
+    assert!(a.join("report.md").exists());
+    let names = ok(&qilc(&["scenario"]));
+    let names: Vec<&str> = names.trim().split(", ").collect();
+    assert!(names.contains(&"convergence") && names.contains(&"weights"));
+    for name in names {
+        let toml = ok(&qilc(&["scenario", name]));
+        let file = dir.join(format!("{name}.toml"));
+        std::fs::write(&file, &toml).unwrap();
+        ok(&qilc(&["run", s(&file), "--out", s(&b)]));
+        let read = |d: &Path, f: &str| std::fs::read_to_string(d.join(name).join(f)).unwrap();
+        let (ta, tb) = (read(&a, "trials.csv"), read(&b, "trials.csv"));
+        assert!(ta.lines().count() > 2);
+        assert_eq!(
+            without_timing(&ta),
+            without_timing(&tb),
+            "{name}: trials.csv"
+        );
+        let scenario = Scenario::from_toml(&toml).unwrap();
+        assert_eq!(scenario, Scenario::preset(name).unwrap());
+        for run in &scenario.runs {
+            let f = format!("input_{}.csv", run.name);
+            assert_eq!(read(&a, &f), read(&b, &f), "{name}: {f} byte for byte");
+        }
+        assert!(b.join(name).join("tracking.svg").exists());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn scenario_errors_name_the_line_and_field() {
+    let good = Scenario::preset("convergence").unwrap().to_toml();
+    // An unknown field: the error points at its line.
+    let line_of =
+        |text: &str, needle: &str| text.lines().position(|l| l.starts_with(needle)).unwrap() + 1;
+    let bad = good.replacen("samples = 200", "samples = 200\nsampels = 3", 1);
+    match Scenario::from_toml(&bad) {
+        Err(Error::ScenarioParse { line, message, .. }) => {
+            assert_eq!(line, line_of(&bad, "sampels"));
+            assert!(message.contains("sampels"), "{message}");
+        }
+        other => panic!("expected a parse error, got {other:?}"),
+    }
+    // A wrong type.
+    let bad = good.replacen("dt = 0.01", "dt = \"fast\"", 1);
+    match Scenario::from_toml(&bad) {
+        Err(Error::ScenarioParse { line, .. }) => assert_eq!(line, line_of(&bad, "dt =")),
+        other => panic!("expected a parse error, got {other:?}"),
+    }
+    // A missing field names it.
+    let bad = good.replacen("dt = 0.01\n", "", 1);
+    match Scenario::from_toml(&bad) {
+        Err(Error::ScenarioParse { message, .. }) => assert!(message.contains("dt"), "{message}"),
+        other => panic!("expected a parse error, got {other:?}"),
+    }
+    // Values the experiment cannot use name the field.
+    for (from, to, field) in [
+        ("dt = 0.01", "dt = -0.01", "grid"),
+        ("samples = 200", "samples = 0", "grid"),
+        ("r = [1.0, 1.0]", "r = [1.0, 0.0]", "run[0]"),
+        ("kp = [50.0, 50.0]", "kp = [50.0, -5.0]", "servo"),
+    ] {
+        assert!(good.contains(from), "{from}");
+        match Scenario::from_toml(&good.replacen(from, to, 1)) {
+            Err(Error::ScenarioInvalid { field: f, .. }) => assert_eq!(f, field),
+            other => panic!("{to}: expected ScenarioInvalid, got {other:?}"),
+        }
+    }
+    // And the command line reports it with the file name.
+    let dir = tmp("badscenario");
+    let file = dir.join("bad.toml");
+    std::fs::write(
+        &file,
+        good.replacen("samples = 200", "samples = 200\nsampels = 3", 1),
+    )
+    .unwrap();
+    let out = qilc(&["run", s(&file), "--out", s(&dir)]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("bad.toml") && err.contains("line") && err.contains("sampels"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The convergence preset's improved run, with measurement noise and R switching, so the
+/// round trip exercises the noise, the torque reconstruction and the schedule state.
+fn noisy_scenario() -> Scenario {
+    let mut s = Scenario::preset("convergence").unwrap();
+    s.name = "noisy".into();
+    s.plant.noise_sigma = Some([0.002, 0.002, 0.01, 0.01]);
+    s.plant.seed = 42;
+    s.learning.trials = 6;
+    s.runs.retain(|r| r.name == "improved");
+    s.runs[0].schedule = qilc::scenario::ScheduleSpec::SwitchR {
+        threshold: 0.5,
+        r_after: 0.5,
+    };
+    s
+}
+
+#[test]
+fn qilc_step_driven_by_the_simulated_plant_reproduces_qilc_run() {
+    let dir = tmp("step");
+    let scenario = noisy_scenario();
+    let file = dir.join("noisy.toml");
+    std::fs::write(&file, scenario.to_toml()).unwrap();
+    ok(&qilc(&["run", s(&file), "--out", s(&dir.join("run"))]));
+    let want = std::fs::read_to_string(dir.join("run/noisy/input_improved.csv")).unwrap();
+
+    let state = dir.join("state.toml");
+    let u0 = dir.join("u0.csv");
+    ok(&qilc(&[
+        "step",
+        "--init",
+        "--scenario",
+        s(&file),
+        "--state",
+        s(&state),
+        "--output",
+        s(&u0),
+    ]));
+    let mut plant = scenario.plant().unwrap();
+    let reference = scenario.reference().unwrap();
+    let mut switched = false;
+    for k in 0..scenario.learning.trials {
+        let uk = dir.join(format!("u{k}.csv"));
+        let u = report::parse_columns("u", &std::fs::read_to_string(&uk).unwrap(), ["u1", "u2"])
+            .unwrap();
+        let data = plant.run_trial(&reference, &u).unwrap();
+        let yk = dir.join(format!("y{k}.csv"));
+        std::fs::write(&yk, report::measured_csv(&data.measured, scenario.grid.dt)).unwrap();
+        let next = dir.join(format!("u{}.csv", k + 1));
+        ok(&qilc(&[
+            "step",
+            "--scenario",
+            s(&file),
+            "--state",
+            s(&state),
+            "--input",
+            s(&uk),
+            "--measured",
+            s(&yk),
+            "--output",
+            s(&next),
+        ]));
+        let st =
+            qilc::hardware::LearningState::from_toml(&std::fs::read_to_string(&state).unwrap())
+                .unwrap();
+        assert_eq!(st.trial, k + 1);
+        switched |= st.schedule == vec![1.0];
+    }
+    assert!(
+        switched,
+        "the schedule must switch during the test so its state is exercised"
+    );
+    let got =
+        std::fs::read_to_string(dir.join(format!("u{}.csv", scenario.learning.trials))).unwrap();
+    assert_eq!(got, want, "qilc step sequence = qilc run, byte for byte");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Everything in `dir`, by name and contents.
+fn snapshot(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let e = e.unwrap();
+            (
+                e.file_name().to_string_lossy().into_owned(),
+                std::fs::read(e.path()).unwrap(),
+            )
+        })
+        .collect();
+    files.sort();
+    files
+}
+
+#[test]
+fn qilc_step_refuses_bad_input_and_leaves_every_file_untouched() {
+    let dir = tmp("stepbad");
+    let scenario = noisy_scenario();
+    let file = dir.join("noisy.toml");
+    std::fs::write(&file, scenario.to_toml()).unwrap();
+    let state = dir.join("state.toml");
+    let u0 = dir.join("u0.csv");
+    ok(&qilc(&[
+        "step",
+        "--init",
+        "--scenario",
+        s(&file),
+        "--state",
+        s(&state),
+        "--output",
+        s(&u0),
+    ]));
+    let mut plant = scenario.plant().unwrap();
+    let reference = scenario.reference().unwrap();
+    let u =
+        report::parse_columns("u", &std::fs::read_to_string(&u0).unwrap(), ["u1", "u2"]).unwrap();
+    let data = plant.run_trial(&reference, &u).unwrap();
+    let good_y = report::measured_csv(&data.measured, scenario.grid.dt);
+    let y = dir.join("y0.csv");
+    std::fs::write(&y, &good_y).unwrap();
+    let next = dir.join("u1.csv");
+    std::fs::write(&next, "sentinel: must survive a refused step\n").unwrap();
+
+    // A state of another scenario.
+    let other_dir = tmp("stepbad-other");
+    let other_state = other_dir.join("state.toml");
+    let mut other = scenario.clone();
+    other.runs[0].q = [999.0, 999.0];
+    let other_file = other_dir.join("other.toml");
+    std::fs::write(&other_file, other.to_toml()).unwrap();
+    ok(&qilc(&[
+        "step",
+        "--init",
+        "--scenario",
+        s(&other_file),
+        "--state",
+        s(&other_state),
+        "--output",
+        s(&other_dir.join("u0.csv")),
+    ]));
+    std::fs::copy(&other_state, dir.join("other_state.toml")).unwrap();
+
+    let lines: Vec<&str> = good_y.lines().collect();
+    let short_y = lines[..lines.len() - 1].join("\n");
+    let nan_y = good_y.replacen(&lines[5].split(',').nth(2).unwrap().to_string(), "NaN", 1);
+    let no_col = good_y
+        .lines()
+        .map(|l| l.rsplit_once(',').unwrap().0)
+        .collect::<Vec<_>>()
+        .join("\n");
+    let cases: Vec<(&str, String, &str)> = vec![
+        ("short.csv", short_y, "length mismatch"),
+        ("nan.csv", nan_y, "value is not finite"),
+        ("nocol.csv", no_col, "missing column `qd2`"),
+    ];
+    for (name, contents, _) in &cases {
+        std::fs::write(dir.join(name), contents).unwrap();
+    }
+    let before = snapshot(&dir);
+    for (name, _, expect) in &cases {
+        let out = qilc(&[
+            "step",
+            "--scenario",
+            s(&file),
+            "--state",
+            s(&state),
+            "--input",
+            s(&u0),
+            "--measured",
+            s(&dir.join(name)),
+            "--output",
+            s(&next),
+        ]);
+        assert!(!out.status.success(), "{name} must be refused");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(expect), "{name}: {err}");
+        assert_eq!(snapshot(&dir), before, "{name}: files changed");
+    }
+    // Wrong-length input file.
+    let short_u = dir.join("short_u.csv");
+    let u_text = std::fs::read_to_string(&u0).unwrap();
+    std::fs::write(
+        &short_u,
+        u_text.lines().take(50).collect::<Vec<_>>().join("\n"),
+    )
+    .unwrap();
+    let before = snapshot(&dir);
+    let out = qilc(&[
+        "step",
+        "--scenario",
+        s(&file),
+        "--state",
+        s(&state),
+        "--input",
+        s(&short_u),
+        "--measured",
+        s(&y),
+        "--output",
+        s(&next),
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("length mismatch"));
+    assert_eq!(snapshot(&dir), before);
+    // A state from another scenario.
+    let out = qilc(&[
+        "step",
+        "--scenario",
+        s(&file),
+        "--state",
+        s(&dir.join("other_state.toml")),
+        "--input",
+        s(&u0),
+        "--measured",
+        s(&y),
+        "--output",
+        s(&next),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("belongs to scenario") && err.contains("fingerprint"),
+        "{err}"
+    );
+    assert_eq!(snapshot(&dir), before);
+    // --init over an existing state.
+    let out = qilc(&[
+        "step",
+        "--init",
+        "--scenario",
+        s(&file),
+        "--state",
+        s(&state),
+        "--output",
+        s(&next),
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("refusing to overwrite"));
+    assert_eq!(snapshot(&dir), before);
+
+    // A crash before the rename (injected) leaves the old state and output intact, and no
+    // temporary file behind; the same step then succeeds.
+    let out = Command::new(env!("CARGO_BIN_EXE_qilc"))
+        .args([
+            "step",
+            "--scenario",
+            s(&file),
+            "--state",
+            s(&state),
+            "--input",
+            s(&u0),
+            "--measured",
+            s(&y),
+            "--output",
+            s(&next),
+        ])
+        .env("QILC_FAIL_BEFORE_RENAME", "1")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("injected failure"));
+    assert_eq!(snapshot(&dir), before);
+    ok(&qilc(&[
+        "step",
+        "--scenario",
+        s(&file),
+        "--state",
+        s(&state),
+        "--input",
+        s(&u0),
+        "--measured",
+        s(&y),
+        "--output",
+        s(&next),
+    ]));
+    assert!(
+        std::fs::read_to_string(&next)
+            .unwrap()
+            .starts_with("t,u1,u2")
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&other_dir);
+}
+
+#[test]
+fn torques_reconstructed_from_measurements_equal_the_plants() {
+    let scenario = noisy_scenario();
+    let mut plant = scenario.plant().unwrap();
+    let reference = scenario.reference().unwrap();
+    let u: Vec<SVector<f64, 2>> = vec![SVector::from([1.0, -0.5]); scenario.grid.samples];
+    let data = plant.run_trial(&reference, &u).unwrap();
+    let rebuilt = scenario
+        .servo()
+        .torques_from_measurements(&reference, &u, &data.measured)
+        .unwrap();
+    assert_eq!(rebuilt, data.torques);
+    // And noise really entered the loop (the measured and true states differ).
+    assert_ne!(data.measured, data.truth.unwrap());
+}
