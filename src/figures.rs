@@ -182,7 +182,8 @@ pub fn error_norms(path: &Path, title: &str, runs: &[(&str, &Run<2, 4>)]) -> Res
     draw(path, title, &panels, 2)
 }
 
-/// Last-trial joint angles vs the reference, one panel per joint.
+/// Last trial: joint angles vs the reference (top row) and the angle error over time (bottom
+/// row), one panel per joint, degrees.
 pub fn tracking(
     path: &Path,
     title: &str,
@@ -190,45 +191,68 @@ pub fn tracking(
     runs: &[(&str, &Run<2, 4>)],
 ) -> Result<()> {
     let grid = *reference.grid();
-    let panels: Vec<Panel<'_>> = (0..2)
-        .map(|j| {
-            let mut series = vec![Series {
-                label: "reference q_d",
-                points: (0..=grid.len())
-                    .map(|t| (grid.time(t), reference.q(t)[j].to_degrees()))
+    let last = runs.first().map_or(0, |r| r.1.trials.len() - 1);
+    let states = |run: &Run<2, 4>| -> Vec<nalgebra::SVector<f64, 4>> {
+        run.last_trial
+            .truth
+            .clone()
+            .unwrap_or_else(|| run.last_trial.measured.clone())
+    };
+    let mut panels: Vec<Panel<'_>> = Vec::new();
+    for j in 0..2 {
+        let mut series = vec![Series {
+            label: "reference q_d",
+            points: (0..=grid.len())
+                .map(|t| (grid.time(t), reference.q(t)[j].to_degrees()))
+                .collect(),
+        }];
+        for (name, run) in runs {
+            series.push(Series {
+                label: name,
+                points: std::iter::once((0.0, reference.q(0)[j].to_degrees()))
+                    .chain(
+                        states(run)
+                            .iter()
+                            .enumerate()
+                            .map(|(t, x)| (grid.time(t + 1), x[j].to_degrees())),
+                    )
                     .collect(),
-            }];
-            for (name, run) in runs {
-                let states = run
-                    .last_trial
-                    .truth
-                    .as_ref()
-                    .unwrap_or(&run.last_trial.measured);
-                series.push(Series {
-                    label: name,
-                    points: std::iter::once((0.0, reference.q(0)[j].to_degrees()))
-                        .chain(
-                            states
-                                .iter()
-                                .enumerate()
-                                .map(|(t, x)| (grid.time(t + 1), x[j].to_degrees())),
+            });
+        }
+        panels.push(Panel {
+            title: format!("joint {}: angle in trial {last}", j + 1),
+            x_label: "time (s)",
+            y_label: "q (deg)",
+            log_y: false,
+            series,
+            hlines: vec![],
+        });
+    }
+    for j in 0..2 {
+        let series = runs
+            .iter()
+            .map(|(name, run)| Series {
+                label: name,
+                points: states(run)
+                    .iter()
+                    .enumerate()
+                    .map(|(t, x)| {
+                        (
+                            grid.time(t + 1),
+                            (reference.q(t + 1)[j] - x[j]).to_degrees(),
                         )
-                        .collect(),
-                });
-            }
-            Panel {
-                title: format!(
-                    "joint {}: last trial (trial {})",
-                    j + 1,
-                    runs.first().map_or(0, |r| r.1.trials.len() - 1)
-                ),
-                x_label: "time (s)",
-                y_label: "q (deg)",
-                log_y: false,
-                series,
-                hlines: vec![],
-            }
-        })
-        .collect();
+                    })
+                    .collect(),
+            })
+            .collect();
+        panels.push(Panel {
+            title: format!("joint {}: error e_θ in trial {last}", j + 1),
+            x_label: "time (s)",
+            y_label: "e_θ (deg)",
+            log_y: false,
+            series,
+            hlines: vec![],
+        });
+    }
     draw(path, title, &panels, 2)
 }

@@ -379,3 +379,19 @@ fn a_trial_whose_error_explodes_is_reported_as_diverged() {
         "{err}"
     );
 }
+
+#[test]
+fn weights_study_switching_helps_and_lighter_r_learns_faster() {
+    let scenario = qilc::scenario::Scenario::preset("weights").unwrap();
+    let results = scenario.run(|_, _| {}).unwrap();
+    let last = |name: &str| {
+        let r = results.iter().find(|r| r.name == name).unwrap();
+        r.run.trials.last().unwrap().e_theta_sum()
+    };
+    // The paper's switching rule pays off: R := 0.01 below the threshold ends far lower.
+    assert!(last("r1-switched") < 0.2 * last("r1-constant"));
+    // Measured here (the paper claims the opposite): lighter R converges faster.
+    assert!(last("r0.1") < last("r0.5") && last("r0.5") < last("r1"));
+    // Heavier Q converges faster (the paper: "mildly accelerated").
+    assert!(last("q100") < last("q50") && last("q50") < last("q10"));
+}
