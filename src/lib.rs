@@ -36,6 +36,7 @@
 //! # Ok::<(), qilc::Error>(())
 //! ```
 
+pub mod bench_report;
 pub mod discrete;
 pub mod error;
 pub mod estimate;

@@ -43,6 +43,18 @@ enum Command {
         #[arg(long, default_value = "results")]
         out: PathBuf,
     },
+    /// Turn criterion's measurements into the benchmark table (and splice it into a README).
+    BenchReport {
+        /// Criterion's output directory.
+        #[arg(long, default_value = "target/criterion")]
+        criterion: PathBuf,
+        /// Write the scaling figure (time vs N of the `update` group) here.
+        #[arg(long, default_value = "docs/scaling.svg")]
+        figure: PathBuf,
+        /// Replace the `<!-- bench:start -->` … `<!-- bench:end -->` block of this file.
+        #[arg(long)]
+        readme: Option<PathBuf>,
+    },
     /// One learning step between trials on a real robot: read the last trial's feed-forward
     /// and measurements and the learning state, write the next feed-forward and the new state.
     Step {
@@ -78,6 +90,11 @@ fn main() -> ExitCode {
         Command::Reproduce { out } => reproduce(&out),
         Command::Scenario { name } => print_scenario(name.as_deref()),
         Command::Run { file, out } => run_file(&file, &out),
+        Command::BenchReport {
+            criterion,
+            figure,
+            readme,
+        } => bench_report(&criterion, &figure, readme.as_deref()),
         Command::Step {
             scenario,
             run,
@@ -259,5 +276,30 @@ fn step(
         new_state.trial,
         output.display()
     );
+    Ok(())
+}
+
+fn bench_report(criterion: &Path, figure: &Path, readme: Option<&Path>) -> Res<()> {
+    use qilc::bench_report as br;
+    let m = br::read(criterion)?;
+    if m.is_empty() {
+        return Err(format!(
+            "no measurements under {} (run `cargo bench` first)",
+            criterion.display()
+        )
+        .into());
+    }
+    let table = br::markdown(&m);
+    if m.iter().any(|x| x.group == "update") {
+        br::scaling_figure(&m, "update", figure)?;
+    }
+    match readme {
+        Some(path) => {
+            let text = br::splice(&read(path)?, &table)?;
+            write_atomically(path, &text)?;
+            println!("updated {}", path.display());
+        }
+        None => print!("{table}"),
+    }
     Ok(())
 }

@@ -1,0 +1,288 @@
+//! Turn criterion's measurements into the README's benchmark table and a scaling figure,
+//! without hand-copying numbers (`qilc bench-report`).
+//!
+//! Reads every `<group>/<function>[/<N>]/new/{benchmark,estimates}.json` under criterion's
+//! output directory (default `target/criterion`), takes the mean point estimate, and renders:
+//! a Markdown table of every row, the headline ratios of DESIGN.md §4 where their rows exist,
+//! and `time vs N` (log–log) for the `update` group, one line per solver.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use crate::error::{Error, Result};
+use crate::figures::{Panel, Series, draw};
+
+/// One measured benchmark.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Measurement {
+    /// Criterion group (`update`, `lifted`, ...).
+    pub group: String,
+    /// Function within the group (`riccati`, `ad`, ...).
+    pub function: String,
+    /// Parameter (trial length N), if any.
+    pub n: Option<u64>,
+    /// Mean time per iteration (s).
+    pub mean_s: f64,
+}
+
+fn io(path: &Path) -> impl Fn(String) -> Error + '_ {
+    move |reason| Error::Io {
+        path: path.display().to_string(),
+        reason,
+    }
+}
+
+/// Every measurement under `dir`, sorted by group, function and N.
+pub fn read(dir: &Path) -> Result<Vec<Measurement>> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        let entries = std::fs::read_dir(&d).map_err(|e| io(&d)(e.to_string()))?;
+        for entry in entries {
+            let path = entry.map_err(|e| io(&d)(e.to_string()))?.path();
+            if !path.is_dir() {
+                continue;
+            }
+            if path.file_name().is_some_and(|n| n == "new") {
+                let bench = path.join("benchmark.json");
+                let est = path.join("estimates.json");
+                if !(bench.exists() && est.exists()) {
+                    continue;
+                }
+                let parse = |p: &Path| -> Result<serde_json::Value> {
+                    let text = std::fs::read_to_string(p).map_err(|e| io(p)(e.to_string()))?;
+                    serde_json::from_str(&text).map_err(|e| io(p)(e.to_string()))
+                };
+                let (b, e) = (parse(&bench)?, parse(&est)?);
+                let mean_ns = e["mean"]["point_estimate"]
+                    .as_f64()
+                    .ok_or_else(|| io(&est)("no mean.point_estimate".into()))?;
+                out.push(Measurement {
+                    group: b["group_id"].as_str().unwrap_or("").to_string(),
+                    function: b["function_id"].as_str().unwrap_or("").to_string(),
+                    n: b["value_str"].as_str().and_then(|v| v.parse().ok()),
+                    mean_s: mean_ns * 1e-9,
+                });
+            } else if path
+                .file_name()
+                .is_some_and(|n| n != "base" && n != "report")
+            {
+                stack.push(path);
+            }
+        }
+    }
+    out.sort_by(|a, b| (&a.group, &a.function, a.n).cmp(&(&b.group, &b.function, b.n)));
+    Ok(out)
+}
+
+/// A duration in the unit that reads best.
+pub fn human(seconds: f64) -> String {
+    if seconds < 1e-6 {
+        format!("{:.0} ns", seconds * 1e9)
+    } else if seconds < 1e-3 {
+        format!("{:.1} µs", seconds * 1e6)
+    } else if seconds < 1.0 {
+        format!("{:.2} ms", seconds * 1e3)
+    } else {
+        format!("{:.2} s", seconds)
+    }
+}
+
+fn find<'a>(
+    m: &'a [Measurement],
+    group: &str,
+    function: &str,
+    n: Option<u64>,
+) -> Option<&'a Measurement> {
+    m.iter()
+        .find(|x| x.group == group && x.function == function && x.n == n)
+}
+
+/// The machine the numbers come from: CPU model and logical cores.
+pub fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|s| s.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    format!("{cpu}, {cores} logical cores")
+}
+
+/// The Markdown report: headline ratios (where their rows exist) and every row.
+pub fn markdown(m: &[Measurement]) -> String {
+    let mut md = format!("Measured with `cargo bench` on {}.\n\n", machine());
+    let ratio = |a: Option<&Measurement>, b: Option<&Measurement>| match (a, b) {
+        (Some(a), Some(b)) => Some(a.mean_s / b.mean_s),
+        _ => None,
+    };
+    let mut head = Vec::new();
+    if let Some(r) = ratio(
+        find(m, "step_jacobian", "central_fd", None),
+        find(m, "step_jacobian", "ad", None),
+    ) {
+        head.push(format!("per-step Jacobian: central FD / AD = {r:.2}×"));
+    }
+    for n in [200, 500] {
+        if let Some(r) = ratio(
+            find(m, "lifted", "fd", Some(n)),
+            find(m, "lifted", "ad", Some(n)),
+        ) {
+            head.push(format!(
+                "lifted G, H at N = {n}: FD re-simulation / AD = {r:.1}×"
+            ));
+        }
+    }
+    for n in [500, 1000] {
+        if let Some(r) = ratio(
+            find(m, "update", "dense", Some(n)),
+            find(m, "update", "riccati", Some(n)),
+        ) {
+            head.push(format!(
+                "learning step at N = {n}: dense / Riccati = {r:.0}×"
+            ));
+        }
+    }
+    if let Some(r) = ratio(
+        find(m, "update", "riccati", Some(100_000)),
+        find(m, "update", "riccati", Some(1000)),
+    ) {
+        head.push(format!(
+            "Riccati N = 100 000 / N = 1000 = {r:.0}× for 100× the samples (linear: 100×)"
+        ));
+    }
+    for f in ["sparse_qp", "qp"] {
+        if let Some(x) = find(m, "update", f, Some(1000)) {
+            head.push(format!("sparse QP at N = 1000: {}", human(x.mean_s)));
+        }
+    }
+    for h in &head {
+        let _ = writeln!(md, "* {h}");
+    }
+    if !head.is_empty() {
+        md.push('\n');
+    }
+    md.push_str("| group | function | N | mean time |\n|---|---|---:|---:|\n");
+    for x in m {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} |",
+            x.group,
+            x.function,
+            x.n.map_or(String::from("–"), |n| n.to_string()),
+            human(x.mean_s)
+        );
+    }
+    md
+}
+
+/// `time vs N` on log–log axes for one group, one line per function.
+pub fn scaling_figure(m: &[Measurement], group: &str, path: &Path) -> Result<()> {
+    let mut functions: Vec<&str> = m
+        .iter()
+        .filter(|x| x.group == group && x.n.is_some())
+        .map(|x| x.function.as_str())
+        .collect();
+    functions.dedup();
+    let series = functions
+        .iter()
+        .map(|f| Series {
+            label: f,
+            points: m
+                .iter()
+                .filter(|x| x.group == group && x.function == *f)
+                .filter_map(|x| x.n.map(|n| ((n as f64).log10(), x.mean_s * 1e3)))
+                .collect(),
+        })
+        .collect();
+    draw(
+        path,
+        &format!("{group}: time per call vs trial length"),
+        &[Panel {
+            title: "log–log".into(),
+            x_label: "log10 N (samples)",
+            y_label: "time (ms)",
+            log_y: true,
+            series,
+            hlines: vec![],
+        }],
+        1,
+    )
+}
+
+/// Replace the text between `<!-- bench:start -->` and `<!-- bench:end -->` in `readme`.
+pub fn splice(readme: &str, table: &str) -> Result<String> {
+    let (start, end) = ("<!-- bench:start -->", "<!-- bench:end -->");
+    let (a, b) = match (readme.find(start), readme.find(end)) {
+        (Some(a), Some(b)) if a < b => (a + start.len(), b),
+        _ => {
+            return Err(Error::DataFile {
+                file: "README".into(),
+                line: 0,
+                reason: format!("no `{start}` … `{end}` block to replace"),
+            });
+        }
+    };
+    Ok(format!("{}\n{}{}", &readme[..a], table, &readme[b..]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fake(dir: &Path, group: &str, function: &str, n: Option<u64>, mean_ns: f64) {
+        let mut d = dir.join(group).join(function);
+        if let Some(n) = n {
+            d = d.join(n.to_string());
+        }
+        let d = d.join("new");
+        std::fs::create_dir_all(&d).unwrap();
+        let value = n.map_or("null".to_string(), |n| format!("\"{n}\""));
+        std::fs::write(
+            d.join("benchmark.json"),
+            format!(r#"{{"group_id":"{group}","function_id":"{function}","value_str":{value}}}"#),
+        )
+        .unwrap();
+        std::fs::write(
+            d.join("estimates.json"),
+            format!(r#"{{"mean":{{"point_estimate":{mean_ns}}}}}"#),
+        )
+        .unwrap();
+    }
+
+    #[test]
+    fn reads_criterion_output_and_computes_the_headline_ratios() {
+        let dir = std::env::temp_dir().join(format!("qilc-bench-report-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        fake(&dir, "update", "riccati", Some(1000), 2.0e5);
+        fake(&dir, "update", "riccati", Some(100_000), 2.4e7);
+        fake(&dir, "update", "dense", Some(1000), 4.0e9);
+        fake(&dir, "step_jacobian", "ad", None, 1000.0);
+        fake(&dir, "step_jacobian", "central_fd", None, 2500.0);
+        let m = read(&dir).unwrap();
+        assert_eq!(m.len(), 5);
+        assert_eq!(m[0].group, "step_jacobian");
+        let md = markdown(&m);
+        assert!(md.contains("central FD / AD = 2.50×"), "{md}");
+        assert!(md.contains("dense / Riccati = 20000×"), "{md}");
+        assert!(md.contains("= 120× for 100× the samples"), "{md}");
+        assert!(md.contains("| update | dense | 1000 | 4.00 s |"), "{md}");
+        let spliced = splice(
+            "a\n<!-- bench:start -->\nold\n<!-- bench:end -->\nb",
+            "new\n",
+        )
+        .unwrap();
+        assert_eq!(
+            spliced,
+            "a\n<!-- bench:start -->\nnew\n<!-- bench:end -->\nb"
+        );
+        assert!(splice("no markers", "x").is_err());
+        scaling_figure(&m, "update", &dir.join("scaling.svg")).unwrap();
+        assert!(std::fs::metadata(dir.join("scaling.svg")).unwrap().len() > 1000);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
