@@ -86,38 +86,36 @@ impl<'s> Stepper<'s> {
     /// The stepper of the run named `run` (the only run if `None` and there is one).
     pub fn new(scenario: &'s Scenario, run: Option<&str>) -> Result<Self> {
         scenario.validate()?;
+        let names = || {
+            scenario
+                .runs
+                .iter()
+                .map(|r| r.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let invalid = |reason: String| Error::ScenarioInvalid {
+            field: "run".into(),
+            reason,
+        };
         let index = match run {
             Some(name) => scenario
                 .runs
                 .iter()
                 .position(|r| r.name == name)
-                .ok_or_else(|| Error::ScenarioInvalid {
-                    field: "run".into(),
-                    reason: format!(
+                .ok_or_else(|| {
+                    invalid(format!(
                         "no run named `{name}`; the scenario has: {}",
-                        scenario
-                            .runs
-                            .iter()
-                            .map(|r| r.name.as_str())
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    ),
+                        names()
+                    ))
                 })?,
             None if scenario.runs.len() == 1 => 0,
             None => {
-                return Err(Error::ScenarioInvalid {
-                    field: "run".into(),
-                    reason: format!(
-                        "the scenario has {} runs; choose one with --run ({})",
-                        scenario.runs.len(),
-                        scenario
-                            .runs
-                            .iter()
-                            .map(|r| r.name.as_str())
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    ),
-                });
+                return Err(invalid(format!(
+                    "the scenario has {} runs; choose one with --run ({})",
+                    scenario.runs.len(),
+                    names()
+                )));
             }
         };
         Ok(Self {

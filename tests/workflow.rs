@@ -159,18 +159,7 @@ fn qilc_step_driven_by_the_simulated_plant_reproduces_qilc_run() {
     ok(&qilc(&["run", s(&file), "--out", s(&dir.join("run"))]));
     let want = std::fs::read_to_string(dir.join("run/noisy/input_improved.csv")).unwrap();
 
-    let state = dir.join("state.toml");
-    let u0 = dir.join("u0.csv");
-    ok(&qilc(&[
-        "step",
-        "--init",
-        "--scenario",
-        s(&file),
-        "--state",
-        s(&state),
-        "--output",
-        s(&u0),
-    ]));
+    let (state, u0) = init_step(&dir, &file);
     let mut plant = scenario.plant().unwrap();
     let reference = scenario.reference().unwrap();
     let mut switched = false;
@@ -182,19 +171,13 @@ fn qilc_step_driven_by_the_simulated_plant_reproduces_qilc_run() {
         let yk = dir.join(format!("y{k}.csv"));
         std::fs::write(&yk, report::measured_csv(&data.measured, scenario.grid.dt)).unwrap();
         let next = dir.join(format!("u{}.csv", k + 1));
-        ok(&qilc(&[
-            "step",
-            "--scenario",
+        ok(&qilc(&step_args(
             s(&file),
-            "--state",
             s(&state),
-            "--input",
             s(&uk),
-            "--measured",
             s(&yk),
-            "--output",
             s(&next),
-        ]));
+        )));
         let st =
             qilc::hardware::LearningState::from_toml(&std::fs::read_to_string(&state).unwrap())
                 .unwrap();
@@ -209,6 +192,46 @@ fn qilc_step_driven_by_the_simulated_plant_reproduces_qilc_run() {
         std::fs::read_to_string(dir.join(format!("u{}.csv", scenario.learning.trials))).unwrap();
     assert_eq!(got, want, "qilc step sequence = qilc run, byte for byte");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `qilc step --init` into `dir`: the state file and the first input.
+fn init_step(dir: &Path, scenario_file: &Path) -> (PathBuf, PathBuf) {
+    let state = dir.join("state.toml");
+    let u0 = dir.join("u0.csv");
+    ok(&qilc(&[
+        "step",
+        "--init",
+        "--scenario",
+        s(scenario_file),
+        "--state",
+        s(&state),
+        "--output",
+        s(&u0),
+    ]));
+    (state, u0)
+}
+
+/// The arguments of one `qilc step` (the `s(..)` strings of its five files).
+fn step_args<'a>(
+    scenario: &'a str,
+    state: &'a str,
+    input: &'a str,
+    measured: &'a str,
+    output: &'a str,
+) -> [&'a str; 11] {
+    [
+        "step",
+        "--scenario",
+        scenario,
+        "--state",
+        state,
+        "--input",
+        input,
+        "--measured",
+        measured,
+        "--output",
+        output,
+    ]
 }
 
 /// Everything in `dir`, by name and contents.
@@ -233,18 +256,7 @@ fn qilc_step_refuses_bad_input_and_leaves_every_file_untouched() {
     let scenario = noisy_scenario();
     let file = dir.join("noisy.toml");
     std::fs::write(&file, scenario.to_toml()).unwrap();
-    let state = dir.join("state.toml");
-    let u0 = dir.join("u0.csv");
-    ok(&qilc(&[
-        "step",
-        "--init",
-        "--scenario",
-        s(&file),
-        "--state",
-        s(&state),
-        "--output",
-        s(&u0),
-    ]));
+    let (state, u0) = init_step(&dir, &file);
     let mut plant = scenario.plant().unwrap();
     let reference = scenario.reference().unwrap();
     let u =
@@ -293,19 +305,13 @@ fn qilc_step_refuses_bad_input_and_leaves_every_file_untouched() {
     }
     let before = snapshot(&dir);
     for (name, _, expect) in &cases {
-        let out = qilc(&[
-            "step",
-            "--scenario",
+        let out = qilc(&step_args(
             s(&file),
-            "--state",
             s(&state),
-            "--input",
             s(&u0),
-            "--measured",
             s(&dir.join(name)),
-            "--output",
             s(&next),
-        ]);
+        ));
         assert!(!out.status.success(), "{name} must be refused");
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(expect), "{name}: {err}");
@@ -320,36 +326,24 @@ fn qilc_step_refuses_bad_input_and_leaves_every_file_untouched() {
     )
     .unwrap();
     let before = snapshot(&dir);
-    let out = qilc(&[
-        "step",
-        "--scenario",
+    let out = qilc(&step_args(
         s(&file),
-        "--state",
         s(&state),
-        "--input",
         s(&short_u),
-        "--measured",
         s(&y),
-        "--output",
         s(&next),
-    ]);
+    ));
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("length mismatch"));
     assert_eq!(snapshot(&dir), before);
     // A state from another scenario.
-    let out = qilc(&[
-        "step",
-        "--scenario",
+    let out = qilc(&step_args(
         s(&file),
-        "--state",
         s(&dir.join("other_state.toml")),
-        "--input",
         s(&u0),
-        "--measured",
         s(&y),
-        "--output",
         s(&next),
-    ]);
+    ));
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
@@ -375,38 +369,20 @@ fn qilc_step_refuses_bad_input_and_leaves_every_file_untouched() {
     // A crash before the rename (injected) leaves the old state and output intact, and no
     // temporary file behind; the same step then succeeds.
     let out = Command::new(env!("CARGO_BIN_EXE_qilc"))
-        .args([
-            "step",
-            "--scenario",
-            s(&file),
-            "--state",
-            s(&state),
-            "--input",
-            s(&u0),
-            "--measured",
-            s(&y),
-            "--output",
-            s(&next),
-        ])
+        .args(step_args(s(&file), s(&state), s(&u0), s(&y), s(&next)))
         .env("QILC_FAIL_BEFORE_RENAME", "1")
         .output()
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("injected failure"));
     assert_eq!(snapshot(&dir), before);
-    ok(&qilc(&[
-        "step",
-        "--scenario",
+    ok(&qilc(&step_args(
         s(&file),
-        "--state",
         s(&state),
-        "--input",
         s(&u0),
-        "--measured",
         s(&y),
-        "--output",
         s(&next),
-    ]));
+    )));
     assert!(
         std::fs::read_to_string(&next)
             .unwrap()
