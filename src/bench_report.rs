@@ -197,6 +197,7 @@ pub fn scaling_figure(m: &[Measurement], group: &str, path: &Path) -> Result<()>
                 .filter(|x| x.group == group && x.function == *f)
                 .filter_map(|x| x.n.map(|n| ((n as f64).log10(), x.mean_s * 1e3)))
                 .collect(),
+            band: vec![],
         })
         .collect();
     draw(

@@ -8,12 +8,14 @@ use crate::error::{Error, Result};
 use crate::experiment::Run;
 use crate::reference::Reference;
 
-/// A named series of `(x, y)` points.
+/// A named series of `(x, y)` points, optionally with a shaded band `(x, low, high)` around it.
 pub struct Series<'a> {
     /// Legend label.
     pub label: &'a str,
     /// Points.
     pub points: Vec<(f64, f64)>,
+    /// A band drawn in the series' colour, translucent (e.g. 10–90 % percentiles).
+    pub band: Vec<(f64, f64, f64)>,
 }
 
 /// One panel of a figure.
@@ -47,7 +49,8 @@ fn bounds(panel: &Panel<'_>) -> (f64, f64, f64, f64) {
         f64::NEG_INFINITY,
     );
     for s in &panel.series {
-        for &(x, y) in &s.points {
+        let band = s.band.iter().flat_map(|&(x, lo, hi)| [(x, lo), (x, hi)]);
+        for (x, y) in s.points.iter().copied().chain(band) {
             if !x.is_finite() || !y.is_finite() || (panel.log_y && y <= 0.0) {
                 continue;
             }
@@ -109,6 +112,22 @@ pub fn draw(path: &Path, title: &str, panels: &[Panel<'_>], columns: usize) -> R
                     .map_err(|e| err(e.to_string()))?;
                 for (i, s) in panel.series.iter().enumerate() {
                     let color = Palette99::pick(i).to_rgba();
+                    if !s.band.is_empty() {
+                        let ok = |v: f64| v.is_finite() && (!panel.log_y || v > 0.0);
+                        let poly: Vec<(f64, f64)> = s
+                            .band
+                            .iter()
+                            .filter(|b| ok(b.2))
+                            .map(|b| (b.0, b.2))
+                            .chain(s.band.iter().rev().filter(|b| ok(b.1)).map(|b| (b.0, b.1)))
+                            .collect();
+                        chart
+                            .draw_series(std::iter::once(Polygon::new(
+                                poly,
+                                color.mix(0.2).filled(),
+                            )))
+                            .map_err(|e| err(e.to_string()))?;
+                    }
                     let pts: Vec<(f64, f64)> = s
                         .points
                         .iter()
@@ -174,6 +193,7 @@ pub fn error_norms(path: &Path, title: &str, runs: &[(&str, &Run<2, 4>)]) -> Res
                         .iter()
                         .map(|t| (t.index as f64, t.e_theta[j]))
                         .collect(),
+                    band: vec![],
                 })
                 .collect(),
             hlines: vec![],
@@ -205,6 +225,7 @@ pub fn tracking(
             points: (0..=grid.len())
                 .map(|t| (grid.time(t), reference.q(t)[j].to_degrees()))
                 .collect(),
+            band: vec![],
         }];
         for (name, run) in runs {
             series.push(Series {
@@ -217,6 +238,7 @@ pub fn tracking(
                             .map(|(t, x)| (grid.time(t + 1), x[j].to_degrees())),
                     )
                     .collect(),
+                band: vec![],
             });
         }
         panels.push(Panel {
@@ -243,6 +265,7 @@ pub fn tracking(
                         )
                     })
                     .collect(),
+                band: vec![],
             })
             .collect();
         panels.push(Panel {
@@ -255,4 +278,30 @@ pub fn tracking(
         });
     }
     draw(path, title, &panels, 2)
+}
+
+/// Monte-Carlo error norms: median per trial with the 10–90 % band, one line per run.
+pub fn bands(path: &Path, title: &str, bands: &[crate::scenario::Band]) -> Result<()> {
+    let series = bands
+        .iter()
+        .map(|b| Series {
+            label: &b.name,
+            points: b.trials.iter().map(|t| (t.0 as f64, t.1)).collect(),
+            band: b.trials.iter().map(|t| (t.0 as f64, t.2, t.3)).collect(),
+        })
+        .collect();
+    let seeds = bands.first().map_or(0, |b| b.seeds);
+    draw(
+        path,
+        title,
+        &[Panel {
+            title: format!("median and 10–90 % band over {seeds} noise seeds"),
+            x_label: "trial",
+            y_label: "Σ_j ‖e_θ,j‖₂ (rad)",
+            log_y: true,
+            series,
+            hlines: vec![],
+        }],
+        1,
+    )
 }

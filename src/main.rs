@@ -152,7 +152,7 @@ fn run_scenario(scenario: &Scenario, out: &Path, bar: &ProgressBar) -> Res<Strin
         bar.inc(1);
         bar.set_message(format!("Σ‖e_θ‖ = {:.4}", rec.e_theta_sum()));
     })?;
-    let md = report::write_scenario(out, scenario, &results)?;
+    let mut md = report::write_scenario(out, scenario, &results)?;
     println!("{}: Σ_j ‖e_θ,j‖₂ (rad) at trial 0 → last", scenario.name);
     for r in &results {
         let (first, last) = (&r.run.trials[0], r.run.trials.last().expect("trial 0"));
@@ -164,11 +164,25 @@ fn run_scenario(scenario: &Scenario, out: &Path, bar: &ProgressBar) -> Res<Strin
             100.0 * last.e_theta_sum() / first.e_theta_sum()
         );
     }
+    if scenario.monte_carlo.is_some() {
+        bar.set_message("Monte-Carlo seeds");
+        let bands = scenario.monte_carlo(&|| bar.inc(scenario.runs.len() as u64))?;
+        md.push_str(&report::write_monte_carlo(out, scenario, &bands)?);
+        println!("  Monte-Carlo, median (10–90 %) at the last trial:");
+        for b in &bands {
+            let last = b.trials[b.trials.len() - 1];
+            println!(
+                "  {:<14} {:>9.4} ({:.4} – {:.4})",
+                b.name, last.1, last.2, last.3
+            );
+        }
+    }
     Ok(md)
 }
 
 fn trial_count(s: &Scenario) -> u64 {
-    (s.runs.len() * (s.learning.trials + 1)) as u64
+    let seeds = s.monte_carlo.map_or(0, |m| m.seeds);
+    ((s.runs.len() * (s.learning.trials + 1)) + seeds * s.runs.len()) as u64
 }
 
 fn reproduce(out: &Path) -> Res<()> {

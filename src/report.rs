@@ -259,3 +259,45 @@ pub fn write_scenario(
     md.push('\n');
     Ok(md)
 }
+
+/// Write a Monte-Carlo study's percentiles under `dir/<name>/`: `monte_carlo.csv`
+/// (`law,trial,median,p10,p90` of Σ_j ‖e_θ,j‖₂) and `monte_carlo.svg`. Returns the Markdown
+/// section for `report.md`.
+pub fn write_monte_carlo(
+    dir: &Path,
+    scenario: &crate::scenario::Scenario,
+    bands: &[crate::scenario::Band],
+) -> crate::Result<String> {
+    let base = dir.join(&scenario.name);
+    let mut csv = String::from("law,trial,median,p10,p90\n");
+    for b in bands {
+        for &(t, med, lo, hi) in &b.trials {
+            let _ = writeln!(csv, "{},{t},{med:.9e},{lo:.9e},{hi:.9e}", b.name);
+        }
+    }
+    let path = base.join("monte_carlo.csv");
+    write_file(&path, &csv).map_err(|e| crate::Error::Io {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    let title = format!("{}: Monte-Carlo over noise seeds", scenario.name);
+    crate::figures::bands(&base.join("monte_carlo.svg"), &title, bands)?;
+    let seeds = bands.first().map_or(0, |b| b.seeds);
+    let mut md = format!(
+        "### {} — Monte-Carlo over {seeds} noise seeds\n\n![{title}]({}/monte_carlo.svg)\n\n",
+        scenario.name, scenario.name
+    );
+    md.push_str(
+        "| run | median Σ‖e_θ‖ trial 0 | median last | 10–90 % last |\n|---|---:|---:|---:|\n",
+    );
+    for b in bands {
+        let (first, last) = (b.trials[0], b.trials[b.trials.len() - 1]);
+        let _ = writeln!(
+            md,
+            "| {} | {:.4} | {:.4} | {:.4} – {:.4} |",
+            b.name, first.1, last.1, last.2, last.3
+        );
+    }
+    md.push('\n');
+    Ok(md)
+}

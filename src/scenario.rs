@@ -52,9 +52,43 @@ pub struct Scenario {
     pub plant: PlantSpec,
     /// Loop settings shared by every run.
     pub learning: LearningSpec,
+    /// Repeat every run over many noise seeds (in parallel) and report percentiles.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub monte_carlo: Option<MonteCarloSpec>,
     /// The learning runs.
     #[serde(rename = "run")]
     pub runs: Vec<RunSpec>,
+}
+
+/// Monte-Carlo repetition over noise seeds `plant.seed, plant.seed + 1, …`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MonteCarloSpec {
+    /// Number of seeds (≥ 2).
+    pub seeds: usize,
+}
+
+/// Percentiles over the Monte-Carlo seeds of one run's error norm Σ_j ‖e_θ,j‖₂, per trial.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Band {
+    /// The run's name.
+    pub name: String,
+    /// Its figure group.
+    pub group: String,
+    /// Per trial: `(trial, median, 10th percentile, 90th percentile)` (rad).
+    pub trials: Vec<(usize, f64, f64, f64)>,
+    /// The seeds used.
+    pub seeds: usize,
+}
+
+/// The `p`-quantile (0..1) of sorted values, linear interpolation between order statistics.
+pub fn quantile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let h = p.clamp(0.0, 1.0) * (sorted.len() - 1) as f64;
+    let (lo, hi) = (h.floor() as usize, h.ceil() as usize);
+    sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo])
 }
 
 /// The 2-link arm's geometry and true inertias.
@@ -325,6 +359,14 @@ impl Scenario {
                 crate::error::positive("inertia", x).map_err(invalid(what))?;
             }
         }
+        if let Some(mc) = self.monte_carlo {
+            if mc.seeds < 2 {
+                return Err(Error::ScenarioInvalid {
+                    field: "monte_carlo.seeds".into(),
+                    reason: format!("{} seeds: need at least 2", mc.seeds),
+                });
+            }
+        }
         if self.runs.is_empty() {
             return Err(Error::ScenarioInvalid {
                 field: "run".into(),
@@ -447,6 +489,50 @@ impl Scenario {
         Ok(out)
     }
 
+    /// Repeat every run over the Monte-Carlo seeds, in parallel (rayon); `progress` is called
+    /// once per finished seed. Errors if the scenario has no `[monte_carlo]` table.
+    pub fn monte_carlo(&self, progress: &(dyn Fn() + Sync)) -> Result<Vec<Band>> {
+        use rayon::prelude::*;
+        self.validate()?;
+        let spec = self.monte_carlo.ok_or(Error::ScenarioInvalid {
+            field: "monte_carlo".into(),
+            reason: "the scenario has no [monte_carlo] table".into(),
+        })?;
+        let per_seed: Vec<Vec<RunResult>> = (0..spec.seeds as u64)
+            .into_par_iter()
+            .map(|i| {
+                let mut s = self.clone();
+                s.plant.seed = self.plant.seed.wrapping_add(i);
+                let r = s.run(|_, _| {});
+                progress();
+                r
+            })
+            .collect::<Result<_>>()?;
+        Ok(self
+            .runs
+            .iter()
+            .enumerate()
+            .map(|(k, spec_run)| {
+                let trials = (0..=self.learning.trials)
+                    .map(|t| {
+                        let mut v: Vec<f64> = per_seed
+                            .iter()
+                            .map(|seed| seed[k].run.trials[t].e_theta_sum())
+                            .collect();
+                        v.sort_by(f64::total_cmp);
+                        (t, quantile(&v, 0.5), quantile(&v, 0.1), quantile(&v, 0.9))
+                    })
+                    .collect();
+                Band {
+                    name: spec_run.name.clone(),
+                    group: spec_run.group.clone(),
+                    trials,
+                    seeds: spec.seeds,
+                }
+            })
+            .collect())
+    }
+
     /// Names of the built-in presets.
     pub fn preset_names() -> &'static [&'static str] {
         &["convergence", "weights"]
@@ -514,6 +600,7 @@ fn paper_setting(name: &str, description: &str, runs: Vec<RunSpec>) -> Scenario 
             torque_limit: None,
         },
         plant: PlantSpec::default(),
+        monte_carlo: None,
         learning: LearningSpec {
             trials: 15,
             first_input: FirstInputSpec::GravityCompensation,

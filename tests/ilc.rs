@@ -395,3 +395,32 @@ fn weights_study_switching_helps_and_lighter_r_learns_faster() {
     // Heavier Q converges faster (the paper: "mildly accelerated").
     assert!(last("q100") < last("q50") && last("q50") < last("q10"));
 }
+
+#[test]
+fn monte_carlo_percentiles_are_ordered_and_reproducible() {
+    use qilc::scenario::{MonteCarloSpec, Scenario, quantile};
+    assert_eq!(quantile(&[1.0, 2.0, 3.0, 4.0, 5.0], 0.5), 3.0);
+    assert!((quantile(&[0.0, 10.0], 0.1) - 1.0).abs() < 1e-12);
+    let mut s = Scenario::preset("convergence").unwrap();
+    s.grid.samples = 100;
+    s.learning.trials = 4;
+    s.plant.noise_sigma = Some([0.01, 0.01, 0.05, 0.05]);
+    s.monte_carlo = Some(MonteCarloSpec { seeds: 8 });
+    let count = std::sync::atomic::AtomicUsize::new(0);
+    let bands = s
+        .monte_carlo(&|| {
+            count.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        })
+        .unwrap();
+    assert_eq!(count.into_inner(), 8);
+    assert_eq!(bands.len(), 2);
+    for b in &bands {
+        for &(_, med, lo, hi) in &b.trials {
+            assert!(lo <= med && med <= hi, "{lo} {med} {hi}");
+        }
+        // Noise makes the seeds differ after learning starts.
+        assert!(b.trials[4].3 > b.trials[4].2);
+    }
+    // Parallel execution does not change the numbers.
+    assert_eq!(bands, s.monte_carlo(&|| {}).unwrap());
+}
