@@ -359,13 +359,13 @@ impl Scenario {
                 crate::error::positive("inertia", x).map_err(invalid(what))?;
             }
         }
-        if let Some(mc) = self.monte_carlo {
-            if mc.seeds < 2 {
-                return Err(Error::ScenarioInvalid {
-                    field: "monte_carlo.seeds".into(),
-                    reason: format!("{} seeds: need at least 2", mc.seeds),
-                });
-            }
+        if let Some(mc) = self.monte_carlo
+            && mc.seeds < 2
+        {
+            return Err(Error::ScenarioInvalid {
+                field: "monte_carlo.seeds".into(),
+                reason: format!("{} seeds: need at least 2", mc.seeds),
+            });
         }
         if self.runs.is_empty() {
             return Err(Error::ScenarioInvalid {
