@@ -159,7 +159,7 @@ fn qilc_step_driven_by_the_simulated_plant_reproduces_qilc_run() {
     ok(&qilc(&["run", s(&file), "--out", s(&dir.join("run"))]));
     let want = std::fs::read_to_string(dir.join("run/noisy/input_improved.csv")).unwrap();
 
-    let (state, u0) = init_step(&dir, &file);
+    let (state, _u0) = init_step(&dir, &file);
     let mut plant = scenario.plant().unwrap();
     let reference = scenario.reference().unwrap();
     let mut switched = false;
