@@ -71,3 +71,8 @@ pub mod prelude {
     pub use crate::plant::{Plant, SimulatedPlant, TrialData};
     pub use crate::reference::{Grid, Reference};
 }
+
+/// The README's code blocks, compiled and run as doc tests so the front page stays true.
+#[doc = include_str!("../README.md")]
+#[cfg(doctest)]
+pub struct ReadmeDoctests;
