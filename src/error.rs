@@ -84,6 +84,66 @@ pub enum Error {
         /// The sample it belongs to (0 for a whole-trial matrix).
         sample: usize,
     },
+
+    /// A constraint setting is malformed on its own: NaN, `min ≥ max`, a rate limit `ρ ≤ 0`,
+    /// `dt ≤ 0`. Raised when the constraint set is validated, before any solve.
+    #[error("invalid constraint {what} for joint {joint} (value {value}): {reason}")]
+    InvalidConstraint {
+        /// Which constraint (e.g. `"feed-forward torque box"`, `"torque-rate limit ρ"`).
+        what: &'static str,
+        /// The joint.
+        joint: usize,
+        /// The offending value (for a box: `max − min`, NaN if a bound is NaN).
+        value: f64,
+        /// What is required.
+        reason: &'static str,
+    },
+
+    /// The constraints cannot be met by any input change, detected before solving (e.g. the
+    /// feed-forward and applied-torque boxes do not overlap at a sample where the prediction is
+    /// exact, or a torque box excludes the torque that holds the arm at its start).
+    #[error("constraints infeasible for joint {joint} at sample {sample}: {reason}")]
+    InfeasibleConstraints {
+        /// The joint.
+        joint: usize,
+        /// The input sample (0..N−1).
+        sample: usize,
+        /// Why no input can meet them.
+        reason: &'static str,
+    },
+
+    /// A solver needs the last trial's context (input, applied torque, states) and the step
+    /// problem has none attached.
+    #[error("solver {solver} needs the trial context (input, torques, states) of the last trial")]
+    MissingContext {
+        /// The solver's name.
+        solver: &'static str,
+    },
+
+    /// Clarabel proved the constrained step infeasible (primal or dual, possibly at reduced
+    /// accuracy): no input change meets every constraint of the linearized problem.
+    #[error("constrained learning step is infeasible (Clarabel status {status:?})")]
+    QpInfeasible {
+        /// Clarabel's status (`PrimalInfeasible`, `DualInfeasible` or their `Almost` forms).
+        status: clarabel::solver::SolverStatus,
+    },
+
+    /// Clarabel stopped without a solution (iteration or time limit, numerical error, lack of
+    /// progress). Its iterate is never used.
+    #[error("constrained learning step did not converge (Clarabel status {status:?} after {iterations} iterations)")]
+    QpNotConverged {
+        /// Clarabel's status.
+        status: clarabel::solver::SolverStatus,
+        /// Interior-point iterations run.
+        iterations: u32,
+    },
+
+    /// Clarabel rejected the problem data or the settings at setup.
+    #[error("QP setup rejected by Clarabel: {reason}")]
+    QpSetup {
+        /// Clarabel's message.
+        reason: String,
+    },
 }
 
 /// Shorthand for `Result<T, qilc::Error>`.

@@ -8,7 +8,7 @@ use nalgebra::SVector;
 use crate::discrete::{Pd, StepMap, check_input};
 use crate::error::{Error, Result};
 use crate::estimate::{Estimate, Estimator};
-use crate::ilc::{Law, QIlc, TrialContext, Weights};
+use crate::ilc::{Law, QIlc, StepStatus, TrialContext, Weights};
 use crate::model::Manipulator;
 use crate::plant::{Plant, TrialData};
 use crate::reference::{Reference, split};
@@ -58,6 +58,9 @@ pub struct TrialRecord<const NQ: usize> {
     pub update_time: Duration,
     /// The weights that update used (`None` for trial 0).
     pub weights: Option<Weights<NQ>>,
+    /// The status an iterative solver (the QP) reported for that update: `AlmostSolved` flags
+    /// a step solved to reduced accuracy. `None` for trial 0 and closed-form solvers.
+    pub step_status: Option<StepStatus>,
     /// The parameter estimate `θ̂` after this trial, when an estimator runs.
     pub theta_hat: Option<Vec<f64>>,
 }
@@ -359,6 +362,7 @@ where
         let mut du_norm = 0.0;
         let mut update_time = Duration::ZERO;
         let mut weights = None;
+        let mut step_status = None;
         let mut limit = f64::INFINITY;
         loop {
             let k = records.len();
@@ -385,6 +389,7 @@ where
                 peak_torque,
                 update_time,
                 weights,
+                step_status,
                 theta_hat: estimate.as_ref().map(|e| e.theta.iter().copied().collect()),
             };
             let norm = record.e_theta_sum();
@@ -416,6 +421,7 @@ where
                 .map_err(|e| with_trial(e, k))?;
             update_time = estimate_time + start.elapsed();
             weights = Some(used);
+            step_status = self.law.last_status();
             du_norm = next
                 .iter()
                 .zip(&u)

@@ -59,8 +59,8 @@ pub mod prelude {
         Experiment, FirstInput, Learned, LinearizeAlong, Run, TrialRecord,
     };
     pub use crate::ilc::{
-        Constant, Dense, Law, QIlc, Riccati, Schedule, StepProblem, StepSolver, SwitchR,
-        TrialContext, Weights,
+        Clipped, Constant, Constraints, Dense, Interval, Law, QIlc, Qp, QpSettings, Riccati,
+        Schedule, StepProblem, StepSolver, StepStatus, SwitchR, TrialContext, Weights,
     };
     pub use crate::linearize::{Difference, Lifted, Linearization};
     pub use crate::model::{Manipulator, Scalar, TwoLinkArm};

@@ -11,12 +11,23 @@
 //! whose minimiser is the closed form `Δu = (GᵀQG + HᵀWH + R)⁻¹ (GᵀQ e_θ + HᵀW e_v)` (paper
 //! eq. 23–27; the original law, eq. 8–9, is `W = 0`). [`Dense`] evaluates that formula;
 //! [`Riccati`] solves the same problem in `O(N)`; both implement [`StepSolver`].
+//!
+//! With limits on the feed-forward, the applied torque, its rate or the predicted states
+//! ([`Constraints`]) the step is a QP: [`Qp`] solves it in sparse form with Clarabel in `O(N)`,
+//! [`CondensedQp`] in condensed form (an oracle); [`Clipped`] is the naive alternative (clip
+//! the unconstrained update into a box).
 
+mod clipped;
+mod constraints;
 mod dense;
+mod qp;
 mod riccati;
 mod schedule;
 
+pub use clipped::Clipped;
+pub use constraints::{Constraints, Interval, RateLimit};
 pub use dense::Dense;
+pub use qp::{CondensedQp, Qp, QpData, QpReport, QpSettings, QpSolution};
 pub use riccati::Riccati;
 pub use schedule::{Constant, Schedule, SwitchR};
 
@@ -256,6 +267,15 @@ impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
     }
 }
 
+/// How an iterative step solver's last step came out. Closed-form solvers report nothing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StepStatus {
+    /// Solved to the requested tolerances.
+    Solved,
+    /// Solved to Clarabel's reduced tolerances only: the step is used, and flagged.
+    AlmostSolved,
+}
+
 /// A solver of one learning step. Implementations must agree on the minimiser (to ~1e-8
 /// relative for the unconstrained ones).
 pub trait StepSolver<const NQ: usize, const NX: usize>: Send + Sync {
@@ -264,6 +284,12 @@ pub trait StepSolver<const NQ: usize, const NX: usize>: Send + Sync {
 
     /// The input change `Δu(0..N−1)` minimising the step objective.
     fn solve(&self, problem: &StepProblem<'_, NQ, NX>) -> Result<Vec<SVector<f64, NQ>>>;
+
+    /// The status of the last successful [`solve`](Self::solve), for iterative solvers (the
+    /// QP reports `AlmostSolved` here). `None` (the default) for closed-form solvers.
+    fn last_status(&self) -> Option<StepStatus> {
+        None
+    }
 }
 
 /// A Q-ILC learning law: which error it weighs, its weights, their schedule, and the solver of
@@ -340,6 +366,11 @@ impl<const NQ: usize, const NX: usize> QIlc<NQ, NX> {
     /// The solver's name.
     pub fn solver_name(&self) -> &'static str {
         self.solver.name()
+    }
+
+    /// The solver's status for the last step ([`StepSolver::last_status`]).
+    pub fn last_status(&self) -> Option<StepStatus> {
+        self.solver.last_status()
     }
 
     /// The weights the law uses after a trial with error norm `error_norm` (Σ_j ‖e_θ,j‖₂):
