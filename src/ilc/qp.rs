@@ -625,6 +625,11 @@ macro_rules! common_api {
                 self.last.lock().ok().and_then(|g| *g)
             }
 
+            /// The status of the last successful solve (`AlmostSolved` flags reduced accuracy).
+            pub fn last_status(&self) -> Option<StepStatus> {
+                self.last_report().map(|r| r.status)
+            }
+
             /// Assemble and solve, returning the full solution (primal, duals, slacks, report).
             pub fn solve_qp<const NX: usize>(
                 &self,
