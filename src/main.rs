@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use qilc::studies::ConvergencePreset;
+use qilc::studies::{ConstrainedLaw, ConstrainedPreset, ConvergencePreset};
 
 #[derive(Parser)]
 #[command(
@@ -64,5 +64,32 @@ fn reproduce(out: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
         i[last].e_theta_sum() / o[last].e_theta_sum()
     );
     println!("wrote {}", path.display());
+    constrained(out)
+}
+
+/// The constrained study: unconstrained vs clipped vs QP under actuator and rate limits.
+fn constrained(out: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
+    let study = ConstrainedPreset::default().run_all()?;
+    let dir = out.join("constrained");
+    qilc::report::write_file(&dir.join("trials.csv"), &study.trials_csv())?;
+    qilc::report::write_file(&dir.join("torques.csv"), &study.torques_csv())?;
+    let p = &study.preset;
+    println!(
+        "\nconstrained study: |τ| ≤ {:?} N·m (plant saturates), |Δu per sample| ≤ {:?} N·m/s · dt",
+        p.torque_limit, p.rate_limit
+    );
+    print!("{}", study.table());
+    let (qp, clipped) = (
+        study.get(ConstrainedLaw::Qp).ok_or("no qp run")?,
+        study.get(ConstrainedLaw::Clipped).ok_or("no clipped run")?,
+    );
+    println!(
+        "qp vs clipped: final Σ‖e_θ‖ {:.4} vs {:.4} rad ({:+.1}%); qp's worst excess over the limits in trials 1..: {:.2e} N·m",
+        qp.final_error(),
+        clipped.final_error(),
+        100.0 * (qp.final_error() / clipped.final_error() - 1.0),
+        qp.worst_violation()
+    );
+    println!("wrote {}", dir.display());
     Ok(())
 }
