@@ -513,3 +513,36 @@ fn experiment_records_the_qp_status() {
         .unwrap();
     assert_eq!(run.trials[1].step_status, None, "closed forms report no status");
 }
+
+#[test]
+fn constrained_study_meets_its_claims() {
+    use qilc::studies::{ConstrainedLaw, ConstrainedPreset};
+    let study = ConstrainedPreset::default().run_all().unwrap();
+    let get = |law| study.get(law).unwrap();
+    let (free, clipped, qp) = (
+        get(ConstrainedLaw::Unconstrained),
+        get(ConstrainedLaw::Clipped),
+        get(ConstrainedLaw::Qp),
+    );
+    // The limits bind: the unconstrained law's input drives the command beyond them.
+    assert!(free.worst_violation() > 1.0);
+    assert!(clipped.worst_violation() > 0.1, "clipping cannot see the PD share or the rate");
+    // The QP's command never exceeds the actuator limit (nor its feed-forward the rate limit)
+    // in any learning trial, and it tracks better than clipping.
+    assert!(qp.worst_violation() <= 1e-6, "{}", qp.worst_violation());
+    assert!(qp.final_error() < clipped.final_error());
+    for rec in &qp.run.trials[1..] {
+        assert!(rec.step_status.is_some());
+    }
+    let p = &study.preset;
+    for c in &qp.command {
+        assert!(c[0].abs() <= p.torque_limit[0] + 1e-6 && c[1].abs() <= p.torque_limit[1] + 1e-6);
+    }
+    // Files: one row per law and trial, one per sample.
+    let trials = study.trials_csv();
+    assert!(trials.starts_with(
+        "law,trial,e_theta_j1,e_theta_j2,e_v_j1,e_v_j2,du_norm,peak_torque,update_ms,max_violation\n"
+    ));
+    assert_eq!(trials.lines().count(), 1 + 3 * (p.base.trials + 1));
+    assert_eq!(study.torques_csv().lines().count(), 1 + p.base.samples);
+}

@@ -1,0 +1,111 @@
+//! One learning update on the arm: the constrained step (sparse QP, condensed QP) against the
+//! unconstrained solvers (Riccati, dense), at several trial lengths N over the same 2 s motion.
+//!
+//! `cargo bench --bench update`. DESIGN.md §4 target: sparse QP ≤ 50 ms at N = 1000.
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use nalgebra::SVector;
+use qilc::ilc::{CondensedQp, Constraints, Qp};
+use qilc::prelude::*;
+
+/// The step data after trial 0 of the constrained study's motion with `n` samples over 2 s.
+struct Step {
+    lin: Linearization<2, 4>,
+    e: Vec<SVector<f64, 4>>,
+    u: Vec<SVector<f64, 2>>,
+    tau: Vec<SVector<f64, 2>>,
+    x: Vec<SVector<f64, 4>>,
+    servo: Pd<2>,
+    dt: f64,
+}
+
+fn step(n: usize) -> Step {
+    let truth = TwoLinkArm::paper();
+    let nominal = truth.with_inertias([0.1, 0.1]);
+    let grid = Grid::new(2.0 / n as f64, n).unwrap();
+    let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
+    let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
+    let theta = nominal.parameters();
+    let u: Vec<_> = (0..n).map(|t| nominal.gravity(&reference.q(t), &theta)).collect();
+    let traj = StepMap::new(&truth, &servo, grid.dt())
+        .simulate(&reference, &u, &truth.parameters())
+        .unwrap();
+    let lin = StepMap::new(&nominal, &servo, grid.dt())
+        .linearize(&reference, &traj.states, &u, &theta)
+        .unwrap();
+    let x: Vec<_> = traj.states[1..].to_vec();
+    let e = x
+        .iter()
+        .enumerate()
+        .map(|(t, x)| reference.state::<4>(t + 1) - x)
+        .collect();
+    Step {
+        lin,
+        e,
+        u,
+        tau: traj.torques,
+        x,
+        servo,
+        dt: grid.dt(),
+    }
+}
+
+impl Step {
+    fn problem(&self) -> StepProblem<'_, 2, 4> {
+        StepProblem::new(&self.lin, &self.e, Weights::diagonal(1000.0, 200.0, 0.1))
+            .unwrap()
+            .with_context(TrialContext {
+                input: &self.u,
+                torques: &self.tau,
+                states: &self.x,
+                servo: &self.servo,
+            })
+            .unwrap()
+    }
+
+    fn constraints(&self) -> Constraints<2> {
+        Constraints::new()
+            .applied_torque(TorqueLimit::symmetric([32.95, 9.45]))
+            .torque_rate([100.0, 100.0], self.dt)
+    }
+}
+
+fn update(c: &mut Criterion) {
+    let mut group = c.benchmark_group("update");
+    for n in [200usize, 500, 1000, 2000] {
+        let s = step(n);
+        let problem = s.problem();
+        let qp = Qp::new(s.constraints()).unwrap();
+        group.bench_with_input(BenchmarkId::new("qp-sparse", n), &n, |b, _| {
+            b.iter(|| StepSolver::<2, 4>::solve(&qp, black_box(&problem)).unwrap())
+        });
+        group.bench_with_input(BenchmarkId::new("riccati", n), &n, |b, _| {
+            b.iter(|| Riccati.solve(black_box(&problem)).unwrap())
+        });
+        if n <= 500 {
+            group.bench_with_input(BenchmarkId::new("dense", n), &n, |b, _| {
+                b.iter(|| Dense.solve(black_box(&problem)).unwrap())
+            });
+        }
+        if n <= 200 {
+            let condensed = CondensedQp::new(s.constraints()).unwrap();
+            group.bench_with_input(BenchmarkId::new("qp-condensed", n), &n, |b, _| {
+                b.iter(|| StepSolver::<2, 4>::solve(&condensed, black_box(&problem)).unwrap())
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default()
+        .sample_size(10)
+        .warm_up_time(Duration::from_millis(300))
+        .measurement_time(Duration::from_secs(1));
+    targets = update
+}
+criterion_main!(benches);
