@@ -29,7 +29,9 @@ fn step(n: usize) -> Step {
     let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
     let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
     let theta = nominal.parameters();
-    let u: Vec<_> = (0..n).map(|t| nominal.gravity(&reference.q(t), &theta)).collect();
+    let u: Vec<_> = (0..n)
+        .map(|t| nominal.gravity(&reference.q(t), &theta))
+        .collect();
     let traj = StepMap::new(&truth, &servo, grid.dt())
         .simulate(&reference, &u, &truth.parameters())
         .unwrap();

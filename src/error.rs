@@ -130,7 +130,9 @@ pub enum Error {
 
     /// Clarabel stopped without a solution (iteration or time limit, numerical error, lack of
     /// progress). Its iterate is never used.
-    #[error("constrained learning step did not converge (Clarabel status {status:?} after {iterations} iterations)")]
+    #[error(
+        "constrained learning step did not converge (Clarabel status {status:?} after {iterations} iterations)"
+    )]
     QpNotConverged {
         /// Clarabel's status.
         status: clarabel::solver::SolverStatus,

@@ -399,7 +399,7 @@ where
             records.push(record);
             if k == 0 {
                 limit = self.divergence_factor * norm;
-            } else if !(norm <= limit) {
+            } else if norm.is_nan() || norm > limit {
                 return Err(Error::TrialDiverged {
                     trial: k,
                     norm,

@@ -172,8 +172,8 @@ where
             let mut x = nominal.states[j];
             x = self.step(&x, &uj, &reference.state(j), theta);
             out.push(x);
-            for t in (j + 1)..n {
-                x = self.step(&x, &u[t], &reference.state(t), theta);
+            for (t, ut) in u.iter().enumerate().skip(j + 1) {
+                x = self.step(&x, ut, &reference.state(t), theta);
                 out.push(x);
             }
             out

@@ -44,9 +44,7 @@ impl Case {
             return self.u[0];
         }
         let e = self.e[t - 1];
-        V2::from_fn(|j, _| {
-            self.u[t][j] + self.servo.kp[j] * e[j] + self.servo.kd[j] * e[2 + j]
-        })
+        V2::from_fn(|j, _| self.u[t][j] + self.servo.kp[j] * e[j] + self.servo.kd[j] * e[2 + j])
     }
 }
 
@@ -83,7 +81,9 @@ fn arm_case(n: usize) -> Case {
     let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
     let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
     let theta = nominal.parameters();
-    let u: Vec<V2> = (0..n).map(|t| nominal.gravity(&reference.q(t), &theta)).collect();
+    let u: Vec<V2> = (0..n)
+        .map(|t| nominal.gravity(&reference.q(t), &theta))
+        .collect();
     let map = StepMap::new(&truth, &servo, grid.dt());
     let traj = map.simulate(&reference, &u, &truth.parameters()).unwrap();
     let nominal_map = StepMap::new(&nominal, &servo, grid.dt());
@@ -224,7 +224,10 @@ fn loose(case: &Case) -> Constraints<2> {
 fn inactive_constraints_reproduce_riccati_and_dense() {
     for (case, weights) in [
         (random_case(1, 60), Weights::diagonal(10.0, 2.0, 0.5)),
-        (random_case(2, 40), Weights::per_joint([5.0, 1.0], [0.0, 0.0], [0.1, 2.0])),
+        (
+            random_case(2, 40),
+            Weights::per_joint([5.0, 1.0], [0.0, 0.0], [0.1, 2.0]),
+        ),
         (arm_case(60), Weights::diagonal(1000.0, 200.0, 1.0)),
     ] {
         let problem = case.problem(weights);
@@ -233,8 +236,16 @@ fn inactive_constraints_reproduce_riccati_and_dense() {
         let qp = Qp::new(loose(&case)).unwrap().tolerance(TIGHT);
         let sol = qp.solve_qp(&problem).unwrap();
         assert_eq!(sol.report.active, 0, "the loose limits must be inactive");
-        assert!(rel(&sol.du, &riccati) <= 1e-6, "qp vs riccati {}", rel(&sol.du, &riccati));
-        assert!(rel(&sol.du, &dense) <= 1e-6, "qp vs dense {}", rel(&sol.du, &dense));
+        assert!(
+            rel(&sol.du, &riccati) <= 1e-6,
+            "qp vs riccati {}",
+            rel(&sol.du, &riccati)
+        );
+        assert!(
+            rel(&sol.du, &dense) <= 1e-6,
+            "qp vs dense {}",
+            rel(&sol.du, &dense)
+        );
         assert!(rel(&riccati, &dense) <= 1e-6);
         // With no constraint at all (and no context needed) the same.
         let bare = StepProblem::new(&case.lin, &case.e, weights).unwrap();
@@ -273,7 +284,9 @@ fn active(case: &Case, weights: Weights<2>, frac: f64) -> Constraints<2> {
     // Keep the t = 0 applied torque (= u(0)) admissible.
     let u0 = case.u[0].abs();
     let tau_lim = (peak_tau * frac).zip_map(&u0, |a, b| a.max(1.05 * b));
-    let u_lim = (peak_u * 1.5).zip_map(&u0, |a, b| a.max(1.05 * b)).zip_map(&tau_lim, |a, b| a.max(b));
+    let u_lim = (peak_u * 1.5)
+        .zip_map(&u0, |a, b| a.max(1.05 * b))
+        .zip_map(&tau_lim, |a, b| a.max(b));
     Constraints::new()
         .feedforward(Interval::symmetric(u_lim.into()))
         .applied_torque(Interval::symmetric(tau_lim.into()))
@@ -285,13 +298,20 @@ fn active(case: &Case, weights: Weights<2>, frac: f64) -> Constraints<2> {
 fn sparse_equals_condensed_with_active_constraints_and_is_feasible_and_optimal() {
     for (case, weights, frac) in [
         (random_case(3, 50), Weights::diagonal(10.0, 2.0, 0.2), 0.8),
-        (random_case(4, 70), Weights::per_joint([8.0, 3.0], [1.0, 0.0], [0.3, 0.1]), 0.7),
+        (
+            random_case(4, 70),
+            Weights::per_joint([8.0, 3.0], [1.0, 0.0], [0.3, 0.1]),
+            0.7,
+        ),
         (arm_case(80), Weights::diagonal(1000.0, 200.0, 0.1), 0.9),
     ] {
         let c = active(&case, weights, frac);
         let problem = case.problem(weights);
         let unconstrained = Riccati.solve(&problem).unwrap();
-        assert!(violation(&case, &c, &unconstrained) > 1e-3, "the limits must bind");
+        assert!(
+            violation(&case, &c, &unconstrained) > 1e-3,
+            "the limits must bind"
+        );
         let sparse = Qp::new(c).unwrap().tolerance(TIGHT);
         let condensed = CondensedQp::new(c).unwrap().tolerance(TIGHT);
         let s = sparse.solve_qp(&problem).unwrap();
@@ -299,12 +319,24 @@ fn sparse_equals_condensed_with_active_constraints_and_is_feasible_and_optimal()
         assert!(s.report.active > 0 && d.report.active > 0);
         let (js, jd) = (problem.objective(&s.du), problem.objective(&d.du));
         assert!((js - jd).abs() <= 1e-6 * jd.abs(), "objective {js} vs {jd}");
-        eprintln!("Δu sparse vs condensed {:.2e}, J {:.2e}", rel(&s.du, &d.du), (js - jd).abs() / jd.abs());
-        assert!(rel(&s.du, &d.du) <= 1e-6, "Δu sparse vs condensed {}", rel(&s.du, &d.du));
+        eprintln!(
+            "Δu sparse vs condensed {:.2e}, J {:.2e}",
+            rel(&s.du, &d.du),
+            (js - jd).abs() / jd.abs()
+        );
+        assert!(
+            rel(&s.du, &d.du) <= 1e-6,
+            "Δu sparse vs condensed {}",
+            rel(&s.du, &d.du)
+        );
         // Constrained optimum costs more than the unconstrained one.
         assert!(js > problem.objective(&unconstrained));
         // Feasible to 1e-6.
-        assert!(violation(&case, &c, &s.du) <= 1e-6, "{}", violation(&case, &c, &s.du));
+        assert!(
+            violation(&case, &c, &s.du) <= 1e-6,
+            "{}",
+            violation(&case, &c, &s.du)
+        );
         assert!(violation(&case, &c, &d.du) <= 1e-6);
         // KKT with Clarabel's duals, both forms.
         let r = kkt_residual(&sparse.assemble(&problem).unwrap(), &s);
@@ -332,7 +364,11 @@ fn state_limits_bind_and_hold() {
     assert!(violation(&case, &c, &du) > 1e-3);
     let sparse = Qp::new(c).unwrap().tolerance(TIGHT);
     let s = sparse.solve_qp(&problem).unwrap();
-    let d = CondensedQp::new(c).unwrap().tolerance(TIGHT).solve_qp(&problem).unwrap();
+    let d = CondensedQp::new(c)
+        .unwrap()
+        .tolerance(TIGHT)
+        .solve_qp(&problem)
+        .unwrap();
     assert!(violation(&case, &c, &s.du) <= 1e-6);
     assert!(rel(&s.du, &d.du) <= 1e-6);
     assert!(kkt_residual(&sparse.assemble(&problem).unwrap(), &s) <= 1e-6);
@@ -391,7 +427,11 @@ fn malformed_constraints_are_rejected_before_solving() {
         bad(Constraints::new()
             .feedforward(Interval::new([0.0, 5.0], [1.0, 6.0]))
             .applied_torque(Interval::new([-1.0, -1.0], [1.0, 1.0]))),
-        Some(Error::InfeasibleConstraints { joint: 1, sample: 0, .. })
+        Some(Error::InfeasibleConstraints {
+            joint: 1,
+            sample: 0,
+            ..
+        })
     ));
     // A box excluding the hold (gravity) torque at the start.
     let arm = TwoLinkArm::paper();
@@ -399,12 +439,20 @@ fn malformed_constraints_are_rejected_before_solving() {
     let c = Constraints::new().applied_torque(TorqueLimit::symmetric([30.0, 4.0]));
     assert!(matches!(
         c.check_hold(&hold),
-        Err(Error::InfeasibleConstraints { joint: 1, sample: 0, .. })
+        Err(Error::InfeasibleConstraints {
+            joint: 1,
+            sample: 0,
+            ..
+        })
     ));
     let c = Constraints::new().feedforward(TorqueLimit::symmetric([10.0, 40.0]));
     assert!(matches!(
         c.check_hold(&hold),
-        Err(Error::InfeasibleConstraints { joint: 0, sample: 0, .. })
+        Err(Error::InfeasibleConstraints {
+            joint: 0,
+            sample: 0,
+            ..
+        })
     ));
     // Clipping box validated too.
     assert!(matches!(
@@ -488,10 +536,13 @@ fn experiment_records_the_qp_status() {
     let grid = Grid::new(0.01, 60).unwrap();
     let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
     let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
-    let qp = Qp::new(Constraints::new().applied_torque(TorqueLimit::symmetric([60.0, 30.0])))
-        .unwrap();
+    let qp =
+        Qp::new(Constraints::new().applied_torque(TorqueLimit::symmetric([60.0, 30.0]))).unwrap();
     let law = QIlc::improved(Weights::diagonal(1000.0, 200.0, 1.0)).solver(qp);
-    let mut plant = SimulatedPlant::new(truth, servo.with_limit(TorqueLimit::symmetric([60.0, 30.0])));
+    let mut plant = SimulatedPlant::new(
+        truth,
+        servo.with_limit(TorqueLimit::symmetric([60.0, 30.0])),
+    );
     let run = Experiment::new(nominal, servo, reference.clone(), law)
         .first_input(FirstInput::GravityCompensation)
         .trials(3)
@@ -511,7 +562,10 @@ fn experiment_records_the_qp_status() {
         .trials(1)
         .run(&mut plant)
         .unwrap();
-    assert_eq!(run.trials[1].step_status, None, "closed forms report no status");
+    assert_eq!(
+        run.trials[1].step_status, None,
+        "closed forms report no status"
+    );
 }
 
 #[test]
@@ -526,7 +580,10 @@ fn constrained_study_meets_its_claims() {
     );
     // The limits bind: the unconstrained law's input drives the command beyond them.
     assert!(free.worst_violation() > 1.0);
-    assert!(clipped.worst_violation() > 0.1, "clipping cannot see the PD share or the rate");
+    assert!(
+        clipped.worst_violation() > 0.1,
+        "clipping cannot see the PD share or the rate"
+    );
     // The QP's command never exceeds the actuator limit (nor its feed-forward the rate limit)
     // in any learning trial, and it tracks better than clipping.
     assert!(qp.worst_violation() <= 1e-6, "{}", qp.worst_violation());

@@ -330,7 +330,8 @@ impl<const NQ: usize> Constraints<NQ> {
             ),
         ] {
             if let Some(b) = b
-                && let Some(joint) = (0..NQ).find(|&j| !(b.min[j] <= hold[j] && hold[j] <= b.max[j]))
+                && let Some(joint) =
+                    (0..NQ).find(|&j| !(b.min[j] <= hold[j] && hold[j] <= b.max[j]))
             {
                 return Err(Error::InfeasibleConstraints {
                     joint,

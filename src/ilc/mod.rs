@@ -244,9 +244,9 @@ impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
         let lin = self.linearization;
         let mut dx = SVector::<f64, NX>::zeros();
         let mut out = Vec::with_capacity(self.len());
-        for t in 0..self.len() {
-            dx = lin.a[t] * dx + lin.b[t] * du[t];
-            out.push(self.error[t] - dx);
+        for (t, (d, e)) in du.iter().zip(self.error).enumerate() {
+            dx = lin.a[t] * dx + lin.b[t] * d;
+            out.push(e - dx);
         }
         out
     }
