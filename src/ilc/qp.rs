@@ -67,6 +67,12 @@ pub struct QpSettings {
     pub time_limit: f64,
     /// Print Clarabel's progress (default off).
     pub verbose: bool,
+    /// Iterative refinement of each KKT solve to this relative and absolute tolerance (capped
+    /// at a tenth of the tightest termination tolerance, floored at 1e-13), or `None` for none
+    /// (Clarabel `iterative_refinement_*`). Default `Some(1e-10)`: measured at
+    /// N = 1000, 25% faster than Clarabel's 1e-13 with the same iterations and status; switching
+    /// it off halves the time again, at some risk to robustness.
+    pub refinement: Option<f64>,
 }
 
 impl Default for QpSettings {
@@ -78,6 +84,7 @@ impl Default for QpSettings {
             max_iter: 200,
             time_limit: f64::INFINITY,
             verbose: false,
+            refinement: Some(1e-10),
         }
     }
 }
@@ -109,6 +116,12 @@ impl QpSettings {
         self
     }
 
+    /// Set the iterative refinement tolerance (`None`: no refinement).
+    pub fn refinement(mut self, tol: Option<f64>) -> Self {
+        self.refinement = tol;
+        self
+    }
+
     /// Check the values ([`Error::InvalidParameter`]) and build Clarabel's settings.
     fn clarabel(&self) -> Result<DefaultSettings<f64>> {
         for (name, v) in [
@@ -132,7 +145,18 @@ impl QpSettings {
                 reason: "must be > 0 (+∞ for none)",
             });
         }
+        if let Some(tol) = self.refinement {
+            crate::error::positive("QP refinement tolerance", tol)?;
+        }
+        // Refine at least 10× tighter than the termination tolerances (never below 1e-13).
+        let tightest = self.tol_gap_abs.min(self.tol_gap_rel).min(self.tol_feas);
+        let refine = self
+            .refinement
+            .map_or(1e-13, |r| r.min(0.1 * tightest).max(1e-13));
         DefaultSettingsBuilder::default()
+            .iterative_refinement_enable(self.refinement.is_some())
+            .iterative_refinement_reltol(refine)
+            .iterative_refinement_abstol(refine)
             .tol_gap_abs(self.tol_gap_abs)
             .tol_gap_rel(self.tol_gap_rel)
             .tol_feas(self.tol_feas)
