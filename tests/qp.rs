@@ -339,7 +339,10 @@ fn sparse_equals_condensed_with_active_constraints_and_is_feasible_and_optimal()
         );
         assert!(violation(&case, &c, &d.du) <= 1e-6);
         // KKT with Clarabel's duals, both forms.
-        let r = kkt_residual(&sparse.assemble(&problem).unwrap(), &s);
+        let data = sparse.assemble(&problem).unwrap();
+        assert!(data.a.check_format().is_ok() && data.p.check_format().is_ok());
+        assert_eq!(data.a.m, data.b.len());
+        let r = kkt_residual(&data, &s);
         assert!(r <= 1e-6, "sparse KKT residual {r}");
         let r = kkt_residual(&condensed.assemble(&problem).unwrap(), &d);
         assert!(r <= 1e-6, "condensed KKT residual {r}");

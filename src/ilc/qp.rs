@@ -331,10 +331,7 @@ fn data<'p, const NQ: usize, const NX: usize>(
     c: &Constraints<NQ>,
     problem: &'p StepProblem<'_, NQ, NX>,
     solver: &'static str,
-) -> Result<Data<'p, NQ, NX>>
-where
-    'p: 'p,
-{
+) -> Result<Data<'p, NQ, NX>> {
     match problem.context() {
         Some(ctx) => Ok(Data {
             u: ctx.input,
@@ -443,10 +440,9 @@ impl CscBuilder {
 
     fn push(&mut self, row: usize, v: f64) {
         debug_assert!(row < self.m);
-        debug_assert!(
-            self.rowval.len() == *self.colptr.last().unwrap_or(&0)
-                || self.rowval.last().is_none_or(|&r| r < row)
-        );
+        // Rows strictly increasing within the column being built.
+        let column_start = self.colptr.last().copied().unwrap_or(0);
+        debug_assert!(self.rowval.len() == column_start || self.rowval.last() < Some(&row));
         self.rowval.push(row);
         self.nzval.push(v);
     }
@@ -595,7 +591,7 @@ pub struct CondensedQp<const NQ: usize> {
 }
 
 macro_rules! common_api {
-    ($t:ident) => {
+    ($t:ident, $name:literal) => {
         impl<const NQ: usize> $t<NQ> {
             /// A solver for these constraints, with Clarabel's default tolerances (1e-8) and
             /// verbose off. The set is validated here ([`Constraints::validate`]).
@@ -669,7 +665,7 @@ macro_rules! common_api {
 
         impl<const NQ: usize, const NX: usize> StepSolver<NQ, NX> for $t<NQ> {
             fn name(&self) -> &'static str {
-                stringify_name::<$t<NQ>>()
+                $name
             }
 
             fn solve(&self, problem: &StepProblem<'_, NQ, NX>) -> Result<Vec<SVector<f64, NQ>>> {
@@ -683,18 +679,8 @@ macro_rules! common_api {
     };
 }
 
-common_api!(Qp);
-common_api!(CondensedQp);
-
-/// Record names of the two QP solvers.
-fn stringify_name<T>() -> &'static str {
-    let full = std::any::type_name::<T>();
-    if full.contains("CondensedQp") {
-        "qp-condensed"
-    } else {
-        "qp"
-    }
-}
+common_api!(Qp, "qp");
+common_api!(CondensedQp, "qp-condensed");
 
 impl<const NQ: usize> Qp<NQ> {
     /// The sparse QP of one step (see the module documentation), built directly in CSC form.
