@@ -1,5 +1,7 @@
-//! One learning update on the arm: the constrained step (sparse QP, condensed QP) against the
-//! unconstrained solvers (Riccati, dense), at several trial lengths N over the same 2 s motion.
+//! One learning update on the arm: the constrained step (sparse QP up to N = 2000, condensed QP
+//! at N = 200) against the unconstrained solvers (Riccati up to N = 100 000, dense up to 500),
+//! over the same 2 s motion sampled at N points. Function ids `sparse_qp`, `condensed_qp`,
+//! `riccati`, `dense` in group `update`.
 //!
 //! `cargo bench --bench update`. DESIGN.md §4 target: sparse QP ≤ 50 ms at N = 1000.
 
@@ -77,16 +79,18 @@ impl Step {
 
 fn update(c: &mut Criterion) {
     let mut group = c.benchmark_group("update");
-    for n in [200usize, 500, 1000, 2000] {
+    for n in [200usize, 500, 1000, 2000, 10_000, 100_000] {
         let s = step(n);
         let problem = s.problem();
-        let qp = Qp::new(s.constraints()).unwrap();
-        group.bench_with_input(BenchmarkId::new("qp-sparse", n), &n, |b, _| {
-            b.iter(|| StepSolver::<2, 4>::solve(&qp, black_box(&problem)).unwrap())
-        });
         group.bench_with_input(BenchmarkId::new("riccati", n), &n, |b, _| {
             b.iter(|| Riccati.solve(black_box(&problem)).unwrap())
         });
+        if n <= 2000 {
+            let qp = Qp::new(s.constraints()).unwrap();
+            group.bench_with_input(BenchmarkId::new("sparse_qp", n), &n, |b, _| {
+                b.iter(|| StepSolver::<2, 4>::solve(&qp, black_box(&problem)).unwrap())
+            });
+        }
         if n <= 500 {
             group.bench_with_input(BenchmarkId::new("dense", n), &n, |b, _| {
                 b.iter(|| Dense.solve(black_box(&problem)).unwrap())
@@ -94,7 +98,7 @@ fn update(c: &mut Criterion) {
         }
         if n <= 200 {
             let condensed = CondensedQp::new(s.constraints()).unwrap();
-            group.bench_with_input(BenchmarkId::new("qp-condensed", n), &n, |b, _| {
+            group.bench_with_input(BenchmarkId::new("condensed_qp", n), &n, |b, _| {
                 b.iter(|| StepSolver::<2, 4>::solve(&condensed, black_box(&problem)).unwrap())
             });
         }
