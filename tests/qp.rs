@@ -559,6 +559,20 @@ fn experiment_records_the_qp_status() {
         ));
     }
     assert!(run.trials[3].e_theta_sum() < run.trials[0].e_theta_sum());
+    // Reduced accuracy reaches the record.
+    let qp = Qp::new(Constraints::new().applied_torque(TorqueLimit::symmetric([60.0, 30.0])))
+        .unwrap()
+        .tolerance(1e-16)
+        .max_iterations(400);
+    let law = QIlc::improved(Weights::diagonal(1000.0, 200.0, 1.0)).solver(qp);
+    let run = Experiment::new(nominal, servo, reference.clone(), law)
+        .first_input(FirstInput::GravityCompensation)
+        .trials(2)
+        .run(&mut plant)
+        .unwrap();
+    for rec in &run.trials[1..] {
+        assert_eq!(rec.step_status, Some(StepStatus::AlmostSolved));
+    }
     let law = QIlc::improved(Weights::diagonal(1000.0, 200.0, 1.0));
     let run = Experiment::new(nominal, servo, reference, law)
         .first_input(FirstInput::GravityCompensation)
@@ -605,4 +619,26 @@ fn constrained_study_meets_its_claims() {
     ));
     assert_eq!(trials.lines().count(), 1 + 3 * (p.base.trials + 1));
     assert_eq!(study.torques_csv().lines().count(), 1 + p.base.samples);
+}
+
+#[test]
+fn almost_solved_is_accepted_and_flagged() {
+    // Tolerances below what double precision reaches: Clarabel stops on the reduced
+    // tolerances. The step is used, and the status says so.
+    for seed in 8..14 {
+        let case = random_case(seed, 40);
+        let weights = Weights::diagonal(10.0, 2.0, 0.2);
+        let problem = case.problem(weights);
+        let c = active(&case, weights, 0.8);
+        let qp = Qp::new(c).unwrap().tolerance(1e-16).max_iterations(400);
+        match qp.solve_qp(&problem) {
+            Ok(sol) => {
+                eprintln!("status {:?}", sol.report.status);
+                assert_eq!(sol.report.status, StepStatus::AlmostSolved);
+                assert_eq!(qp.last_status(), Some(StepStatus::AlmostSolved));
+                assert!(violation(&case, &c, &sol.du) <= 1e-6);
+            }
+            Err(e) => panic!("expected AlmostSolved, got {e:?}"),
+        }
+    }
 }
