@@ -583,6 +583,32 @@ impl<const NQ: usize> Clone for Qp<NQ> {
 
 /// The condensed QP (variables `Δu` only, dense `P = GᵀQG + HᵀWH + R`): an `O(N³)` oracle for
 /// tests and a benchmark row; use [`Qp`] in applications.
+///
+/// ```
+/// use nalgebra::{SMatrix, SVector};
+/// use qilc::ilc::{CondensedQp, Constraints, Interval, Qp};
+/// use qilc::prelude::*;
+/// // A small linear system: one joint (NQ = 1, NX = 2), N = 20, a feed-forward box.
+/// let n = 20;
+/// let lin = Linearization::<1, 2> {
+///     a: vec![SMatrix::from([[1.0, 0.0], [0.01, 0.98]]); n], // column-major: [[1, .01], [0, .98]]
+///     b: vec![SMatrix::from([[0.0, 0.05]]); n],
+/// };
+/// let e = vec![SVector::from([0.5, 0.0]); n];
+/// let u = vec![SVector::from([0.0]); n];
+/// let x = vec![SVector::from([0.0, 0.0]); n];
+/// let servo = Pd::none();
+/// let ctx = TrialContext { input: &u, torques: &u, states: &x, servo: &servo };
+/// let problem = StepProblem::new(&lin, &e, Weights::diagonal(1.0, 0.0, 0.01))?.with_context(ctx)?;
+/// let limits = Constraints::new().feedforward(Interval::symmetric([2.0]));
+/// let sparse = Qp::new(limits)?.tolerance(1e-10).solve_qp(&problem)?;
+/// let dense = CondensedQp::new(limits)?.tolerance(1e-10).solve_qp(&problem)?;
+/// let (js, jd) = (sparse.report.objective, dense.report.objective);
+/// assert!((js - jd).abs() <= 1e-6 * jd);
+/// assert!(sparse.du.iter().all(|d| d[0] <= 2.0 + 1e-8));
+/// assert!(sparse.report.active > 0);
+/// # Ok::<(), qilc::Error>(())
+/// ```
 #[derive(Debug)]
 pub struct CondensedQp<const NQ: usize> {
     constraints: Constraints<NQ>,
