@@ -505,6 +505,12 @@ fn solver_failures_carry_clarabel_status() {
         StepSolver::<2, 4>::solve(&Qp::new(c).unwrap(), &bare),
         Err(Error::MissingContext { solver: "qp" })
     ));
+    // A failure after a success leaves no stale status behind.
+    let qp = Qp::new(c).unwrap();
+    qp.solve_qp(&problem).unwrap();
+    assert_eq!(qp.last_status(), Some(StepStatus::Solved));
+    assert!(qp.solve_qp(&bare).is_err());
+    assert_eq!(qp.last_status(), None);
     let clipped = Clipped::new(Riccati, TorqueLimit::symmetric([1.0, 1.0])).unwrap();
     assert!(matches!(
         clipped.solve(&bare),

@@ -664,8 +664,9 @@ macro_rules! common_api {
                 &self.settings
             }
 
-            /// The report of the last successful solve through [`StepSolver::solve`] or
-            /// [`solve_qp`](Self::solve_qp) (`None` before the first).
+            /// The report of the last solve through [`StepSolver::solve`] or
+            /// [`solve_qp`](Self::solve_qp) if it succeeded (`None` before the first and after a
+            /// failed one).
             pub fn last_report(&self) -> Option<QpReport> {
                 self.last.lock().ok().and_then(|g| *g)
             }
@@ -680,6 +681,9 @@ macro_rules! common_api {
                 &self,
                 problem: &StepProblem<'_, NQ, NX>,
             ) -> Result<QpSolution<NQ>> {
+                if let Ok(mut g) = self.last.lock() {
+                    *g = None; // a failed solve must not leave an earlier status behind
+                }
                 let data = self.assemble(problem)?;
                 let sol = run::<NQ>(&data, &self.settings, problem.len() * NQ)?;
                 if let Ok(mut g) = self.last.lock() {
