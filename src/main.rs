@@ -64,18 +64,20 @@ fn reproduce(out: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
         i[last].e_theta_sum() / o[last].e_theta_sum()
     );
     println!("wrote {}", path.display());
-    constrained(out)
+    constrained(out)?;
+    Ok(())
 }
 
 /// The constrained study: unconstrained vs clipped vs QP under actuator and rate limits.
-fn constrained(out: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
+/// Writes `DIR/constrained/{trials,torques}.csv`, prints a table, returns a `report.md` section.
+fn constrained(out: &std::path::Path) -> Result<String, Box<dyn std::error::Error>> {
     let study = ConstrainedPreset::default().run_all()?;
     let dir = out.join("constrained");
     qilc::report::write_file(&dir.join("trials.csv"), &study.trials_csv())?;
     qilc::report::write_file(&dir.join("torques.csv"), &study.torques_csv())?;
     let p = &study.preset;
     println!(
-        "\nconstrained study: |τ| ≤ {:?} N·m (plant saturates), |Δu per sample| ≤ {:?} N·m/s · dt",
+        "\nconstrained study: |τ| ≤ {:?} N·m (the plant saturates there), feed-forward rate ≤ {:?} N·m/s",
         p.torque_limit, p.rate_limit
     );
     print!("{}", study.table());
@@ -91,5 +93,5 @@ fn constrained(out: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> 
         qp.worst_violation()
     );
     println!("wrote {}", dir.display());
-    Ok(())
+    Ok(study.markdown())
 }

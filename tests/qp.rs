@@ -625,6 +625,9 @@ fn constrained_study_meets_its_claims() {
     ));
     assert_eq!(trials.lines().count(), 1 + 3 * (p.base.trials + 1));
     assert_eq!(study.torques_csv().lines().count(), 1 + p.base.samples);
+    let md = study.markdown();
+    assert!(md.starts_with("## Constrained study"));
+    assert_eq!(md.lines().filter(|l| l.starts_with("| qp |")).count(), 1);
 }
 
 #[test]

@@ -349,6 +349,49 @@ impl ConstrainedStudy {
         out
     }
 
+    /// A `report.md` section: the setting and, per law, the first and final Σ_j ‖e_θ,j‖₂, the
+    /// worst limit excess over the learning trials and the mean update time.
+    pub fn markdown(&self) -> String {
+        let p = &self.preset;
+        let mut md = format!(
+            "## Constrained study\n\nThe convergence motion on motors that saturate at |τ| ≤ \
+             {:?} N·m, feed-forward rate limit {:?} N·m/s, Q = {}, W = {}, R = {}, nominal \
+             inertias {:?}, {} trials. The QP's applied-torque box sits {:?} N·m inside the \
+             motors' limit. `max excess`: the largest amount by which the servo's command \
+             exceeded the motors' limit or the feed-forward step exceeded ρ·dt, trials 1..{}.\n\n\
+             | law | Σ‖e_θ‖ trial 0 (rad) | Σ‖e_θ‖ final (rad) | max excess (N·m) | mean update (ms) |\n\
+             |---|---:|---:|---:|---:|\n",
+            p.torque_limit,
+            p.rate_limit,
+            p.q,
+            p.w,
+            p.r,
+            p.base.nominal_inertia,
+            p.base.trials,
+            p.margin,
+            p.base.trials
+        );
+        for r in &self.runs {
+            let t = &r.run.trials;
+            let ms = t[1..]
+                .iter()
+                .map(|x| x.update_time.as_secs_f64() * 1e3)
+                .sum::<f64>()
+                / (t.len() - 1).max(1) as f64;
+            let _ = writeln!(
+                md,
+                "| {} | {:.4} | {:.4} | {:.3e} | {:.2} |",
+                r.law.name(),
+                t[0].e_theta_sum(),
+                r.final_error(),
+                r.worst_violation(),
+                ms
+            );
+        }
+        md.push('\n');
+        md
+    }
+
     /// A short text table: per law the first and final Σ_j ‖e_θ,j‖₂, the worst limit
     /// violation over the learning trials and the mean update time.
     pub fn table(&self) -> String {
