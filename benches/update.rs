@@ -91,6 +91,15 @@ fn update(c: &mut Criterion) {
                 b.iter(|| StepSolver::<2, 4>::solve(&qp, black_box(&problem)).unwrap())
             });
         }
+        if n == 1000 {
+            // The applied-torque box alone (8000 inequality rows instead of 12 000).
+            let applied =
+                Qp::new(Constraints::new().applied_torque(TorqueLimit::symmetric([32.95, 9.45])))
+                    .unwrap();
+            group.bench_with_input(BenchmarkId::new("sparse_qp_applied_only", n), &n, |b, _| {
+                b.iter(|| StepSolver::<2, 4>::solve(&applied, black_box(&problem)).unwrap())
+            });
+        }
         if n <= 500 {
             group.bench_with_input(BenchmarkId::new("dense", n), &n, |b, _| {
                 b.iter(|| Dense.solve(black_box(&problem)).unwrap())
