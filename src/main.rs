@@ -10,6 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use qilc::hardware::{LearningState, Stepper, write_atomically};
 use qilc::report;
 use qilc::scenario::Scenario;
+use qilc::studies::{ConstrainedLaw, ConstrainedPreset};
 
 #[derive(Parser)]
 #[command(
@@ -201,6 +202,7 @@ fn reproduce(out: &Path) -> Res<()> {
         md.push_str(&run_scenario(s, out, &bar)?);
     }
     bar.finish_and_clear();
+    md.push_str(&constrained(out)?);
     report::write_file(&out.join("report.md"), &md)
         .map_err(|e| format!("{}: {e}", out.display()))?;
     println!(
@@ -316,4 +318,32 @@ fn bench_report(criterion: &Path, figure: &Path, readme: Option<&Path>) -> Res<(
         None => print!("{table}"),
     }
     Ok(())
+}
+
+/// The constrained study: unconstrained vs clipped vs QP under actuator and rate limits.
+/// Writes `DIR/constrained/{trials,torques}.csv`, prints a table, returns a `report.md` section.
+fn constrained(out: &std::path::Path) -> Result<String, Box<dyn std::error::Error>> {
+    let study = ConstrainedPreset::default().run_all()?;
+    let dir = out.join("constrained");
+    qilc::report::write_file(&dir.join("trials.csv"), &study.trials_csv())?;
+    qilc::report::write_file(&dir.join("torques.csv"), &study.torques_csv())?;
+    let p = &study.preset;
+    println!(
+        "\nconstrained study: |τ| ≤ {:?} N·m (the plant saturates there), feed-forward rate ≤ {:?} N·m/s",
+        p.torque_limit, p.rate_limit
+    );
+    print!("{}", study.table());
+    let (qp, clipped) = (
+        study.get(ConstrainedLaw::Qp).ok_or("no qp run")?,
+        study.get(ConstrainedLaw::Clipped).ok_or("no clipped run")?,
+    );
+    println!(
+        "qp vs clipped: final Σ‖e_θ‖ {:.4} vs {:.4} rad ({:+.1}%); qp's worst excess over the limits in trials 1..: {:.2e} N·m",
+        qp.final_error(),
+        clipped.final_error(),
+        100.0 * (qp.final_error() / clipped.final_error() - 1.0),
+        qp.worst_violation()
+    );
+    println!("wrote {}", dir.display());
+    Ok(study.markdown())
 }
