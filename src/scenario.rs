@@ -20,12 +20,17 @@
 
 use serde::{Deserialize, Serialize};
 
+use nalgebra::SVector;
+
 use crate::discrete::{Pd, TorqueLimit};
 use crate::error::{Error, Result};
 use crate::experiment::{Experiment, FirstInput, LinearizeAlong, Run, TrialRecord};
-use crate::ilc::{Constant, Dense, Law, QIlc, Riccati, SwitchR, Weights};
-use crate::model::TwoLinkArm;
-use crate::plant::SimulatedPlant;
+use crate::ilc::{
+    Clipped, Constant, Constraints, Dense, Interval, Law, QIlc, Qp, Riccati, StepSolver, SwitchR,
+    Weights,
+};
+use crate::model::{Manipulator, TwoLinkArm};
+use crate::plant::{Plant, SimulatedPlant, TrialData};
 use crate::reference::{Grid, Reference};
 
 /// A whole experiment (see the module docs).
@@ -168,9 +173,15 @@ pub struct ServoSpec {
     pub kp: [f64; 2],
     /// Derivative gains (N·m·s/rad).
     pub kd: [f64; 2],
-    /// Symmetric actuator limit |τ_j| ≤ value (N·m); none if absent.
+    /// The robot's actuator limit |τ_j| ≤ value (N·m): the simulated plant saturates the
+    /// applied torque there; the learner's model does not (its linearization stays smooth).
+    /// None if absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub torque_limit: Option<[f64; 2]>,
+    /// The feed-forward rate the drives accept, |u(t+1) − u(t)| ≤ value·dt (N·m/s). Not
+    /// enforced by the plant; reported as a violation (`max_violation`) when exceeded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torque_rate_limit: Option<[f64; 2]>,
 }
 
 /// Plant noise and seed.
@@ -244,6 +255,71 @@ pub struct RunSpec {
     /// Step solver.
     #[serde(default)]
     pub solver: SolverSpec,
+    /// Clip the next feed-forward into `|u_j| ≤ value` after each step (the naive alternative
+    /// to the QP; not with `solver = "qp"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clip_feedforward: Option<[f64; 2]>,
+    /// The limits of `solver = "qp"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub constraints: Option<ConstraintSpec>,
+}
+
+/// The limits of the constrained learning step (all optional, symmetric per joint unless an
+/// interval is given).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConstraintSpec {
+    /// Feed-forward box `|u + Δu| ≤ value` (N·m).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feedforward: Option<[f64; 2]>,
+    /// Applied-torque box on the linearized prediction, `|τ̃ + Δu − Kp δq − Kd δq̇| ≤ value`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub applied_torque: Option<[f64; 2]>,
+    /// Feed-forward rate `|Δ_t (u + Δu)| ≤ value·dt` (N·m/s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torque_rate: Option<[f64; 2]>,
+    /// Joint-angle limits on the predicted trajectory (rad).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint_angles: Option<IntervalSpec>,
+    /// Joint-velocity limits on the predicted trajectory (rad/s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint_velocities: Option<IntervalSpec>,
+    /// Clarabel's tolerance (default: the solver's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tolerance: Option<f64>,
+}
+
+/// A per-joint interval.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IntervalSpec {
+    /// Lower bounds.
+    pub min: [f64; 2],
+    /// Upper bounds.
+    pub max: [f64; 2],
+}
+
+impl ConstraintSpec {
+    /// The library's constraint set for grid period `dt`.
+    pub fn constraints(&self, dt: f64) -> Constraints<2> {
+        let mut c = Constraints::new();
+        if let Some(v) = self.feedforward {
+            c = c.feedforward(Interval::symmetric(v));
+        }
+        if let Some(v) = self.applied_torque {
+            c = c.applied_torque(Interval::symmetric(v));
+        }
+        if let Some(v) = self.torque_rate {
+            c = c.torque_rate(v, dt);
+        }
+        if let Some(i) = self.joint_angles {
+            c = c.joint_angles(Interval::new(i.min, i.max));
+        }
+        if let Some(i) = self.joint_velocities {
+            c = c.joint_velocities(Interval::new(i.min, i.max));
+        }
+        c
+    }
 }
 
 /// Which law.
@@ -290,6 +366,8 @@ pub enum SolverSpec {
     Riccati,
     /// The paper's dense formula.
     Dense,
+    /// The constrained QP (Clarabel, sparse form) with the run's `[run.constraints]`.
+    Qp,
 }
 
 /// One run's records and last trial.
@@ -301,6 +379,30 @@ pub struct RunResult {
     pub group: String,
     /// What the experiment returned.
     pub run: Run<2, 4>,
+    /// Per trial, when the robot has a torque or rate limit: the largest amount (N·m) by which
+    /// the servo's command exceeded the actuator limit or a feed-forward step exceeded
+    /// `ρ·dt`; 0 if none.
+    pub max_violation: Option<Vec<f64>>,
+    /// The servo's command before saturation in the last trial, `τ̃(0..N−1)`.
+    pub last_command: Vec<SVector<f64, 2>>,
+}
+
+/// Records every trial's input and data on the way through.
+struct Recording<P> {
+    inner: P,
+    trials: Vec<(Vec<SVector<f64, 2>>, TrialData<2, 4>)>,
+}
+
+impl<P: Plant<2, 4>> Plant<2, 4> for Recording<P> {
+    fn run_trial(
+        &mut self,
+        reference: &Reference<2>,
+        u: &[SVector<f64, 2>],
+    ) -> Result<TrialData<2, 4>> {
+        let data = self.inner.run_trial(reference, u)?;
+        self.trials.push((u.to_vec(), data.clone()));
+        Ok(data)
+    }
 }
 
 fn invalid(field: impl Into<String>) -> impl FnOnce(Error) -> Error {
@@ -344,7 +446,13 @@ impl Scenario {
             });
         }
         self.grid().map_err(invalid("grid"))?;
-        self.servo().validate().map_err(invalid("servo"))?;
+        self.plant_servo().validate().map_err(invalid("servo"))?;
+        if let Some(rho) = self.servo.torque_rate_limit {
+            for v in rho {
+                crate::error::positive("torque_rate_limit", v)
+                    .map_err(invalid("servo.torque_rate_limit"))?;
+            }
+        }
         if let Some(sigma) = self.plant.noise_sigma {
             for s in sigma {
                 crate::error::non_negative("noise_sigma", s)
@@ -385,6 +493,38 @@ impl Scenario {
                     reason: "must be non-empty without ',', '/' or '\"'".into(),
                 });
             }
+            let field = |f: &str| format!("run[{i}].{f}");
+            match (run.solver, &run.constraints, &run.clip_feedforward) {
+                (SolverSpec::Qp, None, _) => {
+                    return Err(Error::ScenarioInvalid {
+                        field: field("constraints"),
+                        reason: "solver = \"qp\" needs a [run.constraints] table".into(),
+                    });
+                }
+                (SolverSpec::Qp, _, Some(_)) => {
+                    return Err(Error::ScenarioInvalid {
+                        field: field("clip_feedforward"),
+                        reason: "clipping is the alternative to the QP, not an addition".into(),
+                    });
+                }
+                (SolverSpec::Riccati | SolverSpec::Dense, Some(_), _) => {
+                    return Err(Error::ScenarioInvalid {
+                        field: field("constraints"),
+                        reason: "constraints need solver = \"qp\"".into(),
+                    });
+                }
+                _ => {}
+            }
+            if let Some(c) = &run.constraints {
+                c.constraints(self.grid.dt)
+                    .validate()
+                    .map_err(invalid(field("constraints")))?;
+            }
+            if let Some(clip) = run.clip_feedforward {
+                Interval::symmetric(clip)
+                    .validate("clip_feedforward")
+                    .map_err(invalid(field("clip_feedforward")))?;
+            }
             if let ScheduleSpec::SwitchR { threshold, r_after } = run.schedule {
                 crate::error::non_negative("threshold", threshold)
                     .map_err(invalid(format!("run[{i}].schedule.threshold")))?;
@@ -408,12 +548,16 @@ impl Scenario {
         })
     }
 
-    /// The servo loop.
+    /// The servo loop as the learner models it (no saturation).
     pub fn servo(&self) -> Pd<2> {
-        let pd = Pd::diagonal(self.servo.kp, self.servo.kd);
+        Pd::diagonal(self.servo.kp, self.servo.kd)
+    }
+
+    /// The robot's servo loop: the learner's, saturating at the actuator limit.
+    pub fn plant_servo(&self) -> Pd<2> {
         match self.servo.torque_limit {
-            Some(max) => pd.with_limit(TorqueLimit::symmetric(max)),
-            None => pd,
+            Some(max) => self.servo().with_limit(TorqueLimit::symmetric(max)),
+            None => self.servo(),
         }
     }
 
@@ -429,7 +573,7 @@ impl Scenario {
 
     /// The simulated plant of one run (fresh noise generator from the seed).
     pub fn plant(&self) -> Result<SimulatedPlant<TwoLinkArm, 2, 4, 2>> {
-        let plant = SimulatedPlant::new(self.truth(), self.servo()).seed(self.plant.seed);
+        let plant = SimulatedPlant::new(self.truth(), self.plant_servo()).seed(self.plant.seed);
         match self.plant.noise_sigma {
             Some(sigma) => plant.measurement_noise(sigma),
             None => Ok(plant),
@@ -449,10 +593,34 @@ impl Scenario {
                 law.schedule(SwitchR::below(threshold, r_after))
             }
         };
-        law = match spec.solver {
-            SolverSpec::Riccati => law.solver(Riccati),
-            SolverSpec::Dense => law.solver(Dense),
+        fn boxed<S: StepSolver<2, 4> + 'static>(
+            solver: S,
+            clip: Option<[f64; 2]>,
+        ) -> Result<Box<dyn StepSolver<2, 4>>> {
+            Ok(match clip {
+                Some(c) => Box::new(Clipped::new(solver, Interval::symmetric(c))?),
+                None => Box::new(solver),
+            })
+        }
+        let solver = match spec.solver {
+            SolverSpec::Riccati => boxed(Riccati, spec.clip_feedforward)?,
+            SolverSpec::Dense => boxed(Dense, spec.clip_feedforward)?,
+            SolverSpec::Qp => {
+                let c = spec.constraints.unwrap_or_default();
+                let constraints = c.constraints(self.grid.dt);
+                let nominal = self.nominal();
+                let r = self.reference()?;
+                constraints
+                    .check_hold(&nominal.gravity(&r.q(0), &nominal.parameters()))
+                    .map_err(invalid(format!("run[{index}].constraints")))?;
+                let qp = Qp::new(constraints)?;
+                Box::new(match c.tolerance {
+                    Some(tol) => qp.tolerance(tol),
+                    None => qp,
+                })
+            }
         };
+        law = law.solver_boxed(solver);
         let first = match self.learning.first_input {
             FirstInputSpec::Zero => FirstInput::Zero,
             FirstInputSpec::GravityCompensation => FirstInput::GravityCompensation,
@@ -474,19 +642,51 @@ impl Scenario {
     pub fn run(&self, mut progress: impl FnMut(usize, &TrialRecord<2>)) -> Result<Vec<RunResult>> {
         self.validate()?;
         let mut out = Vec::with_capacity(self.runs.len());
+        let reference = self.reference()?;
+        let servo = self.servo();
         for (i, spec) in self.runs.iter().enumerate() {
-            let mut plant = self.plant()?;
+            let mut plant = Recording {
+                inner: self.plant()?,
+                trials: Vec::with_capacity(self.learning.trials + 1),
+            };
             let run = self
                 .experiment(i)?
                 .observe(|rec| progress(i, rec))
                 .run(&mut plant)?;
+            let mut last_command = Vec::new();
+            let mut violations = Vec::with_capacity(plant.trials.len());
+            for (u, data) in &plant.trials {
+                last_command = servo.torques_from_measurements(&reference, u, &data.measured)?;
+                violations.push(self.violation(u, &last_command));
+            }
+            let limited =
+                self.servo.torque_limit.is_some() || self.servo.torque_rate_limit.is_some();
             out.push(RunResult {
                 name: spec.name.clone(),
                 group: spec.group.clone(),
                 run,
+                max_violation: limited.then_some(violations),
+                last_command,
             });
         }
         Ok(out)
+    }
+
+    /// The largest excess (N·m, ≥ 0) of a trial's servo command over the actuator limit, or of
+    /// a feed-forward step over the drives' rate limit times `dt`.
+    pub fn violation(&self, u: &[SVector<f64, 2>], command: &[SVector<f64, 2>]) -> f64 {
+        let torque = self.servo.torque_limit.map_or(0.0, |max| {
+            let limit = Interval::symmetric(max);
+            command.iter().fold(0.0f64, |m, c| m.max(limit.excess(c)))
+        });
+        let rate = self.servo.torque_rate_limit.map_or(0.0, |rho| {
+            u.windows(2).fold(0.0f64, |m, w| {
+                (0..2).fold(m, |m, j| {
+                    m.max((w[1][j] - w[0][j]).abs() - rho[j] * self.grid.dt)
+                })
+            })
+        });
+        torque.max(rate).max(0.0)
     }
 
     /// Repeat every run over the Monte-Carlo seeds, in parallel (rayon); `progress` is called
@@ -535,7 +735,7 @@ impl Scenario {
 
     /// Names of the built-in presets.
     pub fn preset_names() -> &'static [&'static str] {
-        &["convergence", "weights"]
+        &["convergence", "weights", "constrained"]
     }
 
     /// A built-in preset by name.
@@ -543,6 +743,7 @@ impl Scenario {
         match name {
             "convergence" => Some(convergence()),
             "weights" => Some(weights()),
+            "constrained" => Some(constrained()),
             _ => None,
         }
     }
@@ -564,6 +765,8 @@ impl RunSpec {
             r: [r; 2],
             schedule: ScheduleSpec::Constant,
             solver: SolverSpec::Riccati,
+            clip_feedforward: None,
+            constraints: None,
         }
     }
 }
@@ -598,6 +801,7 @@ fn paper_setting(name: &str, description: &str, runs: Vec<RunSpec>) -> Scenario 
             kp: [50.0; 2],
             kd: [10.0; 2],
             torque_limit: None,
+            torque_rate_limit: None,
         },
         plant: PlantSpec::default(),
         monte_carlo: None,
@@ -657,4 +861,42 @@ fn weights() -> Scenario {
             improved("q100", "q", 100.0, 1.0, switch),
         ],
     )
+}
+
+/// The constrained study (DESIGN.md §3.2): the convergence motion on motors that saturate at
+/// `|τ| ≤ [33, 9.5] N·m` (the motion needs ≈ [36.1, 10.3]) with drives that accept a
+/// feed-forward rate of 100 N·m/s (the motion needs ≈ 75), learned by the unconstrained law,
+/// the same law with its next feed-forward clipped to the torque box, and the QP with the
+/// applied-torque box 0.05 N·m inside the motors' limit and the rate limit. Limits clipping
+/// cannot see — the servo's share of the applied torque, and the rate — and a light `R = 0.1`,
+/// so the difference is real. Nominal inertias `[0.1, 0.1]` (20 % off): the applied-torque
+/// prediction trusts the model, and with `[0.1, 1.0]` the QP's real command exceeds the limit
+/// by up to 1 N·m.
+fn constrained() -> Scenario {
+    let improved = |name: &str| RunSpec::new(name, "", LawSpec::Improved, 1000.0, 200.0, 0.1);
+    let mut s = paper_setting(
+        "constrained",
+        "Torque and rate limits: unconstrained vs clipped feed-forward vs the constrained QP",
+        vec![
+            improved("unconstrained"),
+            RunSpec {
+                clip_feedforward: Some([33.0, 9.5]),
+                ..improved("clipped")
+            },
+            RunSpec {
+                solver: SolverSpec::Qp,
+                constraints: Some(ConstraintSpec {
+                    applied_torque: Some([32.95, 9.45]),
+                    torque_rate: Some([100.0, 100.0]),
+                    tolerance: Some(1e-8),
+                    ..ConstraintSpec::default()
+                }),
+                ..improved("qp")
+            },
+        ],
+    );
+    s.nominal.inertia = [0.1, 0.1];
+    s.servo.torque_limit = Some([33.0, 9.5]);
+    s.servo.torque_rate_limit = Some([100.0, 100.0]);
+    s
 }

@@ -347,6 +347,12 @@ impl<const NQ: usize, const NX: usize> QIlc<NQ, NX> {
         self
     }
 
+    /// Use a boxed step solver (e.g. chosen at run time).
+    pub fn solver_boxed(mut self, solver: Box<dyn StepSolver<NQ, NX>>) -> Self {
+        self.solver = solver;
+        self
+    }
+
     /// Use another step solver (default: [`Riccati`]).
     pub fn solver(mut self, solver: impl StepSolver<NQ, NX> + 'static) -> Self {
         self.solver = Box::new(solver);
