@@ -125,6 +125,46 @@ pub enum Error {
         /// The operating system's or the encoder's message.
         reason: String,
     },
+
+    /// A filter covariance (prior, posterior, innovation or smoother gain input) is not
+    /// positive definite, so its Cholesky factor does not exist. Raised by the EKF, the UKF
+    /// (sigma points need `√P`) and the RTS smoothers; an opt-in jitter retry can precede it.
+    #[error("{which} lost positive definiteness at sample {sample}")]
+    CovarianceNotPositiveDefinite {
+        /// Which covariance (e.g. `"predicted covariance"`, `"innovation covariance S"`).
+        which: &'static str,
+        /// The sample being processed (output sample `1..=N`; 0 for the initial belief).
+        sample: usize,
+    },
+
+    /// A noise covariance handed to a filter is not valid: not finite, not symmetric, or not
+    /// positive (semi-)definite as required (measurement noise `R` must be positive definite,
+    /// process noise `Q` positive semidefinite).
+    #[error("invalid noise covariance {which}: {reason}")]
+    InvalidNoiseCovariance {
+        /// `"measurement noise R"`, `"process noise Q"`, `"initial covariance P0"`, ...
+        which: &'static str,
+        /// What is wrong.
+        reason: &'static str,
+    },
+
+    /// An estimated (or sigma-point) parameter vector is non-physical: the mass matrix
+    /// `M(q; θ)` is not positive definite there (e.g. a negative link inertia), so the
+    /// dynamics cannot be evaluated.
+    #[error("non-physical parameters {parameters:?} at sample {sample}: M(q) is not positive definite")]
+    NonPhysicalParameters {
+        /// The sample being propagated from (`0..N−1`).
+        sample: usize,
+        /// The offending parameter values `θ`.
+        parameters: Vec<f64>,
+    },
+
+    /// A filter's propagated or updated estimate went non-finite (overflow in the model).
+    #[error("filter estimate went non-finite at sample {sample}")]
+    FilterDiverged {
+        /// The sample being processed.
+        sample: usize,
+    },
 }
 
 /// Shorthand for `Result<T, qilc::Error>`.

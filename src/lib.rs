@@ -58,7 +58,9 @@ pub use error::{Error, Result};
 pub mod prelude {
     pub use crate::discrete::{Pd, StepMap, TorqueLimit, Trajectory};
     pub use crate::error::{Error, Result};
-    pub use crate::estimate::{Estimate, Estimator};
+    pub use crate::estimate::{
+        Ekf, Estimate, Estimator, GaussianFilter, JointEstimator, JointSettings, Output, Ukf,
+    };
     pub use crate::experiment::{
         Experiment, FirstInput, Learned, LinearizeAlong, Run, TrialRecord,
     };

@@ -5,6 +5,31 @@
 //! `x̂(1..N)` and of the uncertain parameters `θ̂`. The trial loop then forms the error
 //! `ê = r − x̂`, linearizes along `x̂` and uses `θ̂` in the model — which is what makes the
 //! Q-ILC estimation-based. The law never knows whether its error came from a sensor or a filter.
+//!
+//! The pieces (DESIGN.md §3.3):
+//!
+//! * [`Gaussian`] beliefs and the generic filters over any [`Process`] written once for `f64`
+//!   and dual numbers: [`Ekf`] (paper Algorithm 1, Jacobians by forward-mode AD, Joseph-form
+//!   update) and [`Ukf`] (paper eq. 60–68 and Algorithm 2, Merwe scaled sigma points);
+//! * [`rts_smooth`], the Rauch–Tung–Striebel smoother for both;
+//! * [`JointEstimator`], joint estimation of `[q; q̇; θ]` for any manipulator with the
+//!   parameters kept physical (log parameterisation), implementing [`Estimator`];
+//! * [`nees`], [`chi2_average_band`]: consistency checks.
+
+mod consistency;
+mod filter;
+mod gaussian;
+mod joint;
+
+pub use consistency::{chi2_average_band, chi2_quantile, nees, normal_quantile};
+pub use filter::{
+    Ekf, FilterRun, GaussianFilter, Jacobians, Prediction, Process, StateSpace, Ukf, Update,
+    rts_smooth,
+};
+pub use gaussian::{Gaussian, symmetrize};
+pub use joint::{
+    InputModel, JointEstimator, JointProcess, JointSettings, JointTrial, Output, Parameterisation,
+};
 
 use nalgebra::{SMatrix, SVector};
 
