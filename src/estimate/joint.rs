@@ -233,6 +233,42 @@ impl<const NX: usize, const NP: usize> JointSettings<NX, NP> {
         }
     }
 
+    /// Set the per-sample state process noise σ.
+    pub fn state_process_std(mut self, std: [f64; NX]) -> Self {
+        self.state_process_std = SVector::from(std);
+        self
+    }
+
+    /// Set the per-sample parameter random-walk σ (filter coordinates).
+    pub fn parameter_process_std(mut self, std: [f64; NP]) -> Self {
+        self.parameter_process_std = SVector::from(std);
+        self
+    }
+
+    /// Set the initial state spread.
+    pub fn initial_state_std(mut self, std: [f64; NX]) -> Self {
+        self.initial_state_std = SVector::from(std);
+        self
+    }
+
+    /// Set the parameterisation.
+    pub fn parameterisation(mut self, p: Parameterisation) -> Self {
+        self.parameterisation = p;
+        self
+    }
+
+    /// Set the input model.
+    pub fn inputs(mut self, inputs: InputModel) -> Self {
+        self.inputs = inputs;
+        self
+    }
+
+    /// Set which estimate the learning law receives.
+    pub fn output(mut self, output: Output) -> Self {
+        self.output = output;
+        self
+    }
+
     fn validate(&self) -> Result<()> {
         for &s in self.measurement_std.iter() {
             positive("measurement noise σ", s)?;

@@ -4,3 +4,6 @@
 mod convergence;
 
 pub use convergence::ConvergencePreset;
+mod estimation;
+
+pub use estimation::{EstimationPreset, EstimationStudy, FilterResult, FilterSummary};
