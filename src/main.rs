@@ -10,6 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use qilc::hardware::{LearningState, Stepper, write_atomically};
 use qilc::report;
 use qilc::scenario::Scenario;
+use qilc::studies::{EstimationPreset, RobustnessPreset};
 
 #[derive(Parser)]
 #[command(
@@ -201,6 +202,8 @@ fn reproduce(out: &Path) -> Res<()> {
         md.push_str(&run_scenario(s, out, &bar)?);
     }
     bar.finish_and_clear();
+    md.push_str(&estimation(out)?);
+    md.push_str(&robustness(out)?);
     report::write_file(&out.join("report.md"), &md)
         .map_err(|e| format!("{}: {e}", out.display()))?;
     println!(
@@ -316,4 +319,92 @@ fn bench_report(criterion: &Path, figure: &Path, readme: Option<&Path>) -> Res<(
         None => print!("{table}"),
     }
     Ok(())
+}
+
+/// Paper simulation 1: EKF vs UKF joint estimation of states and inertias. Writes
+/// `DIR/estimation/states.csv`, prints the RMS errors, returns the report section.
+fn estimation(out: &Path) -> Res<String> {
+    let preset = EstimationPreset::default();
+    let study = preset.run()?;
+    let path = out.join("estimation").join("states.csv");
+    report::write_file(&path, &study.states_csv()).map_err(|e| format!("{}: {e}", path.display()))?;
+    let deg = 180.0 / std::f64::consts::PI;
+    let mut md = format!(
+        "## estimation (paper simulation 1)\n\nConstant τ = [1, 1], no servo, noise σ = [1°, 1°, \
+         4°/s, 4°/s], [I1, I2] from [1, 1] (truth 1/12). Mean RMS errors over {} seeded runs; \
+         angles in °, velocities in °/s, inertias in kg·m² (whole horizon, and after the first \
+         {} samples at rest).\n\n| estimate | q1 | q2 | q̇1 | q̇2 | I1 | I2 | I1 after start-up | \
+         I2 after start-up |\n|---|---|---|---|---|---|---|---|---|\n",
+        preset.runs, preset.startup
+    );
+    println!("estimation (paper simulation 1): mean RMS errors over {} runs (°, °/s, kg·m²)", preset.runs);
+    let m = study.rms_measured * deg;
+    let mut row = |label: &str, x: nalgebra::SVector<f64, 4>, th: Option<[f64; 4]>| {
+        let x = x * deg;
+        let th = th.map_or(String::from("| | | |"), |t| {
+            format!("{:.5} | {:.5} | {:.5} | {:.5} |", t[0], t[1], t[2], t[3])
+        });
+        let line = format!("| {label} | {:.3} | {:.3} | {:.3} | {:.3} | {th}", x[0], x[1], x[2], x[3]);
+        println!("  {line}");
+        md.push_str(&line);
+        md.push('\n');
+    };
+    row("measured", m / deg, None);
+    for f in &study.summary {
+        let th = [
+            f.rms_theta[0],
+            f.rms_theta[1],
+            f.rms_theta_after_startup[0],
+            f.rms_theta_after_startup[1],
+        ];
+        row(f.filter, f.rms_state, Some(th));
+        row(&format!("{} + RTS", f.filter), f.rms_state_smoothed, None);
+    }
+    for f in &study.summary {
+        let line = format!(
+            "{}: worst final error over the runs {:.2}% (I1), {:.2}% (I2) of the initial error",
+            f.filter,
+            100.0 * f.worst_final_fraction[0],
+            100.0 * f.worst_final_fraction[1]
+        );
+        println!("  {line}");
+        md.push_str(&format!("\n{line}"));
+    }
+    println!("wrote {}", path.display());
+    md.push_str("\n\n");
+    Ok(md)
+}
+
+/// Paper simulation 4: improved Q-ILC + UKF vs the same law on raw measurements, under noise
+/// and wrong inertias. Writes `DIR/robustness/trials.csv`, returns the report section.
+fn robustness(out: &Path) -> Res<String> {
+    let preset = RobustnessPreset::default();
+    let runs = preset.run_both()?;
+    let path = out.join("robustness").join("trials.csv");
+    report::write_file(&path, &report::trials_csv_with_estimates(&runs, &["i1_hat", "i2_hat"]))
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut md = String::from(
+        "## robustness (paper simulation 4)\n\nImproved Q-ILC with R switching on the noisy arm \
+         with [I1, I2] starting at [0.1, 1]: fed the UKF's smoothed states and θ̂, or the raw \
+         measurements. Σ_j ‖e_θ,j‖₂ (rad) from the true states.\n\n| trial | raw | ukf | Î1 | Î2 \
+         |\n|---|---|---|---|---|\n",
+    );
+    println!("robustness (paper simulation 4): Σ_j ‖e_θ,j‖₂ (rad), raw vs UKF-fed, θ̂");
+    for k in 0..=preset.base.trials {
+        let (raw, ukf) = (&runs[0].trials[k], &runs[1].trials[k]);
+        let th = ukf.theta_hat.clone().unwrap_or_default();
+        let line = format!(
+            "| {k} | {:.5} | {:.5} | {:.5} | {:.5} |",
+            raw.e_theta_sum(),
+            ukf.e_theta_sum(),
+            th.first().copied().unwrap_or(f64::NAN),
+            th.get(1).copied().unwrap_or(f64::NAN)
+        );
+        println!("  {line}");
+        md.push_str(&line);
+        md.push('\n');
+    }
+    println!("wrote {}", path.display());
+    md.push('\n');
+    Ok(md)
 }

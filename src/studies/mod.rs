@@ -7,3 +7,6 @@ pub use convergence::ConvergencePreset;
 mod estimation;
 
 pub use estimation::{EstimationPreset, EstimationStudy, FilterResult, FilterSummary};
+mod robustness;
+
+pub use robustness::RobustnessPreset;
