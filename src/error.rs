@@ -151,7 +151,9 @@ pub enum Error {
     /// An estimated (or sigma-point) parameter vector is non-physical: the mass matrix
     /// `M(q; θ)` is not positive definite there (e.g. a negative link inertia), so the
     /// dynamics cannot be evaluated.
-    #[error("non-physical parameters {parameters:?} at sample {sample}: M(q) is not positive definite")]
+    #[error(
+        "non-physical parameters {parameters:?} at sample {sample}: M(q) is not positive definite"
+    )]
     NonPhysicalParameters {
         /// The sample being propagated from (`0..N−1`).
         sample: usize,

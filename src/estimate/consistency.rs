@@ -82,9 +82,10 @@ pub fn normal_quantile(p: f64) -> Result<f64> {
 }
 
 /// The χ² quantile `χ²_k(p)` by the Wilson–Hilferty approximation
-/// `k (1 − 2/(9k) + z_p √(2/(9k)))³`, `z_p = Φ⁻¹(p)` — relative error below 1% for `k ≥ 3`
-/// at the 2.5% and 97.5% points, and shrinking like `1/k` (the bands used here have
-/// `k` in the hundreds or more).
+/// `k (1 − 2/(9k) + z_p √(2/(9k)))³`, `z_p = Φ⁻¹(p)`. At the 2.5% and 97.5% points the
+/// relative error is below 1% for `k ≥ 10` and shrinks like `1/k`; the lower tail at few
+/// degrees of freedom is its weak spot (7% low at `k = 4`). The averaged-statistic bands used
+/// for filter consistency have `k` in the hundreds or more.
 ///
 /// ```
 /// use qilc::estimate::chi2_quantile;

@@ -205,9 +205,12 @@ pub enum Jacobians {
 /// }
 /// let model = StateSpace::new(Sine, SMatrix::identity() * 1e-4,
 ///                             SMatrix::identity(), SMatrix::identity() * 0.01)?;
+/// // The truth from x(0) = 1, measured without noise.
+/// let mut x = SVector::from([1.0]);
+/// let ys: Vec<_> = (0..20).map(|t| { x = Sine.propagate(&x, t); x }).collect();
 /// let prior = Gaussian::diagonal(SVector::from([0.5]), SVector::from([1.0]))?;
-/// let run = Ekf::default().run(&model, &prior, &[SVector::from([0.6]); 20])?;
-/// assert!((run.filtered[20].mean[0] - 0.6).abs() < 0.05);
+/// let run = Ekf::default().run(&model, &prior, &ys)?;
+/// assert!((run.filtered[20].mean[0] - x[0]).abs() < 0.02);
 /// # Ok::<(), qilc::Error>(())
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -238,10 +241,7 @@ impl Ekf {
         t: usize,
     ) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
         match self.jacobians {
-            Jacobians::Ad => jacobian(
-                |xd: SVector<DualSVec64<N>, N>| process.propagate(&xd, t),
-                x,
-            ),
+            Jacobians::Ad => jacobian(|xd: SVector<DualSVec64<N>, N>| process.propagate(&xd, t), x),
             Jacobians::CentralDifference(h) => {
                 let f0 = process.propagate(x, t);
                 let f = SMatrix::<f64, N, N>::from_columns(&std::array::from_fn::<_, N, _>(|i| {

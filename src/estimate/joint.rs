@@ -59,7 +59,10 @@ impl Parameterisation {
     }
 
     /// `φ = g(θ)`; errors for `θ ≤ 0` under the log.
-    pub fn from_theta<const NP: usize>(&self, theta: &SVector<f64, NP>) -> Result<SVector<f64, NP>> {
+    pub fn from_theta<const NP: usize>(
+        &self,
+        theta: &SVector<f64, NP>,
+    ) -> Result<SVector<f64, NP>> {
         match self {
             Parameterisation::Log => {
                 for &v in theta.iter() {
@@ -107,8 +110,7 @@ pub enum Output {
 
 /// The augmented process `X = [x; φ]` of one trial (see the module docs).
 #[derive(Debug, Clone, Copy)]
-pub struct JointProcess<'a, M, const NQ: usize, const NX: usize, const NP: usize, const NA: usize>
-{
+pub struct JointProcess<'a, M, const NQ: usize, const NX: usize, const NP: usize, const NA: usize> {
     map: StepMap<'a, M, NQ, NX, NP>,
     parameterisation: Parameterisation,
     inputs: Inputs<'a, NQ>,
@@ -131,7 +133,12 @@ where
         parameterisation: Parameterisation,
         tau: &'a [SVector<f64, NQ>],
     ) -> Self {
-        const { assert!(NA == NX + NP, "the augmented state is [x; θ]: NA must be NX + NP") };
+        const {
+            assert!(
+                NA == NX + NP,
+                "the augmented state is [x; θ]: NA must be NX + NP"
+            )
+        };
         Self {
             map,
             parameterisation,
@@ -146,7 +153,12 @@ where
         u: &'a [SVector<f64, NQ>],
         reference: &'a Reference<NQ>,
     ) -> Self {
-        const { assert!(NA == NX + NP, "the augmented state is [x; θ]: NA must be NX + NP") };
+        const {
+            assert!(
+                NA == NX + NP,
+                "the augmented state is [x; θ]: NA must be NX + NP"
+            )
+        };
         Self {
             map,
             parameterisation,
@@ -339,8 +351,18 @@ where
         theta_std: [f64; NP],
         settings: JointSettings<NX, NP>,
     ) -> Result<Self> {
-        const { assert!(NA == NX + NP, "the augmented state is [x; θ]: NA must be NX + NP") };
-        const { assert!(NX % 2 == 0 && NX / 2 == NQ, "the state is [q; q̇]: NX must be 2·NQ") };
+        const {
+            assert!(
+                NA == NX + NP,
+                "the augmented state is [x; θ]: NA must be NX + NP"
+            )
+        };
+        const {
+            assert!(
+                NX % 2 == 0 && NX / 2 == NQ,
+                "the state is [q; q̇]: NX must be 2·NQ"
+            )
+        };
         settings.validate()?;
         for &s in &theta_std {
             positive("parameter prior σ", s)?;

@@ -182,7 +182,15 @@ impl EstimationPreset {
             let truth = data.truth.clone().unwrap_or_default();
             rms_measured += rms(data.measured.iter().zip(&truth).map(|(y, x)| y - x)) / k;
             let filters = vec![
-                self.run_filter(Ekf::new(), settings, &nominal, &servo, &reference, &u, &data)?,
+                self.run_filter(
+                    Ekf::new(),
+                    settings,
+                    &nominal,
+                    &servo,
+                    &reference,
+                    &u,
+                    &data,
+                )?,
                 self.run_filter(self.ukf, settings, &nominal, &servo, &reference, &u, &data)?,
             ];
             for (sum, f) in summary.iter_mut().zip(&filters) {
