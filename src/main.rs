@@ -327,7 +327,8 @@ fn estimation(out: &Path) -> Res<String> {
     let preset = EstimationPreset::default();
     let study = preset.run()?;
     let path = out.join("estimation").join("states.csv");
-    report::write_file(&path, &study.states_csv()).map_err(|e| format!("{}: {e}", path.display()))?;
+    report::write_file(&path, &study.states_csv())
+        .map_err(|e| format!("{}: {e}", path.display()))?;
     let deg = 180.0 / std::f64::consts::PI;
     let mut md = format!(
         "## estimation (paper simulation 1)\n\nConstant τ = [1, 1], no servo, noise σ = [1°, 1°, \
@@ -337,19 +338,24 @@ fn estimation(out: &Path) -> Res<String> {
          I2 after start-up |\n|---|---|---|---|---|---|---|---|---|\n",
         preset.runs, preset.startup
     );
-    println!("estimation (paper simulation 1): mean RMS errors over {} runs (°, °/s, kg·m²)", preset.runs);
-    let m = study.rms_measured * deg;
+    println!(
+        "estimation (paper simulation 1): mean RMS errors over {} runs (°, °/s, kg·m²)",
+        preset.runs
+    );
     let mut row = |label: &str, x: nalgebra::SVector<f64, 4>, th: Option<[f64; 4]>| {
         let x = x * deg;
         let th = th.map_or(String::from("| | | |"), |t| {
             format!("{:.5} | {:.5} | {:.5} | {:.5} |", t[0], t[1], t[2], t[3])
         });
-        let line = format!("| {label} | {:.3} | {:.3} | {:.3} | {:.3} | {th}", x[0], x[1], x[2], x[3]);
+        let line = format!(
+            "| {label} | {:.3} | {:.3} | {:.3} | {:.3} | {th}",
+            x[0], x[1], x[2], x[3]
+        );
         println!("  {line}");
         md.push_str(&line);
         md.push('\n');
     };
-    row("measured", m / deg, None);
+    row("measured", study.rms_measured, None);
     for f in &study.summary {
         let th = [
             f.rms_theta[0],
@@ -381,8 +387,11 @@ fn robustness(out: &Path) -> Res<String> {
     let preset = RobustnessPreset::default();
     let runs = preset.run_both()?;
     let path = out.join("robustness").join("trials.csv");
-    report::write_file(&path, &report::trials_csv_with_estimates(&runs, &["i1_hat", "i2_hat"]))
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+    report::write_file(
+        &path,
+        &report::trials_csv_with_estimates(&runs, &["i1_hat", "i2_hat"]),
+    )
+    .map_err(|e| format!("{}: {e}", path.display()))?;
     let mut md = String::from(
         "## robustness (paper simulation 4)\n\nImproved Q-ILC with R switching on the noisy arm \
          with [I1, I2] starting at [0.1, 1]: fed the UKF's smoothed states and θ̂, or the raw \
@@ -404,6 +413,14 @@ fn robustness(out: &Path) -> Res<String> {
         md.push_str(&line);
         md.push('\n');
     }
+    let (raw_clean, raw_noisy) = preset.replay(&runs[0].last_input, 20)?;
+    let (ukf_clean, ukf_noisy) = preset.replay(&runs[1].last_input, 20)?;
+    let line = format!(
+        "final inputs replayed: without noise raw {raw_clean:.4}, ukf {ukf_clean:.4}; mean of 20 \
+         noisy trials raw {raw_noisy:.4}, ukf {ukf_noisy:.4} (rad)"
+    );
+    println!("  {line}");
+    md.push_str(&format!("\n{line}\n"));
     println!("wrote {}", path.display());
     md.push('\n');
     Ok(md)

@@ -536,8 +536,19 @@ fn smoother_beats_filter_and_estimates_carry_over_between_trials() {
                 rs < rf,
                 "{name} seed {seed}: smoother {rs:e} ≥ filter {rf:e}"
             );
-            let raw = rms_error(&data.measured, &states);
-            assert!(rf < raw, "{name}: filter {rf:e} ≥ raw {raw:e}");
+            // Angles: the filter beats the raw sensor even on this first trial. (Velocities need
+            // not: with I2 twelve times too large at the start and the servo reacting to sensor
+            // noise, the first samples' velocity predictions are poor until θ̂ converges.)
+            let angles = |v: &[SVector<f64, 4>]| -> Vec<SVector<f64, 4>> {
+                v.iter()
+                    .map(|x| SVector::from([x[0], x[1], 0.0, 0.0]))
+                    .collect()
+            };
+            let (fa, ra) = (
+                rms_error(&angles(&filtered), &angles(&states)),
+                rms_error(&angles(&data.measured), &angles(&states)),
+            );
+            assert!(fa < 0.5 * ra, "{name}: filter angles {fa:e} vs raw {ra:e}");
         }
         // Carry-over: θ̂ and its covariance persist and the next trial starts from them.
         let theta1 = ekf.theta();
@@ -560,10 +571,58 @@ fn smoother_beats_filter_and_estimates_carry_over_between_trials() {
 }
 
 #[test]
-fn both_input_models_estimate_the_inertias() {
+fn repeatable_output_removes_only_the_servo_noise_response() {
+    // With a servo acting on noisy measurements the repeatable estimate differs from the
+    // smoothed one; without a servo (pure feed-forward, w = τ − u = 0) it is identical.
+    let (truth, servo, reference, u, data) = noisy_swing_trial(6);
+    let settings =
+        JointSettings::new([DEG, DEG, 4.0 * DEG, 4.0 * DEG]).state_process_std([1e-3; 4]);
+    let est = |output, servo: &Pd<2>, data: &TrialData<2, 4>| {
+        JointEstimator::<Ukf, 2, 4, 2, 6>::new(
+            Ukf::new(),
+            [0.1, 1.0],
+            [1.0, 1.0],
+            settings.output(output),
+        )
+        .unwrap()
+        .estimate(&truth, servo, &reference, &u, data)
+        .unwrap()
+    };
+    let (s, r) = (
+        est(Output::Smoothed, &servo, &data),
+        est(Output::Repeatable, &servo, &data),
+    );
+    assert_eq!(s.theta, r.theta);
+    assert!(
+        s.states
+            .iter()
+            .zip(&r.states)
+            .any(|(a, b)| (a - b).amax() > 1e-4)
+    );
+    let data_ff = SimulatedPlant::new(truth, Pd::none())
+        .measurement_noise([DEG, DEG, 4.0 * DEG, 4.0 * DEG])
+        .unwrap()
+        .seed(6)
+        .run_trial(&reference, &u)
+        .unwrap();
+    let (s, r) = (
+        est(Output::Smoothed, &Pd::none(), &data_ff),
+        est(Output::Repeatable, &Pd::none(), &data_ff),
+    );
+    assert_eq!(s.states, r.states);
+}
+
+#[test]
+fn input_models_applied_reconstructed_and_servo_on_estimate() {
     let (truth, servo, reference, u, data) = noisy_swing_trial(9);
     let nominal = truth.with_inertias([0.1, 1.0]);
-    for inputs in [InputModel::AppliedTorque, InputModel::ServoLoop] {
+    let init = (SVector::<f64, 2>::from([0.1, 1.0]) - truth.parameters()).abs();
+    let mut finals = Vec::new();
+    for inputs in [
+        InputModel::AppliedTorque,
+        InputModel::ServoOnMeasurements,
+        InputModel::ServoOnEstimate,
+    ] {
         let settings = JointSettings::new([DEG, DEG, 4.0 * DEG, 4.0 * DEG])
             .state_process_std([1e-3; 4])
             .inputs(inputs);
@@ -572,20 +631,19 @@ fn both_input_models_estimate_the_inertias() {
         let est = ukf
             .estimate(&nominal, &servo, &reference, &u, &data)
             .unwrap();
-        let init = (SVector::<f64, 2>::from([0.1, 1.0]) - truth.parameters()).abs();
-        let fin = (est.theta - truth.parameters()).abs();
-        // I2 within 25% of its initial error with either model; I1 (little excited by this
-        // motion) within 25% with the applied torques, closer than it started when the servo
-        // loop is re-evaluated on the estimate (measured: ~50%) — why applied torques are the
-        // default.
-        assert!(fin[1] <= 0.25 * init[1], "{inputs:?}: {fin:?}");
-        let i1_bound = if inputs == InputModel::AppliedTorque {
-            0.25
-        } else {
-            1.0
-        };
-        assert!(fin[0] <= i1_bound * init[0], "{inputs:?}: {fin:?}");
+        finals.push((est.theta - truth.parameters()).abs());
+        assert!(est.states.iter().all(|x| x.iter().all(|v| v.is_finite())));
     }
+    // The recorded torques and the ones reconstructed from u and y are the same input.
+    assert_eq!(finals[0], finals[1]);
+    assert!(
+        finals[0][0] <= 0.25 * init[0] && finals[0][1] <= 0.25 * init[1],
+        "{:?}",
+        finals[0]
+    );
+    // Re-evaluating the servo on the estimate mis-models a servo that acts on noisy
+    // measurements: its inertia estimates are worse.
+    assert!(finals[2].norm() > finals[0].norm(), "{finals:?}");
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -661,6 +719,30 @@ fn robustness_study_ukf_fed_law_beats_raw_measurements() {
         ukf.trials[last].e_theta_sum(),
     );
     assert!(u < r, "ukf {u} vs raw {r}");
+    // Beyond this one noise realisation: the UKF-fed law's final input is better replayed
+    // without noise and on average over fresh noisy trials.
+    let (raw_clean, raw_noisy) = preset.replay(&raw.last_input, 20).unwrap();
+    let (ukf_clean, ukf_noisy) = preset.replay(&ukf.last_input, 20).unwrap();
+    assert!(
+        ukf_clean < raw_clean,
+        "noise-free: ukf {ukf_clean} vs raw {raw_clean}"
+    );
+    assert!(
+        ukf_noisy < raw_noisy,
+        "noisy mean: ukf {ukf_noisy} vs raw {raw_noisy}"
+    );
+    // Removing the servo's noise response is what makes the difference: the law fed the plain
+    // smoothed states learns a worse input.
+    let smoothed = preset.run_ukf_with(Output::Smoothed).unwrap();
+    let (sm_clean, _) = preset.replay(&smoothed.last_input, 0).unwrap();
+    assert!(
+        ukf_clean < sm_clean,
+        "repeatable {ukf_clean} vs smoothed {sm_clean}"
+    );
+    eprintln!(
+        "robustness: trial {last} raw {r:.4} ukf {u:.4}; replay clean raw {raw_clean:.4} ukf \
+         {ukf_clean:.4} smoothed-only {sm_clean:.4}; noisy mean raw {raw_noisy:.4} ukf {ukf_noisy:.4}"
+    );
     let truth = preset.base.truth.inertia;
     let start = preset.base.nominal_inertia;
     let th = ukf.trials[last].theta_hat.clone().unwrap();

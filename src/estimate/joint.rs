@@ -20,10 +20,14 @@
 //!
 //! **Inputs.** By default ([`InputModel::AppliedTorque`]) the filter integrates the torque the
 //! motors really applied, `TrialData::torques`, with the model's RK4 step: that is exactly what
-//! the plant saw, including saturation and the servo's reaction to sensor noise, which a
-//! re-evaluation of the servo loop on the *estimated* state would miss.
-//! [`InputModel::ServoLoop`] instead evaluates `F` with the feed-forward and the servo loop on
-//! the estimated state (for plants that do not report torques).
+//! the plant saw, including saturation and the servo's reaction to sensor noise (the simulated
+//! plant's servo acts on the measurements, as a real one does). Where a robot does not log its
+//! torques, [`InputModel::ServoOnMeasurements`] reconstructs the same torques from `u` and the
+//! measurements ([`Pd::torques_from_measurements`]). [`InputModel::ServoOnEstimate`] instead
+//! evaluates the step map `F` — feed-forward plus the servo loop on the *estimated* state — which
+//! is right only for a servo that sees the true state (e.g. an analogue inner loop); on a plant
+//! whose servo acts on noisy measurements it mis-models the input and estimates worse
+//! (measured in `tests/estimation.rs`).
 //!
 //! **Between trials** the parameter mean and covariance carry over; the states restart from
 //! `x0 = r(0)` (identical initial condition) with the configured small initial spread.
@@ -86,15 +90,18 @@ impl Parameterisation {
     }
 }
 
-/// Which input the filter's process integrates.
+/// Which input the filter's process integrates (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum InputModel {
     /// The applied torques `τ(0..N−1)` recorded in the trial, integrated by RK4 (default).
     #[default]
     AppliedTorque,
-    /// The feed-forward `u` plus the servo loop evaluated on the estimated state (the step map
-    /// `F` itself).
-    ServoLoop,
+    /// The torques the servo applied, reconstructed from `u` and the measurements
+    /// (`τ(0)` from `x0`, `τ(t)` from `y(t)`), integrated by RK4: for plants that do not report
+    /// torques but servo on their measurements.
+    ServoOnMeasurements,
+    /// The step map `F`: feed-forward `u` plus the servo loop evaluated on the estimated state.
+    ServoOnEstimate,
 }
 
 /// Which estimate the learning law receives.
@@ -106,6 +113,45 @@ pub enum Output {
     /// trials, and the smoother is more accurate).
     #[default]
     Smoothed,
+    /// The smoothed estimates minus the estimated response to the trial's non-repeating torque
+    /// disturbance — the part of the applied torque the servo law on the estimated state does
+    /// not explain, `w(t) = τ(t) − sat(u(t) + Kp(q_d − q̂) + Kd(q̇_d − q̇̂))`, which for a servo
+    /// acting on noisy measurements is its reaction to the sensor noise, `−K v(t)`. The
+    /// response is propagated on the linearization along `x̂` with `θ̂`:
+    /// `δx(t+1) = A_t δx(t) + B_t w(t)`, `x̂_rep(t) = x̂(t|N) − δx(t)`. ILC can only cancel the
+    /// repeating error; this keeps the law from learning each trial's noise.
+    Repeatable,
+}
+
+/// `x̂_rep(t) = x̂(t) − δx(t)`, `t = 1..N` (see [`Output::Repeatable`]); `xs` holds
+/// `x̂(0..=N)`.
+fn remove_disturbance_response<M, const NQ: usize, const NX: usize, const NP: usize>(
+    model: &M,
+    servo: &Pd<NQ>,
+    reference: &Reference<NQ>,
+    u: &[SVector<f64, NQ>],
+    data: &TrialData<NQ, NX>,
+    xs: &[SVector<f64, NX>],
+    theta: &SVector<f64, NP>,
+) -> Result<Vec<SVector<f64, NX>>>
+where
+    M: Manipulator<NQ, NX, NP>,
+{
+    let map = StepMap::new(model, servo, reference.grid().dt());
+    let mut dx = SVector::<f64, NX>::zeros();
+    let mut out = Vec::with_capacity(u.len());
+    for t in 0..u.len() {
+        let r = reference.state::<NX>(t);
+        let w = data.torques[t] - servo.applied(&u[t], &xs[t], &r);
+        let (a, b) = map.jacobians(&xs[t], &u[t], &r, theta);
+        dx = a * dx + b * w;
+        let x = xs[t + 1] - dx;
+        if x.iter().any(|v| !v.is_finite()) {
+            return Err(Error::FilterDiverged { sample: t + 1 });
+        }
+        out.push(x);
+    }
+    Ok(out)
 }
 
 /// The augmented process `X = [x; φ]` of one trial (see the module docs).
@@ -494,9 +540,14 @@ where
         crate::error::check_finite("feed-forward input u", u.iter())?;
         let map = StepMap::new(model, servo, reference.grid().dt());
         let param = self.settings.parameterisation;
+        let reconstructed;
         let process: JointProcess<'_, M, NQ, NX, NP, NA> = match self.settings.inputs {
             InputModel::AppliedTorque => JointProcess::applied_torque(map, param, &data.torques),
-            InputModel::ServoLoop => JointProcess::servo_loop(map, param, u, reference),
+            InputModel::ServoOnMeasurements => {
+                reconstructed = servo.torques_from_measurements(reference, u, &data.measured)?;
+                JointProcess::applied_torque(map, param, &reconstructed)
+            }
+            InputModel::ServoOnEstimate => JointProcess::servo_loop(map, param, u, reference),
         };
         let (q, h, r) = self.noise();
         let ss = StateSpace::new(process, q, h, r)?;
@@ -529,12 +580,20 @@ where
         data: &TrialData<NQ, NX>,
     ) -> Result<Estimate<NX, NP>> {
         let trial = self.filter_trial(model, servo, reference, u, data)?;
-        let beliefs = match self.settings.output {
-            Output::Filtered => &trial.run.filtered,
-            Output::Smoothed => &trial.smoothed,
+        let states = match self.settings.output {
+            Output::Filtered => trial.run.filtered[1..]
+                .iter()
+                .map(Self::states_of)
+                .collect(),
+            Output::Smoothed => trial.smoothed[1..].iter().map(Self::states_of).collect(),
+            Output::Repeatable => {
+                let xs: Vec<_> = trial.smoothed.iter().map(Self::states_of).collect();
+                let theta = self.theta();
+                remove_disturbance_response(model, servo, reference, u, data, &xs, &theta)?
+            }
         };
         Ok(Estimate {
-            states: beliefs[1..].iter().map(Self::states_of).collect(),
+            states,
             theta: self.theta(),
             theta_covariance: self.theta_covariance(),
         })

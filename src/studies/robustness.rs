@@ -7,10 +7,10 @@ use nalgebra::SVector;
 use super::ConvergencePreset;
 use crate::discrete::Pd;
 use crate::error::Result;
-use crate::estimate::{JointEstimator, JointSettings, Ukf};
+use crate::estimate::{JointEstimator, JointSettings, Output, Ukf};
 use crate::experiment::{Experiment, FirstInput, Run};
 use crate::ilc::{QIlc, SwitchR, Weights};
-use crate::plant::SimulatedPlant;
+use crate::plant::{Plant, SimulatedPlant};
 use crate::reference::{Grid, Reference};
 
 /// Paper simulation 4 on the convergence preset's setup (`dt = 0.01`, N = 200, cosine swing
@@ -21,8 +21,11 @@ use crate::reference::{Grid, Reference};
 ///
 /// The UKF variant estimates `[q; q̇; ln I1; ln I2]` from the recorded applied torques, starts
 /// from the nominal inertias with σ = 1 on `ln I`, carries `θ̂` and its covariance from trial
-/// to trial, feeds the law the smoothed states and linearizes with `θ̂`. The raw variant uses
-/// the same law on the measurements and the nominal inertias throughout. Seed 7 for both.
+/// to trial, linearizes with `θ̂`, and feeds the law the smoothed states with the estimated
+/// response to the servo's reaction to sensor noise removed ([`Output::Repeatable`]): the
+/// plant's servo acts on its noisy measurements, so every trial carries a non-repeating
+/// jitter that the law should not learn. The raw variant uses the same law on the
+/// measurements and the nominal inertias throughout. Seed 7 for both.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobustnessPreset {
     /// The setup shared with the convergence study (its `nominal_inertia` is the initial
@@ -40,6 +43,8 @@ pub struct RobustnessPreset {
     pub settings: JointSettings<4, 2>,
     /// The UKF's sigma-point settings.
     pub ukf: Ukf,
+    /// What the UKF variant feeds the law.
+    pub output: Output,
     /// Noise seed (the same for both variants).
     pub seed: u64,
 }
@@ -56,6 +61,7 @@ impl Default for RobustnessPreset {
             inertia_log_std: [1.0, 1.0],
             settings: JointSettings::new(noise_std).state_process_std([1e-3; 4]),
             ukf: Ukf::default(),
+            output: Output::Repeatable,
             seed: 7,
         }
     }
@@ -88,9 +94,14 @@ impl RobustnessPreset {
         self.experiment()?.run(&mut self.plant()?)
     }
 
-    /// The law fed the UKF's smoothed states, linearized with the UKF's `θ̂`.
+    /// The law fed the UKF (its output as [`RobustnessPreset::output`]), linearized with `θ̂`.
     pub fn run_ukf(&self) -> Result<Run<2, 4>> {
-        let mut settings = self.settings;
+        self.run_ukf_with(self.output)
+    }
+
+    /// The UKF variant with another output fed to the law (for comparisons).
+    pub fn run_ukf_with(&self, output: Output) -> Result<Run<2, 4>> {
+        let mut settings = self.settings.output(output);
         settings.measurement_std = SVector::from(self.noise_std);
         let ukf: JointEstimator<Ukf, 2, 4, 2, 6> = JointEstimator::new(
             self.ukf,
@@ -99,6 +110,39 @@ impl RobustnessPreset {
             settings,
         )?;
         self.experiment()?.estimator(ukf).run(&mut self.plant()?)
+    }
+
+    /// How good a learned input is, beyond one noise realisation: Σ_j ‖e_θ,j‖₂ of the true
+    /// states when `u` is replayed on the plant without noise, and its mean over `replays`
+    /// noisy trials (seeds `1000, 1001, …`).
+    pub fn replay(&self, u: &[SVector<f64, 2>], replays: usize) -> Result<(f64, f64)> {
+        let b = &self.base;
+        let grid = Grid::new(b.dt, b.samples)?;
+        let reference = Reference::cosine_swing(&grid, b.amplitude);
+        let servo = Pd::diagonal([b.kp; 2], [b.kd; 2]);
+        let norm = |states: &[SVector<f64, 4>]| -> f64 {
+            (0..2)
+                .map(|j| {
+                    states
+                        .iter()
+                        .enumerate()
+                        .map(|(t, x)| (reference.q(t + 1)[j] - x[j]).powi(2))
+                        .sum::<f64>()
+                        .sqrt()
+                })
+                .sum()
+        };
+        let clean = SimulatedPlant::new(b.truth, servo).run_trial(&reference, u)?;
+        let clean = norm(clean.truth.as_deref().unwrap_or_default());
+        let mut mean = 0.0;
+        for k in 0..replays {
+            let d = SimulatedPlant::new(b.truth, servo)
+                .measurement_noise(self.noise_std)?
+                .seed(1000 + k as u64)
+                .run_trial(&reference, u)?;
+            mean += norm(d.truth.as_deref().unwrap_or_default()) / replays.max(1) as f64;
+        }
+        Ok((clean, mean))
     }
 
     /// Both variants: raw first, then UKF.
