@@ -403,12 +403,7 @@ where
                 "the augmented state is [x; θ]: NA must be NX + NP"
             )
         };
-        const {
-            assert!(
-                NX % 2 == 0 && NX / 2 == NQ,
-                "the state is [q; q̇]: NX must be 2·NQ"
-            )
-        };
+        const { assert!(NX == 2 * NQ, "the state is [q; q̇]: NX must be 2·NQ") };
         settings.validate()?;
         for &s in &theta_std {
             positive("parameter prior σ", s)?;
