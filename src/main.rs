@@ -334,7 +334,7 @@ fn estimation(out: &Path) -> Res<String> {
         "## estimation (paper simulation 1)\n\nConstant τ = [1, 1], no servo, noise σ = [1°, 1°, \
          4°/s, 4°/s], [I1, I2] from [1, 1] (truth 1/12). Mean RMS errors over {} seeded runs; \
          angles in °, velocities in °/s, inertias in kg·m² (whole horizon, and after the first \
-         {} samples at rest).\n\n| estimate | q1 | q2 | q̇1 | q̇2 | I1 | I2 | I1 after start-up | \
+         {} samples of start-up from rest).\n\n| estimate | q1 | q2 | q̇1 | q̇2 | I1 | I2 | I1 after start-up | \
          I2 after start-up |\n|---|---|---|---|---|---|---|---|---|\n",
         preset.runs, preset.startup
     );
@@ -342,6 +342,9 @@ fn estimation(out: &Path) -> Res<String> {
         "estimation (paper simulation 1): mean RMS errors over {} runs (°, °/s, kg·m²)",
         preset.runs
     );
+    for line in md.lines().skip(4) {
+        println!("  {line}");
+    }
     let mut row = |label: &str, x: nalgebra::SVector<f64, 4>, th: Option<[f64; 4]>| {
         let x = x * deg;
         let th = th.map_or(String::from("| | | |"), |t| {
