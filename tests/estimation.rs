@@ -402,6 +402,12 @@ fn average_nees_and_nis_fall_inside_their_95_percent_bands() {
             }
         }
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        eprintln!(
+            "{filter}: mean NEES {:.3} (per-sample band {lo_t:.3}..{hi_t:.3}), mean NIS {:.3} \
+             (band {lo_all:.3}..{hi_all:.3})",
+            mean(&nees_t),
+            mean(&nis_t)
+        );
         // NEES is correlated over time: its time-average is checked against the (wider)
         // per-sample band; innovations of a consistent filter are white, so the NIS average
         // over all runs and samples is checked against the χ²_{4·runs·N} band.
