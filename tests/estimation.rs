@@ -937,6 +937,31 @@ fn non_finite_measurements_are_rejected() {
             ..
         })
     ));
+    // A process whose input sequence is shorter than the measurements is refused, not indexed
+    // out of bounds.
+    let map = StepMap::new(&truth, &servo, 0.01);
+    let short: JointProcess<'_, _, 2, 4, 2, 6> =
+        JointProcess::applied_torque(map, Parameterisation::Log, &data.torques[..10]);
+    let ss = StateSpace::new(
+        short,
+        SMatrix::identity() * 1e-6,
+        SMatrix::from_fn(|i, j| if i == j { 1.0 } else { 0.0 }),
+        SMatrix::<f64, 4, 4>::identity() * 1e-4,
+    )
+    .unwrap();
+    let p0 = Gaussian::diagonal(
+        SVector::from([0.0, 0.0, 0.0, 0.0, -2.0, -2.0]),
+        SVector::from_element(0.1),
+    )
+    .unwrap();
+    assert!(matches!(
+        Ekf::new().run(&ss, &p0, &data.measured[20..40]),
+        Err(Error::LengthMismatch {
+            expected: 10,
+            found: 20,
+            ..
+        })
+    ));
     data.measured.pop();
     assert!(matches!(
         ukf.estimate(&truth, &servo, &reference, &u, &data),

@@ -27,6 +27,13 @@ pub trait Process<const N: usize> {
     fn admissible(&self, _x: &SVector<f64, N>, _t: usize) -> Result<()> {
         Ok(())
     }
+
+    /// How many steps the process can take (`t = 0..horizon−1`), if limited (e.g. by a
+    /// recorded input sequence); [`GaussianFilter::run`] refuses longer measurement sequences.
+    /// Default: unlimited.
+    fn horizon(&self) -> Option<usize> {
+        None
+    }
 }
 
 /// A process with additive Gaussian noise and a linear Gaussian measurement:
@@ -143,6 +150,13 @@ pub trait GaussianFilter: Clone {
     ) -> Result<FilterRun<N>> {
         crate::error::check_finite("measurements y", measurements.iter())?;
         let n = measurements.len();
+        if let Some(h) = model.process.horizon().filter(|&h| h < n) {
+            return Err(Error::LengthMismatch {
+                what: "measurements y (longer than the process's input sequence)",
+                expected: h,
+                found: n,
+            });
+        }
         let mut out = FilterRun {
             filtered: Vec::with_capacity(n + 1),
             predicted: Vec::with_capacity(n),

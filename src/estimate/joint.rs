@@ -236,6 +236,13 @@ where
         SVector::from_fn(|i, _| if i < NX { next[i] } else { xa[i] })
     }
 
+    fn horizon(&self) -> Option<usize> {
+        Some(match self.inputs {
+            Inputs::Torque(tau) => tau.len(),
+            Inputs::Servo(u, reference) => u.len().min(reference.grid().len()),
+        })
+    }
+
     fn admissible(&self, xa: &SVector<f64, NA>, t: usize) -> Result<()> {
         let theta = self.theta_of(xa);
         let q = SVector::<f64, NQ>::from_fn(|i, _| xa[i]);
@@ -276,13 +283,14 @@ pub struct JointSettings<const NX: usize, const NP: usize> {
 }
 
 impl<const NX: usize, const NP: usize> JointSettings<NX, NP> {
-    /// Defaults for a sensor with noise `σ`: state process noise `1e-4` per sample on every
-    /// state, parameter random walk `1e-3` per sample, initial state spread `1e-3`, log
+    /// Defaults for a sensor with noise `σ`: state process noise `1e-3` per sample on every
+    /// state (the filters' margin for their own approximation error while the parameters are
+    /// still wrong), parameter random walk `1e-3` per sample, initial state spread `1e-3`, log
     /// parameters, applied torques, smoothed output.
     pub fn new(measurement_std: [f64; NX]) -> Self {
         Self {
             measurement_std: SVector::from(measurement_std),
-            state_process_std: SVector::from_element(1e-4),
+            state_process_std: SVector::from_element(1e-3),
             parameter_process_std: SVector::from_element(1e-3),
             initial_state_std: SVector::from_element(1e-3),
             parameterisation: Parameterisation::Log,
@@ -344,6 +352,9 @@ impl<const NX: usize, const NP: usize> JointSettings<NX, NP> {
         Ok(())
     }
 }
+
+/// The joint estimator of the paper's 2-link arm: `[q1, q2, q̇1, q̇2, ln I1, ln I2]`.
+pub type TwoLinkEstimator<F> = JointEstimator<F, 2, 4, 2, 6>;
 
 /// Everything the filter produced over one trial, in filter coordinates `X = [x; φ]`.
 #[derive(Debug, Clone, PartialEq)]

@@ -29,6 +29,7 @@ pub use filter::{
 pub use gaussian::{Gaussian, symmetrize};
 pub use joint::{
     InputModel, JointEstimator, JointProcess, JointSettings, JointTrial, Output, Parameterisation,
+    TwoLinkEstimator,
 };
 
 use nalgebra::{SMatrix, SVector};
@@ -42,7 +43,8 @@ use crate::reference::Reference;
 /// What an estimator returns for one trial.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Estimate<const NX: usize, const NP: usize> {
-    /// Estimated states `x̂(t)`, `t = 1..N` (filtered or smoothed, as the estimator is set up).
+    /// Estimated states `x̂(t)`, `t = 1..N` (filtered, smoothed, or with the non-repeating
+    /// disturbance response removed, as the estimator is set up).
     pub states: Vec<SVector<f64, NX>>,
     /// Parameter estimate `θ̂` at the end of the trial (carried to the next trial).
     pub theta: SVector<f64, NP>,
