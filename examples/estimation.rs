@@ -24,7 +24,7 @@ fn main() -> qilc::Result<()> {
     let data = plant.run_trial(&reference, &u)?;
     let states = data.truth.clone().expect("simulated");
 
-    let settings = JointSettings::new(sigma).state_process_std([1e-3; 4]);
+    let settings = JointSettings::new(sigma);
     report(Ekf::new(), settings, &guess, &reference, &u, &data, &states)?;
     report(Ukf::new(), settings, &guess, &reference, &u, &data, &states)?;
     Ok(())

@@ -4,7 +4,7 @@
 //!
 //! `cargo run --release --example robust_ilc`
 
-use qilc::estimate::{JointEstimator, JointSettings, Ukf};
+use qilc::estimate::{JointEstimator, JointSettings, Output, Ukf};
 use qilc::prelude::*;
 
 fn main() -> qilc::Result<()> {
@@ -34,7 +34,9 @@ fn main() -> qilc::Result<()> {
         Ukf::new(),
         nominal.inertia,
         [1.0, 1.0],
-        JointSettings::new(sigma).state_process_std([1e-3; 4]),
+        // Feed the law the smoothed states minus the servo's reaction to sensor noise: the
+        // part of each trial's error that repeats, which is all feed-forward can cancel.
+        JointSettings::new(sigma).output(Output::Repeatable),
     )?;
     let observed = experiment().estimator(ukf).run(&mut plant()?)?;
 
