@@ -1010,7 +1010,7 @@ fn non_physical_inertias_are_a_typed_error() {
     let zeros = vec![SVector::<f64, 2>::zeros(); preset.samples + 1];
     let reference = Reference::from_samples(&grid, zeros.clone(), zeros).unwrap();
     let u1 = vec![SVector::from([1.0, 1.0]); preset.samples];
-    let mut non_physical = 0;
+    let (mut non_physical, mut ekf_non_physical) = (0, 0);
     for seed in 0..4 {
         let data = SimulatedPlant::new(truth, Pd::none())
             .measurement_noise(preset.noise_std)
@@ -1028,10 +1028,24 @@ fn non_physical_inertias_are_a_typed_error() {
             ) => non_physical += 1,
             Err(other) => panic!("{other:?}"),
         }
+        let mut ekf =
+            JointEstimator::<Ekf, 2, 4, 2, 6>::new(Ekf::new(), [1.0, 1.0], [1.0, 1.0], s).unwrap();
+        match ekf.estimate(&truth, &Pd::none(), &reference, &u1, &data) {
+            Ok(e) => assert!(e.states.iter().all(|x| x.iter().all(|v| v.is_finite()))),
+            Err(
+                Error::NonPhysicalParameters { .. } | Error::CovarianceNotPositiveDefinite { .. },
+            ) => ekf_non_physical += 1,
+            Err(other) => panic!("{other:?}"),
+        }
     }
     assert!(
-        non_physical >= 1,
-        "the plain parameterisation should fail in some seeds"
+        ekf_non_physical >= 1,
+        "the EKF's first updates go non-physical in some seeds"
+    );
+    // The UKF's first sigma points already put I1 at 1 − √6 < 0: every seed fails.
+    assert_eq!(
+        non_physical, 4,
+        "the plain parameterisation fails at the first sigma points"
     );
 }
 

@@ -12,10 +12,11 @@
 //!
 //! **Parameterisation.** By default `φ = ln θ` ([`Parameterisation::Log`]): every sigma point
 //! and every EKF update maps to positive inertias, so `M(q)` stays positive definite however
-//! far the first updates overshoot. With `φ = θ` ([`Parameterisation::Direct`]) a σ = 1 prior
-//! on inertias of 1/12 drives `I2` below the value where `M(q)` stops being positive definite
-//! in most seeds (measured, DESIGN.md §3.3); that case is detected and reported as
-//! [`Error::NonPhysicalParameters`], never propagated as NaN. `θ̂` is reported as `g⁻¹(φ̂)`
+//! far the first updates overshoot. With `φ = θ` ([`Parameterisation::Direct`]) and a σ = 1
+//! prior around `[1, 1]` (the estimation preset), the parameters leave the region where `M(q)`
+//! is positive definite — measured over 20 seeds: the UKF's first sigma points
+//! (`I1 = 1 − √6 ≈ −1.45`) in 20 of 20, the EKF's early updates in 10 of 20. That is detected
+//! and reported as [`Error::NonPhysicalParameters`], never propagated as NaN. `θ̂` is reported as `g⁻¹(φ̂)`
 //! (for the log, the median of the log-normal belief) and its covariance by the delta method.
 //!
 //! **Inputs.** By default ([`InputModel::AppliedTorque`]) the filter integrates the torque the
