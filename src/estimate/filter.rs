@@ -520,6 +520,27 @@ impl GaussianFilter for Ukf {
 ///
 /// With `C = P(t|t) Fᵀ` this is the EKF-RTS smoother; with the sigma-point cross-covariance
 /// the unscented RTS smoother (Särkkä 2008). Returns `N(m(t|N), P(t|N))`, `t = 0..=N`.
+///
+/// ```
+/// use nalgebra::{SMatrix, SVector};
+/// use qilc::estimate::{Gaussian, GaussianFilter, Process, StateSpace, Ukf, rts_smooth};
+/// use qilc::model::Scalar;
+///
+/// struct Walk; // x(t+1) = x(t) + w
+/// impl Process<1> for Walk {
+///     fn propagate<D: Scalar>(&self, x: &SVector<D, 1>, _t: usize) -> SVector<D, 1> { *x }
+/// }
+/// let model = StateSpace::new(Walk, SMatrix::identity() * 0.01,
+///                             SMatrix::identity(), SMatrix::identity())?;
+/// let ys: Vec<_> = (0..30).map(|t| SVector::from([(t % 3) as f64 - 1.0])).collect();
+/// let prior = Gaussian::diagonal(SVector::from([0.0]), SVector::from([1.0]))?;
+/// let run = Ukf::new().run(&model, &prior, &ys)?;
+/// let smoothed = rts_smooth(&run)?;
+/// // Using the later data too, the smoother is more certain than the filter mid-trial.
+/// assert!(smoothed[15].cov[(0, 0)] < run.filtered[15].cov[(0, 0)]);
+/// assert_eq!(smoothed[30], run.filtered[30]); // and equal at the end
+/// # Ok::<(), qilc::Error>(())
+/// ```
 pub fn rts_smooth<const N: usize>(run: &FilterRun<N>) -> Result<Vec<Gaussian<N>>> {
     let n = run.predicted.len();
     if run.filtered.len() != n + 1 || run.cross.len() != n {
