@@ -3,7 +3,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use crate::experiment::Run;
+use crate::experiment::{Run, TrialRecord};
 
 /// The per-trial CSV of one or more runs, with header
 /// `law,trial,e_theta_j1..,e_v_j1..,du_norm,peak_torque,update_ms`.
@@ -32,13 +32,100 @@ pub fn write_file(path: &Path, contents: &str) -> std::io::Result<()> {
 
 /// The per-trial CSV of named runs (the `law` column holds the run's name).
 pub fn named_trials_csv<const NQ: usize, const NX: usize>(runs: &[(&str, &Run<NQ, NX>)]) -> String {
+    named_trials_csv_with(runs, &[], |_, _| Vec::new())
+}
+
+/// [`named_trials_csv`] with extra columns: `extra(run_index, trial_index)` gives one value
+/// per name in `extra_header` (missing values are left empty).
+pub fn named_trials_csv_with<const NQ: usize, const NX: usize>(
+    runs: &[(&str, &Run<NQ, NX>)],
+    extra_header: &[&str],
+    extra: impl Fn(usize, usize) -> Vec<String>,
+) -> String {
     let mut out = trials_header::<NQ>();
-    for (name, run) in runs {
-        for rec in &run.trials {
+    if !extra_header.is_empty() {
+        out.pop();
+        for name in extra_header {
+            let _ = write!(out, ",{name}");
+        }
+        out.push('\n');
+    }
+    for (i, (name, run)) in runs.iter().enumerate() {
+        for (k, rec) in run.trials.iter().enumerate() {
             push_record(&mut out, name, rec);
+            if !extra_header.is_empty() {
+                out.pop();
+                let values = extra(i, k);
+                for j in 0..extra_header.len() {
+                    let _ = write!(out, ",{}", values.get(j).map_or("", String::as_str));
+                }
+                out.push('\n');
+            }
         }
     }
     out
+}
+
+/// The per-trial CSV of [`trials_csv`] with extra columns appended: `extra_header` names them
+/// and `extra(run, record)` gives one value per name for each row (missing values are left
+/// empty, surplus ones dropped). With no extra columns it is exactly [`trials_csv`].
+///
+/// ```
+/// use qilc::prelude::*;
+/// use qilc::studies::ConvergencePreset;
+/// let preset = ConvergencePreset { samples: 50, trials: 1, ..Default::default() };
+/// let runs = [preset.run(Law::Improved)?];
+/// let csv = qilc::report::trials_csv_with(&runs, &["note"], |_, r| vec![format!("k{}", r.index)]);
+/// assert!(csv.lines().next().unwrap().ends_with(",update_ms,note"));
+/// assert!(csv.lines().nth(2).unwrap().ends_with(",k1"));
+/// assert_eq!(qilc::report::trials_csv_with(&runs, &[], |_, _| vec![]), qilc::report::trials_csv(&runs));
+/// # Ok::<(), qilc::Error>(())
+/// ```
+pub fn trials_csv_with<const NQ: usize, const NX: usize>(
+    runs: &[Run<NQ, NX>],
+    extra_header: &[&str],
+    extra: impl Fn(&Run<NQ, NX>, &TrialRecord<NQ>) -> Vec<String>,
+) -> String {
+    let mut out = trials_header::<NQ>();
+    if !extra_header.is_empty() {
+        out.pop(); // the newline
+        for name in extra_header {
+            let _ = write!(out, ",{name}");
+        }
+        out.push('\n');
+    }
+    for run in runs {
+        for rec in &run.trials {
+            push_record(&mut out, run.law.name(), rec);
+            if !extra_header.is_empty() {
+                out.pop();
+                let values = extra(run, rec);
+                for i in 0..extra_header.len() {
+                    let _ = write!(out, ",{}", values.get(i).map_or("", String::as_str));
+                }
+                out.push('\n');
+            }
+        }
+    }
+    out
+}
+
+/// The per-trial CSV with the estimator's columns: `estimator` (its name, or `raw` when the
+/// law was fed the measurements) and the parameter estimate `θ̂` after each trial under the
+/// given `parameter_headers` (empty for raw runs), e.g. `["i1_hat", "i2_hat"]`.
+pub fn trials_csv_with_estimates<const NQ: usize, const NX: usize>(
+    runs: &[Run<NQ, NX>],
+    parameter_headers: &[&str],
+) -> String {
+    let mut header = vec!["estimator"];
+    header.extend_from_slice(parameter_headers);
+    trials_csv_with(runs, &header, |run, rec| {
+        let mut v = vec![run.estimator.unwrap_or("raw").to_string()];
+        if let Some(theta) = &rec.theta_hat {
+            v.extend(theta.iter().map(|t| format!("{t:.9e}")));
+        }
+        v
+    })
 }
 
 fn trials_header<const NQ: usize>() -> String {
@@ -195,7 +282,38 @@ pub fn write_scenario(
     let named: Vec<(&str, &Run<2, 4>)> =
         results.iter().map(|r| (r.name.as_str(), &r.run)).collect();
     let trials = base.join("trials.csv");
-    write_file(&trials, &named_trials_csv(&named)).map_err(io(&trials))?;
+    let mut header: Vec<&str> = Vec::new();
+    let violations = results.iter().any(|r| r.max_violation.is_some());
+    if violations {
+        header.push("max_violation");
+    }
+    let estimates = results.iter().any(|r| r.run.estimator.is_some());
+    if estimates {
+        header.extend(["estimator", "i1_hat", "i2_hat"]);
+    }
+    let csv = named_trials_csv_with(&named, &header, |i, k| {
+        let r = &results[i];
+        let mut v = Vec::new();
+        if violations {
+            v.push(
+                r.max_violation
+                    .as_ref()
+                    .map_or(String::new(), |m| format!("{:.9e}", m[k])),
+            );
+        }
+        if estimates {
+            v.push(r.run.estimator.unwrap_or("raw").to_string());
+            if let Some(th) = &r.run.trials[k].theta_hat {
+                v.extend(th.iter().map(|t| format!("{t:.9e}")));
+            }
+        }
+        v
+    });
+    write_file(&trials, &csv).map_err(io(&trials))?;
+    if let Some(max) = scenario.servo.torque_limit {
+        let p = base.join("torques.csv");
+        write_file(&p, &torques_csv(scenario.grid.dt, max, results)).map_err(io(&p))?;
+    }
     let dt = scenario.grid.dt;
     for r in results {
         let p = base.join(format!("input_{}.csv", r.name));
@@ -240,14 +358,20 @@ pub fn write_scenario(
         scenario.name
     );
     md.push_str(
-        "| run | Σ‖e_θ‖ trial 0 (rad) | Σ‖e_θ‖ last (rad) | last / first | RMS e_θ last (deg) | peak τ last (N·m) |\n",
+        "| run | Σ‖e_θ‖ trial 0 (rad) | Σ‖e_θ‖ last (rad) | last / first | RMS e_θ last (deg) | peak τ last (N·m) | worst limit excess, trials 1.. (N·m) |\n",
     );
-    md.push_str("|---|---:|---:|---:|---:|---:|\n");
-    for (name, run) in &named {
+    md.push_str("|---|---:|---:|---:|---:|---:|---:|\n");
+    for (i, (name, run)) in named.iter().enumerate() {
+        let excess = results[i]
+            .max_violation
+            .as_ref()
+            .map_or("–".to_string(), |m| {
+                format!("{:.3e}", m[1..].iter().fold(0.0f64, |a, &b| a.max(b)))
+            });
         let (first, last) = (&run.trials[0], run.trials.last().expect("trial 0 exists"));
         let _ = writeln!(
             md,
-            "| {name} | {:.4} | {:.4} | {:.2} % | {:.3}, {:.3} | {:.2} |",
+            "| {name} | {:.4} | {:.4} | {:.2} % | {:.3}, {:.3} | {:.2} | {excess} |",
             first.e_theta_sum(),
             last.e_theta_sum(),
             100.0 * last.e_theta_sum() / first.e_theta_sum(),
@@ -300,4 +424,34 @@ pub fn write_monte_carlo(
     }
     md.push('\n');
     Ok(md)
+}
+
+/// The last trial's torques per run against the actuator limit: `sample,time,tau_min_j1,
+/// tau_max_j1,tau_min_j2,tau_max_j2`, then per run `<run>_tau_j{1,2}` (applied, after
+/// saturation) and `<run>_cmd_j{1,2}` (the servo's command before saturation).
+pub fn torques_csv(dt: f64, max: [f64; 2], results: &[crate::scenario::RunResult]) -> String {
+    let mut out = String::from("sample,time,tau_min_j1,tau_max_j1,tau_min_j2,tau_max_j2");
+    for r in results {
+        let n = &r.name;
+        let _ = write!(out, ",{n}_tau_j1,{n}_tau_j2,{n}_cmd_j1,{n}_cmd_j2");
+    }
+    out.push('\n');
+    let samples = results.first().map_or(0, |r| r.last_command.len());
+    for t in 0..samples {
+        let _ = write!(
+            out,
+            "{t},{},{},{},{},{}",
+            t as f64 * dt,
+            -max[0],
+            max[0],
+            -max[1],
+            max[1]
+        );
+        for r in results {
+            let (a, c) = (r.run.last_trial.torques[t], r.last_command[t]);
+            let _ = write!(out, ",{:.9e},{:.9e},{:.9e},{:.9e}", a[0], a[1], c[0], c[1]);
+        }
+        out.push('\n');
+    }
+    out
 }

@@ -593,41 +593,49 @@ fn experiment_records_the_qp_status() {
 
 #[test]
 fn constrained_study_meets_its_claims() {
-    use qilc::studies::{ConstrainedLaw, ConstrainedPreset};
-    let study = ConstrainedPreset::default().run_all().unwrap();
-    let get = |law| study.get(law).unwrap();
-    let (free, clipped, qp) = (
-        get(ConstrainedLaw::Unconstrained),
-        get(ConstrainedLaw::Clipped),
-        get(ConstrainedLaw::Qp),
-    );
+    use qilc::scenario::Scenario;
+    let scenario = Scenario::preset("constrained").unwrap();
+    let results = scenario.run(|_, _| {}).unwrap();
+    let get = |name: &str| results.iter().find(|r| r.name == name).unwrap();
+    let worst = |name: &str| {
+        get(name).max_violation.as_ref().unwrap()[1..]
+            .iter()
+            .fold(0.0f64, |m, &v| m.max(v))
+    };
+    let last = |name: &str| get(name).run.trials.last().unwrap().e_theta_sum();
     // The limits bind: the unconstrained law's input drives the command beyond them.
-    assert!(free.worst_violation() > 1.0);
+    assert!(worst("unconstrained") > 1.0);
     assert!(
-        clipped.worst_violation() > 0.1,
+        worst("clipped") > 0.1,
         "clipping cannot see the PD share or the rate"
     );
     // The QP's command never exceeds the actuator limit (nor its feed-forward the rate limit)
     // in any learning trial, and it tracks better than clipping.
-    assert!(qp.worst_violation() <= 1e-6, "{}", qp.worst_violation());
-    assert!(qp.final_error() < clipped.final_error());
-    for rec in &qp.run.trials[1..] {
+    assert!(worst("qp") <= 1e-6, "{}", worst("qp"));
+    assert!(last("qp") < last("clipped"));
+    for rec in &get("qp").run.trials[1..] {
         assert!(rec.step_status.is_some());
     }
-    let p = &study.preset;
-    for c in &qp.command {
-        assert!(c[0].abs() <= p.torque_limit[0] + 1e-6 && c[1].abs() <= p.torque_limit[1] + 1e-6);
+    let max = scenario.servo.torque_limit.unwrap();
+    for c in &get("qp").last_command {
+        assert!(c[0].abs() <= max[0] + 1e-6 && c[1].abs() <= max[1] + 1e-6);
     }
     // Files: one row per law and trial, one per sample.
-    let trials = study.trials_csv();
+    let dir = std::env::temp_dir().join(format!("qilc-constrained-{}", std::process::id()));
+    let md = qilc::report::write_scenario(&dir, &scenario, &results).unwrap();
+    let trials = std::fs::read_to_string(dir.join("constrained/trials.csv")).unwrap();
     assert!(trials.starts_with(
         "law,trial,e_theta_j1,e_theta_j2,e_v_j1,e_v_j2,du_norm,peak_torque,update_ms,max_violation\n"
     ));
-    assert_eq!(trials.lines().count(), 1 + 3 * (p.base.trials + 1));
-    assert_eq!(study.torques_csv().lines().count(), 1 + p.base.samples);
-    let md = study.markdown();
-    assert!(md.starts_with("## Constrained study"));
+    assert_eq!(
+        trials.lines().count(),
+        1 + 3 * (scenario.learning.trials + 1)
+    );
+    let torques = std::fs::read_to_string(dir.join("constrained/torques.csv")).unwrap();
+    assert_eq!(torques.lines().count(), 1 + scenario.grid.samples);
+    assert!(md.starts_with("## constrained"));
     assert_eq!(md.lines().filter(|l| l.starts_with("| qp |")).count(), 1);
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

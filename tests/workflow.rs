@@ -36,10 +36,25 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-/// The trials CSV without its timing column (the only column that changes between runs).
+/// The trials CSV without its `update_ms` timing column (the only one that changes between
+/// runs).
 fn without_timing(csv: &str) -> String {
+    let col = csv
+        .lines()
+        .next()
+        .unwrap()
+        .split(',')
+        .position(|c| c == "update_ms")
+        .unwrap();
     csv.lines()
-        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+        .map(|l| {
+            l.split(',')
+                .enumerate()
+                .filter(|(i, _)| *i != col)
+                .map(|(_, c)| c)
+                .collect::<Vec<_>>()
+                .join(",")
+        })
         .collect::<Vec<_>>()
         .join("\n")
 }

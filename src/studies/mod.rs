@@ -1,8 +1,12 @@
 //! The built-in studies behind `qilc reproduce`, as library functions so the command line hides
 //! no logic the library lacks. Each preset records its numbers in code, not in prose.
 
-mod constrained;
 mod convergence;
 
-pub use constrained::{ConstrainedLaw, ConstrainedPreset, ConstrainedRun, ConstrainedStudy};
 pub use convergence::ConvergencePreset;
+mod estimation;
+
+pub use estimation::{EstimationPreset, EstimationStudy, FilterResult, FilterSummary};
+mod robustness;
+
+pub use robustness::RobustnessPreset;
