@@ -202,6 +202,24 @@ where
         Ok(())
     }
 
+    /// The estimator's saved belief (empty without an estimator).
+    pub fn estimator_state(&self) -> Vec<f64> {
+        self.estimator.as_ref().map_or(Vec::new(), |e| e.state())
+    }
+
+    /// Restore the estimator's belief (an empty state without an estimator).
+    pub fn restore_estimator(&mut self, state: &[f64]) -> Result<()> {
+        match self.estimator.as_mut() {
+            Some(e) => e.restore(state),
+            None if state.is_empty() => Ok(()),
+            None => Err(Error::InvalidParameter {
+                name: "estimator state",
+                value: state.len() as f64,
+                reason: "the experiment has no estimator",
+            }),
+        }
+    }
+
     /// The learning law.
     pub fn law(&self) -> &QIlc<NQ, NX> {
         &self.law

@@ -10,7 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use qilc::hardware::{LearningState, Stepper, write_atomically};
 use qilc::report;
 use qilc::scenario::Scenario;
-use qilc::studies::{EstimationPreset, RobustnessPreset};
+use qilc::studies::EstimationPreset;
 
 #[derive(Parser)]
 #[command(
@@ -203,7 +203,6 @@ fn reproduce(out: &Path) -> Res<()> {
     }
     bar.finish_and_clear();
     md.push_str(&estimation(out)?);
-    md.push_str(&robustness(out)?);
     report::write_file(&out.join("report.md"), &md)
         .map_err(|e| format!("{}: {e}", out.display()))?;
     println!(
@@ -381,50 +380,5 @@ fn estimation(out: &Path) -> Res<String> {
     }
     println!("wrote {}", path.display());
     md.push_str("\n\n");
-    Ok(md)
-}
-
-/// Paper simulation 4: improved Q-ILC + UKF vs the same law on raw measurements, under noise
-/// and wrong inertias. Writes `DIR/robustness/trials.csv`, returns the report section.
-fn robustness(out: &Path) -> Res<String> {
-    let preset = RobustnessPreset::default();
-    let runs = preset.run_both()?;
-    let path = out.join("robustness").join("trials.csv");
-    report::write_file(
-        &path,
-        &report::trials_csv_with_estimates(&runs, &["i1_hat", "i2_hat"]),
-    )
-    .map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut md = String::from(
-        "## robustness (paper simulation 4)\n\nImproved Q-ILC with R switching on the noisy arm \
-         with [I1, I2] starting at [0.1, 1]: fed the UKF's smoothed states and θ̂, or the raw \
-         measurements. Σ_j ‖e_θ,j‖₂ (rad) from the true states.\n\n| trial | raw | ukf | Î1 | Î2 \
-         |\n|---|---|---|---|---|\n",
-    );
-    println!("robustness (paper simulation 4): Σ_j ‖e_θ,j‖₂ (rad), raw vs UKF-fed, θ̂");
-    for k in 0..=preset.base.trials {
-        let (raw, ukf) = (&runs[0].trials[k], &runs[1].trials[k]);
-        let th = ukf.theta_hat.clone().unwrap_or_default();
-        let line = format!(
-            "| {k} | {:.5} | {:.5} | {:.5} | {:.5} |",
-            raw.e_theta_sum(),
-            ukf.e_theta_sum(),
-            th.first().copied().unwrap_or(f64::NAN),
-            th.get(1).copied().unwrap_or(f64::NAN)
-        );
-        println!("  {line}");
-        md.push_str(&line);
-        md.push('\n');
-    }
-    let (raw_clean, raw_noisy) = preset.replay(&runs[0].last_input, 20)?;
-    let (ukf_clean, ukf_noisy) = preset.replay(&runs[1].last_input, 20)?;
-    let line = format!(
-        "final inputs replayed: without noise raw {raw_clean:.4}, ukf {ukf_clean:.4}; mean of 20 \
-         noisy trials raw {raw_noisy:.4}, ukf {ukf_noisy:.4} (rad)"
-    );
-    println!("  {line}");
-    md.push_str(&format!("\n{line}\n"));
-    println!("wrote {}", path.display());
-    md.push('\n');
     Ok(md)
 }

@@ -3,16 +3,19 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use crate::experiment::{Run, TrialRecord};
+use crate::experiment::Run;
 
 /// The per-trial CSV of one or more runs, with header
 /// `law,trial,e_theta_j1..,e_v_j1..,du_norm,peak_torque,update_ms`.
 ///
 /// ```
-/// use qilc::prelude::*;
-/// use qilc::studies::ConvergencePreset;
-/// let preset = ConvergencePreset { samples: 50, trials: 1, ..Default::default() };
-/// let csv = qilc::report::trials_csv(&[preset.run(Law::Improved)?]);
+/// use qilc::scenario::Scenario;
+/// let mut preset = Scenario::preset("convergence").unwrap();
+/// preset.grid.samples = 50;
+/// preset.learning.trials = 1;
+/// preset.runs.truncate(1);
+/// let results = preset.run(|_, _| {})?;
+/// let csv = qilc::report::trials_csv(&[results[0].run.clone()]);
 /// assert!(csv.starts_with("law,trial,e_theta_j1,e_theta_j2,e_v_j1,e_v_j2,du_norm"));
 /// assert_eq!(csv.lines().count(), 3);
 /// # Ok::<(), qilc::Error>(())
@@ -64,68 +67,6 @@ pub fn named_trials_csv_with<const NQ: usize, const NX: usize>(
         }
     }
     out
-}
-
-/// The per-trial CSV of [`trials_csv`] with extra columns appended: `extra_header` names them
-/// and `extra(run, record)` gives one value per name for each row (missing values are left
-/// empty, surplus ones dropped). With no extra columns it is exactly [`trials_csv`].
-///
-/// ```
-/// use qilc::prelude::*;
-/// use qilc::studies::ConvergencePreset;
-/// let preset = ConvergencePreset { samples: 50, trials: 1, ..Default::default() };
-/// let runs = [preset.run(Law::Improved)?];
-/// let csv = qilc::report::trials_csv_with(&runs, &["note"], |_, r| vec![format!("k{}", r.index)]);
-/// assert!(csv.lines().next().unwrap().ends_with(",update_ms,note"));
-/// assert!(csv.lines().nth(2).unwrap().ends_with(",k1"));
-/// assert_eq!(qilc::report::trials_csv_with(&runs, &[], |_, _| vec![]), qilc::report::trials_csv(&runs));
-/// # Ok::<(), qilc::Error>(())
-/// ```
-pub fn trials_csv_with<const NQ: usize, const NX: usize>(
-    runs: &[Run<NQ, NX>],
-    extra_header: &[&str],
-    extra: impl Fn(&Run<NQ, NX>, &TrialRecord<NQ>) -> Vec<String>,
-) -> String {
-    let mut out = trials_header::<NQ>();
-    if !extra_header.is_empty() {
-        out.pop(); // the newline
-        for name in extra_header {
-            let _ = write!(out, ",{name}");
-        }
-        out.push('\n');
-    }
-    for run in runs {
-        for rec in &run.trials {
-            push_record(&mut out, run.law.name(), rec);
-            if !extra_header.is_empty() {
-                out.pop();
-                let values = extra(run, rec);
-                for i in 0..extra_header.len() {
-                    let _ = write!(out, ",{}", values.get(i).map_or("", String::as_str));
-                }
-                out.push('\n');
-            }
-        }
-    }
-    out
-}
-
-/// The per-trial CSV with the estimator's columns: `estimator` (its name, or `raw` when the
-/// law was fed the measurements) and the parameter estimate `θ̂` after each trial under the
-/// given `parameter_headers` (empty for raw runs), e.g. `["i1_hat", "i2_hat"]`.
-pub fn trials_csv_with_estimates<const NQ: usize, const NX: usize>(
-    runs: &[Run<NQ, NX>],
-    parameter_headers: &[&str],
-) -> String {
-    let mut header = vec!["estimator"];
-    header.extend_from_slice(parameter_headers);
-    trials_csv_with(runs, &header, |run, rec| {
-        let mut v = vec![run.estimator.unwrap_or("raw").to_string()];
-        if let Some(theta) = &rec.theta_hat {
-            v.extend(theta.iter().map(|t| format!("{t:.9e}")));
-        }
-        v
-    })
 }
 
 fn trials_header<const NQ: usize>() -> String {

@@ -24,6 +24,7 @@ use nalgebra::SVector;
 
 use crate::discrete::{Pd, TorqueLimit};
 use crate::error::{Error, Result};
+use crate::estimate::{Ekf, JointSettings, Output, TwoLinkEstimator, Ukf};
 use crate::experiment::{Experiment, FirstInput, LinearizeAlong, Run, TrialRecord};
 use crate::ilc::{
     Clipped, Constant, Constraints, Dense, Interval, Law, QIlc, Qp, Riccati, StepSolver, SwitchR,
@@ -262,6 +263,53 @@ pub struct RunSpec {
     /// The limits of `solver = "qp"`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub constraints: Option<ConstraintSpec>,
+    /// Feed the law from a joint state/inertia estimator instead of the raw measurements.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimator: Option<EstimatorSpec>,
+}
+
+/// A joint estimator of states and inertias (observer-based Q-ILC, paper eq. 28). The inertias
+/// are estimated as log I, starting from the nominal inertias.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EstimatorSpec {
+    /// `ekf` (AD Jacobians) or `ukf` (Merwe points, α = 1, β = 2, κ = 0).
+    pub filter: FilterSpec,
+    /// What the law receives.
+    #[serde(default)]
+    pub output: OutputSpec,
+    /// Measurement-noise σ the filter assumes `[q1, q2, q̇1, q̇2]`; default: the plant's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub measurement_std: Option<[f64; 4]>,
+    /// Process-noise σ on the states per sample.
+    pub state_process_std: [f64; 4],
+    /// Random-walk σ on log I per sample.
+    pub parameter_process_std: [f64; 2],
+    /// Prior σ of log I at trial 0.
+    pub inertia_log_std: [f64; 2],
+}
+
+/// Which filter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FilterSpec {
+    /// Extended Kalman filter.
+    Ekf,
+    /// Unscented Kalman filter.
+    Ukf,
+}
+
+/// Which estimate the law receives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OutputSpec {
+    /// Causal filter estimates.
+    Filtered,
+    /// RTS-smoothed estimates.
+    #[default]
+    Smoothed,
+    /// Smoothed, minus the response to the servo's reaction to sensor noise.
+    Repeatable,
 }
 
 /// The limits of the constrained learning step (all optional, symmetric per joint unless an
@@ -525,6 +573,9 @@ impl Scenario {
                     .validate("clip_feedforward")
                     .map_err(invalid(field("clip_feedforward")))?;
             }
+            if run.estimator.is_some() {
+                self.experiment(i).map(|_| ())?;
+            }
             if let ScheduleSpec::SwitchR { threshold, r_after } = run.schedule {
                 crate::error::non_negative("threshold", threshold)
                     .map_err(invalid(format!("run[{i}].schedule.threshold")))?;
@@ -630,12 +681,43 @@ impl Scenario {
             AlongSpec::Measured => LinearizeAlong::Measured,
             AlongSpec::Model => LinearizeAlong::Model,
         };
-        Ok(
-            Experiment::new(self.nominal(), self.servo(), self.reference()?, law)
-                .first_input(first)
-                .linearize_along(along)
-                .trials(self.learning.trials),
-        )
+        let exp = Experiment::new(self.nominal(), self.servo(), self.reference()?, law)
+            .first_input(first)
+            .linearize_along(along)
+            .trials(self.learning.trials);
+        match spec.estimator {
+            None => Ok(exp),
+            Some(e) => {
+                let sigma =
+                    e.measurement_std
+                        .or(self.plant.noise_sigma)
+                        .ok_or(Error::ScenarioInvalid {
+                            field: format!("run[{index}].estimator.measurement_std"),
+                            reason: "needed when the plant has no noise_sigma".into(),
+                        })?;
+                let output = match e.output {
+                    OutputSpec::Filtered => Output::Filtered,
+                    OutputSpec::Smoothed => Output::Smoothed,
+                    OutputSpec::Repeatable => Output::Repeatable,
+                };
+                let settings = JointSettings::new(sigma)
+                    .state_process_std(e.state_process_std)
+                    .parameter_process_std(e.parameter_process_std)
+                    .output(output);
+                let field = format!("run[{index}].estimator");
+                let theta0 = self.nominal.inertia;
+                Ok(match e.filter {
+                    FilterSpec::Ukf => exp.estimator(
+                        TwoLinkEstimator::new(Ukf::default(), theta0, e.inertia_log_std, settings)
+                            .map_err(invalid(field))?,
+                    ),
+                    FilterSpec::Ekf => exp.estimator(
+                        TwoLinkEstimator::new(Ekf::new(), theta0, e.inertia_log_std, settings)
+                            .map_err(invalid(field))?,
+                    ),
+                })
+            }
+        }
     }
 
     /// Run every run of the scenario, calling `progress(run_index, record)` after each trial.
@@ -670,6 +752,36 @@ impl Scenario {
             });
         }
         Ok(out)
+    }
+
+    /// How good a learned input is beyond one noise realisation: Σ_j ‖e_θ,j‖₂ of the true
+    /// states when `u` is replayed on the robot without measurement noise, and its mean over
+    /// `replays` noisy trials (seeds `1000, 1001, …`).
+    pub fn replay(&self, u: &[SVector<f64, 2>], replays: usize) -> Result<(f64, f64)> {
+        let reference = self.reference()?;
+        let norm = |data: TrialData<2, 4>| -> f64 {
+            let states = data.truth.unwrap_or(data.measured);
+            (0..2)
+                .map(|j| {
+                    states
+                        .iter()
+                        .enumerate()
+                        .map(|(t, x)| (reference.q(t + 1)[j] - x[j]).powi(2))
+                        .sum::<f64>()
+                        .sqrt()
+                })
+                .sum()
+        };
+        let clean =
+            SimulatedPlant::new(self.truth(), self.plant_servo()).run_trial(&reference, u)?;
+        let clean = norm(clean);
+        let mut mean = 0.0;
+        for k in 0..replays {
+            let mut s = self.clone();
+            s.plant.seed = 1000 + k as u64;
+            mean += norm(s.plant()?.run_trial(&reference, u)?) / replays as f64;
+        }
+        Ok((clean, mean))
     }
 
     /// The largest excess (N·m, ≥ 0) of a trial's servo command over the actuator limit, or of
@@ -735,7 +847,13 @@ impl Scenario {
 
     /// Names of the built-in presets.
     pub fn preset_names() -> &'static [&'static str] {
-        &["convergence", "weights", "constrained"]
+        &[
+            "convergence",
+            "weights",
+            "constrained",
+            "robustness",
+            "robustness-mc",
+        ]
     }
 
     /// A built-in preset by name.
@@ -744,6 +862,8 @@ impl Scenario {
             "convergence" => Some(convergence()),
             "weights" => Some(weights()),
             "constrained" => Some(constrained()),
+            "robustness" => Some(robustness()),
+            "robustness-mc" => Some(robustness_mc()),
             _ => None,
         }
     }
@@ -767,6 +887,7 @@ impl RunSpec {
             solver: SolverSpec::Riccati,
             clip_feedforward: None,
             constraints: None,
+            estimator: None,
         }
     }
 }
@@ -898,5 +1019,56 @@ fn constrained() -> Scenario {
     s.nominal.inertia = [0.1, 0.1];
     s.servo.torque_limit = Some([33.0, 9.5]);
     s.servo.torque_rate_limit = Some([100.0, 100.0]);
+    s
+}
+
+/// Paper simulation 4: measurement noise σ = [1°, 1°, 4°/s, 4°/s] (the servo acts on the noisy
+/// measurements) and nominal inertias [0.1, 1.0]; the improved law with R switching
+/// (`R := 0.01` below 0.1 rad), fed the UKF's estimates (log-inertias, prior σ 1, state process
+/// σ 1e-3, "repeatable" output: smoothed states minus the response to the servo's reaction to
+/// sensor noise) and linearized with θ̂ — against the same law fed the raw measurements.
+/// Seed 7, 15 trials.
+fn robustness() -> Scenario {
+    let deg = std::f64::consts::PI / 180.0;
+    let switch = ScheduleSpec::SwitchR {
+        threshold: 0.1,
+        r_after: 0.01,
+    };
+    let law = |name: &str| RunSpec {
+        schedule: switch,
+        ..RunSpec::new(name, "", LawSpec::Improved, 1000.0, 200.0, 1.0)
+    };
+    let mut s = paper_setting(
+        "robustness",
+        "Paper simulation 4: improved Q-ILC + UKF vs raw measurements, noise and wrong inertias",
+        vec![
+            law("raw"),
+            RunSpec {
+                estimator: Some(EstimatorSpec {
+                    filter: FilterSpec::Ukf,
+                    output: OutputSpec::Repeatable,
+                    measurement_std: None,
+                    state_process_std: [1e-3; 4],
+                    parameter_process_std: [1e-3; 2],
+                    inertia_log_std: [1.0, 1.0],
+                }),
+                ..law("ukf")
+            },
+        ],
+    );
+    s.plant = PlantSpec {
+        noise_sigma: Some([deg, deg, 4.0 * deg, 4.0 * deg]),
+        seed: 7,
+    };
+    s
+}
+
+/// The robustness study over 20 noise seeds (7..26) in parallel: median and 10–90 % band of
+/// the error norm per trial, UKF-fed vs raw.
+fn robustness_mc() -> Scenario {
+    let mut s = robustness();
+    s.name = "robustness-mc".into();
+    s.description = "Paper simulation 4 over 20 noise seeds: median and 10–90 % band".into();
+    s.monte_carlo = Some(MonteCarloSpec { seeds: 20 });
     s
 }

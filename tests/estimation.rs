@@ -10,7 +10,7 @@ use qilc::estimate::{
 };
 use qilc::model::Scalar;
 use qilc::prelude::*;
-use qilc::studies::{EstimationPreset, RobustnessPreset};
+use qilc::studies::EstimationPreset;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -714,11 +714,12 @@ fn estimation_study_inertias_converge_and_ukf_is_not_worse() {
 
 #[test]
 fn robustness_study_ukf_fed_law_beats_raw_measurements() {
-    let preset = RobustnessPreset::default();
-    let runs = preset.run_both().unwrap();
-    let (raw, ukf) = (&runs[0], &runs[1]);
+    use qilc::scenario::{OutputSpec, Scenario};
+    let scenario = Scenario::preset("robustness").unwrap();
+    let results = scenario.run(|_, _| {}).unwrap();
+    let (raw, ukf) = (&results[0].run, &results[1].run);
     assert_eq!((raw.estimator, ukf.estimator), (None, Some("ukf")));
-    let last = preset.base.trials;
+    let last = scenario.learning.trials;
     assert_eq!(last, 15);
     let (r, u) = (
         raw.trials[last].e_theta_sum(),
@@ -727,8 +728,8 @@ fn robustness_study_ukf_fed_law_beats_raw_measurements() {
     assert!(u < r, "ukf {u} vs raw {r}");
     // Beyond this one noise realisation: the UKF-fed law's final input is better replayed
     // without noise and on average over fresh noisy trials.
-    let (raw_clean, raw_noisy) = preset.replay(&raw.last_input, 20).unwrap();
-    let (ukf_clean, ukf_noisy) = preset.replay(&ukf.last_input, 20).unwrap();
+    let (raw_clean, raw_noisy) = scenario.replay(&raw.last_input, 20).unwrap();
+    let (ukf_clean, ukf_noisy) = scenario.replay(&ukf.last_input, 20).unwrap();
     assert!(
         ukf_clean < raw_clean,
         "noise-free: ukf {ukf_clean} vs raw {raw_clean}"
@@ -739,8 +740,11 @@ fn robustness_study_ukf_fed_law_beats_raw_measurements() {
     );
     // Removing the servo's noise response is what makes the difference: the law fed the plain
     // smoothed states learns a worse input.
-    let smoothed = preset.run_ukf_with(Output::Smoothed).unwrap();
-    let (sm_clean, _) = preset.replay(&smoothed.last_input, 0).unwrap();
+    let mut smoothed = scenario.clone();
+    smoothed.runs.retain(|r| r.name == "ukf");
+    smoothed.runs[0].estimator.as_mut().unwrap().output = OutputSpec::Smoothed;
+    let sm = smoothed.run(|_, _| {}).unwrap();
+    let (sm_clean, _) = scenario.replay(&sm[0].run.last_input, 0).unwrap();
     assert!(
         ukf_clean < sm_clean,
         "repeatable {ukf_clean} vs smoothed {sm_clean}"
@@ -749,8 +753,8 @@ fn robustness_study_ukf_fed_law_beats_raw_measurements() {
         "robustness: trial {last} raw {r:.4} ukf {u:.4}; replay clean raw {raw_clean:.4} ukf \
          {ukf_clean:.4} smoothed-only {sm_clean:.4}; noisy mean raw {raw_noisy:.4} ukf {ukf_noisy:.4}"
     );
-    let truth = preset.base.truth.inertia;
-    let start = preset.base.nominal_inertia;
+    let truth = scenario.robot.inertia;
+    let start = scenario.nominal.inertia;
     let th = ukf.trials[last].theta_hat.clone().unwrap();
     assert!(
         (th[1] - truth[1]).abs() <= 0.25 * (start[1] - truth[1]).abs(),
@@ -763,10 +767,14 @@ fn robustness_study_ukf_fed_law_beats_raw_measurements() {
         th[0]
     );
     assert!(raw.trials.iter().all(|t| t.theta_hat.is_none()));
-    let csv = qilc::report::trials_csv_with_estimates(&runs, &["i1_hat", "i2_hat"]);
+    let dir = std::env::temp_dir().join(format!("qilc-robustness-{}", std::process::id()));
+    qilc::report::write_scenario(&dir, &scenario, &results).unwrap();
+    let csv = std::fs::read_to_string(dir.join("robustness/trials.csv")).unwrap();
     assert!(csv.starts_with("law,trial,e_theta_j1,e_theta_j2,e_v_j1,e_v_j2,du_norm,peak_torque,update_ms,estimator,i1_hat,i2_hat\n"));
     assert_eq!(csv.lines().count(), 1 + 2 * (last + 1));
     assert!(csv.lines().nth(1).unwrap().ends_with(",raw,,"));
+    assert!(csv.lines().last().unwrap().starts_with("ukf,15,"));
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 // ---------------------------------------------------------------------------------------------

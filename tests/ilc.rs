@@ -6,7 +6,6 @@ mod common;
 use common::{Lti, arm_setup, random_ltv, rel_diff, rng};
 use nalgebra::SVector;
 use qilc::prelude::*;
-use qilc::studies::ConvergencePreset;
 
 fn flat(du: &[SVector<f64, 2>]) -> Vec<f64> {
     du.iter().flat_map(|v| v.iter().copied()).collect()
@@ -131,9 +130,9 @@ fn exact_lti_model_error_decreases_monotonically() {
 
 #[test]
 fn improved_law_beats_original_on_the_convergence_preset() {
-    let preset = ConvergencePreset::default();
-    let runs = preset.run_both().unwrap();
-    let (orig, imp) = (&runs[0], &runs[1]);
+    let preset = qilc::scenario::Scenario::preset("convergence").unwrap();
+    let results = preset.run(|_, _| {}).unwrap();
+    let (orig, imp) = (&results[0].run, &results[1].run);
     assert_eq!((orig.law, imp.law), (Law::Original, Law::Improved));
     assert_eq!(imp.trials.len(), 16);
     let e0 = imp.trials[0].e_theta_sum();

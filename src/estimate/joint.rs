@@ -578,6 +578,37 @@ where
         self.filter.name()
     }
 
+    /// `[φ̂; vec(P_φ)]`: the (e.g. log-) parameter estimate and its covariance, row-major.
+    fn state(&self) -> Vec<f64> {
+        self.phi
+            .iter()
+            .copied()
+            .chain((0..NP * NP).map(|k| self.phi_cov[(k / NP, k % NP)]))
+            .collect()
+    }
+
+    fn restore(&mut self, state: &[f64]) -> Result<()> {
+        let bad = |reason| crate::Error::InvalidParameter {
+            name: "joint estimator state",
+            value: state.len() as f64,
+            reason,
+        };
+        if state.len() != NP + NP * NP {
+            return Err(bad("must hold φ̂ (NP values) and P_φ (NP² values)"));
+        }
+        if state.iter().any(|v| !v.is_finite()) {
+            return Err(bad("holds a non-finite value"));
+        }
+        let cov = SMatrix::<f64, NP, NP>::from_fn(|i, j| state[NP + i * NP + j]);
+        if cov.cholesky().is_none() || (cov - cov.transpose()).abs().max() > 1e-12 * cov.abs().max()
+        {
+            return Err(bad("P_φ is not symmetric positive definite"));
+        }
+        self.phi = SVector::from_fn(|i, _| state[i]);
+        self.phi_cov = cov;
+        Ok(())
+    }
+
     fn estimate(
         &mut self,
         model: &M,

@@ -64,6 +64,25 @@ where
     /// Estimate trial data recorded under feed-forward `u(0..N−1)` with the servo loop `servo`
     /// tracking `reference`, using `model` for the dynamics (its parameters are replaced by the
     /// estimator's own belief).
+    /// The estimator's belief carried between trials, as numbers, to save between processes
+    /// (`qilc step`). Default: none.
+    fn state(&self) -> Vec<f64> {
+        Vec::new()
+    }
+
+    /// Restore a belief saved by [`state`](Estimator::state). Default: accepts only an empty one.
+    fn restore(&mut self, state: &[f64]) -> Result<()> {
+        if state.is_empty() {
+            Ok(())
+        } else {
+            Err(crate::Error::InvalidParameter {
+                name: "estimator state",
+                value: state.len() as f64,
+                reason: "this estimator keeps no state",
+            })
+        }
+    }
+
     fn estimate(
         &mut self,
         model: &M,
