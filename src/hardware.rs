@@ -41,6 +41,10 @@ pub struct LearningState {
     pub schedule: Vec<f64>,
     /// The current parameter estimate θ used for linearization.
     pub theta: Vec<f64>,
+    /// The estimator's belief carried between trials (e.g. log-inertias and their covariance);
+    /// empty without an estimator.
+    #[serde(default)]
+    pub estimator: Vec<f64>,
 }
 
 impl LearningState {
@@ -136,6 +140,7 @@ impl<'s> Stepper<'s> {
             samples: self.scenario.grid.samples,
             schedule: exp.law().schedule_state(),
             theta: exp.theta().iter().copied().collect(),
+            estimator: exp.estimator_state(),
         };
         Ok((u, state))
     }
@@ -187,6 +192,7 @@ impl<'s> Stepper<'s> {
         self.check_state(state)?;
         let mut exp = self.scenario.experiment(self.run)?;
         exp.law_mut().restore_schedule(&state.schedule)?;
+        exp.restore_estimator(&state.estimator)?;
         exp.set_theta(SVector::from_iterator(state.theta.iter().copied()))?;
         let torques = exp
             .servo()
@@ -201,6 +207,7 @@ impl<'s> Stepper<'s> {
             trial: state.trial + 1,
             schedule: exp.law().schedule_state(),
             theta: exp.theta().iter().copied().collect(),
+            estimator: exp.estimator_state(),
             ..state.clone()
         };
         Ok((learned.next_input, next))

@@ -165,26 +165,32 @@ fn noisy_scenario() -> Scenario {
     s
 }
 
-#[test]
-fn qilc_step_driven_by_the_simulated_plant_reproduces_qilc_run() {
-    let dir = tmp("step");
-    let scenario = noisy_scenario();
-    let file = dir.join("noisy.toml");
-    std::fs::write(&file, scenario.to_toml()).unwrap();
+/// Drive `qilc step` with the simulated plant for every trial of `scenario`'s run `run` and
+/// compare its last input with `qilc run`'s, byte for byte. Returns the states seen.
+fn step_round_trip(
+    name: &str,
+    scenario: &Scenario,
+    run: &str,
+) -> Vec<qilc::hardware::LearningState> {
+    let dir = tmp(name);
+    let mut only = scenario.clone();
+    only.runs.retain(|r| r.name == run);
+    let file = dir.join("scenario.toml");
+    std::fs::write(&file, only.to_toml()).unwrap();
     ok(&qilc(&["run", s(&file), "--out", s(&dir.join("run"))]));
-    let want = std::fs::read_to_string(dir.join("run/noisy/input_improved.csv")).unwrap();
-
+    let want =
+        std::fs::read_to_string(dir.join(format!("run/{}/input_{run}.csv", only.name))).unwrap();
     let (state, _u0) = init_step(&dir, &file);
-    let mut plant = scenario.plant().unwrap();
-    let reference = scenario.reference().unwrap();
-    let mut switched = false;
-    for k in 0..scenario.learning.trials {
+    let mut plant = only.plant().unwrap();
+    let reference = only.reference().unwrap();
+    let mut states = Vec::new();
+    for k in 0..only.learning.trials {
         let uk = dir.join(format!("u{k}.csv"));
         let u = report::parse_columns("u", &std::fs::read_to_string(&uk).unwrap(), ["u1", "u2"])
             .unwrap();
         let data = plant.run_trial(&reference, &u).unwrap();
         let yk = dir.join(format!("y{k}.csv"));
-        std::fs::write(&yk, report::measured_csv(&data.measured, scenario.grid.dt)).unwrap();
+        std::fs::write(&yk, report::measured_csv(&data.measured, only.grid.dt)).unwrap();
         let next = dir.join(format!("u{}.csv", k + 1));
         ok(&qilc(&step_args(
             s(&file),
@@ -197,16 +203,38 @@ fn qilc_step_driven_by_the_simulated_plant_reproduces_qilc_run() {
             qilc::hardware::LearningState::from_toml(&std::fs::read_to_string(&state).unwrap())
                 .unwrap();
         assert_eq!(st.trial, k + 1);
-        switched |= st.schedule == vec![1.0];
+        states.push(st);
     }
+    let got = std::fs::read_to_string(dir.join(format!("u{}.csv", only.learning.trials))).unwrap();
+    assert_eq!(
+        got, want,
+        "{name}: qilc step sequence = qilc run, byte for byte"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    states
+}
+
+#[test]
+fn qilc_step_driven_by_the_simulated_plant_reproduces_qilc_run() {
+    let states = step_round_trip("step", &noisy_scenario(), "improved");
     assert!(
-        switched,
+        states.iter().any(|st| st.schedule == vec![1.0]),
         "the schedule must switch during the test so its state is exercised"
     );
-    let got =
-        std::fs::read_to_string(dir.join(format!("u{}.csv", scenario.learning.trials))).unwrap();
-    assert_eq!(got, want, "qilc step sequence = qilc run, byte for byte");
-    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn qilc_step_with_the_ukf_carries_its_belief_and_reproduces_qilc_run() {
+    let mut scenario = Scenario::preset("robustness").unwrap();
+    scenario.learning.trials = 4;
+    let states = step_round_trip("step-ukf", &scenario, "ukf");
+    // φ̂ (2) and P_φ (4) travel in the state file, and the inertia estimate moves.
+    assert!(states.iter().all(|st| st.estimator.len() == 6));
+    assert!(
+        (states[3].theta[1] - 1.0).abs() > 0.5,
+        "I2 estimate {:?}",
+        states[3].theta
+    );
 }
 
 /// `qilc step --init` into `dir`: the state file and the first input.
