@@ -305,3 +305,111 @@ pub fn bands(path: &Path, title: &str, bands: &[crate::scenario::Band]) -> Resul
         1,
     )
 }
+
+/// The estimation study over the first seeded run: the error of each estimate of the angles
+/// and velocities against the true state (raw measurement, EKF, UKF; degrees), and the
+/// inertia estimates against the truth.
+pub fn estimation(path: &Path, study: &crate::studies::EstimationStudy) -> Result<()> {
+    let dt = study.preset.dt;
+    let truth = study.data.truth.clone().unwrap_or_default();
+    let names = ["q1", "q2", "q̇1", "q̇2"];
+    let units = ["deg", "deg", "deg/s", "deg/s"];
+    let error = |xs: &[nalgebra::SVector<f64, 4>], i: usize| -> Vec<(f64, f64)> {
+        xs.iter()
+            .zip(&truth)
+            .enumerate()
+            .map(|(t, (x, tr))| ((t + 1) as f64 * dt, (x[i] - tr[i]).to_degrees()))
+            .collect()
+    };
+    let mut panels = Vec::new();
+    for i in 0..4 {
+        let mut series = vec![Series {
+            label: "measured",
+            points: error(&study.data.measured, i),
+            band: vec![],
+        }];
+        for f in &study.filters {
+            series.push(Series {
+                label: f.filter,
+                points: error(&f.states, i),
+                band: vec![],
+            });
+        }
+        panels.push(Panel {
+            title: format!("{} estimate − true", names[i]),
+            x_label: "time (s)",
+            y_label: units[i],
+            log_y: false,
+            series,
+            hlines: vec![],
+        });
+    }
+    for j in 0..2 {
+        let series = study
+            .filters
+            .iter()
+            .map(|f| Series {
+                label: f.filter,
+                points: f
+                    .theta
+                    .iter()
+                    .enumerate()
+                    .map(|(t, th)| ((t + 1) as f64 * dt, th[j]))
+                    .collect(),
+                band: vec![],
+            })
+            .collect();
+        panels.push(Panel {
+            title: format!(
+                "inertia I{} estimate (true {:.4})",
+                j + 1,
+                study.preset.truth.inertia[j]
+            ),
+            x_label: "time (s)",
+            y_label: "I (kg·m²)",
+            log_y: false,
+            series,
+            hlines: vec![("true", study.preset.truth.inertia[j])],
+        });
+    }
+    draw(
+        path,
+        "estimation: EKF vs UKF against the true states and inertias",
+        &panels,
+        2,
+    )
+}
+
+/// The last trial's applied torque per run against the actuator limit.
+pub fn torques(
+    path: &Path,
+    title: &str,
+    dt: f64,
+    max: [f64; 2],
+    runs: &[(&str, &Run<2, 4>)],
+) -> Result<()> {
+    let panels: Vec<Panel<'_>> = (0..2)
+        .map(|j| Panel {
+            title: format!("joint {}: applied torque, last trial", j + 1),
+            x_label: "time (s)",
+            y_label: "τ (N·m)",
+            log_y: false,
+            series: runs
+                .iter()
+                .map(|(name, run)| Series {
+                    label: name,
+                    points: run
+                        .last_trial
+                        .torques
+                        .iter()
+                        .enumerate()
+                        .map(|(t, tau)| (t as f64 * dt, tau[j]))
+                        .collect(),
+                    band: vec![],
+                })
+                .collect(),
+            hlines: vec![("limit", max[j]), ("−limit", -max[j])],
+        })
+        .collect();
+    draw(path, title, &panels, 2)
+}

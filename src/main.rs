@@ -10,7 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use qilc::hardware::{LearningState, Stepper, write_atomically};
 use qilc::report;
 use qilc::scenario::Scenario;
-use qilc::studies::EstimationPreset;
+use qilc::studies::EstimationSpec;
 
 #[derive(Parser)]
 #[command(
@@ -202,7 +202,7 @@ fn reproduce(out: &Path) -> Res<()> {
         md.push_str(&run_scenario(s, out, &bar)?);
     }
     bar.finish_and_clear();
-    md.push_str(&estimation(out)?);
+    md.push_str(&estimation(&EstimationSpec::preset(), out)?);
     report::write_file(&out.join("report.md"), &md)
         .map_err(|e| format!("{}: {e}", out.display()))?;
     println!(
@@ -214,10 +214,14 @@ fn reproduce(out: &Path) -> Res<()> {
 }
 
 fn print_scenario(name: Option<&str>) -> Res<()> {
-    let names = Scenario::preset_names().join(", ");
+    let names = format!("{}, estimation", Scenario::preset_names().join(", "));
     match name {
         None => {
             println!("{names}");
+            Ok(())
+        }
+        Some("estimation") => {
+            print!("{}", EstimationSpec::preset().to_toml());
             Ok(())
         }
         Some(n) => {
@@ -229,8 +233,17 @@ fn print_scenario(name: Option<&str>) -> Res<()> {
 }
 
 fn run_file(file: &Path, out: &Path) -> Res<()> {
-    let scenario =
-        Scenario::from_toml(&read(file)?).map_err(|e| format!("{}: {e}", file.display()))?;
+    let text = read(file)?;
+    let at = |e: qilc::Error| format!("{}: {e}", file.display());
+    let is_estimation = text
+        .lines()
+        .any(|l| l.trim_start().starts_with("kind") && l.contains("\"estimation\""));
+    if is_estimation {
+        let spec = EstimationSpec::from_toml(&text).map_err(at)?;
+        estimation(&spec, out)?;
+        return Ok(());
+    }
+    let scenario = Scenario::from_toml(&text).map_err(at)?;
     let bar = progress(trial_count(&scenario));
     run_scenario(&scenario, out, &bar)?;
     bar.finish_and_clear();
@@ -320,65 +333,19 @@ fn bench_report(criterion: &Path, figure: &Path, readme: Option<&Path>) -> Res<(
     Ok(())
 }
 
-/// Paper simulation 1: EKF vs UKF joint estimation of states and inertias. Writes
-/// `DIR/estimation/states.csv`, prints the RMS errors, returns the report section.
-fn estimation(out: &Path) -> Res<String> {
-    let preset = EstimationPreset::default();
-    let study = preset.run()?;
-    let path = out.join("estimation").join("states.csv");
-    report::write_file(&path, &study.states_csv())
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    let deg = 180.0 / std::f64::consts::PI;
-    let mut md = format!(
-        "## estimation (paper simulation 1)\n\nConstant τ = [1, 1], no servo, noise σ = [1°, 1°, \
-         4°/s, 4°/s], [I1, I2] from [1, 1] (truth 1/12). Mean RMS errors over {} seeded runs; \
-         angles in °, velocities in °/s, inertias in kg·m² (whole horizon, and after the first \
-         {} samples of start-up from rest).\n\n| estimate | q1 | q2 | q̇1 | q̇2 | I1 | I2 | I1 after start-up | \
-         I2 after start-up |\n|---|---|---|---|---|---|---|---|---|\n",
-        preset.runs, preset.startup
-    );
+/// Paper simulation 1 (the filters alone): write its files, print and return its section.
+fn estimation(spec: &EstimationSpec, out: &Path) -> Res<String> {
+    let study = spec.preset_value().run()?;
+    let md = study.write(out, &spec.name)?;
     println!(
-        "estimation (paper simulation 1): mean RMS errors over {} runs (°, °/s, kg·m²)",
-        preset.runs
+        "{}: mean RMS errors over {} runs (°, °/s, kg·m²)",
+        spec.name, spec.runs
     );
-    for line in md.lines().skip(4) {
+    for line in md
+        .lines()
+        .filter(|l| l.starts_with('|') || l.contains("worst final"))
+    {
         println!("  {line}");
     }
-    let mut row = |label: &str, x: nalgebra::SVector<f64, 4>, th: Option<[f64; 4]>| {
-        let x = x * deg;
-        let th = th.map_or(String::from("| | | |"), |t| {
-            format!("{:.5} | {:.5} | {:.5} | {:.5} |", t[0], t[1], t[2], t[3])
-        });
-        let line = format!(
-            "| {label} | {:.3} | {:.3} | {:.3} | {:.3} | {th}",
-            x[0], x[1], x[2], x[3]
-        );
-        println!("  {line}");
-        md.push_str(&line);
-        md.push('\n');
-    };
-    row("measured", study.rms_measured, None);
-    for f in &study.summary {
-        let th = [
-            f.rms_theta[0],
-            f.rms_theta[1],
-            f.rms_theta_after_startup[0],
-            f.rms_theta_after_startup[1],
-        ];
-        row(f.filter, f.rms_state, Some(th));
-        row(&format!("{} + RTS", f.filter), f.rms_state_smoothed, None);
-    }
-    for f in &study.summary {
-        let line = format!(
-            "{}: worst final error over the runs {:.2}% (I1), {:.2}% (I2) of the initial error",
-            f.filter,
-            100.0 * f.worst_final_fraction[0],
-            100.0 * f.worst_final_fraction[1]
-        );
-        println!("  {line}");
-        md.push_str(&format!("\n{line}"));
-    }
-    println!("wrote {}", path.display());
-    md.push_str("\n\n");
     Ok(md)
 }

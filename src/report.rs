@@ -251,9 +251,19 @@ pub fn write_scenario(
         v
     });
     write_file(&trials, &csv).map_err(io(&trials))?;
+    let mut torque_figure = None;
     if let Some(max) = scenario.servo.torque_limit {
         let p = base.join("torques.csv");
         write_file(&p, &torques_csv(scenario.grid.dt, max, results)).map_err(io(&p))?;
+        let title = format!("{}: applied torque vs the actuator limit", scenario.name);
+        crate::figures::torques(
+            &base.join("torques.svg"),
+            &title,
+            scenario.grid.dt,
+            max,
+            &named,
+        )?;
+        torque_figure = Some(title);
     }
     let dt = scenario.grid.dt;
     for r in results {
@@ -298,6 +308,9 @@ pub fn write_scenario(
         "![last trial vs reference]({}/tracking.svg)\n",
         scenario.name
     );
+    if let Some(title) = torque_figure {
+        let _ = writeln!(md, "![{title}]({}/torques.svg)\n", scenario.name);
+    }
     md.push_str(
         "| run | Σ‖e_θ‖ trial 0 (rad) | Σ‖e_θ‖ last (rad) | last / first | RMS e_θ last (deg) | peak τ last (N·m) | worst limit excess, trials 1.. (N·m) |\n",
     );

@@ -67,13 +67,35 @@ fn every_preset_round_trips_through_toml_and_qilc_run() {
     assert!(a.join("report.md").exists());
     let names = ok(&qilc(&["scenario"]));
     let names: Vec<&str> = names.trim().split(", ").collect();
-    assert!(names.contains(&"convergence") && names.contains(&"weights"));
+    for preset in [
+        "convergence",
+        "weights",
+        "constrained",
+        "robustness",
+        "robustness-mc",
+        "estimation",
+    ] {
+        assert!(names.contains(&preset), "{preset} missing from {names:?}");
+    }
     for name in names {
         let toml = ok(&qilc(&["scenario", name]));
         let file = dir.join(format!("{name}.toml"));
         std::fs::write(&file, &toml).unwrap();
         ok(&qilc(&["run", s(&file), "--out", s(&b)]));
         let read = |d: &Path, f: &str| std::fs::read_to_string(d.join(name).join(f)).unwrap();
+        if name == "estimation" {
+            // The filter-only study: its states (and estimates) byte for byte.
+            assert_eq!(
+                read(&a, "states.csv"),
+                read(&b, "states.csv"),
+                "estimation: states.csv"
+            );
+            assert!(read(&a, "states.csv").lines().count() > 200);
+            assert!(b.join(name).join("estimation.svg").exists());
+            let spec = qilc::studies::EstimationSpec::from_toml(&toml).unwrap();
+            assert_eq!(spec, qilc::studies::EstimationSpec::preset());
+            continue;
+        }
         let (ta, tb) = (read(&a, "trials.csv"), read(&b, "trials.csv"));
         assert!(ta.lines().count() > 2);
         assert_eq!(

@@ -294,3 +294,183 @@ impl EstimationStudy {
         out
     }
 }
+
+/// The estimation study as a file (`qilc scenario estimation`, `qilc run`): the study's
+/// numbers, flat, with `kind = "estimation"` so `qilc run` knows it from a learning scenario.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EstimationSpec {
+    /// Always `"estimation"`.
+    pub kind: String,
+    /// Results go to `DIR/<name>/`.
+    pub name: String,
+    /// Sampling period (s).
+    pub dt: f64,
+    /// Samples.
+    pub samples: usize,
+    /// Constant torque (N·m), no servo.
+    pub torque: [f64; 2],
+    /// Measurement-noise σ `[q1, q2, q̇1, q̇2]` (rad, rad/s), plant and filters alike.
+    pub noise_std: [f64; 4],
+    /// The true arm.
+    pub robot: crate::scenario::RobotSpec,
+    /// The filters' initial inertias.
+    pub initial_inertia: [f64; 2],
+    /// Prior σ of log I.
+    pub inertia_log_std: [f64; 2],
+    /// Process-noise σ on the states per sample.
+    pub state_process_std: [f64; 4],
+    /// Random-walk σ on log I per sample.
+    pub parameter_process_std: [f64; 2],
+    /// Samples of start-up excluded from the "after start-up" parameter RMS.
+    pub startup: usize,
+    /// Seed of the first run (runs use seed, seed + 1, …).
+    pub seed: u64,
+    /// Seeded runs averaged.
+    pub runs: usize,
+}
+
+impl EstimationSpec {
+    /// The built-in preset (paper simulation 1).
+    pub fn preset() -> Self {
+        Self::from(&EstimationPreset::default())
+    }
+
+    /// Parse TOML; errors name the line, column and field.
+    pub fn from_toml(text: &str) -> Result<Self> {
+        let spec: Self = toml::from_str(text).map_err(|e| {
+            let at = e.span().map_or(0, |s| s.start.min(text.len()));
+            let before = &text[..at];
+            crate::Error::ScenarioParse {
+                line: before.matches('\n').count() + 1,
+                column: before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1,
+                message: e.message().to_string(),
+            }
+        })?;
+        if spec.kind != "estimation" {
+            return Err(crate::Error::ScenarioInvalid {
+                field: "kind".into(),
+                reason: format!("`{}`: expected \"estimation\"", spec.kind),
+            });
+        }
+        Ok(spec)
+    }
+
+    /// Render as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("an estimation spec always serialises")
+    }
+
+    /// The study it describes.
+    pub fn preset_value(&self) -> EstimationPreset {
+        let d = EstimationPreset::default();
+        EstimationPreset {
+            dt: self.dt,
+            samples: self.samples,
+            torque: self.torque,
+            noise_std: self.noise_std,
+            truth: self.robot.into(),
+            initial_inertia: self.initial_inertia,
+            inertia_log_std: self.inertia_log_std,
+            settings: JointSettings {
+                measurement_std: SVector::from(self.noise_std),
+                state_process_std: SVector::from(self.state_process_std),
+                parameter_process_std: SVector::from(self.parameter_process_std),
+                ..d.settings
+            },
+            startup: self.startup,
+            ukf: d.ukf,
+            seed: self.seed,
+            runs: self.runs,
+        }
+    }
+}
+
+impl From<&EstimationPreset> for EstimationSpec {
+    fn from(p: &EstimationPreset) -> Self {
+        let v4 = |v: &SVector<f64, 4>| [v[0], v[1], v[2], v[3]];
+        Self {
+            kind: "estimation".into(),
+            name: "estimation".into(),
+            dt: p.dt,
+            samples: p.samples,
+            torque: p.torque,
+            noise_std: p.noise_std,
+            robot: p.truth.into(),
+            initial_inertia: p.initial_inertia,
+            inertia_log_std: p.inertia_log_std,
+            state_process_std: v4(&p.settings.state_process_std),
+            parameter_process_std: [
+                p.settings.parameter_process_std[0],
+                p.settings.parameter_process_std[1],
+            ],
+            startup: p.startup,
+            seed: p.seed,
+            runs: p.runs,
+        }
+    }
+}
+
+impl EstimationStudy {
+    /// The `report.md` section: mean RMS errors per filter (angles °, velocities °/s,
+    /// inertias kg·m²).
+    pub fn markdown(&self, name: &str) -> String {
+        use std::fmt::Write as _;
+        let p = &self.preset;
+        let deg = 180.0 / std::f64::consts::PI;
+        let mut md = format!(
+            "## {name} (paper simulation 1)\n\n![estimated vs true states and inertias]({name}/estimation.svg)\n\n\
+             Constant τ = {:?} N·m, no servo, noise σ = [1°, 1°, 4°/s, 4°/s], [I1, I2] from {:?} \
+             (truth {:.4}). Mean RMS errors over {} seeded runs; angles in °, velocities in °/s, \
+             inertias in kg·m² (whole horizon, and after the first {} samples of start-up from rest).\n\n\
+             | estimate | q1 | q2 | q̇1 | q̇2 | I1 | I2 | I1 after start-up | I2 after start-up |\n\
+             |---|---|---|---|---|---|---|---|---|\n",
+            p.torque, p.initial_inertia, p.truth.inertia[0], p.runs, p.startup
+        );
+        let mut row = |label: &str, x: SVector<f64, 4>, th: Option<[f64; 4]>| {
+            let x = x * deg;
+            let th = th.map_or(String::from("| | | |"), |t| {
+                format!("{:.5} | {:.5} | {:.5} | {:.5} |", t[0], t[1], t[2], t[3])
+            });
+            let _ = writeln!(
+                md,
+                "| {label} | {:.3} | {:.3} | {:.3} | {:.3} | {th}",
+                x[0], x[1], x[2], x[3]
+            );
+        };
+        row("measured", self.rms_measured, None);
+        for f in &self.summary {
+            let th = [
+                f.rms_theta[0],
+                f.rms_theta[1],
+                f.rms_theta_after_startup[0],
+                f.rms_theta_after_startup[1],
+            ];
+            row(f.filter, f.rms_state, Some(th));
+            row(&format!("{} + RTS", f.filter), f.rms_state_smoothed, None);
+        }
+        md.push('\n');
+        for f in &self.summary {
+            let _ = writeln!(
+                md,
+                "{}: worst final error over the runs {:.2}% (I1), {:.2}% (I2) of the initial error.\n",
+                f.filter,
+                100.0 * f.worst_final_fraction[0],
+                100.0 * f.worst_final_fraction[1]
+            );
+        }
+        md
+    }
+
+    /// Write `DIR/<name>/states.csv` and `DIR/<name>/estimation.svg`; return the report section.
+    pub fn write(&self, dir: &std::path::Path, name: &str) -> Result<String> {
+        let base = dir.join(name);
+        let path = base.join("states.csv");
+        crate::report::write_file(&path, &self.states_csv()).map_err(|e| crate::Error::Io {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        crate::figures::estimation(&base.join("estimation.svg"), self)?;
+        Ok(self.markdown(name))
+    }
+}

@@ -3,4 +3,6 @@
 
 mod estimation;
 
-pub use estimation::{EstimationPreset, EstimationStudy, FilterResult, FilterSummary};
+pub use estimation::{
+    EstimationPreset, EstimationSpec, EstimationStudy, FilterResult, FilterSummary,
+};
