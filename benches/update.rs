@@ -79,13 +79,13 @@ impl Step {
 
 fn update(c: &mut Criterion) {
     let mut group = c.benchmark_group("update");
-    for n in [200usize, 500, 1000, 2000, 10_000, 100_000] {
+    for n in [100usize, 200, 500, 1000, 2000, 10_000, 100_000] {
         let s = step(n);
         let problem = s.problem();
         group.bench_with_input(BenchmarkId::new("riccati", n), &n, |b, _| {
             b.iter(|| Riccati.solve(black_box(&problem)).unwrap())
         });
-        if n <= 2000 {
+        if n <= 10_000 {
             let qp = Qp::new(s.constraints()).unwrap();
             group.bench_with_input(BenchmarkId::new("sparse_qp", n), &n, |b, _| {
                 b.iter(|| StepSolver::<2, 4>::solve(&qp, black_box(&problem)).unwrap())
@@ -100,7 +100,7 @@ fn update(c: &mut Criterion) {
                 b.iter(|| StepSolver::<2, 4>::solve(&applied, black_box(&problem)).unwrap())
             });
         }
-        if n <= 500 {
+        if n <= 1000 {
             group.bench_with_input(BenchmarkId::new("dense", n), &n, |b, _| {
                 b.iter(|| Dense.solve(black_box(&problem)).unwrap())
             });
