@@ -47,6 +47,16 @@ fn step_jacobian(c: &mut Criterion) {
         rel_diff(a.iter(), af.iter()),
         rel_diff(b.iter(), bf.iter())
     );
+    // Richardson extrapolation of central differences (error O(h⁴)): the remaining gap is the
+    // finite differences' own error, AD is exact.
+    let (ah, bh) = map.jacobians_fd(&x, &u, &r, &theta, 1e-3, Difference::Central);
+    let (ah2, bh2) = map.jacobians_fd(&x, &u, &r, &theta, 5e-4, Difference::Central);
+    let (ar, br) = ((ah2 * 4.0 - ah) / 3.0, (bh2 * 4.0 - bh) / 3.0);
+    println!(
+        "step_jacobian: max rel |AD − Richardson FD| = A {:.2e}, B {:.2e}",
+        rel_diff(a.iter(), ar.iter()),
+        rel_diff(b.iter(), br.iter())
+    );
     let mut g = c.benchmark_group("step_jacobian");
     g.bench_function("ad", |bch| {
         bch.iter(|| map.jacobians(black_box(&x), black_box(&u), &r, &theta))

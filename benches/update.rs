@@ -85,7 +85,8 @@ fn update(c: &mut Criterion) {
         group.bench_with_input(BenchmarkId::new("riccati", n), &n, |b, _| {
             b.iter(|| Riccati.solve(black_box(&problem)).unwrap())
         });
-        if n <= 10_000 {
+        // At N = 100 (dt = 20 ms) these limits admit no input change: the QP is infeasible.
+        if (200..=10_000).contains(&n) {
             let qp = Qp::new(s.constraints()).unwrap();
             group.bench_with_input(BenchmarkId::new("sparse_qp", n), &n, |b, _| {
                 b.iter(|| StepSolver::<2, 4>::solve(&qp, black_box(&problem)).unwrap())
@@ -105,7 +106,7 @@ fn update(c: &mut Criterion) {
                 b.iter(|| Dense.solve(black_box(&problem)).unwrap())
             });
         }
-        if n <= 200 {
+        if n == 200 {
             let condensed = CondensedQp::new(s.constraints()).unwrap();
             group.bench_with_input(BenchmarkId::new("condensed_qp", n), &n, |b, _| {
                 b.iter(|| StepSolver::<2, 4>::solve(&condensed, black_box(&problem)).unwrap())

@@ -28,8 +28,8 @@ impl<const NQ: usize, const NX: usize> StepSolver<NQ, NX> for Riccati {
         let e = problem.error();
         let qbar = SMatrix::<f64, NX, NX>::from_diagonal(&problem.weights().stage::<NX>());
         let r = SMatrix::<f64, NQ, NQ>::from_diagonal(&problem.weights().r);
-        let mut gains: Vec<(SMatrix<f64, NQ, NX>, SVector<f64, NQ>)> =
-            vec![(SMatrix::zeros(), SVector::zeros()); n];
+        // Gains in backward order (t = N−1 first); the forward pass walks them in reverse.
+        let mut gains: Vec<(SMatrix<f64, NQ, NX>, SVector<f64, NQ>)> = Vec::with_capacity(n);
         let mut p = qbar;
         let mut s = qbar * e[n - 1];
         for t in (0..n).rev() {
@@ -48,11 +48,11 @@ impl<const NQ: usize, const NX: usize> StepSolver<NQ, NX> for Riccati {
                 p = (p_new + p_new.transpose()) * 0.5;
                 s = qbar * e[t - 1] + a_cl.transpose() * s;
             }
-            gains[t] = (k_fb, k_ff);
+            gains.push((k_fb, k_ff));
         }
         let mut dx = SVector::<f64, NX>::zeros();
         let mut du = Vec::with_capacity(n);
-        for (t, (k_fb, k_ff)) in gains.iter().enumerate() {
+        for (t, (k_fb, k_ff)) in gains.iter().rev().enumerate() {
             let d = k_ff - k_fb * dx;
             dx = lin.a[t] * dx + lin.b[t] * d;
             du.push(d);
