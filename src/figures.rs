@@ -134,6 +134,12 @@ pub fn draw(path: &Path, title: &str, panels: &[Panel<'_>], columns: usize) -> R
                         .copied()
                         .filter(|&(_, y)| y.is_finite() && (!panel.log_y || y > 0.0))
                         .collect();
+                    if pts.len() < 30 {
+                        // Few points (trials, benchmark sizes): mark them, so a single point shows.
+                        chart
+                            .draw_series(pts.iter().map(|&p| Circle::new(p, 3, color.filled())))
+                            .map_err(|e| err(e.to_string()))?;
+                    }
                     chart
                         .draw_series(LineSeries::new(pts, color.stroke_width(2)))
                         .map_err(|e| err(e.to_string()))?
