@@ -276,3 +276,16 @@ where
     }
     Ok(())
 }
+
+/// Accept only an empty saved state (for schedules and estimators that keep none).
+pub(crate) fn no_state(name: &'static str, state: &[f64]) -> Result<()> {
+    if state.is_empty() {
+        Ok(())
+    } else {
+        Err(Error::InvalidParameter {
+            name,
+            value: state.len() as f64,
+            reason: "this keeps no state: the saved state must be empty",
+        })
+    }
+}

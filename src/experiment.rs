@@ -211,12 +211,7 @@ where
     pub fn restore_estimator(&mut self, state: &[f64]) -> Result<()> {
         match self.estimator.as_mut() {
             Some(e) => e.restore(state),
-            None if state.is_empty() => Ok(()),
-            None => Err(Error::InvalidParameter {
-                name: "estimator state",
-                value: state.len() as f64,
-                reason: "the experiment has no estimator",
-            }),
+            None => crate::error::no_state("estimator state", state),
         }
     }
 

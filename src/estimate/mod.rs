@@ -72,15 +72,7 @@ where
 
     /// Restore a belief saved by [`state`](Estimator::state). Default: accepts only an empty one.
     fn restore(&mut self, state: &[f64]) -> Result<()> {
-        if state.is_empty() {
-            Ok(())
-        } else {
-            Err(crate::Error::InvalidParameter {
-                name: "estimator state",
-                value: state.len() as f64,
-                reason: "this estimator keeps no state",
-            })
-        }
+        crate::error::no_state("estimator state", state)
     }
 
     fn estimate(

@@ -19,15 +19,7 @@ pub trait Schedule<const NQ: usize>: Send + Sync {
     }
     /// Restore a state saved by [`state`](Schedule::state). Default: accepts only an empty one.
     fn restore(&mut self, state: &[f64]) -> Result<()> {
-        if state.is_empty() {
-            Ok(())
-        } else {
-            Err(Error::InvalidParameter {
-                name: "schedule state",
-                value: state.len() as f64,
-                reason: "this schedule keeps no state",
-            })
-        }
+        crate::error::no_state("schedule state", state)
     }
 }
 
