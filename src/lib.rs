@@ -10,8 +10,14 @@
 //!   automatic differentiation ([`linearize`]);
 //! * the original Q-ILC (position error) and the improved Q-ILC (position + velocity error)
 //!   ([`ilc`]), with a dense solver (the paper's formula) and an `O(N)` Riccati solver;
+//! * EKF and UKF joint estimation of states and inertias with RTS smoothing ([`estimate`]),
+//!   feeding the law (observer-based Q-ILC, paper eq. 28);
+//! * the learning step as a sparse QP in Clarabel with torque, rate and state limits
+//!   ([`ilc::Qp`], [`ilc::Constraints`]);
 //! * a trial loop ([`experiment`]) over any [`plant::Plant`] — a simulated robot or your
-//!   hardware driver.
+//!   hardware driver;
+//! * whole experiments as TOML ([`scenario`]), their CSVs and SVG figures ([`report`],
+//!   [`figures`]), and learning between trials on a real robot ([`hardware`], `qilc step`).
 //!
 //! Conventions (DESIGN.md §2): state `x = [q; q̇]`, input `u` = the learned feed-forward torque,
 //! `u(0..N−1)` held over each sample, outputs `x(1..N)`, errors `e = r − x`, SI units.
