@@ -93,6 +93,14 @@ pub fn draw(path: &Path, title: &str, panels: &[Panel<'_>], columns: usize) -> R
         .titled(title, ("sans-serif", 20))
         .map_err(|e| err(e.to_string()))?;
     let areas = root.split_evenly((rows, columns));
+    // One colour per label across every panel of the figure.
+    let mut labels: Vec<&str> = Vec::new();
+    for s in panels.iter().flat_map(|p| &p.series) {
+        if !labels.contains(&s.label) {
+            labels.push(s.label);
+        }
+    }
+    let colour_of = |label: &str| labels.iter().position(|l| *l == label).unwrap_or(0);
     for (panel, area) in panels.iter().zip(areas.iter()) {
         let (x0, x1, y0, y1) = bounds(panel);
         let mut builder = ChartBuilder::on(area);
@@ -110,8 +118,8 @@ pub fn draw(path: &Path, title: &str, panels: &[Panel<'_>], columns: usize) -> R
                     .y_desc(panel.y_label)
                     .draw()
                     .map_err(|e| err(e.to_string()))?;
-                for (i, s) in panel.series.iter().enumerate() {
-                    let color = Palette99::pick(i).to_rgba();
+                for s in &panel.series {
+                    let color = Palette99::pick(colour_of(s.label)).to_rgba();
                     if !s.band.is_empty() {
                         let ok = |v: f64| v.is_finite() && (!panel.log_y || v > 0.0);
                         let poly: Vec<(f64, f64)> = s
