@@ -466,6 +466,30 @@ fn rms_error(est: &[SVector<f64, 4>], truth: &[SVector<f64, 4>]) -> f64 {
         .sqrt()
 }
 
+/// One trial of a fresh joint estimator: its filtered and smoothed states.
+fn filtered_and_smoothed<F: GaussianFilter>(
+    filter: F,
+    settings: JointSettings<4, 2>,
+    data: &TrialData<2, 4>,
+    u: &[SVector<f64, 2>],
+    seed: u64,
+) -> (Vec<SVector<f64, 4>>, Vec<SVector<f64, 4>>) {
+    let (truth, servo, reference, _, _) = noisy_swing_trial(seed);
+    let nominal = truth.with_inertias([0.1, 1.0]);
+    let mut e =
+        JointEstimator::<F, 2, 4, 2, 6>::new(filter, [0.1, 1.0], [1.0, 1.0], settings).unwrap();
+    let tr = e
+        .filter_trial(&nominal, &servo, &reference, u, data)
+        .unwrap();
+    let states = |xs: &[Gaussian<6>]| -> Vec<SVector<f64, 4>> {
+        xs[1..]
+            .iter()
+            .map(JointEstimator::<F, 2, 4, 2, 6>::states_of)
+            .collect()
+    };
+    (states(&tr.run.filtered), states(&tr.smoothed))
+}
+
 #[test]
 fn smoother_beats_filter_and_estimates_carry_over_between_trials() {
     let sigma = [DEG, DEG, 4.0 * DEG, 4.0 * DEG];
@@ -491,52 +515,14 @@ fn smoother_beats_filter_and_estimates_carry_over_between_trials() {
             .unwrap();
         // Estimator::estimate returns smoothed (EKF, default) or filtered (UKF) states; redo the
         // trial on clones to get both sequences of each.
-        for (name, filtered, smoothed) in [
-            {
-                let mut e = JointEstimator::<Ekf, 2, 4, 2, 6>::new(
-                    Ekf::new(),
-                    [0.1, 1.0],
-                    [1.0, 1.0],
-                    settings,
-                )
-                .unwrap();
-                let tr = e
-                    .filter_trial(&nominal, &servo, &reference, &u, &data)
-                    .unwrap();
-                let f: Vec<_> = tr.run.filtered[1..]
-                    .iter()
-                    .map(JointEstimator::<Ekf, 2, 4, 2, 6>::states_of)
-                    .collect();
-                let s: Vec<_> = tr.smoothed[1..]
-                    .iter()
-                    .map(JointEstimator::<Ekf, 2, 4, 2, 6>::states_of)
-                    .collect();
-                assert_eq!(s, e1.states, "default output is smoothed");
-                ("ekf", f, s)
-            },
-            {
-                let mut e = JointEstimator::<Ukf, 2, 4, 2, 6>::new(
-                    Ukf::new(),
-                    [0.1, 1.0],
-                    [1.0, 1.0],
-                    settings,
-                )
-                .unwrap();
-                let tr = e
-                    .filter_trial(&nominal, &servo, &reference, &u, &data)
-                    .unwrap();
-                let f: Vec<_> = tr.run.filtered[1..]
-                    .iter()
-                    .map(JointEstimator::<Ukf, 2, 4, 2, 6>::states_of)
-                    .collect();
-                let s: Vec<_> = tr.smoothed[1..]
-                    .iter()
-                    .map(JointEstimator::<Ukf, 2, 4, 2, 6>::states_of)
-                    .collect();
-                assert_eq!(f, u1.states, "Output::Filtered gives the filtered states");
-                ("ukf", f, s)
-            },
-        ] {
+        let (ekf_f, ekf_s) = filtered_and_smoothed(Ekf::new(), settings, &data, &u, seed);
+        assert_eq!(ekf_s, e1.states, "default output is smoothed");
+        let (ukf_f, ukf_s) = filtered_and_smoothed(Ukf::new(), settings, &data, &u, seed);
+        assert_eq!(
+            ukf_f, u1.states,
+            "Output::Filtered gives the filtered states"
+        );
+        for (name, filtered, smoothed) in [("ekf", ekf_f, ekf_s), ("ukf", ukf_f, ukf_s)] {
             let (rf, rs) = (rms_error(&filtered, &states), rms_error(&smoothed, &states));
             assert!(
                 rs < rf,
