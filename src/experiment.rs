@@ -85,6 +85,10 @@ pub struct Run<const NQ: usize, const NX: usize> {
     pub last_input: Vec<SVector<f64, NQ>>,
     /// The data of the last trial.
     pub last_trial: TrialData<NQ, NX>,
+    /// Why the run ended early, when [`Experiment::keep_diverged`] let a diverging run end
+    /// with its records ([`Error::TrialDiverged`] or [`Error::SimulationDiverged`]); `None` for
+    /// a run that completed every trial.
+    pub diverged: Option<Error>,
 }
 
 /// One learning update's result.
@@ -155,6 +159,7 @@ pub struct Experiment<'o, M, const NQ: usize, const NX: usize, const NP: usize> 
     trials: usize,
     along: LinearizeAlong,
     divergence_factor: f64,
+    keep_diverged: bool,
     observers: Vec<Observer<'o, NQ>>,
     estimator: Option<Box<dyn Estimator<M, NQ, NX, NP> + 'o>>,
     theta: SVector<f64, NP>,
@@ -177,6 +182,7 @@ where
             trials: 10,
             along: LinearizeAlong::Measured,
             divergence_factor: 100.0,
+            keep_diverged: false,
             observers: Vec::new(),
             estimator: None,
             theta,
@@ -251,6 +257,14 @@ where
     /// Stop with [`Error::TrialDiverged`] when a trial's error norm exceeds `factor` × trial 0's.
     pub fn divergence_factor(mut self, factor: f64) -> Self {
         self.divergence_factor = factor;
+        self
+    }
+
+    /// When a trial diverges (its error norm past the divergence limit, or its simulation
+    /// non-finite), end the run with the records so far and the error in [`Run::diverged`]
+    /// instead of failing (for studies that want to show divergence). Default: fail.
+    pub fn keep_diverged(mut self, keep: bool) -> Self {
+        self.keep_diverged = keep;
         self
     }
 
@@ -399,11 +413,24 @@ where
         let mut weights = None;
         let mut step_status = None;
         let mut limit = f64::INFINITY;
+        let mut previous: Option<(Vec<SVector<f64, NQ>>, TrialData<NQ, NX>)> = None;
         loop {
             let k = records.len();
-            let data = plant
-                .run_trial(&self.reference, &u)
-                .map_err(|e| with_trial(e, k))?;
+            let data = match plant.run_trial(&self.reference, &u) {
+                Ok(data) => data,
+                Err(e @ Error::SimulationDiverged { .. }) if self.keep_diverged && k > 0 => {
+                    let (last_input, last_trial) = previous.expect("trial k − 1 ran");
+                    return Ok(Run {
+                        law: self.law.law(),
+                        estimator: self.estimator.as_ref().map(|e| e.name()),
+                        trials: records,
+                        last_input,
+                        last_trial,
+                        diverged: Some(with_trial(e, k)),
+                    });
+                }
+                Err(e) => return Err(with_trial(e, k)),
+            };
             let start = Instant::now();
             let estimate = self.estimate(&u, &data).map_err(|e| with_trial(e, k))?;
             let estimate_time = start.elapsed();
@@ -435,10 +462,21 @@ where
             if k == 0 {
                 limit = self.divergence_factor * norm;
             } else if norm.is_nan() || norm > limit {
-                return Err(Error::TrialDiverged {
+                let e = Error::TrialDiverged {
                     trial: k,
                     norm,
                     limit,
+                };
+                if !self.keep_diverged {
+                    return Err(e);
+                }
+                return Ok(Run {
+                    law: self.law.law(),
+                    estimator: self.estimator.as_ref().map(|e| e.name()),
+                    trials: records,
+                    last_input: u,
+                    last_trial: data,
+                    diverged: Some(e),
                 });
             }
             if k == self.trials {
@@ -448,6 +486,7 @@ where
                     trials: records,
                     last_input: u,
                     last_trial: data,
+                    diverged: None,
                 });
             }
             let start = Instant::now();
@@ -463,7 +502,7 @@ where
                 .map(|(a, b)| (a - b).norm_squared())
                 .sum::<f64>()
                 .sqrt();
-            u = next;
+            previous = Some((std::mem::replace(&mut u, next), data));
         }
     }
 }

@@ -164,6 +164,9 @@ fn run_scenario(scenario: &Scenario, out: &Path, bar: &ProgressBar) -> Res<Strin
             last.e_theta_sum(),
             100.0 * last.e_theta_sum() / first.e_theta_sum()
         );
+        if let Some(e) = &r.run.diverged {
+            println!("  {:<14} ended early: {e}", "");
+        }
     }
     if scenario.monte_carlo.is_some() {
         bar.set_message("Monte-Carlo seeds");

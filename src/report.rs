@@ -335,6 +335,11 @@ pub fn write_scenario(
         );
     }
     md.push('\n');
+    for r in results {
+        if let Some(e) = &r.run.diverged {
+            let _ = writeln!(md, "Run `{}` ended early: {e}.\n", r.name);
+        }
+    }
     Ok(md)
 }
 

@@ -208,6 +208,10 @@ pub struct LearningSpec {
     /// Trajectory to linearize along.
     #[serde(default)]
     pub linearize_along: AlongSpec,
+    /// A run that diverges ends with its records (and the reason in the report) instead of
+    /// failing the whole scenario.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub keep_diverged: bool,
 }
 
 /// Input of trial 0.
@@ -684,6 +688,7 @@ impl Scenario {
         let exp = Experiment::new(self.nominal(), self.servo(), self.reference()?, law)
             .first_input(first)
             .linearize_along(along)
+            .keep_diverged(self.learning.keep_diverged)
             .trials(self.learning.trials);
         match spec.estimator {
             None => Ok(exp),
@@ -827,9 +832,16 @@ impl Scenario {
             .map(|(k, spec_run)| {
                 let trials = (0..=self.learning.trials)
                     .map(|t| {
+                        // A run that diverged before trial t counts as infinitely bad.
                         let mut v: Vec<f64> = per_seed
                             .iter()
-                            .map(|seed| seed[k].run.trials[t].e_theta_sum())
+                            .map(|seed| {
+                                seed[k]
+                                    .run
+                                    .trials
+                                    .get(t)
+                                    .map_or(f64::INFINITY, |r| r.e_theta_sum())
+                            })
                             .collect();
                         v.sort_by(f64::total_cmp);
                         (t, quantile(&v, 0.5), quantile(&v, 0.1), quantile(&v, 0.9))
@@ -930,6 +942,7 @@ fn paper_setting(name: &str, description: &str, runs: Vec<RunSpec>) -> Scenario 
             trials: 15,
             first_input: FirstInputSpec::GravityCompensation,
             linearize_along: AlongSpec::Measured,
+            keep_diverged: false,
         },
         runs,
     }
@@ -952,7 +965,9 @@ fn convergence() -> Scenario {
 /// paper's `Q = I, W = 0.2 I` become `Q = 100, W = 20` (the ratios to `R` are what matter; at
 /// this scale `R = 1` learns slowly, as the paper's case 1 does). Groups: R switching (`R = 1`
 /// constant vs the paper's rule `R := 0.01` once Σ‖e_θ‖ < 1 rad), `R ∈ {0.1, 0.5, 1}`, and
-/// `Q ∈ {10, 50, 100}` (the paper's `{0.1, 0.5, 1}`) with R switching.
+/// `Q ∈ {10, 50, 100}` (the paper's `{0.1, 0.5, 1}`) with R switching; and robustness: the
+/// ten times heavier `Q = 1000, W = 200` with `R = 1`, `R = 0.1`, and R switching, where the
+/// 12×-wrong model makes light R unstable (diverging runs end with their records).
 fn weights() -> Scenario {
     let switch = ScheduleSpec::SwitchR {
         threshold: 1.0,
@@ -962,7 +977,7 @@ fn weights() -> Scenario {
         schedule,
         ..RunSpec::new(name, group, LawSpec::Improved, q, 20.0, r)
     };
-    paper_setting(
+    let mut s = paper_setting(
         "weights",
         "Paper simulation 3: R switching, the influence of R, the influence of Q (improved Q-ILC)",
         vec![
@@ -980,8 +995,22 @@ fn weights() -> Scenario {
             improved("q10", "q", 10.0, 1.0, switch),
             improved("q50", "q", 50.0, 1.0, switch),
             improved("q100", "q", 100.0, 1.0, switch),
+            RunSpec {
+                w: [200.0; 2],
+                ..improved("q1000-r1", "robust", 1000.0, 1.0, ScheduleSpec::Constant)
+            },
+            RunSpec {
+                w: [200.0; 2],
+                ..improved("q1000-r0.1", "robust", 1000.0, 0.1, ScheduleSpec::Constant)
+            },
+            RunSpec {
+                w: [200.0; 2],
+                ..improved("q1000-r1-switched", "robust", 1000.0, 1.0, switch)
+            },
         ],
-    )
+    );
+    s.learning.keep_diverged = true;
+    s
 }
 
 /// The constrained study (DESIGN.md §3.2): the convergence motion on motors that saturate at

@@ -393,6 +393,29 @@ fn weights_study_switching_helps_and_lighter_r_learns_faster() {
     assert!(last("r0.1") < last("r0.5") && last("r0.5") < last("r1"));
     // Heavier Q converges faster (the paper: "mildly accelerated").
     assert!(last("q100") < last("q50") && last("q50") < last("q10"));
+    // With the 12×-wrong model, light R is not robust: at Q = 1000 the error of R = 0.1 grows
+    // again after its best trial, and R switching to 0.01 drives the simulation to overflow —
+    // kept as a diverged run with its records, not a failed study.
+    let run = |name: &str| &results.iter().find(|r| r.name == name).unwrap().run;
+    assert!(run("q1000-r1").diverged.is_none());
+    let light = &run("q1000-r0.1").trials;
+    let best = light
+        .iter()
+        .map(|t| t.e_theta_sum())
+        .fold(f64::INFINITY, f64::min);
+    assert!(light.last().unwrap().e_theta_sum() > 10.0 * best);
+    let switched = run("q1000-r1-switched");
+    match &switched.diverged {
+        Some(Error::SimulationDiverged { trial, .. }) => {
+            assert_eq!(
+                *trial,
+                switched.trials.len(),
+                "records up to the trial before"
+            );
+            assert!(*trial < 15);
+        }
+        other => panic!("expected a diverged simulation, got {other:?}"),
+    }
 }
 
 #[test]
