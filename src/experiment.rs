@@ -402,6 +402,24 @@ where
         })
     }
 
+    /// The run's result from its records and last trial.
+    fn finish(
+        &self,
+        trials: Vec<TrialRecord<NQ>>,
+        last_input: Vec<SVector<f64, NQ>>,
+        last_trial: TrialData<NQ, NX>,
+        diverged: Option<Error>,
+    ) -> Run<NQ, NX> {
+        Run {
+            law: self.law.law(),
+            estimator: self.estimator.as_ref().map(|e| e.name()),
+            trials,
+            last_input,
+            last_trial,
+            diverged,
+        }
+    }
+
     /// Run trial 0 and `trials` learning trials on `plant`.
     pub fn run<P: Plant<NQ, NX>>(mut self, plant: &mut P) -> Result<Run<NQ, NX>> {
         self.servo.validate()?;
@@ -420,14 +438,8 @@ where
                 Ok(data) => data,
                 Err(e @ Error::SimulationDiverged { .. }) if self.keep_diverged && k > 0 => {
                     let (last_input, last_trial) = previous.expect("trial k − 1 ran");
-                    return Ok(Run {
-                        law: self.law.law(),
-                        estimator: self.estimator.as_ref().map(|e| e.name()),
-                        trials: records,
-                        last_input,
-                        last_trial,
-                        diverged: Some(with_trial(e, k)),
-                    });
+                    let diverged = Some(with_trial(e, k));
+                    return Ok(self.finish(records, last_input, last_trial, diverged));
                 }
                 Err(e) => return Err(with_trial(e, k)),
             };
@@ -470,24 +482,10 @@ where
                 if !self.keep_diverged {
                     return Err(e);
                 }
-                return Ok(Run {
-                    law: self.law.law(),
-                    estimator: self.estimator.as_ref().map(|e| e.name()),
-                    trials: records,
-                    last_input: u,
-                    last_trial: data,
-                    diverged: Some(e),
-                });
+                return Ok(self.finish(records, u, data, Some(e)));
             }
             if k == self.trials {
-                return Ok(Run {
-                    law: self.law.law(),
-                    estimator: self.estimator.as_ref().map(|e| e.name()),
-                    trials: records,
-                    last_input: u,
-                    last_trial: data,
-                    diverged: None,
-                });
+                return Ok(self.finish(records, u, data, None));
             }
             let start = Instant::now();
             let (next, used) = self

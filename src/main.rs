@@ -346,7 +346,7 @@ fn estimation(spec: &EstimationSpec, out: &Path) -> Res<String> {
     );
     for line in md
         .lines()
-        .filter(|l| l.starts_with('|') || l.contains("worst final"))
+        .filter(|l| l.starts_with('|') || l.contains("worst final") || l.contains("within 25 %"))
     {
         println!("  {line}");
     }

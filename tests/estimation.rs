@@ -1005,7 +1005,8 @@ fn non_physical_inertias_are_a_typed_error() {
     let reference = Reference::from_samples(&grid, zeros.clone(), zeros).unwrap();
     let u1 = vec![SVector::from([1.0, 1.0]); preset.samples];
     let (mut non_physical, mut ekf_non_physical) = (0, 0);
-    for seed in 0..4 {
+    const SEEDS: u64 = 20;
+    for seed in 0..SEEDS {
         let data = SimulatedPlant::new(truth, Pd::none())
             .measurement_noise(preset.noise_std)
             .unwrap()
@@ -1026,19 +1027,26 @@ fn non_physical_inertias_are_a_typed_error() {
             JointEstimator::<Ekf, 2, 4, 2, 6>::new(Ekf::new(), [1.0, 1.0], [1.0, 1.0], s).unwrap();
         match ekf.estimate(&truth, &Pd::none(), &reference, &u1, &data) {
             Ok(e) => assert!(e.states.iter().all(|x| x.iter().all(|v| v.is_finite()))),
+            // A non-physical inertia can also make the estimate blow up: still a typed error.
             Err(
-                Error::NonPhysicalParameters { .. } | Error::CovarianceNotPositiveDefinite { .. },
+                Error::NonPhysicalParameters { .. }
+                | Error::CovarianceNotPositiveDefinite { .. }
+                | Error::FilterDiverged { .. },
             ) => ekf_non_physical += 1,
             Err(other) => panic!("{other:?}"),
         }
     }
+    eprintln!(
+        "plain inertias: non-physical in {non_physical}/{SEEDS} seeds (UKF), \
+         {ekf_non_physical}/{SEEDS} (EKF)"
+    );
     assert!(
         ekf_non_physical >= 1,
         "the EKF's first updates go non-physical in some seeds"
     );
     // The UKF's first sigma points already put I1 at 1 − √6 < 0: every seed fails.
     assert_eq!(
-        non_physical, 4,
+        non_physical, SEEDS,
         "the plain parameterisation fails at the first sigma points"
     );
 }

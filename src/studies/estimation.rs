@@ -459,6 +459,14 @@ impl EstimationStudy {
                 100.0 * f.worst_final_fraction[1]
             );
         }
+        for f in &self.filters {
+            let _ = writeln!(
+                md,
+                "{}: both inertias within 25 % of their initial error from sample {} on (first run).\n",
+                f.filter,
+                f.settled_at.map_or("–".to_string(), |k| k.to_string())
+            );
+        }
         md
     }
 
