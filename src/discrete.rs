@@ -104,6 +104,25 @@ impl<const NQ: usize> Pd<NQ> {
         self.limit.as_ref().map_or(Ok(()), TorqueLimit::validate)
     }
 
+    /// The servo's command before saturation, `τ̃ = u + Kp (q_d − q) + Kd (q̇_d − q̇)`, and per
+    /// joint whether the actuator limit passes it unchanged (1) or clips it (0) — the
+    /// derivative of the saturation.
+    pub fn command_and_slope<const NX: usize>(
+        &self,
+        u: &SVector<f64, NQ>,
+        x: &SVector<f64, NX>,
+        r: &SVector<f64, NX>,
+    ) -> (SVector<f64, NQ>, SVector<f64, NQ>) {
+        let cmd = SVector::from_fn(|j, _| {
+            u[j] + (x[j] - r[j]) * (-self.kp[j]) + (x[j + NQ] - r[j + NQ]) * (-self.kd[j])
+        });
+        let slope = SVector::from_fn(|j, _| match &self.limit {
+            Some(l) if cmd[j] > l.max[j] || cmd[j] < l.min[j] => 0.0,
+            _ => 1.0,
+        });
+        (cmd, slope)
+    }
+
     /// The applied torque `τ = sat(u + Kp (q_d − q) + Kd (q̇_d − q̇))` at state `x` with desired
     /// state `r = [q_d; q̇_d]`.
     pub fn applied<D: Scalar, const NX: usize>(
@@ -120,6 +139,58 @@ impl<const NQ: usize> Pd<NQ> {
             Some(limit) => limit.clip(&tau),
             None => tau,
         }
+    }
+}
+
+impl<const NQ: usize> Pd<NQ> {
+    /// Check that the sampled servo loop is stable along the reference: the velocity feedback
+    /// held over one sample changes a joint's velocity by the factor `1 − dt·Kd_j / M_jj`, so
+    /// `dt·Kd_j / M_jj(q_d(t)) < 2` is needed at every sample (`M` with the model's armature).
+    /// Refuses with [`Error::UnstableServo`] naming the joint and the sample of the worst
+    /// ratio. (The Panda's vendor gain Kd₇ = 15 at dt = 1 ms fails it with the URDF's
+    /// inertias: M₇₇ ≈ 0.0067 kg·m², ratio ≈ 2.2.)
+    ///
+    /// ```
+    /// use qilc::prelude::*;
+    /// let arm = TwoLinkArm::paper();
+    /// let reference = Reference::cosine_swing(&Grid::new(0.01, 100)?, [1.0, 0.8]);
+    /// Pd::diagonal([50.0; 2], [10.0; 2]).check_sampled(&arm, &reference, &arm.parameters())?;
+    /// let stiff = Pd::diagonal([50.0; 2], [100.0; 2]); // dt·Kd/M22 = 1/0.333 = 3
+    /// assert!(matches!(
+    ///     stiff.check_sampled(&arm, &reference, &arm.parameters()),
+    ///     Err(Error::UnstableServo { joint: 1, .. })
+    /// ));
+    /// # Ok::<(), qilc::Error>(())
+    /// ```
+    pub fn check_sampled<M, const NX: usize, const NP: usize>(
+        &self,
+        model: &M,
+        reference: &Reference<NQ>,
+        theta: &SVector<f64, NP>,
+    ) -> Result<()>
+    where
+        M: Manipulator<NQ, NX, NP>,
+    {
+        let dt = reference.grid().dt();
+        let mut worst = (0.0f64, 0, 0);
+        for t in 0..=reference.grid().len() {
+            let m = model.mass_matrix(&reference.q(t), theta);
+            for j in 0..NQ {
+                let ratio = dt * self.kd[j] / m[(j, j)];
+                if ratio >= worst.0 || ratio.is_nan() {
+                    worst = (ratio, j, t);
+                }
+            }
+        }
+        let (ratio, joint, sample) = worst;
+        if ratio >= 2.0 || ratio.is_nan() {
+            return Err(Error::UnstableServo {
+                joint,
+                sample,
+                ratio,
+            });
+        }
+        Ok(())
     }
 }
 

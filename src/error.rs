@@ -223,11 +223,143 @@ pub enum Error {
         parameters: Vec<f64>,
     },
 
+    /// A URDF robot description is malformed, or describes a chain qilc cannot use: the file,
+    /// the element (`link `…``, `joint `…``, the root or tip) and what is wrong with it.
+    #[error("{file}: {element}: {problem}")]
+    Urdf {
+        /// The file's path (`<string>` for text).
+        file: String,
+        /// The element at fault.
+        element: String,
+        /// What is wrong.
+        problem: UrdfProblem,
+    },
+
+    /// The sampled servo loop is unstable along the reference: for joint `joint` at sample
+    /// `sample`, `dt·Kd_j / M_jj(q_d) = ratio ≥ 2` (the explicit velocity feedback of one
+    /// zero-order-hold sample overshoots; lower `Kd`, lower `dt`, or add armature).
+    #[error(
+        "servo unstable at joint {joint}, sample {sample}: dt·Kd/M_jj = {ratio:.3} ≥ 2 (lower Kd or dt, or model the motor's armature)"
+    )]
+    UnstableServo {
+        /// The joint.
+        joint: usize,
+        /// The reference sample where the margin is smallest.
+        sample: usize,
+        /// `dt·Kd_j / M_jj` there.
+        ratio: f64,
+    },
+
     /// A filter's propagated or updated estimate went non-finite (overflow in the model).
     #[error("filter estimate went non-finite at sample {sample}")]
     FilterDiverged {
         /// The sample being processed.
         sample: usize,
+    },
+}
+
+/// What is wrong with a URDF description ([`Error::Urdf`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum UrdfProblem {
+    /// The XML does not parse (or is not a URDF): the parser's position (0 if unknown) and its
+    /// message.
+    #[error("malformed XML at line {line}, column {column}: {message}")]
+    Xml {
+        /// 1-based line (0 if the parser gave none).
+        line: usize,
+        /// 1-based column (0 if none).
+        column: usize,
+        /// The parser's message.
+        message: String,
+    },
+    /// A link name that the file does not have.
+    #[error("no {role} link `{name}` in the file{}", if known.is_empty() { String::new() } else { format!(" (links: {known})") })]
+    UnknownLink {
+        /// `root`, `tip`, `parent` or `child`.
+        role: &'static str,
+        /// The name asked for.
+        name: String,
+        /// Names the file does have.
+        known: String,
+    },
+    /// The tip is not below the root in the kinematic tree.
+    #[error("is not below the root link `{root}`")]
+    NotConnected {
+        /// The root asked for.
+        root: String,
+    },
+    /// The chain has another number of actuated joints than the model's `NQ`.
+    #[error("has {found} actuated joints ({joints}), expected {expected}")]
+    JointCount {
+        /// `NQ`.
+        expected: usize,
+        /// How many the path has.
+        found: usize,
+        /// Their names.
+        joints: String,
+    },
+    /// A negative or non-finite mass, or a zero mass with a non-zero inertia tensor.
+    #[error("mass {mass} must be finite and > 0 (0 only for a massless frame with zero inertia)")]
+    NonPositiveMass {
+        /// The mass.
+        mass: f64,
+    },
+    /// The inertia tensor about the centre of mass is not positive definite.
+    #[error("inertia tensor is not positive definite (smallest principal moment {min_moment:e})")]
+    InertiaNotPositiveDefinite {
+        /// Its smallest eigenvalue.
+        min_moment: f64,
+    },
+    /// The principal moments violate the triangle inequality `I_a + I_b ≥ I_c` (no rigid body
+    /// has them).
+    #[error("principal moments {moments:?} violate the triangle inequality I_a + I_b ≥ I_c")]
+    TriangleInequality {
+        /// The principal moments.
+        moments: [f64; 3],
+    },
+    /// A zero (or non-finite) joint axis on an actuated joint.
+    #[error("joint axis is zero")]
+    ZeroAxis,
+    /// A floating, planar or spherical joint on the path root → tip.
+    #[error("{kind} joints cannot be part of a serial chain")]
+    UnsupportedJoint {
+        /// The URDF joint type.
+        kind: String,
+    },
+    /// Position, velocity or effort limits that admit nothing.
+    #[error("invalid limit: {reason}")]
+    InvalidLimit {
+        /// What is wrong.
+        reason: String,
+    },
+    /// Negative or non-finite damping or friction.
+    #[error("invalid dynamics: {reason}")]
+    InvalidDynamics {
+        /// What is wrong.
+        reason: String,
+    },
+    /// A non-finite number in an inertial.
+    #[error("non-finite {what}")]
+    NonFinite {
+        /// Which part.
+        what: &'static str,
+    },
+    /// A name used twice, or a link with two parents, or a loop.
+    #[error("duplicate {what}")]
+    Duplicate {
+        /// What is duplicated.
+        what: &'static str,
+    },
+    /// The joint moves no mass or inertia: the mass matrix is singular.
+    #[error(
+        "moves no mass or inertia (the mass matrix is singular; add an <inertial> or armature)"
+    )]
+    NoInertia,
+    /// A parameter selection that does not fit the chain.
+    #[error("{reason}")]
+    Parameters {
+        /// What is wrong.
+        reason: String,
     },
 }
 

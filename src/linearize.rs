@@ -13,7 +13,7 @@ use num_dual::{DualSVec64, jacobian};
 use crate::discrete::{StepMap, check_input};
 use crate::error::{Error, Result};
 use crate::model::Manipulator;
-use crate::reference::Reference;
+use crate::reference::{Reference, join, split};
 
 /// The per-step Jacobians `A_t`, `B_t`, `t = 0..N−1`, of the step map along one trial.
 #[derive(Debug, Clone, PartialEq)]
@@ -48,8 +48,110 @@ impl<'a, M, const NQ: usize, const NX: usize, const NP: usize> StepMap<'a, M, NQ
 where
     M: Manipulator<NQ, NX, NP>,
 {
-    /// `(A, B)` at one sample by forward-mode AD.
+    /// `(A, B)` at one sample: forward-mode AD of the model's inverse dynamics only, chained
+    /// through the four RK4 stages and the servo in `f64` (DESIGN.md §8).
+    ///
+    /// With `f(x, τ) = [q̇; q̈(q, q̇, τ)]`, `J_x f = [[0, I], ∂q̈/∂[q; q̇]]` and
+    /// `J_τ f = [0; M⁻¹]` from [`Manipulator::acceleration_jacobian`] at each stage state
+    /// `X_1 = x`, `X_2 = x + h/2 k_1`, `X_3 = x + h/2 k_2`, `X_4 = x + h k_3`:
+    ///
+    /// ```text
+    /// dk_i = J_x f(X_i) dX_i + J_τ f(X_i) dτ,   dX_1 = [I | 0],  dX_2 = dX_1 + h/2 dk_1, …
+    /// dx⁺ = dX_1 + h/6 (dk_1 + 2 dk_2 + 2 dk_3 + dk_4) = [∂x⁺/∂x | ∂x⁺/∂τ]
+    /// A = ∂x⁺/∂x + ∂x⁺/∂τ · ∂τ/∂x,   B = ∂x⁺/∂τ · ∂τ/∂u
+    /// ```
+    ///
+    /// where `τ = sat(u + Kp(q_d − q) + Kd(q̇_d − q̇))` gives `∂τ/∂u = diag(s)`,
+    /// `∂τ/∂x = −diag(s) [Kp Kd]` with `s_j = 0` on a saturated joint. Exact (to round-off) like
+    /// AD through the whole step ([`jacobians_full_ad`](Self::jacobians_full_ad)), at a
+    /// fraction of the cost. A mass matrix that is not positive definite gives NaN matrices.
     pub fn jacobians(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NQ>,
+        r: &SVector<f64, NX>,
+        theta: &SVector<f64, NP>,
+    ) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NQ>) {
+        let nan = || {
+            (
+                SMatrix::from_element(f64::NAN),
+                SMatrix::from_element(f64::NAN),
+            )
+        };
+        let h = self.dt();
+        let servo = self.servo();
+        let (cmd, slope) = servo.command_and_slope(u, x, r);
+        let tau = match &servo.limit {
+            Some(l) => l.clip(&cmd),
+            None => cmd,
+        };
+        let model = self.model();
+        // One stage: its state derivative k and (dk/dx, dk/dτ) given (dX/dx, dX/dτ).
+        let stage =
+            |xs: &SVector<f64, NX>,
+             dx: &SMatrix<f64, NX, NX>,
+             du: &SMatrix<f64, NX, NQ>|
+             -> Option<(SVector<f64, NX>, SMatrix<f64, NX, NX>, SMatrix<f64, NX, NQ>)> {
+                let (q, qd) = split::<f64, NQ, NX>(xs);
+                let j = model.acceleration_jacobian(&q, &qd, &tau, theta)?;
+                let ax = j.d_state * dx;
+                let au = j.d_state * du + j.d_torque;
+                let kx = SMatrix::<f64, NX, NX>::from_fn(|i, c| {
+                    if i < NQ {
+                        dx[(i + NQ, c)]
+                    } else {
+                        ax[(i - NQ, c)]
+                    }
+                });
+                let ku = SMatrix::<f64, NX, NQ>::from_fn(|i, c| {
+                    if i < NQ {
+                        du[(i + NQ, c)]
+                    } else {
+                        au[(i - NQ, c)]
+                    }
+                });
+                Some((join(&qd, &j.qdd), kx, ku))
+            };
+        let eye = SMatrix::<f64, NX, NX>::identity();
+        let zero = SMatrix::<f64, NX, NQ>::zeros();
+        let Some((k1, k1x, k1u)) = stage(x, &eye, &zero) else {
+            return nan();
+        };
+        let Some((k2, k2x, k2u)) = stage(
+            &(x + k1 * (0.5 * h)),
+            &(eye + k1x * (0.5 * h)),
+            &(k1u * (0.5 * h)),
+        ) else {
+            return nan();
+        };
+        let Some((k3, k3x, k3u)) = stage(
+            &(x + k2 * (0.5 * h)),
+            &(eye + k2x * (0.5 * h)),
+            &(k2u * (0.5 * h)),
+        ) else {
+            return nan();
+        };
+        let Some((_, k4x, k4u)) = stage(&(x + k3 * h), &(eye + k3x * h), &(k3u * h)) else {
+            return nan();
+        };
+        let _ = k3;
+        let w = h / 6.0;
+        let ax = eye + (k1x + (k2x + k3x) * 2.0 + k4x) * w;
+        let au = (k1u + (k2u + k3u) * 2.0 + k4u) * w;
+        // Through the servo: ∂τ/∂x = −diag(s)[Kp Kd], ∂τ/∂u = diag(s).
+        let a = SMatrix::<f64, NX, NX>::from_fn(|i, c| {
+            let j = c % NQ;
+            let gain = if c < NQ { servo.kp[j] } else { servo.kd[j] };
+            ax[(i, c)] - au[(i, j)] * slope[j] * gain
+        });
+        let b = SMatrix::<f64, NX, NQ>::from_fn(|i, c| au[(i, c)] * slope[c]);
+        (a, b)
+    }
+
+    /// `(A, B)` at one sample by forward-mode AD straight through the whole RK4 step with
+    /// `num-dual` (`NX` and `NQ` directions): the reference the structured
+    /// [`jacobians`](Self::jacobians) is tested against, and a benchmark row.
+    pub fn jacobians_full_ad(
         &self,
         x: &SVector<f64, NX>,
         u: &SVector<f64, NQ>,
@@ -143,12 +245,18 @@ where
             });
         }
         crate::error::check_finite("linearization trajectory x̄", states[..n].iter())?;
-        let mut a = Vec::with_capacity(n);
-        let mut b = Vec::with_capacity(n);
-        for t in 0..n {
-            let (at, bt) = self.jacobians(&states[t], &u[t], &reference.state(t), theta);
-            a.push(at);
-            b.push(bt);
+        use rayon::prelude::*;
+        let pairs: Vec<_> = (0..n)
+            .into_par_iter()
+            .with_min_len(64)
+            .map(|t| self.jacobians(&states[t], &u[t], &reference.state(t), theta))
+            .collect();
+        let (a, b): (Vec<_>, Vec<_>) = pairs.into_iter().unzip();
+        if let Some(t) = (0..n).find(|&t| a[t].iter().chain(b[t].iter()).any(|v| !v.is_finite())) {
+            return Err(Error::NotPositiveDefinite {
+                what: "mass matrix M(q) along the linearization trajectory",
+                sample: t,
+            });
         }
         Ok(Linearization { a, b })
     }

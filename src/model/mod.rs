@@ -14,11 +14,13 @@
 //! Const parameters: `NQ` joints (= inputs), `NX = 2·NQ` states `x = [q; q̇]` (checked at compile
 //! time wherever a step map is built), `NP` uncertain parameters.
 
+pub mod serial;
 pub mod two_link;
 
 use nalgebra::{SMatrix, SVector};
-use num_dual::DualNum;
+use num_dual::{DualNum, DualSVec64};
 
+pub use serial::SerialChain;
 pub use two_link::TwoLinkArm;
 
 /// A scalar the dynamics can be evaluated on: `f64` or a forward-mode dual number.
@@ -65,6 +67,12 @@ pub trait Manipulator<const NQ: usize, const NX: usize, const NP: usize>:
         std::array::from_fn(|i| format!("theta{}", i + 1))
     }
 
+    /// Which parameters are positive by nature (masses, inertias): estimators work with their
+    /// logarithm so every estimate stays physical. Default: all of them.
+    fn positive_parameters(&self) -> [bool; NP] {
+        [true; NP]
+    }
+
     /// The mass (inertia) matrix `M(q; θ)`, symmetric positive definite for physical `θ`.
     fn mass_matrix<D: Scalar>(
         &self,
@@ -105,10 +113,83 @@ pub trait Manipulator<const NQ: usize, const NX: usize, const NP: usize>:
         self.mass_matrix(q, theta) * qdd + self.bias(q, qd, theta)
     }
 
+    /// Joint accelerations and their exact derivatives at one state (DESIGN.md §8):
+    ///
+    /// ```text
+    /// q̈ = M⁻¹ (τ − C q̇ − D),   ∂q̈/∂[q; q̇] = −M⁻¹ ∂ID(q, q̇, q̈*)/∂[q; q̇],   ∂q̈/∂τ = M⁻¹
+    /// ```
+    ///
+    /// with `ID` the inverse dynamics at the fixed `q̈* = q̈` (differentiating `M q̈ + C q̇ + D = τ`).
+    /// Only the inverse dynamics is differentiated, by forward-mode AD in `2·NQ` directions
+    /// (the torque enters linearly and `M` does not depend on `q̇`), which is several times
+    /// cheaper than pushing duals through the Cholesky solve. `None` if `M` is not positive
+    /// definite (non-physical θ).
+    fn acceleration_jacobian(
+        &self,
+        q: &SVector<f64, NQ>,
+        qd: &SVector<f64, NQ>,
+        tau: &SVector<f64, NQ>,
+        theta: &SVector<f64, NP>,
+    ) -> Option<AccelerationJacobian<NQ, NX>> {
+        let chol = self.mass_matrix(q, theta).cholesky()?;
+        let qdd = chol.solve(&(tau - self.bias(q, qd, theta)));
+        let qdd_d = qdd.map(DualSVec64::<NX>::from);
+        let theta_d = theta.map(DualSVec64::<NX>::from);
+        let x = crate::reference::join::<f64, NQ, NX>(q, qd);
+        let (_, did) = num_dual::jacobian(
+            |xd: SVector<DualSVec64<NX>, NX>| {
+                let (qq, qqd) = crate::reference::split::<_, NQ, NX>(&xd);
+                self.inverse_dynamics(&qq, &qqd, &qdd_d, &theta_d)
+            },
+            &x,
+        );
+        let d_torque = chol.inverse();
+        let d_state = -(d_torque * did);
+        (qdd.iter().chain(d_state.iter()).all(|v| v.is_finite())).then_some(AccelerationJacobian {
+            qdd,
+            d_state,
+            d_torque,
+        })
+    }
+
+    /// `∂q̈/∂θ = −M⁻¹ ∂ID(q, q̇, q̈*)/∂θ` at the accelerations `qdd` (for the EKF's parameter
+    /// Jacobian), by forward-mode AD in `NP` directions.
+    fn acceleration_parameter_jacobian(
+        &self,
+        q: &SVector<f64, NQ>,
+        qd: &SVector<f64, NQ>,
+        qdd: &SVector<f64, NQ>,
+        theta: &SVector<f64, NP>,
+    ) -> Option<SMatrix<f64, NQ, NP>> {
+        let chol = self.mass_matrix(q, theta).cholesky()?;
+        let (qq, qqd, a) = (
+            q.map(DualSVec64::<NP>::from),
+            qd.map(DualSVec64::<NP>::from),
+            qdd.map(DualSVec64::<NP>::from),
+        );
+        let (_, did) = num_dual::jacobian(
+            |th: SVector<DualSVec64<NP>, NP>| self.inverse_dynamics(&qq, &qqd, &a, &th),
+            theta,
+        );
+        Some(-chol.solve(&did))
+    }
+
     /// Static torque `D(q; θ)` (the bias at rest), for gravity-compensation inputs.
     fn gravity<D: Scalar>(&self, q: &SVector<D, NQ>, theta: &SVector<D, NP>) -> SVector<D, NQ> {
         self.bias(q, &SVector::from_element(D::from(0.0)), theta)
     }
+}
+
+/// Joint accelerations and their derivatives at one state
+/// ([`Manipulator::acceleration_jacobian`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AccelerationJacobian<const NQ: usize, const NX: usize> {
+    /// `q̈ = M⁻¹ (τ − C q̇ − D)`.
+    pub qdd: SVector<f64, NQ>,
+    /// `∂q̈/∂[q; q̇]`.
+    pub d_state: SMatrix<f64, NQ, NX>,
+    /// `∂q̈/∂τ = M⁻¹`.
+    pub d_torque: SMatrix<f64, NQ, NQ>,
 }
 
 /// Solve `M a = b` for symmetric positive definite `M` by an unpivoted Cholesky factorisation,

@@ -1,0 +1,518 @@
+//! Any serial manipulator: spatial algebra, RNEA and CRBA over dual numbers, the uncertain
+//! parameters, and URDF loading (DESIGN.md §8).
+//!
+//! [`SerialChain<NQ, NP>`] is a [`Manipulator`] with `NQ` actuated joints (revolute,
+//! continuous or prismatic, about any axis) and `NP` uncertain parameters θ selected from its
+//! links' standard inertial parameters ([`Parameters`]). The chain is data — joint frames,
+//! body inertias, limits, friction, all `f64` and immutable once built — and the algorithms are
+//! functions of `(chain, q, q̇, θ)` over any scalar `D`, on stack arrays:
+//!
+//! * bias torques `C(q, q̇) q̇ + g(q) + friction` by RNEA with `q̈ = 0` (the base accelerates
+//!   at `−g`), friction `b q̇ + f_c tanh(q̇/ε)` from the URDF's `<dynamics damping friction>`
+//!   (`ε = 0.01 rad/s`);
+//! * the mass matrix by CRBA, plus a per-joint armature (the motors' reflected rotor inertia,
+//!   which URDFs lack) on its diagonal;
+//! * inverse dynamics by RNEA; forward dynamics through the generic Cholesky solve.
+//!
+//! ```
+//! use qilc::model::serial::{Payload, SerialChain};
+//! use qilc::prelude::*;
+//! use nalgebra::SVector;
+//!
+//! let urdf = include_str!("../../../robots/two_link.urdf");
+//! let chain = SerialChain::<2>::from_urdf_str(urdf, "world", "link2")?
+//!     .with_payload(Payload::point(0.5, [0.0, 0.0, 0.0]))?;     // θ = [m, m c]
+//! assert_eq!(chain.joint_names(), ["joint1", "joint2"]);
+//! let q = SVector::from([0.3, -0.2]);
+//! let m = chain.mass_matrix(&q, &chain.parameters());
+//! assert!(m.cholesky().is_some());
+//! # Ok::<(), qilc::Error>(())
+//! ```
+
+mod dynamics;
+mod parameters;
+pub mod spatial;
+mod urdf;
+
+use std::sync::Arc;
+
+use nalgebra::{SMatrix, SVector, Vector3};
+
+pub use parameters::{Parameters, Payload, StandardParameter};
+pub use urdf::{ChainInfo, JointInfo, JointKind, LinkInfo, LinkRole};
+
+use dynamics::Tree;
+use parameters::Slot;
+use spatial::{SpatialInertia, Transform};
+
+use crate::error::{Error, Result, UrdfProblem};
+use crate::model::{Manipulator, Scalar};
+
+/// Position, velocity and effort limits per joint, as the URDF gives them (`±∞` where it
+/// gives none: continuous joints, a missing `<limit>`, or a zero velocity/effort).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointLimits<const NQ: usize> {
+    /// Lower position limit (rad or m).
+    pub lower: SVector<f64, NQ>,
+    /// Upper position limit.
+    pub upper: SVector<f64, NQ>,
+    /// Largest |q̇| (rad/s or m/s).
+    pub velocity: SVector<f64, NQ>,
+    /// Largest |τ| (N·m or N).
+    pub effort: SVector<f64, NQ>,
+}
+
+/// A serial manipulator (see the module docs). Build it from a URDF with
+/// [`from_urdf`](Self::from_urdf), then choose θ with [`with_payload`](Self::with_payload),
+/// [`with_link_masses`](Self::with_link_masses) or [`with_parameters`](Self::with_parameters).
+#[derive(Debug, Clone)]
+pub struct SerialChain<const NQ: usize, const NP: usize = 0> {
+    /// Fixed transform from the parent body's frame to joint `i`'s frame (axis = z).
+    tree: [Transform; NQ],
+    prismatic: [bool; NQ],
+    /// The θ-independent part of each body's spatial inertia (body frame).
+    fixed: [SpatialInertia<f64>; NQ],
+    /// The nominal inertias of the bodies (before any parameter selection).
+    nominal: [SpatialInertia<f64>; NQ],
+    slots: Arc<Vec<Slot>>,
+    theta: SVector<f64, NP>,
+    names: Arc<Vec<String>>,
+    positive: [bool; NP],
+    gravity: Vector3<f64>,
+    damping: SVector<f64, NQ>,
+    coulomb: SVector<f64, NQ>,
+    friction_eps: f64,
+    armature: SVector<f64, NQ>,
+    limits: JointLimits<NQ>,
+    info: Arc<ChainInfo>,
+}
+
+impl<const NQ: usize> SerialChain<NQ, 0> {
+    /// Load the chain from `root` to `tip` of a URDF file (errors name the file and element;
+    /// see [`UrdfProblem`]).
+    pub fn from_urdf(path: impl AsRef<std::path::Path>, root: &str, tip: &str) -> Result<Self> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| Error::Io {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        Self::from_urdf_named(&text, &path.display().to_string(), root, tip)
+    }
+
+    /// Load from URDF text (errors name the file as `<string>`).
+    pub fn from_urdf_str(text: &str, root: &str, tip: &str) -> Result<Self> {
+        Self::from_urdf_named(text, "<string>", root, tip)
+    }
+
+    /// Load from URDF text, naming it `file` in errors.
+    pub fn from_urdf_named(text: &str, file: &str, root: &str, tip: &str) -> Result<Self> {
+        let built = urdf::build::<NQ>(text, file, root, tip)?;
+        let chain = SerialChain {
+            tree: built.tree,
+            prismatic: built.prismatic,
+            fixed: built.inertia,
+            nominal: built.inertia,
+            slots: Arc::new(Vec::new()),
+            theta: SVector::zeros(),
+            names: Arc::new(Vec::new()),
+            positive: [true; 0],
+            gravity: Vector3::new(0.0, 0.0, -9.81),
+            damping: built.damping,
+            coulomb: built.coulomb,
+            friction_eps: 0.01,
+            armature: SVector::zeros(),
+            limits: built.limits,
+            info: Arc::new(built.info),
+        };
+        chain.check_mass_matrix()?;
+        Ok(chain)
+    }
+}
+
+impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
+    /// Choose the uncertain parameters θ (`K` of them; [`Parameters`]). Errors: a selection of
+    /// another size, an unknown link, a payload with a non-positive mass
+    /// ([`Error::Urdf`] with [`UrdfProblem::Parameters`]).
+    pub fn with_parameters<const K: usize>(self, p: Parameters) -> Result<SerialChain<NQ, K>> {
+        let bad = |reason: String| Error::Urdf {
+            file: self.info.file.clone(),
+            element: "parameter selection".into(),
+            problem: UrdfProblem::Parameters { reason },
+        };
+        let mut fixed = self.nominal;
+        let mut slots = Vec::new();
+        let mut names = Vec::new();
+        let mut positive = Vec::new();
+        let mut theta = Vec::new();
+        match &p {
+            Parameters::Payload(pl) => {
+                if !(pl.mass.is_finite() && pl.mass > 0.0)
+                    || pl
+                        .com
+                        .iter()
+                        .chain(pl.inertia.iter().flatten())
+                        .any(|v| !v.is_finite())
+                {
+                    return Err(bad(format!(
+                        "a payload needs a finite mass > 0 and a finite centre of mass and inertia (mass {})",
+                        pl.mass
+                    )));
+                }
+                let body = NQ - 1;
+                let (rot, pos) = self.info.tip_frame.pose();
+                let ic = nalgebra::Matrix3::from_fn(|a, b| pl.inertia[a][b]);
+                slots.push(Slot::Payload {
+                    body,
+                    rot,
+                    pos,
+                    inertia_c: rot * ic * rot.transpose(),
+                });
+                slots.extend([
+                    Slot::PayloadMoment,
+                    Slot::PayloadMoment,
+                    Slot::PayloadMoment,
+                ]);
+                names.extend(
+                    ["payload_mass", "payload_mcx", "payload_mcy", "payload_mcz"].map(String::from),
+                );
+                positive.extend([true, false, false, false]);
+                theta.extend(pl.theta());
+            }
+            Parameters::LinkMasses => {
+                for (b, joint) in self.info.joints.iter().enumerate() {
+                    let nominal = self.nominal[b];
+                    fixed[b] = SpatialInertia::zero();
+                    slots.push(Slot::Scale {
+                        body: b,
+                        nominal_mass: nominal.m,
+                        nominal,
+                    });
+                    names.push(format!("{}_mass", joint.child));
+                    positive.push(true);
+                    theta.push(nominal.m);
+                }
+            }
+            Parameters::Standard(entries) => {
+                for (link, which) in entries {
+                    let Some((body, frame, inertia)) = self.info.link_in_body(link) else {
+                        return Err(bad(format!(
+                            "link `{link}` does not move with the chain (moving links: {})",
+                            self.info.moving_links().join(", ")
+                        )));
+                    };
+                    let basis = parameters::to_body(&frame, &which.basis());
+                    let value = which.value(&inertia);
+                    // Remove the nominal value's share from the fixed part.
+                    fixed[body] += basis.scaled(-value);
+                    slots.push(Slot::Linear { body, basis });
+                    names.push(format!("{link}_{}", which.suffix()));
+                    positive.push(which.is_positive());
+                    theta.push(value);
+                }
+            }
+        }
+        if slots.len() != K {
+            return Err(bad(format!(
+                "the selection has {} parameters, the chain type expects NP = {K}",
+                slots.len()
+            )));
+        }
+        Ok(SerialChain {
+            tree: self.tree,
+            prismatic: self.prismatic,
+            fixed,
+            nominal: self.nominal,
+            slots: Arc::new(slots),
+            theta: SVector::from_iterator(theta),
+            names: Arc::new(names),
+            positive: std::array::from_fn(|k| positive[k]),
+            gravity: self.gravity,
+            damping: self.damping,
+            coulomb: self.coulomb,
+            friction_eps: self.friction_eps,
+            armature: self.armature,
+            limits: self.limits,
+            info: self.info,
+        })
+    }
+
+    /// θ = a payload on the tip link, `[m, m c_x, m c_y, m c_z]` (tip link frame).
+    pub fn with_payload(self, payload: Payload) -> Result<SerialChain<NQ, 4>> {
+        self.with_parameters::<4>(Parameters::payload(payload))
+    }
+
+    /// θ = each moving body's mass (its standard parameters scaled with it).
+    pub fn with_link_masses(self) -> Result<SerialChain<NQ, NQ>> {
+        self.with_parameters::<NQ>(Parameters::link_masses())
+    }
+
+    /// The same chain with other parameter values θ (e.g. the true payload of a simulated
+    /// plant). Errors: a non-finite value, or a positive parameter (a mass) that is not > 0.
+    pub fn with_theta(mut self, theta: [f64; NP]) -> Result<Self> {
+        for (k, &v) in theta.iter().enumerate() {
+            if !v.is_finite() || (self.positive[k] && v <= 0.0) {
+                return Err(Error::InvalidParameter {
+                    name: "chain parameter θ",
+                    value: v,
+                    reason: "must be finite, and > 0 for masses and principal inertias",
+                });
+            }
+        }
+        self.theta = SVector::from(theta);
+        Ok(self)
+    }
+
+    /// Gravity as a vector in the root frame (default `[0, 0, −9.81]`, URDF's z up).
+    pub fn with_gravity(mut self, g: [f64; 3]) -> Result<Self> {
+        crate::error::check_finite("gravity", std::iter::once(&SVector::<f64, 3>::from(g)))?;
+        self.gravity = Vector3::from(g);
+        Ok(self)
+    }
+
+    /// Per-joint armature (reflected rotor inertia, kg·m² or kg), added to M's diagonal.
+    pub fn with_armature(mut self, armature: [f64; NQ]) -> Result<Self> {
+        for a in armature {
+            crate::error::non_negative("armature", a)?;
+        }
+        self.armature = SVector::from(armature);
+        Ok(self)
+    }
+
+    /// Override the URDF's friction: viscous `b` (N·m·s/rad) and Coulomb `f_c` (N·m) per joint.
+    pub fn with_friction(mut self, damping: [f64; NQ], coulomb: [f64; NQ]) -> Result<Self> {
+        for v in damping.iter().chain(&coulomb) {
+            crate::error::non_negative("friction", *v)?;
+        }
+        self.damping = SVector::from(damping);
+        self.coulomb = SVector::from(coulomb);
+        Ok(self)
+    }
+
+    /// No friction at all.
+    pub fn without_friction(mut self) -> Self {
+        self.damping = SVector::zeros();
+        self.coulomb = SVector::zeros();
+        self
+    }
+
+    /// The smoothing velocity ε of the Coulomb term `f_c tanh(q̇/ε)` (default 0.01 rad/s).
+    pub fn with_friction_epsilon(mut self, eps: f64) -> Result<Self> {
+        self.friction_eps = crate::error::positive("friction ε", eps)?;
+        Ok(self)
+    }
+
+    /// The URDF's joint limits.
+    pub fn limits(&self) -> &JointLimits<NQ> {
+        &self.limits
+    }
+
+    /// The movable joints' names, root to tip.
+    pub fn joint_names(&self) -> Vec<&str> {
+        self.info.joints.iter().map(|j| j.name.as_str()).collect()
+    }
+
+    /// What was loaded: joints, links, masses (for `qilc inspect`).
+    pub fn info(&self) -> &ChainInfo {
+        &self.info
+    }
+
+    /// The gravity vector in the root frame.
+    pub fn gravity_vector(&self) -> [f64; 3] {
+        self.gravity.into()
+    }
+
+    /// The armature per joint.
+    pub fn armature(&self) -> SVector<f64, NQ> {
+        self.armature
+    }
+
+    /// Viscous and Coulomb friction per joint.
+    pub fn friction(&self) -> (SVector<f64, NQ>, SVector<f64, NQ>) {
+        (self.damping, self.coulomb)
+    }
+
+    /// The bodies' spatial inertias at θ, in their frames.
+    fn inertias<D: Scalar>(&self, theta: &SVector<D, NP>) -> [SpatialInertia<D>; NQ] {
+        let mut inertia: [SpatialInertia<D>; NQ] = std::array::from_fn(|i| self.fixed[i].cast());
+        parameters::add_parameter_inertias(&self.slots, theta, &mut inertia);
+        inertia
+    }
+
+    /// The total mass the joints move at θ (kg).
+    pub fn moving_mass(&self) -> f64 {
+        self.inertias(&self.theta).iter().map(|i| i.m).sum()
+    }
+
+    fn friction_torque<D: Scalar>(&self, qd: &SVector<D, NQ>) -> SVector<D, NQ> {
+        let inv_eps = 1.0 / self.friction_eps;
+        SVector::from_fn(|j, _| {
+            let mut t = qd[j] * self.damping[j];
+            if self.coulomb[j] != 0.0 {
+                t += (qd[j] * inv_eps).tanh() * self.coulomb[j];
+            }
+            t
+        })
+    }
+
+    /// Rigid-body inverse dynamics by RNEA (no friction or armature): `M q̈ + C q̇ + g`.
+    pub fn rnea<D: Scalar>(
+        &self,
+        q: &SVector<D, NQ>,
+        qd: &SVector<D, NQ>,
+        qdd: &SVector<D, NQ>,
+        theta: &SVector<D, NP>,
+    ) -> SVector<D, NQ> {
+        let inertia = self.inertias(theta);
+        let t = Tree {
+            tree: &self.tree,
+            prismatic: &self.prismatic,
+            inertia: &inertia,
+        };
+        dynamics::rnea(&t, q, qd, Some(qdd), &self.gravity)
+    }
+
+    /// Kinetic energy `½ q̇ᵀ M(q) q̇` computed body by body (rigid bodies, no armature): an
+    /// independent check of the mass matrix.
+    pub fn kinetic_energy<D: Scalar>(
+        &self,
+        q: &SVector<D, NQ>,
+        qd: &SVector<D, NQ>,
+        theta: &SVector<D, NP>,
+    ) -> D {
+        let inertia = self.inertias(theta);
+        let t = Tree {
+            tree: &self.tree,
+            prismatic: &self.prismatic,
+            inertia: &inertia,
+        };
+        dynamics::kinetic_energy(&t, q, qd)
+    }
+
+    /// Potential energy of the bodies in gravity, `−Σ m_i gᵀ p_c,i` (root frame, J).
+    pub fn potential_energy(&self, q: &SVector<f64, NQ>) -> f64 {
+        let inertia = self.inertias(&self.theta);
+        let t = Tree {
+            tree: &self.tree,
+            prismatic: &self.prismatic,
+            inertia: &inertia,
+        };
+        dynamics::potential_energy(&t, q, &self.gravity)
+    }
+
+    /// Refuse a chain whose mass matrix at the zero pose is not positive definite (a joint
+    /// that moves no inertia).
+    fn check_mass_matrix(&self) -> Result<()> {
+        let q = SVector::<f64, NQ>::zeros();
+        let m = self.crba(&q, &self.theta);
+        for j in 0..NQ {
+            let sub = m.view((0, 0), (j + 1, j + 1)).clone_owned();
+            if sub.cholesky().is_none() || m[(j, j)] <= 1e-12 * m.diagonal().max().max(1e-300) {
+                let joint = &self.info.joints[j];
+                return Err(Error::Urdf {
+                    file: self.info.file.clone(),
+                    element: format!("joint `{}`", joint.name),
+                    problem: UrdfProblem::NoInertia,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
+    /// The mass matrix `M(q; θ)` by CRBA, plus the armature on its diagonal.
+    pub fn crba<D: Scalar>(
+        &self,
+        q: &SVector<D, NQ>,
+        theta: &SVector<D, NP>,
+    ) -> SMatrix<D, NQ, NQ> {
+        let inertia = self.inertias(theta);
+        let t = Tree {
+            tree: &self.tree,
+            prismatic: &self.prismatic,
+            inertia: &inertia,
+        };
+        let mut m = dynamics::crba(&t, q);
+        for j in 0..NQ {
+            m[(j, j)] += self.armature[j];
+        }
+        m
+    }
+
+    /// The bias torques `C(q, q̇) q̇ + g(q) + b q̇ + f_c tanh(q̇/ε)` by RNEA with `q̈ = 0`.
+    pub fn bias_torques<D: Scalar>(
+        &self,
+        q: &SVector<D, NQ>,
+        qd: &SVector<D, NQ>,
+        theta: &SVector<D, NP>,
+    ) -> SVector<D, NQ> {
+        let inertia = self.inertias(theta);
+        let t = Tree {
+            tree: &self.tree,
+            prismatic: &self.prismatic,
+            inertia: &inertia,
+        };
+        dynamics::rnea(&t, q, qd, None, &self.gravity) + self.friction_torque(qd)
+    }
+
+    /// Inverse dynamics `τ = M(q) q̈ + C(q, q̇) q̇ + g(q) + friction` by RNEA (with armature).
+    pub fn inverse<D: Scalar>(
+        &self,
+        q: &SVector<D, NQ>,
+        qd: &SVector<D, NQ>,
+        qdd: &SVector<D, NQ>,
+        theta: &SVector<D, NP>,
+    ) -> SVector<D, NQ> {
+        let rigid = self.rnea(q, qd, qdd, theta);
+        rigid + self.friction_torque(qd) + SVector::from_fn(|j, _| qdd[j] * self.armature[j])
+    }
+}
+
+/// `Manipulator<NQ, 2·NQ, NP>` for chains of 1 to 12 joints (one impl per size, so that `NX`
+/// is inferred at every call).
+macro_rules! manipulator_for_sizes {
+    ($($nq:literal => $nx:literal),*) => {$(
+        impl<const NP: usize> Manipulator<$nq, $nx, NP> for SerialChain<$nq, NP> {
+            fn parameters(&self) -> SVector<f64, NP> {
+                self.theta
+            }
+
+            fn parameter_names(&self) -> [String; NP] {
+                std::array::from_fn(|k| self.names[k].clone())
+            }
+
+            fn positive_parameters(&self) -> [bool; NP] {
+                self.positive
+            }
+
+            fn mass_matrix<D: Scalar>(
+                &self,
+                q: &SVector<D, $nq>,
+                theta: &SVector<D, NP>,
+            ) -> SMatrix<D, $nq, $nq> {
+                self.crba(q, theta)
+            }
+
+            fn bias<D: Scalar>(
+                &self,
+                q: &SVector<D, $nq>,
+                qd: &SVector<D, $nq>,
+                theta: &SVector<D, NP>,
+            ) -> SVector<D, $nq> {
+                self.bias_torques(q, qd, theta)
+            }
+
+            fn inverse_dynamics<D: Scalar>(
+                &self,
+                q: &SVector<D, $nq>,
+                qd: &SVector<D, $nq>,
+                qdd: &SVector<D, $nq>,
+                theta: &SVector<D, NP>,
+            ) -> SVector<D, $nq> {
+                self.inverse(q, qd, qdd, theta)
+            }
+        }
+    )*};
+}
+
+manipulator_for_sizes!(1 => 2, 2 => 4, 3 => 6, 4 => 8, 5 => 10, 6 => 12, 7 => 14, 8 => 16, 9 => 18, 10 => 20, 11 => 22, 12 => 24);
