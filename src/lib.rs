@@ -57,6 +57,7 @@ pub mod reference;
 pub mod report;
 pub mod scenario;
 pub mod studies;
+pub mod table;
 
 pub use error::{Error, Result};
 

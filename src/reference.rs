@@ -86,12 +86,28 @@ impl<const NQ: usize> Reference<NQ> {
     /// # Ok::<(), qilc::Error>(())
     /// ```
     pub fn cosine_swing(grid: &Grid, amplitude: [f64; NQ]) -> Self {
+        Self::cosine_swing_about(grid, [0.0; NQ], amplitude)
+    }
+
+    /// The same swing about a home pose: `q_d(t) = q_home + (a/2)(1 − cos(2πt/T))`, at rest at
+    /// `q_home` at both ends.
+    ///
+    /// ```
+    /// use qilc::prelude::*;
+    /// let grid = Grid::new(0.001, 2000)?;
+    /// let r = Reference::cosine_swing_about(&grid, [0.0, -0.785], [0.4, 0.3]);
+    /// assert!((r.q(1000)[1] - (-0.785 + 0.3)).abs() < 1e-12);
+    /// assert_eq!(r.qd(0)[0], 0.0);
+    /// # Ok::<(), qilc::Error>(())
+    /// ```
+    pub fn cosine_swing_about(grid: &Grid, home: [f64; NQ], amplitude: [f64; NQ]) -> Self {
         let a = SVector::from(amplitude);
+        let home = SVector::from(home);
         let w = 2.0 * std::f64::consts::PI / grid.duration();
         let sample = |t: usize| {
             let (s, c) = (w * grid.time(t)).sin_cos();
             (
-                a * (0.5 * (1.0 - c)),
+                home + a * (0.5 * (1.0 - c)),
                 a * (0.5 * w * s),
                 a * (0.5 * w * w * c),
             )

@@ -585,3 +585,60 @@ fn bad_urdfs_give_their_error_variants() {
         Err(Error::Io { .. })
     ));
 }
+
+/// The Panda example's claim (examples/panda.rs) on a 1 s swing: improved Q-ILC with a 1 kg
+/// payload the model believes is 0.2 kg cuts the error ≥ 10× in 10 trials.
+#[test]
+fn panda_example_learns_tenfold_in_ten_trials() {
+    use std::f64::consts::PI;
+    let home = [
+        0.0,
+        -PI / 4.0,
+        0.0,
+        -3.0 * PI / 4.0,
+        0.0,
+        PI / 2.0,
+        PI / 4.0,
+    ];
+    let com = [0.0, 0.0, 0.05];
+    let truth = panda().with_payload(Payload::point(1.0, com)).unwrap();
+    let nominal = panda().with_payload(Payload::point(0.2, com)).unwrap();
+    let servo = Pd::diagonal(
+        [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0],
+        [50.0, 50.0, 50.0, 50.0, 30.0, 25.0, 5.0],
+    );
+    let grid = Grid::new(0.001, 1000).unwrap();
+    let reference = Reference::cosine_swing_about(&grid, home, [0.4, 0.3, 0.4, 0.4, 0.5, 0.5, 0.6]);
+    servo
+        .check_sampled(&nominal, &reference, &nominal.parameters())
+        .unwrap();
+    // The vendor's Kd₇ = 15 without armature is refused: dt·Kd/M₇₇ > 2.
+    let mut vendor = servo;
+    vendor.kd[6] = 15.0;
+    let e = vendor.check_sampled(&nominal, &reference, &nominal.parameters());
+    assert!(
+        matches!(e, Err(Error::UnstableServo { joint: 6, .. })),
+        "{e:?}"
+    );
+    let law = QIlc::improved(Weights::diagonal(1e6, 1e3, 1.0));
+    let mut plant = SimulatedPlant::new(truth, servo);
+    let run = Experiment::new(nominal, servo, reference, law)
+        .first_input(FirstInput::GravityCompensation)
+        .trials(10)
+        .run(&mut plant)
+        .unwrap();
+    let ratio = run.trials[0].e_theta_sum() / run.trials[10].e_theta_sum();
+    println!(
+        "Panda, 1 s swing: error {:.3e} → {:.3e} rad ({ratio:.0}×)",
+        run.trials[0].e_theta_sum(),
+        run.trials[10].e_theta_sum()
+    );
+    assert!(ratio >= 10.0, "{ratio}");
+    // Monotone after the first trials.
+    assert!(
+        run.trials
+            .windows(2)
+            .skip(1)
+            .all(|w| w[1].e_theta_sum() < w[0].e_theta_sum())
+    );
+}

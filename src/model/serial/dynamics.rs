@@ -20,7 +20,7 @@
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
-use super::spatial::{Force, Motion, SpatialInertia, Transform};
+use super::spatial::{Force, InertiaOp, Motion, SpatialInertia, Transform};
 use crate::model::Scalar;
 
 /// The joint's own motion: a rotation about `z` by `q` or a translation along `z` by `q`.
@@ -144,8 +144,10 @@ pub(crate) struct Tree<'a, D: Scalar, const N: usize> {
 
 /// Inverse dynamics by RNEA: `τ = M(q) q̈ + C(q, q̇) q̇ + g(q)` (rigid bodies only: friction and
 /// armature are added by the caller). `gravity` is the gravity vector in the root frame.
-pub(crate) fn rnea<D: Scalar, const N: usize>(
-    t: &Tree<'_, D, N>,
+pub(crate) fn rnea<D: Scalar, I: InertiaOp<D>, const N: usize>(
+    tree: &[Transform; N],
+    prismatic: &[bool; N],
+    inertias: &[I; N],
     q: &SVector<D, N>,
     qd: &SVector<D, N>,
     qdd: Option<&SVector<D, N>>,
@@ -160,12 +162,12 @@ pub(crate) fn rnea<D: Scalar, const N: usize>(
     let mut forces = [Force::<D>::zero(); N];
     let mut poses = [JointPose::Rotation(zero, zero); N];
     for i in 0..N {
-        let pose = JointPose::new(t.prismatic[i], q[i]);
+        let pose = JointPose::new(prismatic[i], q[i]);
         poses[i] = pose;
-        v = pose.motion(&t.tree[i].motion(&v));
-        a = pose.motion(&t.tree[i].motion(&a));
+        v = pose.motion(&tree[i].motion(&v));
+        a = pose.motion(&tree[i].motion(&a));
         let (w, acc) = (qd[i], qdd.map_or(zero, |x| x[i]));
-        if t.prismatic[i] {
+        if prismatic[i] {
             v.lin[2] += w;
             // v × [0; q̇ e_z] = [0; ω × q̇ e_z]
             a.lin += Vector3::new(v.ang[1] * w, -(v.ang[0] * w), zero);
@@ -177,15 +179,15 @@ pub(crate) fn rnea<D: Scalar, const N: usize>(
             a.lin += Vector3::new(v.lin[1] * w, -(v.lin[0] * w), zero);
             a.ang[2] += acc;
         }
-        let inertia = &t.inertia[i];
-        forces[i] = inertia.apply(&a) + v.cross_force(&inertia.apply(&v));
+        let inertia = &inertias[i];
+        forces[i] = inertia.apply_to(&a) + v.cross_force(&inertia.apply_to(&v));
     }
     let mut tau = SVector::<D, N>::from_element(zero);
     for i in (0..N).rev() {
         let f = forces[i];
-        tau[i] = if t.prismatic[i] { f.lin[2] } else { f.ang[2] };
+        tau[i] = if prismatic[i] { f.lin[2] } else { f.ang[2] };
         if i > 0 {
-            let back = t.tree[i].force_back(&poses[i].force_back(&f));
+            let back = tree[i].force_back(&poses[i].force_back(&f));
             forces[i - 1] += back;
         }
     }

@@ -46,7 +46,8 @@ use parameters::Slot;
 use spatial::{SpatialInertia, Transform};
 
 use crate::error::{Error, Result, UrdfProblem};
-use crate::model::{Manipulator, Scalar};
+use crate::model::{AccelerationJacobian, Manipulator, Scalar};
+use num_dual::DualSVec64;
 
 /// Position, velocity and effort limits per joint, as the URDF gives them (`±∞` where it
 /// gives none: continuous joints, a missing `<limit>`, or a zero velocity/effort).
@@ -85,6 +86,19 @@ pub struct SerialChain<const NQ: usize, const NP: usize = 0> {
     armature: SVector<f64, NQ>,
     limits: JointLimits<NQ>,
     info: Arc<ChainInfo>,
+}
+
+/// The number of actuated joints on the path `root` → `tip` of a URDF, to choose `NQ` at run
+/// time (the command line dispatches on it). Errors as [`SerialChain::from_urdf_named`].
+pub fn actuated_joint_count(text: &str, file: &str, root: &str, tip: &str) -> Result<usize> {
+    match SerialChain::<1>::from_urdf_named(text, file, root, tip) {
+        Ok(_) => Ok(1),
+        Err(Error::Urdf {
+            problem: UrdfProblem::JointCount { found, .. },
+            ..
+        }) if found != 1 => Ok(found),
+        Err(e) => Err(e),
+    }
 }
 
 impl<const NQ: usize> SerialChain<NQ, 0> {
@@ -368,7 +382,15 @@ impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
             prismatic: &self.prismatic,
             inertia: &inertia,
         };
-        dynamics::rnea(&t, q, qd, Some(qdd), &self.gravity)
+        dynamics::rnea(
+            t.tree,
+            t.prismatic,
+            t.inertia,
+            q,
+            qd,
+            Some(qdd),
+            &self.gravity,
+        )
     }
 
     /// Kinetic energy `½ q̇ᵀ M(q) q̇` computed body by body (rigid bodies, no armature): an
@@ -452,7 +474,8 @@ impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
             prismatic: &self.prismatic,
             inertia: &inertia,
         };
-        dynamics::rnea(&t, q, qd, None, &self.gravity) + self.friction_torque(qd)
+        dynamics::rnea(t.tree, t.prismatic, t.inertia, q, qd, None, &self.gravity)
+            + self.friction_torque(qd)
     }
 
     /// Inverse dynamics `τ = M(q) q̈ + C(q, q̇) q̇ + g(q) + friction` by RNEA (with armature).
@@ -465,6 +488,69 @@ impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
     ) -> SVector<D, NQ> {
         let rigid = self.rnea(q, qd, qdd, theta);
         rigid + self.friction_torque(qd) + SVector::from_fn(|j, _| qdd[j] * self.armature[j])
+    }
+}
+
+impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
+    /// [`Manipulator::acceleration_jacobian`] for the chain: the bodies' inertias evaluated once
+    /// in `f64` at θ, `q̈` by CRBA + Cholesky + RNEA in `f64`, and the inverse dynamics (RNEA
+    /// with constant inertias, friction, armature) differentiated in `(q, q̇)` by forward-mode
+    /// AD.
+    pub fn acceleration_derivatives<const NX: usize>(
+        &self,
+        q: &SVector<f64, NQ>,
+        qd: &SVector<f64, NQ>,
+        tau: &SVector<f64, NQ>,
+        theta: &SVector<f64, NP>,
+    ) -> Option<AccelerationJacobian<NQ, NX>> {
+        use spatial::ConstInertia;
+        let inertia = self.inertias::<f64>(theta);
+        let consts: [ConstInertia; NQ] = std::array::from_fn(|i| ConstInertia(inertia[i]));
+        let t = Tree {
+            tree: &self.tree,
+            prismatic: &self.prismatic,
+            inertia: &inertia,
+        };
+        let mut m = dynamics::crba(&t, q);
+        for j in 0..NQ {
+            m[(j, j)] += self.armature[j];
+        }
+        let chol = m.cholesky()?;
+        let bias = dynamics::rnea(
+            &self.tree,
+            &self.prismatic,
+            &consts,
+            q,
+            qd,
+            None,
+            &self.gravity,
+        ) + self.friction_torque(qd);
+        let qdd = chol.solve(&(tau - bias));
+        let x = crate::reference::join::<f64, NQ, NX>(q, qd);
+        let (_, did) = num_dual::jacobian(
+            |xd: SVector<DualSVec64<NX>, NX>| {
+                let (qq, qqd) = crate::reference::split::<_, NQ, NX>(&xd);
+                let a = qdd.map(DualSVec64::<NX>::from);
+                dynamics::rnea(
+                    &self.tree,
+                    &self.prismatic,
+                    &consts,
+                    &qq,
+                    &qqd,
+                    Some(&a),
+                    &self.gravity,
+                ) + self.friction_torque(&qqd)
+                    + SVector::from_fn(|j, _| a[j] * self.armature[j])
+            },
+            &x,
+        );
+        let d_torque = chol.inverse();
+        let d_state = -(d_torque * did);
+        (qdd.iter().chain(d_state.iter()).all(|v| v.is_finite())).then_some(AccelerationJacobian {
+            qdd,
+            d_state,
+            d_torque,
+        })
     }
 }
 
@@ -510,6 +596,16 @@ macro_rules! manipulator_for_sizes {
                 theta: &SVector<D, NP>,
             ) -> SVector<D, $nq> {
                 self.inverse(q, qd, qdd, theta)
+            }
+
+            fn acceleration_jacobian(
+                &self,
+                q: &SVector<f64, $nq>,
+                qd: &SVector<f64, $nq>,
+                tau: &SVector<f64, $nq>,
+                theta: &SVector<f64, NP>,
+            ) -> Option<AccelerationJacobian<$nq, $nx>> {
+                self.acceleration_derivatives(q, qd, tau, theta)
             }
         }
     )*};

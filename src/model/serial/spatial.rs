@@ -319,6 +319,36 @@ impl<D: Scalar> SpatialInertia<D> {
     }
 }
 
+/// Something that maps a motion to a force like a spatial inertia: [`SpatialInertia<D>`] over
+/// the same scalar, or [`ConstInertia`] (constant `f64` entries times dual motions, half the
+/// work when only the motion carries derivatives).
+pub trait InertiaOp<D: Scalar> {
+    /// `I v̂`.
+    fn apply_to(&self, v: &Motion<D>) -> Force<D>;
+}
+
+impl<D: Scalar> InertiaOp<D> for SpatialInertia<D> {
+    #[inline]
+    fn apply_to(&self, v: &Motion<D>) -> Force<D> {
+        self.apply(v)
+    }
+}
+
+/// A spatial inertia with constant entries, applied to motions of any scalar.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConstInertia(pub SpatialInertia<f64>);
+
+impl<D: Scalar> InertiaOp<D> for ConstInertia {
+    #[inline]
+    fn apply_to(&self, v: &Motion<D>) -> Force<D> {
+        let i = &self.0;
+        Force {
+            ang: rotate(&i.ibar, &v.ang) + cross_const(&i.h, &v.lin),
+            lin: v.lin.map(|x| x * i.m) - cross_const(&i.h, &v.ang),
+        }
+    }
+}
+
 impl<D: Scalar> std::ops::Add for SpatialInertia<D> {
     type Output = Self;
     fn add(self, o: Self) -> Self {
