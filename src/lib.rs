@@ -42,6 +42,7 @@
 //! # Ok::<(), qilc::Error>(())
 //! ```
 
+pub mod ad;
 pub mod bench_report;
 pub mod discrete;
 pub mod error;
