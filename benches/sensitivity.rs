@@ -1,6 +1,8 @@
 //! Linearization cost: AD vs finite differences, per step and lifted.
 //!
-//! Rows: `step_jacobian/{ad,forward_fd,central_fd}` on the arm with its PD loop, and
+//! Rows: `step_jacobian/{ad,full_ad,forward_fd,central_fd}` on the arm with its PD loop (`ad`
+//! is the structured derivative: AD of the inverse dynamics chained through RK4; `full_ad`
+//! pushes num-dual's duals through the whole step), and
 //! `lifted/{ad,fd}/N` for N ∈ {50, 100, 200, 500}: AD Jacobians along the trial plus forward
 //! column propagation, against perturb-and-re-simulate finite differences. Before timing, each
 //! group checks once that AD and FD agree and prints the largest relative difference.
@@ -60,6 +62,9 @@ fn step_jacobian(c: &mut Criterion) {
     let mut g = c.benchmark_group("step_jacobian");
     g.bench_function("ad", |bch| {
         bch.iter(|| map.jacobians(black_box(&x), black_box(&u), &r, &theta))
+    });
+    g.bench_function("full_ad", |bch| {
+        bch.iter(|| map.jacobians_full_ad(black_box(&x), black_box(&u), &r, &theta))
     });
     for (name, scheme, h) in [
         ("forward_fd", Difference::Forward, 1e-7),

@@ -64,3 +64,136 @@ fn unknown_command_fails_with_usage() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("Usage"));
 }
+
+fn qilc(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_qilc"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// `qilc inspect` on the shared Panda: the chain summary, and with `--states` one JSON object
+/// per row whose numbers equal the library's to the last printed digit.
+#[test]
+fn inspect_prints_the_chain_and_the_dynamics_at_given_states() {
+    use nalgebra::SVector;
+    use qilc::model::Manipulator;
+    use qilc::model::serial::SerialChain;
+    let urdf = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/data/robots/panda.urdf"
+    );
+    let out = qilc(&[
+        "inspect",
+        urdf,
+        "--root",
+        "panda_link0",
+        "--tip",
+        "panda_link8",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("7 actuated joints"), "{text}");
+    assert!(text.contains("panda_joint4") && text.contains("-3.0718"));
+    assert!(
+        text.contains("mass moved by the joints 16.822132 kg"),
+        "{text}"
+    );
+
+    let dir = out_dir("inspect");
+    std::fs::create_dir_all(&dir).unwrap();
+    let states = dir.join("states.csv");
+    let mut csv = String::new();
+    let names: Vec<String> = ["q", "qd", "tau"]
+        .iter()
+        .flat_map(|p| (1..=7).map(move |j| format!("{p}{j}")))
+        .collect();
+    csv.push_str(&names.join(","));
+    csv.push('\n');
+    let rows = [
+        [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785],
+        [0.3, 0.2, -0.4, -1.5, 0.6, 2.0, -0.3],
+    ];
+    for (k, q) in rows.iter().enumerate() {
+        let vals: Vec<String> = q
+            .iter()
+            .chain([0.1 * k as f64; 7].iter())
+            .chain([1.0, -2.0, 0.5, 3.0, 0.1, 0.2, 0.05].iter())
+            .map(|v| v.to_string())
+            .collect();
+        csv.push_str(&vals.join(","));
+        csv.push('\n');
+    }
+    std::fs::write(&states, csv).unwrap();
+    let out = qilc(&[
+        "inspect",
+        urdf,
+        "--root",
+        "panda_link0",
+        "--tip",
+        "panda_link8",
+        "--states",
+        states.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let chain = SerialChain::<7>::from_urdf(urdf, "panda_link0", "panda_link8").unwrap();
+    let th = SVector::<f64, 0>::zeros();
+    let lines: Vec<&str> = std::str::from_utf8(&out.stdout).unwrap().lines().collect();
+    assert_eq!(lines.len(), 2);
+    for (k, line) in lines.iter().enumerate() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        let q = SVector::<f64, 7>::from(rows[k]);
+        let qd = SVector::<f64, 7>::from_element(0.1 * k as f64);
+        let tau = SVector::<f64, 7>::from([1.0, -2.0, 0.5, 3.0, 0.1, 0.2, 0.05]);
+        let m = chain.mass_matrix(&q, &th);
+        let qdd = chain.forward_dynamics(&q, &qd, &tau, &th);
+        let grav = chain.gravity(&q, &th);
+        let bias = chain.bias(&q, &qd, &th);
+        for i in 0..7 {
+            for j in 0..7 {
+                assert_eq!(v["m"][i][j].as_f64().unwrap(), m[(i, j)]);
+            }
+            assert_eq!(v["qdd"][i].as_f64().unwrap(), qdd[i]);
+            assert_eq!(v["gravity"][i].as_f64().unwrap(), grav[i]);
+            assert_eq!(v["bias"][i].as_f64().unwrap(), bias[i]);
+        }
+    }
+    // A missing column is refused, naming the file and the column.
+    std::fs::write(&states, "q1,q2\n0,0\n").unwrap();
+    let out = qilc(&[
+        "inspect",
+        urdf,
+        "--root",
+        "panda_link0",
+        "--tip",
+        "panda_link8",
+        "--states",
+        states.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("states.csv") && err.contains("missing column `q3`"),
+        "{err}"
+    );
+    // A wrong tip names the element.
+    let out = qilc(&[
+        "inspect",
+        urdf,
+        "--root",
+        "panda_link0",
+        "--tip",
+        "panda_link99",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("tip link `panda_link99`"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -18,7 +18,9 @@ pub mod serial;
 pub mod two_link;
 
 use nalgebra::{SMatrix, SVector};
-use num_dual::{DualNum, DualSVec64};
+use num_dual::DualNum;
+
+use crate::ad::ArrayDual;
 
 pub use serial::SerialChain;
 pub use two_link::TwoLinkArm;
@@ -121,6 +123,7 @@ pub trait Manipulator<const NQ: usize, const NX: usize, const NP: usize>:
     ///
     /// with `ID` the inverse dynamics at the fixed `q̈* = q̈` (differentiating `M q̈ + C q̇ + D = τ`).
     /// Only the inverse dynamics is differentiated, by forward-mode AD in `2·NQ` directions
+    /// (with [`ArrayDual`], the lean dual of the hot path; num-dual's types give the same)
     /// (the torque enters linearly and `M` does not depend on `q̇`), which is several times
     /// cheaper than pushing duals through the Cholesky solve. `None` if `M` is not positive
     /// definite (non-physical θ).
@@ -133,11 +136,11 @@ pub trait Manipulator<const NQ: usize, const NX: usize, const NP: usize>:
     ) -> Option<AccelerationJacobian<NQ, NX>> {
         let chol = self.mass_matrix(q, theta).cholesky()?;
         let qdd = chol.solve(&(tau - self.bias(q, qd, theta)));
-        let qdd_d = qdd.map(DualSVec64::<NX>::from);
-        let theta_d = theta.map(DualSVec64::<NX>::from);
+        let qdd_d = qdd.map(ArrayDual::<NX>::from);
+        let theta_d = theta.map(ArrayDual::<NX>::from);
         let x = crate::reference::join::<f64, NQ, NX>(q, qd);
-        let (_, did) = num_dual::jacobian(
-            |xd: SVector<DualSVec64<NX>, NX>| {
+        let (_, did) = crate::ad::jacobian(
+            |xd: SVector<ArrayDual<NX>, NX>| {
                 let (qq, qqd) = crate::reference::split::<_, NQ, NX>(&xd);
                 self.inverse_dynamics(&qq, &qqd, &qdd_d, &theta_d)
             },
@@ -163,12 +166,12 @@ pub trait Manipulator<const NQ: usize, const NX: usize, const NP: usize>:
     ) -> Option<SMatrix<f64, NQ, NP>> {
         let chol = self.mass_matrix(q, theta).cholesky()?;
         let (qq, qqd, a) = (
-            q.map(DualSVec64::<NP>::from),
-            qd.map(DualSVec64::<NP>::from),
-            qdd.map(DualSVec64::<NP>::from),
+            q.map(ArrayDual::<NP>::from),
+            qd.map(ArrayDual::<NP>::from),
+            qdd.map(ArrayDual::<NP>::from),
         );
-        let (_, did) = num_dual::jacobian(
-            |th: SVector<DualSVec64<NP>, NP>| self.inverse_dynamics(&qq, &qqd, &a, &th),
+        let (_, did) = crate::ad::jacobian(
+            |th: SVector<ArrayDual<NP>, NP>| self.inverse_dynamics(&qq, &qqd, &a, &th),
             theta,
         );
         Some(-chol.solve(&did))

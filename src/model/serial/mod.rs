@@ -45,9 +45,9 @@ use dynamics::Tree;
 use parameters::Slot;
 use spatial::{SpatialInertia, Transform};
 
+use crate::ad::ArrayDual;
 use crate::error::{Error, Result, UrdfProblem};
 use crate::model::{AccelerationJacobian, Manipulator, Scalar};
-use num_dual::DualSVec64;
 
 /// Position, velocity and effort limits per joint, as the URDF gives them (`±∞` where it
 /// gives none: continuous joints, a missing `<limit>`, or a zero velocity/effort).
@@ -527,10 +527,10 @@ impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
         ) + self.friction_torque(qd);
         let qdd = chol.solve(&(tau - bias));
         let x = crate::reference::join::<f64, NQ, NX>(q, qd);
-        let (_, did) = num_dual::jacobian(
-            |xd: SVector<DualSVec64<NX>, NX>| {
+        let (_, did) = crate::ad::jacobian(
+            |xd: SVector<ArrayDual<NX>, NX>| {
                 let (qq, qqd) = crate::reference::split::<_, NQ, NX>(&xd);
-                let a = qdd.map(DualSVec64::<NX>::from);
+                let a = qdd.map(ArrayDual::<NX>::from);
                 dynamics::rnea(
                     &self.tree,
                     &self.prismatic,
