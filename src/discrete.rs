@@ -143,19 +143,27 @@ impl<const NQ: usize> Pd<NQ> {
 }
 
 impl<const NQ: usize> Pd<NQ> {
-    /// Check that the sampled servo loop is stable along the reference: the velocity feedback
-    /// held over one sample changes a joint's velocity by the factor `1 − dt·Kd_j / M_jj`, so
-    /// `dt·Kd_j / M_jj(q_d(t)) < 2` is needed at every sample (`M` with the model's armature).
-    /// Refuses with [`Error::UnstableServo`] naming the joint and the sample of the worst
-    /// ratio. (The Panda's vendor gain Kd₇ = 15 at dt = 1 ms fails it with the URDF's
-    /// inertias: M₇₇ ≈ 0.0067 kg·m², ratio ≈ 2.2.)
+    /// Check that the sampled servo loop is stable along the reference. Over one sample the
+    /// velocity feedback held by the zero-order hold changes the velocity of each mode of
+    /// `M q̈ = −Kd q̇` by the factor `1 − dt·λ`, with `λ` an eigenvalue of `M⁻¹ Kd`, so
+    ///
+    /// ```text
+    /// dt · λ_max(Kd^{1/2} M(q_d(t))⁻¹ Kd^{1/2}) < 2       at every sample t
+    /// ```
+    ///
+    /// is needed (`M` with the model's armature; the proportional term only tightens this by
+    /// `Kp dt²/2`, negligible at robot rates). This includes the per-joint test
+    /// `dt·Kd_j / M_jj < 2` and is stricter where joints are inertially coupled (a wrist near a
+    /// singular pose). Refuses with [`Error::UnstableServo`] at the sample of the worst ratio,
+    /// naming the joint that dominates that mode. (The Panda's vendor gain Kd₇ = 15 at
+    /// dt = 1 ms fails it with the URDF's inertias: M₇₇ ≈ 0.0067 kg·m².)
     ///
     /// ```
     /// use qilc::prelude::*;
     /// let arm = TwoLinkArm::paper();
     /// let reference = Reference::cosine_swing(&Grid::new(0.01, 100)?, [1.0, 0.8]);
     /// Pd::diagonal([50.0; 2], [10.0; 2]).check_sampled(&arm, &reference, &arm.parameters())?;
-    /// let stiff = Pd::diagonal([50.0; 2], [100.0; 2]); // dt·Kd/M22 = 1/0.333 = 3
+    /// let stiff = Pd::diagonal([50.0; 2], [80.0; 2]);
     /// assert!(matches!(
     ///     stiff.check_sampled(&arm, &reference, &arm.parameters()),
     ///     Err(Error::UnstableServo { joint: 1, .. })
@@ -172,14 +180,25 @@ impl<const NQ: usize> Pd<NQ> {
         M: Manipulator<NQ, NX, NP>,
     {
         let dt = reference.grid().dt();
+        let sqrt_kd = nalgebra::SMatrix::<f64, NQ, NQ>::from_diagonal(&self.kd.map(f64::sqrt));
         let mut worst = (0.0f64, 0, 0);
         for t in 0..=reference.grid().len() {
             let m = model.mass_matrix(&reference.q(t), theta);
-            for j in 0..NQ {
-                let ratio = dt * self.kd[j] / m[(j, j)];
-                if ratio >= worst.0 || ratio.is_nan() {
-                    worst = (ratio, j, t);
-                }
+            let Some(inv) = m.cholesky().map(|c| c.inverse()) else {
+                return Err(Error::NotPositiveDefinite {
+                    what: "mass matrix M(q_d) along the reference",
+                    sample: t,
+                });
+            };
+            let a = sqrt_kd * inv * sqrt_kd;
+            // Dynamic size for the eigen-solver (nalgebra's static one needs typenum bounds);
+            // this runs once per scenario, not per trial.
+            let eig = nalgebra::DMatrix::from_fn(NQ, NQ, |i, j| a[(i, j)]).symmetric_eigen();
+            let k = eig.eigenvalues.imax();
+            let ratio = dt * eig.eigenvalues[k];
+            if ratio >= worst.0 || ratio.is_nan() {
+                let joint = eig.eigenvectors.column(k).iamax();
+                worst = (ratio, joint, t);
             }
         }
         let (ratio, joint, sample) = worst;

@@ -169,7 +169,7 @@ pub enum Error {
     },
 
     /// A data file (CSV, state file) is malformed: the file, the line (1-based) and the column.
-    #[error("{file}, line {line}: {reason}")]
+    #[error("{file}{}: {reason}", if *line > 0 { format!(", line {line}") } else { String::new() })]
     DataFile {
         /// The file's path or role.
         file: String,

@@ -5,8 +5,7 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::experiment::Run;
-use crate::reference::Reference;
+use crate::scenario::ScenarioResult;
 
 /// A named series of `(x, y)` points, optionally with a shaded band `(x, low, high)` around it.
 pub struct Series<'a> {
@@ -190,73 +189,80 @@ pub fn draw(path: &Path, title: &str, panels: &[Panel<'_>], columns: usize) -> R
     root.present().map_err(|e| err(e.to_string()))
 }
 
-/// Error norm per joint vs trial (log scale), one line per run: `‖e_θ,j‖₂` panels per joint.
-pub fn error_norms(path: &Path, title: &str, runs: &[(&str, &Run<2, 4>)]) -> Result<()> {
-    let panels: Vec<Panel<'_>> = (0..2)
+fn columns(nq: usize) -> usize {
+    nq.clamp(1, 4)
+}
+
+/// Error norm per joint vs trial (log scale), one line per run of `members`: `‖e_θ,j‖₂`
+/// panels per joint, titled with the joint's name.
+pub fn error_norms(
+    path: &Path,
+    title: &str,
+    result: &ScenarioResult,
+    members: &[usize],
+) -> Result<()> {
+    let nq = result.joint_names.len();
+    let panels: Vec<Panel<'_>> = (0..nq)
         .map(|j| Panel {
-            title: format!("joint {}: ‖e_θ‖₂ over the trial", j + 1),
+            title: format!("{}: ‖e_θ‖₂ over the trial", result.joint_names[j]),
             x_label: "trial",
             y_label: "‖e_θ‖₂ (rad)",
             log_y: true,
-            series: runs
+            series: members
                 .iter()
-                .map(|(name, run)| Series {
-                    label: name,
-                    points: run
-                        .trials
-                        .iter()
-                        .map(|t| (t.index as f64, t.e_theta[j]))
-                        .collect(),
-                    band: vec![],
+                .map(|&i| {
+                    let run = &result.runs[i];
+                    Series {
+                        label: &run.name,
+                        points: run
+                            .trials
+                            .iter()
+                            .map(|t| (t.index as f64, t.e_theta[j]))
+                            .collect(),
+                        band: vec![],
+                    }
                 })
                 .collect(),
             hlines: vec![],
         })
         .collect();
-    draw(path, title, &panels, 2)
+    draw(path, title, &panels, columns(nq))
 }
 
-/// Last trial: joint angles vs the reference (top row) and the angle error over time (bottom
-/// row), one panel per joint, degrees.
-pub fn tracking(
-    path: &Path,
-    title: &str,
-    reference: &Reference<2>,
-    runs: &[(&str, &Run<2, 4>)],
-) -> Result<()> {
-    let grid = *reference.grid();
-    let last = runs.first().map_or(0, |r| r.1.trials.len() - 1);
-    let states = |run: &Run<2, 4>| -> Vec<nalgebra::SVector<f64, 4>> {
-        run.last_trial
-            .truth
-            .clone()
-            .unwrap_or_else(|| run.last_trial.measured.clone())
-    };
+/// Last trial: joint angles vs the reference (one panel per joint) and the angle error over
+/// time (one panel per joint), degrees.
+pub fn tracking(path: &Path, title: &str, result: &ScenarioResult) -> Result<()> {
+    let nq = result.joint_names.len();
+    let dt = result.dt;
+    let last = result.runs.first().map_or(0, |r| r.trials.len() - 1);
     let mut panels: Vec<Panel<'_>> = Vec::new();
-    for j in 0..2 {
+    for j in 0..nq {
         let mut series = vec![Series {
             label: "reference q_d",
-            points: (0..=grid.len())
-                .map(|t| (grid.time(t), reference.q(t)[j].to_degrees()))
+            points: result
+                .reference
+                .iter()
+                .enumerate()
+                .map(|(t, q)| (t as f64 * dt, q[j].to_degrees()))
                 .collect(),
             band: vec![],
         }];
-        for (name, run) in runs {
+        for run in &result.runs {
             series.push(Series {
-                label: name,
-                points: std::iter::once((0.0, reference.q(0)[j].to_degrees()))
+                label: &run.name,
+                points: std::iter::once((0.0, result.reference[0][j].to_degrees()))
                     .chain(
-                        states(run)
+                        run.last_states
                             .iter()
                             .enumerate()
-                            .map(|(t, x)| (grid.time(t + 1), x[j].to_degrees())),
+                            .map(|(t, x)| ((t + 1) as f64 * dt, x[j].to_degrees())),
                     )
                     .collect(),
                 band: vec![],
             });
         }
         panels.push(Panel {
-            title: format!("joint {}: angle in trial {last}", j + 1),
+            title: format!("{}: angle in trial {last}", result.joint_names[j]),
             x_label: "time (s)",
             y_label: "q (deg)",
             log_y: false,
@@ -264,18 +270,20 @@ pub fn tracking(
             hlines: vec![],
         });
     }
-    for j in 0..2 {
-        let series = runs
+    for j in 0..nq {
+        let series = result
+            .runs
             .iter()
-            .map(|(name, run)| Series {
-                label: name,
-                points: states(run)
+            .map(|run| Series {
+                label: &run.name,
+                points: run
+                    .last_states
                     .iter()
                     .enumerate()
                     .map(|(t, x)| {
                         (
-                            grid.time(t + 1),
-                            (reference.q(t + 1)[j] - x[j]).to_degrees(),
+                            (t + 1) as f64 * dt,
+                            (result.reference[t + 1][j] - x[j]).to_degrees(),
                         )
                     })
                     .collect(),
@@ -283,7 +291,7 @@ pub fn tracking(
             })
             .collect();
         panels.push(Panel {
-            title: format!("joint {}: error e_θ in trial {last}", j + 1),
+            title: format!("{}: error e_θ in trial {last}", result.joint_names[j]),
             x_label: "time (s)",
             y_label: "e_θ (deg)",
             log_y: false,
@@ -291,7 +299,41 @@ pub fn tracking(
             hlines: vec![],
         });
     }
-    draw(path, title, &panels, 2)
+    draw(path, title, &panels, columns(nq))
+}
+
+/// The parameter estimates θ̂ after each trial, one panel per parameter, against the truth.
+pub fn parameters(path: &Path, title: &str, result: &ScenarioResult) -> Result<()> {
+    let panels: Vec<Panel<'_>> = result
+        .parameter_names
+        .iter()
+        .enumerate()
+        .map(|(k, name)| {
+            let series = result
+                .runs
+                .iter()
+                .filter(|r| r.estimator.is_some())
+                .map(|r| Series {
+                    label: &r.name,
+                    points: r
+                        .trials
+                        .iter()
+                        .filter_map(|t| t.theta_hat.as_ref().map(|th| (t.index as f64, th[k])))
+                        .collect(),
+                    band: vec![],
+                })
+                .collect();
+            Panel {
+                title: format!("{name}: estimate after each trial"),
+                x_label: "trial",
+                y_label: "θ̂",
+                log_y: false,
+                series,
+                hlines: vec![("truth", result.true_parameters[k])],
+            }
+        })
+        .collect();
+    draw(path, title, &panels, columns(panels.len()))
 }
 
 /// Monte-Carlo error norms: median per trial with the 10–90 % band, one line per run.
@@ -394,36 +436,36 @@ pub fn estimation(path: &Path, study: &crate::studies::EstimationStudy) -> Resul
     )
 }
 
-/// The last trial's applied torque per run against the actuator limit.
-pub fn torques(
-    path: &Path,
-    title: &str,
-    dt: f64,
-    max: [f64; 2],
-    runs: &[(&str, &Run<2, 4>)],
-) -> Result<()> {
-    let panels: Vec<Panel<'_>> = (0..2)
+/// The last trial's applied torque per run against the actuator limit, one panel per joint.
+pub fn torques(path: &Path, title: &str, result: &ScenarioResult) -> Result<()> {
+    let nq = result.joint_names.len();
+    let max = result.torque_limit.clone().unwrap_or_else(|| vec![f64::INFINITY; nq]);
+    let panels: Vec<Panel<'_>> = (0..nq)
         .map(|j| Panel {
-            title: format!("joint {}: applied torque, last trial", j + 1),
+            title: format!("{}: applied torque, last trial", result.joint_names[j]),
             x_label: "time (s)",
             y_label: "τ (N·m)",
             log_y: false,
-            series: runs
+            series: result
+                .runs
                 .iter()
-                .map(|(name, run)| Series {
-                    label: name,
+                .map(|run| Series {
+                    label: &run.name,
                     points: run
-                        .last_trial
-                        .torques
+                        .last_torques
                         .iter()
                         .enumerate()
-                        .map(|(t, tau)| (t as f64 * dt, tau[j]))
+                        .map(|(t, tau)| (t as f64 * result.dt, tau[j]))
                         .collect(),
                     band: vec![],
                 })
                 .collect(),
-            hlines: vec![("limit", max[j]), ("−limit", -max[j])],
+            hlines: if max[j].is_finite() {
+                vec![("limit", max[j]), ("−limit", -max[j])]
+            } else {
+                vec![]
+            },
         })
         .collect();
-    draw(path, title, &panels, 2)
+    draw(path, title, &panels, columns(nq))
 }

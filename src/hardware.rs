@@ -19,8 +19,10 @@ use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::model::Manipulator;
 use crate::plant::TrialData;
-use crate::scenario::Scenario;
+use crate::scenario::runner::with_robot;
+use crate::scenario::{Models, RobotKind, Scenario, spec::ParameterKind};
 
 /// What persists between learning steps.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -69,14 +71,15 @@ impl LearningState {
     }
 }
 
-/// FNV-1a (64 bit) of a scenario's canonical TOML, as 16 hex digits.
-pub fn fingerprint(scenario: &Scenario) -> String {
+/// FNV-1a (64 bit) of a scenario's canonical TOML and the robot description and reference
+/// file it reads, as 16 hex digits.
+pub fn fingerprint(scenario: &Scenario) -> Result<String> {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in scenario.to_toml().bytes() {
+    for b in scenario.fingerprint_material()? {
         h ^= u64::from(b);
         h = h.wrapping_mul(0x0000_0100_0000_01b3);
     }
-    format!("{h:016x}")
+    Ok(format!("{h:016x}"))
 }
 
 /// The learning steps of one run of a scenario.
@@ -128,21 +131,14 @@ impl<'s> Stepper<'s> {
         })
     }
 
-    /// The first trial's input and the initial state.
-    pub fn init(&self) -> Result<(Vec<SVector<f64, 2>>, LearningState)> {
-        let exp = self.scenario.experiment(self.run)?;
-        let u = exp.initial_input()?;
-        let state = LearningState {
-            scenario: self.scenario.name.clone(),
-            fingerprint: fingerprint(self.scenario),
-            run: self.scenario.runs[self.run].name.clone(),
-            trial: 0,
-            samples: self.scenario.grid.samples,
-            schedule: exp.law().schedule_state(),
-            theta: exp.theta().iter().copied().collect(),
-            estimator: exp.estimator_state(),
-        };
-        Ok((u, state))
+    /// The robot's joint count (the width of the `u` and `y` files).
+    pub fn joints(&self) -> Result<usize> {
+        self.scenario.joint_count()
+    }
+
+    /// The first trial's input `u(0..N−1)` (per sample, per joint) and the initial state.
+    pub fn init(&self) -> Result<(Vec<Vec<f64>>, LearningState)> {
+        with_robot!(self.scenario, init_typed, self.run)
     }
 
     /// Check a state belongs to this scenario and run.
@@ -152,14 +148,12 @@ impl<'s> Stepper<'s> {
             line: 0,
             reason,
         };
-        if state.scenario != self.scenario.name || state.fingerprint != fingerprint(self.scenario) {
+        let fp = fingerprint(self.scenario)?;
+        if state.scenario != self.scenario.name || state.fingerprint != fp {
             return Err(mismatch(format!(
-                "belongs to scenario `{}` (fingerprint {}), not to `{}` (fingerprint {}); \
+                "belongs to scenario `{}` (fingerprint {}), not to `{}` (fingerprint {fp}); \
                  start a new state with --init",
-                state.scenario,
-                state.fingerprint,
-                self.scenario.name,
-                fingerprint(self.scenario)
+                state.scenario, state.fingerprint, self.scenario.name,
             )));
         }
         let run = &self.scenario.runs[self.run].name;
@@ -175,43 +169,191 @@ impl<'s> Stepper<'s> {
                 state.samples, self.scenario.grid.samples
             )));
         }
-        if state.theta.len() != 2 || state.theta.iter().any(|v| !v.is_finite()) {
-            return Err(mismatch("theta must hold 2 finite values".into()));
-        }
         Ok(())
     }
 
-    /// One learning step: the next input and the new state from the last trial's input and
-    /// measurements `y(1..N)`.
+    /// One learning step: the next input and the new state from the last trial's input
+    /// `u(0..N−1)` and measurements `y(1..N)` (per sample: `[q1..qn, q̇1..q̇n]`).
     pub fn step(
         &self,
         state: &LearningState,
-        u: &[SVector<f64, 2>],
-        measured: &[SVector<f64, 4>],
-    ) -> Result<(Vec<SVector<f64, 2>>, LearningState)> {
+        u: &[Vec<f64>],
+        measured: &[Vec<f64>],
+    ) -> Result<(Vec<Vec<f64>>, LearningState)> {
         self.check_state(state)?;
-        let mut exp = self.scenario.experiment(self.run)?;
-        exp.law_mut().restore_schedule(&state.schedule)?;
-        exp.restore_estimator(&state.estimator)?;
-        exp.set_theta(SVector::from_iterator(state.theta.iter().copied()))?;
-        let torques = exp
-            .servo()
-            .torques_from_measurements(exp.reference(), u, measured)?;
-        let data = TrialData {
-            measured: measured.to_vec(),
-            torques,
-            truth: None,
-        };
-        let learned = exp.learn(u, &data)?;
-        let next = LearningState {
-            trial: state.trial + 1,
-            schedule: exp.law().schedule_state(),
-            theta: exp.theta().iter().copied().collect(),
-            estimator: exp.estimator_state(),
-            ..state.clone()
-        };
-        Ok((learned.next_input, next))
+        with_robot!(self.scenario, step_typed, self.run, state, u, measured)
     }
+}
+
+fn vectors<const N: usize>(what: &'static str, rows: &[Vec<f64>]) -> Result<Vec<SVector<f64, N>>> {
+    rows.iter()
+        .enumerate()
+        .map(|(t, r)| {
+            if r.len() != N {
+                return Err(Error::LengthMismatch {
+                    what,
+                    expected: N,
+                    found: r.len(),
+                });
+            }
+            let v = SVector::<f64, N>::from_iterator(r.iter().copied());
+            crate::error::check_finite(what, std::iter::once(&v)).map_err(|e| match e {
+                Error::NonFiniteInput {
+                    what, component, ..
+                } => Error::NonFiniteInput {
+                    what,
+                    sample: t,
+                    component,
+                },
+                other => other,
+            })?;
+            Ok(v)
+        })
+        .collect()
+}
+
+fn init_typed<M, const NQ: usize, const NX: usize, const NP: usize, const NA: usize>(
+    s: &Scenario,
+    models: Models<M, NQ>,
+    run: usize,
+) -> Result<(Vec<Vec<f64>>, LearningState)>
+where
+    M: Manipulator<NQ, NX, NP> + 'static,
+{
+    let env = s.env::<M, NQ, NX, NP>(models)?;
+    let exp = s.experiment_in::<M, NQ, NX, NP, NA>(&env, run)?;
+    let u = exp.initial_input()?;
+    let state = LearningState {
+        scenario: s.name.clone(),
+        fingerprint: fingerprint(s)?,
+        run: s.runs[run].name.clone(),
+        trial: 0,
+        samples: s.grid.samples,
+        schedule: exp.law().schedule_state(),
+        theta: exp.theta().iter().copied().collect(),
+        estimator: exp.estimator_state(),
+    };
+    Ok((u.iter().map(|v| v.iter().copied().collect()).collect(), state))
+}
+
+fn step_typed<M, const NQ: usize, const NX: usize, const NP: usize, const NA: usize>(
+    s: &Scenario,
+    models: Models<M, NQ>,
+    run: usize,
+    state: &LearningState,
+    u: &[Vec<f64>],
+    measured: &[Vec<f64>],
+) -> Result<(Vec<Vec<f64>>, LearningState)>
+where
+    M: Manipulator<NQ, NX, NP> + 'static,
+{
+    let env = s.env::<M, NQ, NX, NP>(models)?;
+    let mut exp = s.experiment_in::<M, NQ, NX, NP, NA>(&env, run)?;
+    let bad = |reason: String| Error::DataFile {
+        file: "learning state".into(),
+        line: 0,
+        reason,
+    };
+    if state.theta.len() != NP || state.theta.iter().any(|v| !v.is_finite()) {
+        return Err(bad(format!("theta must hold {NP} finite values")));
+    }
+    let positive = env.models.nominal.positive_parameters();
+    if let Some(k) = (0..NP).find(|&k| positive[k] && state.theta[k] <= 0.0) {
+        return Err(bad(format!(
+            "theta[{k}] = {} must be > 0 (a mass or inertia)",
+            state.theta[k]
+        )));
+    }
+    exp.law_mut().restore_schedule(&state.schedule)?;
+    exp.restore_estimator(&state.estimator)?;
+    exp.set_theta(SVector::from_iterator(state.theta.iter().copied()))?;
+    let u = vectors::<NQ>("feed-forward input u", u)?;
+    let measured = vectors::<NX>("measured states", measured)?;
+    let torques = exp
+        .servo()
+        .torques_from_measurements(exp.reference(), &u, &measured)?;
+    let data = TrialData {
+        measured,
+        torques,
+        truth: None,
+    };
+    let learned = exp.learn(&u, &data)?;
+    let next = LearningState {
+        trial: state.trial + 1,
+        schedule: exp.law().schedule_state(),
+        theta: exp.theta().iter().copied().collect(),
+        estimator: exp.estimator_state(),
+        ..state.clone()
+    };
+    Ok((
+        learned
+            .next_input
+            .iter()
+            .map(|v| v.iter().copied().collect())
+            .collect(),
+        next,
+    ))
+}
+
+/// Read a feed-forward file `t,u1..un` of `n` rows on the grid `t = k·dt`, `k = 0..n−1`
+/// (errors name the file, line and column).
+pub fn read_input(file: &str, text: &str, nq: usize, dt: f64, n: usize) -> Result<Vec<Vec<f64>>> {
+    let cols: Vec<String> = (1..=nq).map(|j| format!("u{j}")).collect();
+    read_on_grid(file, text, &cols, dt, n, 0)
+}
+
+/// Read a measurement file `t,q1..qn,qd1..qdn` of `n` rows on the grid `t = k·dt`,
+/// `k = 1..n` (errors name the file, line and column).
+pub fn read_measured(
+    file: &str,
+    text: &str,
+    nq: usize,
+    dt: f64,
+    n: usize,
+) -> Result<Vec<Vec<f64>>> {
+    let cols: Vec<String> = (1..=nq)
+        .map(|j| format!("q{j}"))
+        .chain((1..=nq).map(|j| format!("qd{j}")))
+        .collect();
+    read_on_grid(file, text, &cols, dt, n, 1)
+}
+
+fn read_on_grid(
+    file: &str,
+    text: &str,
+    cols: &[String],
+    dt: f64,
+    n: usize,
+    first: usize,
+) -> Result<Vec<Vec<f64>>> {
+    let names: Vec<&str> = cols.iter().map(String::as_str).collect();
+    let rows = crate::table::read_columns(file, text, &names, true)?;
+    if rows.len() != n {
+        return Err(Error::DataFile {
+            file: file.to_string(),
+            line: 0,
+            reason: format!("{} rows: a trial has N = {n} samples", rows.len()),
+        });
+    }
+    let mut out = Vec::with_capacity(n);
+    for (k, row) in rows.into_iter().enumerate() {
+        let want = (k + first) as f64 * dt;
+        if (row[0] - want).abs() > 1e-6 * dt.max(1e-300) + 1e-12 {
+            return Err(Error::DataFile {
+                file: file.to_string(),
+                line: k + 2,
+                reason: format!(
+                    "column `t`: {} is not sample {}'s time {want} (t = {}·dt … {}·dt, dt = {dt})",
+                    row[0],
+                    k + first,
+                    first,
+                    n - 1 + first
+                ),
+            });
+        }
+        out.push(row[1..].to_vec());
+    }
+    Ok(out)
 }
 
 /// Write `contents` to `path` atomically: a temporary file in the same directory, flushed to

@@ -7,9 +7,9 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use qilc::hardware::{LearningState, Stepper, write_atomically};
+use qilc::hardware::{LearningState, Stepper, read_input, read_measured, write_atomically};
 use qilc::report;
-use qilc::scenario::Scenario;
+use qilc::scenario::{Scenario, SeedValues};
 use qilc::studies::EstimationSpec;
 
 #[derive(Parser)]
@@ -19,6 +19,9 @@ use qilc::studies::EstimationSpec;
     about = "Estimation-based quadratic ILC for robot manipulators"
 )]
 struct Cli {
+    /// No progress output (a bar on a terminal, a line per finished trial when piped).
+    #[arg(long, global = true)]
+    quiet: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -38,9 +41,24 @@ enum Command {
     },
     /// Run the experiment described in a scenario file; write the same files as `reproduce`.
     Run {
-        /// Scenario TOML file (`-` or /dev/stdin for standard input).
+        /// Scenario TOML file (`-` for standard input; relative paths in it are then taken
+        /// from the current directory).
         file: PathBuf,
         /// Output directory.
+        #[arg(long, default_value = "results")]
+        out: PathBuf,
+        /// Run only the Monte-Carlo seeds `A..B` (half-open, offsets from `plant.seed`) and
+        /// write their raw values to DIR/<name>/monte_carlo_seeds.csv for `qilc merge`.
+        #[arg(long, value_name = "A..B")]
+        seeds: Option<String>,
+    },
+    /// Combine Monte-Carlo slices written by `qilc run --seeds` into the monte_carlo.csv,
+    /// figure and report section one run over all seeds gives.
+    Merge {
+        /// Output directories of the slices (each holding <name>/monte_carlo_seeds.csv).
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Where to write the merged results.
         #[arg(long, default_value = "results")]
         out: PathBuf,
     },
@@ -90,10 +108,10 @@ enum Command {
         /// Start: write the first trial's input and a fresh state (refuses to overwrite a state).
         #[arg(long)]
         init: bool,
-        /// The last trial's applied feed-forward, CSV `t,u1,u2` (N rows).
+        /// The last trial's applied feed-forward, CSV `t,u1..un` (N rows, t = 0 … (N−1)·dt).
         #[arg(long, required_unless_present = "init")]
         input: Option<PathBuf>,
-        /// The last trial's measurements, CSV `t,q1,q2,qd1,qd2` (N rows, t = dt..N·dt).
+        /// The last trial's measurements, CSV `t,q1..qn,qd1..qdn` (N rows, t = dt … N·dt).
         #[arg(long, required_unless_present = "init")]
         measured: Option<PathBuf>,
         /// Where to write the next feed-forward CSV.
@@ -106,10 +124,12 @@ type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    let quiet = cli.quiet;
     let result = match cli.command {
-        Command::Reproduce { out } => reproduce(&out),
+        Command::Reproduce { out } => reproduce(&out, quiet),
         Command::Scenario { name } => print_scenario(name.as_deref()),
-        Command::Run { file, out } => run_file(&file, &out),
+        Command::Run { file, out, seeds } => run_file(&file, &out, seeds.as_deref(), quiet),
+        Command::Merge { dirs, out } => merge(&dirs, &out),
         Command::Inspect {
             urdf,
             root,
@@ -158,56 +178,108 @@ fn read(path: &Path) -> Res<String> {
     text.map_err(|e| format!("{}: {e}", path.display()).into())
 }
 
-/// A progress bar on a terminal, nothing otherwise.
-fn progress(total: u64) -> ProgressBar {
-    if std::io::stderr().is_terminal() {
-        let bar = ProgressBar::new(total);
-        bar.set_style(
-            ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} trials {msg}")
-                .expect("valid template")
-                .progress_chars("=> "),
-        );
-        bar
-    } else {
-        ProgressBar::hidden()
+/// Progress of a long command: a bar on a terminal, one line per finished trial on a piped
+/// standard error, nothing with `--quiet`.
+struct Progress {
+    bar: ProgressBar,
+    lines: bool,
+}
+
+impl Progress {
+    fn new(total: u64, quiet: bool) -> Self {
+        if quiet {
+            return Self {
+                bar: ProgressBar::hidden(),
+                lines: false,
+            };
+        }
+        if std::io::stderr().is_terminal() {
+            let bar = ProgressBar::new(total);
+            bar.set_style(
+                ProgressStyle::with_template("{prefix:>14} [{bar:30}] {pos}/{len} trials {msg}")
+                    .expect("valid template")
+                    .progress_chars("=> "),
+            );
+            Self { bar, lines: false }
+        } else {
+            Self {
+                bar: ProgressBar::hidden(),
+                lines: true,
+            }
+        }
+    }
+
+    fn trial(&self, scenario: &Scenario, run: usize, row: &qilc::scenario::TrialRow) {
+        self.bar.inc(1);
+        self.bar
+            .set_message(format!("Σ‖e_θ‖ = {:.4}", row.e_theta_sum()));
+        if self.lines {
+            eprintln!(
+                "qilc: {}/{} trial {}/{}: Σ‖e_θ‖ = {:.6} rad, update {:.1} ms",
+                scenario.name,
+                scenario.runs[run].name,
+                row.index,
+                scenario.learning.trials,
+                row.e_theta_sum(),
+                row.update_time.as_secs_f64() * 1e3
+            );
+        }
+    }
+
+    fn seed(&self, scenario: &Scenario) {
+        self.bar.inc(scenario.runs.len() as u64);
+        if self.lines {
+            eprintln!("qilc: {}: a Monte-Carlo seed finished", scenario.name);
+        }
     }
 }
 
-fn run_scenario(scenario: &Scenario, out: &Path, bar: &ProgressBar) -> Res<String> {
-    bar.set_prefix(scenario.name.clone());
-    let results = scenario.run(|_, rec| {
-        bar.inc(1);
-        bar.set_message(format!("Σ‖e_θ‖ = {:.4}", rec.e_theta_sum()));
-    })?;
-    let mut md = report::write_scenario(out, scenario, &results)?;
+fn run_scenario(scenario: &Scenario, out: &Path, progress: &Progress) -> Res<String> {
+    progress.bar.set_prefix(scenario.name.clone());
+    let result = scenario.run(|run, row| progress.trial(scenario, run, row))?;
+    let mut md = report::write_scenario(out, scenario, &result)?;
     println!("{}: Σ_j ‖e_θ,j‖₂ (rad) at trial 0 → last", scenario.name);
-    for r in &results {
-        let (first, last) = (&r.run.trials[0], r.run.trials.last().expect("trial 0"));
+    for r in &result.runs {
+        let (first, last) = (&r.trials[0], r.last());
         println!(
-            "  {:<14} {:>9.4} → {:>9.4}  ({:.2} %)",
+            "  {:<18} {:>10.4} → {:>10.4}  ({:.2} %)",
             r.name,
             first.e_theta_sum(),
             last.e_theta_sum(),
             100.0 * last.e_theta_sum() / first.e_theta_sum()
         );
-        if let Some(e) = &r.run.diverged {
-            println!("  {:<14} ended early: {e}", "");
+        if let Some(th) = &last.theta_hat {
+            let parts: Vec<String> = result
+                .parameter_names
+                .iter()
+                .zip(th)
+                .zip(&result.true_parameters)
+                .map(|((n, v), t)| format!("{n} {v:.4} (truth {t:.4})"))
+                .collect();
+            println!("  {:<18} θ̂: {}", "", parts.join(", "));
+        }
+        if let Some(e) = &r.diverged {
+            println!("  {:<18} ended early: {e}", "");
         }
     }
     if scenario.monte_carlo.is_some() {
-        bar.set_message("Monte-Carlo seeds");
-        let bands = scenario.monte_carlo(&|| bar.inc(scenario.runs.len() as u64))?;
-        md.push_str(&report::write_monte_carlo(out, scenario, &bands)?);
-        println!("  Monte-Carlo, median (10–90 %) at the last trial:");
-        for b in &bands {
-            let last = b.trials[b.trials.len() - 1];
-            println!(
-                "  {:<14} {:>9.4} ({:.4} – {:.4})",
-                b.name, last.1, last.2, last.3
-            );
-        }
+        progress.bar.set_message("Monte-Carlo seeds");
+        let bands = scenario.monte_carlo(&|| progress.seed(scenario))?;
+        md.push_str(&report::write_monte_carlo(out, &scenario.name, &bands)?);
+        print_bands(&bands);
     }
     Ok(md)
+}
+
+fn print_bands(bands: &[qilc::scenario::Band]) {
+    println!("  Monte-Carlo, median (10–90 %) at the last trial:");
+    for b in bands {
+        let last = b.trials[b.trials.len() - 1];
+        println!(
+            "  {:<18} {:>10.4} ({:.4} – {:.4})",
+            b.name, last.1, last.2, last.3
+        );
+    }
 }
 
 fn trial_count(s: &Scenario) -> u64 {
@@ -215,22 +287,22 @@ fn trial_count(s: &Scenario) -> u64 {
     ((s.runs.len() * (s.learning.trials + 1)) + seeds * s.runs.len()) as u64
 }
 
-fn reproduce(out: &Path) -> Res<()> {
+fn reproduce(out: &Path, quiet: bool) -> Res<()> {
     let start = std::time::Instant::now();
     let scenarios: Vec<Scenario> = Scenario::preset_names()
         .iter()
         .map(|n| Scenario::preset(n).expect("listed presets exist"))
         .collect();
-    let bar = progress(scenarios.iter().map(trial_count).sum());
+    let progress = Progress::new(scenarios.iter().map(trial_count).sum(), quiet);
     let mut md = String::from(
         "# qilc reproduce\n\nEvery study of `qilc reproduce`, run on its built-in preset \
          (`qilc scenario NAME` prints it). Error norms are Σ_j ‖e_θ,j‖₂ over the trial, from the \
          plant's true states.\n\n",
     );
     for s in &scenarios {
-        md.push_str(&run_scenario(s, out, &bar)?);
+        md.push_str(&run_scenario(s, out, &progress)?);
     }
-    bar.finish_and_clear();
+    progress.bar.finish_and_clear();
     md.push_str(&estimation(&EstimationSpec::preset(), out)?);
     report::write_file(&out.join("report.md"), &md)
         .map_err(|e| format!("{}: {e}", out.display()))?;
@@ -261,21 +333,106 @@ fn print_scenario(name: Option<&str>) -> Res<()> {
     }
 }
 
-fn run_file(file: &Path, out: &Path) -> Res<()> {
+/// `A..B` as a half-open range of seed offsets.
+fn seed_range(text: &str) -> Res<std::ops::Range<u64>> {
+    let bad = || format!("--seeds `{text}`: expected A..B with A < B (half-open, like Rust's ranges)");
+    let (a, b) = text.split_once("..").ok_or_else(bad)?;
+    let (a, b): (u64, u64) = (
+        a.trim().parse().map_err(|_| bad())?,
+        b.trim().parse().map_err(|_| bad())?,
+    );
+    if a >= b {
+        return Err(bad().into());
+    }
+    Ok(a..b)
+}
+
+fn run_file(file: &Path, out: &Path, seeds: Option<&str>, quiet: bool) -> Res<()> {
     let text = read(file)?;
     let at = |e: qilc::Error| format!("{}: {e}", file.display());
     let is_estimation = text
         .lines()
         .any(|l| l.trim_start().starts_with("kind") && l.contains("\"estimation\""));
     if is_estimation {
+        if seeds.is_some() {
+            return Err(format!("{}: --seeds is for scenarios with [monte_carlo]", file.display()).into());
+        }
         let spec = EstimationSpec::from_toml(&text).map_err(at)?;
         estimation(&spec, out)?;
         return Ok(());
     }
-    let scenario = Scenario::from_toml(&text).map_err(at)?;
-    let bar = progress(trial_count(&scenario));
-    run_scenario(&scenario, out, &bar)?;
-    bar.finish_and_clear();
+    let base = if file == Path::new("-") {
+        None
+    } else {
+        file.parent().map(Path::to_path_buf)
+    };
+    let scenario = Scenario::from_toml_in(&text, base).map_err(at)?;
+    if let Some(range) = seeds {
+        let range = seed_range(range)?;
+        let progress = Progress::new(range.end - range.start, quiet);
+        let values = scenario
+            .monte_carlo_values(range.clone(), &|| progress.seed(&scenario))
+            .map_err(at)?;
+        progress.bar.finish_and_clear();
+        let path = out.join(&scenario.name).join("monte_carlo_seeds.csv");
+        let csv = format!("# scenario = {}\n{}", scenario.name, report::seeds_csv(&values));
+        report::write_file(&path, &csv).map_err(|e| format!("{}: {e}", path.display()))?;
+        println!(
+            "{}: seeds {}..{} → {}",
+            scenario.name,
+            range.start,
+            range.end,
+            path.display()
+        );
+        return Ok(());
+    }
+    let progress = Progress::new(trial_count(&scenario), quiet);
+    run_scenario(&scenario, out, &progress)?;
+    progress.bar.finish_and_clear();
+    Ok(())
+}
+
+fn merge(dirs: &[PathBuf], out: &Path) -> Res<()> {
+    let mut name: Option<String> = None;
+    let mut slices = Vec::new();
+    for dir in dirs {
+        let mut found = Vec::new();
+        for entry in std::fs::read_dir(dir).map_err(|e| format!("{}: {e}", dir.display()))? {
+            let p = entry?.path().join("monte_carlo_seeds.csv");
+            if p.exists() {
+                found.push(p);
+            }
+        }
+        let [path] = found.as_slice() else {
+            return Err(format!(
+                "{}: expected one <scenario>/monte_carlo_seeds.csv (from `qilc run --seeds`), found {}",
+                dir.display(),
+                found.len()
+            )
+            .into());
+        };
+        let text = read(path)?;
+        let (first, rest) = text.split_once('\n').unwrap_or((&text, ""));
+        let this = first
+            .strip_prefix("# scenario = ")
+            .ok_or_else(|| format!("{}, line 1: expected `# scenario = NAME`", path.display()))?
+            .to_string();
+        if let Some(n) = &name
+            && *n != this
+        {
+            return Err(format!("{}: slice of `{this}`, the others are of `{n}`", path.display()).into());
+        }
+        name = Some(this);
+        slices.push(report::parse_seeds_csv(&path.display().to_string(), rest)?);
+    }
+    let name = name.expect("at least one directory");
+    let all = SeedValues::merge(slices)?;
+    let bands = all.bands();
+    let md = report::write_monte_carlo(out, &name, &bands)?;
+    let path = out.join(&name).join("report.md");
+    report::write_file(&path, &md).map_err(|e| format!("{}: {e}", path.display()))?;
+    println!("{name}: merged {} seeds → {}", all.per_seed.len(), out.join(&name).display());
+    print_bands(&bands);
     Ok(())
 }
 
@@ -288,7 +445,7 @@ fn step(
     measured: Option<PathBuf>,
     output: &Path,
 ) -> Res<()> {
-    let scenario = Scenario::from_toml(&read(scenario_file)?)
+    let scenario = Scenario::from_file(scenario_file)
         .map_err(|e| format!("{}: {e}", scenario_file.display()))?;
     let stepper = Stepper::new(&scenario, run)?;
     let dt = scenario.grid.dt;
@@ -316,14 +473,13 @@ fn step(
     );
     let state = LearningState::from_toml(&read(state_file)?)
         .map_err(|e| format!("{}: {e}", state_file.display()))?;
+    let (nq, n) = (stepper.joints()?, scenario.grid.samples);
     let name = |p: &Path| p.display().to_string();
-    let u = report::parse_columns(&name(&input), &read(&input)?, ["u1", "u2"])?;
-    let y = report::parse_columns(
-        &name(&measured),
-        &read(&measured)?,
-        ["q1", "q2", "qd1", "qd2"],
-    )?;
-    let (next, new_state) = stepper.step(&state, &u, &y)?;
+    let u = read_input(&name(&input), &read(&input)?, nq, dt, n)?;
+    let y = read_measured(&name(&measured), &read(&measured)?, nq, dt, n)?;
+    let (next, new_state) = stepper
+        .step(&state, &u, &y)
+        .map_err(|e| format!("{}: {e}", state_file.display()))?;
     // Input first, then state: a crash in between leaves the old state, and re-running the
     // step recomputes the same input.
     write_atomically(output, &report::input_csv(&next, dt))?;

@@ -161,6 +161,100 @@ impl<const NQ: usize> Reference<NQ> {
         })
     }
 
+    /// A reference from its samples `q_d, q̇_d, q̈_d` at `t = 0..=N` (N + 1 each, finite).
+    pub fn from_parts(
+        grid: &Grid,
+        q: Vec<SVector<f64, NQ>>,
+        qd: Vec<SVector<f64, NQ>>,
+        qdd: Vec<SVector<f64, NQ>>,
+    ) -> Result<Self> {
+        let expected = grid.len() + 1;
+        for (what, v) in [
+            ("reference q_d", &q),
+            ("reference q̇_d", &qd),
+            ("reference q̈_d", &qdd),
+        ] {
+            if v.len() != expected {
+                return Err(Error::LengthMismatch {
+                    what,
+                    expected,
+                    found: v.len(),
+                });
+            }
+            check_finite(what, v.iter())?;
+        }
+        Ok(Self {
+            grid: *grid,
+            q,
+            qd,
+            qdd,
+        })
+    }
+
+    /// Minimum-jerk (quintic, rest-to-rest) segments through `points` with segment
+    /// `durations` (s), holding the last point after the last segment:
+    /// `q(s) = q_k + Δ(10s³ − 15s⁴ + 6s⁵)`, `s = (t − t_k)/T_k`, with its exact velocity and
+    /// acceleration. Errors: fewer than two points, a duration count that is not one fewer,
+    /// a non-positive duration, segments longer than the grid's `N·dt`.
+    ///
+    /// ```
+    /// use qilc::prelude::*;
+    /// let grid = Grid::new(0.01, 300)?;
+    /// let r = Reference::<1>::waypoints(&grid, &[[0.0], [1.0], [0.5]], &[1.0, 1.5])?;
+    /// assert!((r.q(50)[0] - 0.5).abs() < 1e-12);           // half way, by symmetry
+    /// assert!((r.q(100)[0] - 1.0).abs() < 1e-12 && r.qd(100)[0].abs() < 1e-12);
+    /// assert_eq!(r.q(300)[0], 0.5);
+    /// # Ok::<(), qilc::Error>(())
+    /// ```
+    pub fn waypoints(grid: &Grid, points: &[[f64; NQ]], durations: &[f64]) -> Result<Self> {
+        if points.len() < 2 || durations.len() + 1 != points.len() {
+            return Err(Error::InvalidParameter {
+                name: "waypoint durations",
+                value: durations.len() as f64,
+                reason: "need at least two points and one duration per segment",
+            });
+        }
+        for &d in durations {
+            positive("waypoint segment duration", d)?;
+        }
+        for p in points {
+            check_finite("waypoints", std::iter::once(&SVector::from(*p)))?;
+        }
+        let total: f64 = durations.iter().sum();
+        if total > grid.duration() * (1.0 + 1e-12) {
+            return Err(Error::InvalidParameter {
+                name: "waypoint durations (total)",
+                value: total,
+                reason: "the segments last longer than the trial N·dt",
+            });
+        }
+        let (mut q, mut qd, mut qdd) = (Vec::new(), Vec::new(), Vec::new());
+        let last = SVector::from(points[points.len() - 1]);
+        for t in 0..=grid.len() {
+            let time = grid.time(t);
+            let mut start = 0.0;
+            let mut sample = (last, SVector::zeros(), SVector::zeros());
+            for (k, &d) in durations.iter().enumerate() {
+                if time < start + d {
+                    let (a, b) = (SVector::from(points[k]), SVector::from(points[k + 1]));
+                    let s = (time - start) / d;
+                    let (s2, s3) = (s * s, s * s * s);
+                    let pos = 10.0 * s3 - 15.0 * s3 * s + 6.0 * s3 * s2;
+                    let vel = (30.0 * s2 - 60.0 * s3 + 30.0 * s2 * s2) / d;
+                    let acc = (60.0 * s - 180.0 * s2 + 120.0 * s3) / (d * d);
+                    let delta: SVector<f64, NQ> = b - a;
+                    sample = (a + delta * pos, delta * vel, delta * acc);
+                    break;
+                }
+                start += d;
+            }
+            q.push(sample.0);
+            qd.push(sample.1);
+            qdd.push(sample.2);
+        }
+        Self::from_parts(grid, q, qd, qdd)
+    }
+
     /// The grid.
     pub fn grid(&self) -> &Grid {
         &self.grid

@@ -1,29 +1,12 @@
-//! Result files: CSV tables of per-trial records.
+//! Result files: CSV tables of per-trial records, inputs and measurements, and the report
+//! section of a scenario. Everything here works on [`ScenarioResult`]s, whatever the robot's
+//! size.
 
 use std::fmt::Write as _;
 use std::path::Path;
 
-use crate::experiment::Run;
-
-/// The per-trial CSV of one or more runs, with header
-/// `law,trial,e_theta_j1..,e_v_j1..,du_norm,peak_torque,update_ms`.
-///
-/// ```
-/// use qilc::scenario::Scenario;
-/// let mut preset = Scenario::preset("convergence").unwrap();
-/// preset.grid.samples = 50;
-/// preset.learning.trials = 1;
-/// preset.runs.truncate(1);
-/// let results = preset.run(|_, _| {})?;
-/// let csv = qilc::report::trials_csv(&[results[0].run.clone()]);
-/// assert!(csv.starts_with("law,trial,e_theta_j1,e_theta_j2,e_v_j1,e_v_j2,du_norm"));
-/// assert_eq!(csv.lines().count(), 3);
-/// # Ok::<(), qilc::Error>(())
-/// ```
-pub fn trials_csv<const NQ: usize, const NX: usize>(runs: &[Run<NQ, NX>]) -> String {
-    let named: Vec<(&str, &Run<NQ, NX>)> = runs.iter().map(|r| (r.law.name(), r)).collect();
-    named_trials_csv(&named)
-}
+use crate::error::{Error, Result};
+use crate::scenario::{Band, Scenario, ScenarioResult};
 
 /// Write `contents` to `path`, creating parent directories.
 pub fn write_file(path: &Path, contents: &str) -> std::io::Result<()> {
@@ -33,82 +16,113 @@ pub fn write_file(path: &Path, contents: &str) -> std::io::Result<()> {
     std::fs::write(path, contents)
 }
 
-/// The per-trial CSV of named runs (the `law` column holds the run's name).
-pub fn named_trials_csv<const NQ: usize, const NX: usize>(runs: &[(&str, &Run<NQ, NX>)]) -> String {
-    named_trials_csv_with(runs, &[], |_, _| Vec::new())
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> Error {
+    let path = path.display().to_string();
+    move |e| Error::Io {
+        path,
+        reason: e.to_string(),
+    }
 }
 
-/// [`named_trials_csv`] with extra columns: `extra(run_index, trial_index)` gives one value
-/// per name in `extra_header` (missing values are left empty).
-pub fn named_trials_csv_with<const NQ: usize, const NX: usize>(
-    runs: &[(&str, &Run<NQ, NX>)],
-    extra_header: &[&str],
-    extra: impl Fn(usize, usize) -> Vec<String>,
-) -> String {
-    let mut out = trials_header::<NQ>();
-    if !extra_header.is_empty() {
-        out.pop();
-        for name in extra_header {
-            let _ = write!(out, ",{name}");
-        }
-        out.push('\n');
-    }
-    for (i, (name, run)) in runs.iter().enumerate() {
-        for (k, rec) in run.trials.iter().enumerate() {
-            push_record(&mut out, name, rec);
-            if !extra_header.is_empty() {
-                out.pop();
-                let values = extra(i, k);
-                for j in 0..extra_header.len() {
-                    let _ = write!(out, ",{}", values.get(j).map_or("", String::as_str));
-                }
-                out.push('\n');
-            }
-        }
-    }
-    out
-}
-
-fn trials_header<const NQ: usize>() -> String {
+/// The per-trial CSV of a scenario's runs: `law,trial,e_theta_j1..jn,e_v_j1..jn,du_norm,
+/// peak_torque,update_ms`, then `max_violation` when the robot has limits, `step_solver` when a
+/// run's solver can fall back, and `estimator` with one `<parameter>_hat` column per parameter
+/// when a run estimates.
+///
+/// ```
+/// use qilc::scenario::Scenario;
+/// let mut preset = Scenario::preset("convergence").unwrap();
+/// preset.grid.samples = 50;
+/// preset.learning.trials = 1;
+/// preset.runs.truncate(1);
+/// let result = preset.run(|_, _| {})?;
+/// let csv = qilc::report::trials_csv(&result);
+/// assert!(csv.starts_with("law,trial,e_theta_j1,e_theta_j2,e_v_j1,e_v_j2,du_norm"));
+/// assert_eq!(csv.lines().count(), 3);
+/// # Ok::<(), qilc::Error>(())
+/// ```
+pub fn trials_csv(result: &ScenarioResult) -> String {
+    let nq = result.joint_names.len();
     let mut out = String::from("law,trial");
     for name in ["e_theta", "e_v"] {
-        for j in 1..=NQ {
+        for j in 1..=nq {
             let _ = write!(out, ",{name}_j{j}");
         }
     }
-    out.push_str(",du_norm,peak_torque,update_ms\n");
-    out
-}
-
-fn push_record<const NQ: usize>(
-    out: &mut String,
-    name: &str,
-    rec: &crate::experiment::TrialRecord<NQ>,
-) {
-    let _ = write!(out, "{},{}", name, rec.index);
-    for v in rec.e_theta.iter().chain(rec.e_v.iter()) {
-        let _ = write!(out, ",{v:.9e}");
+    out.push_str(",du_norm,peak_torque,update_ms");
+    let violations = result
+        .runs
+        .iter()
+        .any(|r| r.trials.iter().any(|t| t.max_violation.is_some()));
+    let solvers = result
+        .runs
+        .iter()
+        .any(|r| r.trials.iter().any(|t| t.step_solver.is_some()));
+    let estimates = result.runs.iter().any(|r| r.estimator.is_some());
+    if violations {
+        out.push_str(",max_violation");
     }
-    let _ = writeln!(
-        out,
-        ",{:.9e},{:.9e},{:.3}",
-        rec.du_norm,
-        rec.peak_torque,
-        rec.update_time.as_secs_f64() * 1e3
-    );
+    if solvers {
+        out.push_str(",step_solver");
+    }
+    if estimates {
+        out.push_str(",estimator");
+        for p in &result.parameter_names {
+            let _ = write!(out, ",{p}_hat");
+        }
+    }
+    out.push('\n');
+    for run in &result.runs {
+        for rec in &run.trials {
+            let _ = write!(out, "{},{}", run.name, rec.index);
+            for v in rec.e_theta.iter().chain(&rec.e_v) {
+                let _ = write!(out, ",{v:.9e}");
+            }
+            let _ = write!(
+                out,
+                ",{:.9e},{:.9e},{:.3}",
+                rec.du_norm,
+                rec.peak_torque,
+                rec.update_time.as_secs_f64() * 1e3
+            );
+            if violations {
+                out.push(',');
+                if let Some(v) = rec.max_violation {
+                    let _ = write!(out, "{v:.9e}");
+                }
+            }
+            if solvers {
+                let _ = write!(out, ",{}", rec.step_solver.unwrap_or(""));
+            }
+            if estimates {
+                let _ = write!(out, ",{}", run.estimator.unwrap_or("raw"));
+                match &rec.theta_hat {
+                    Some(th) => {
+                        for t in th {
+                            let _ = write!(out, ",{t:.9e}");
+                        }
+                    }
+                    None => out.push_str(&",".repeat(result.parameter_names.len())),
+                }
+            }
+            out.push('\n');
+        }
+    }
+    out
 }
 
 /// A feed-forward input as CSV, `t,u1,u2,...`, one row per sample `t = 0..N−1`, values in
 /// their shortest exact decimal form (parsing gives back the same bits).
-pub fn input_csv<const NQ: usize>(u: &[nalgebra::SVector<f64, NQ>], dt: f64) -> String {
+pub fn input_csv(u: &[Vec<f64>], dt: f64) -> String {
+    let nq = u.first().map_or(0, Vec::len);
     let mut out = String::from("t");
-    for j in 1..=NQ {
+    for j in 1..=nq {
         let _ = write!(out, ",u{j}");
     }
     out.push('\n');
     for (t, ut) in u.iter().enumerate() {
         let _ = write!(out, "{}", t as f64 * dt);
-        for v in ut.iter() {
+        for v in ut {
             let _ = write!(out, ",{v}");
         }
         out.push('\n');
@@ -116,9 +130,10 @@ pub fn input_csv<const NQ: usize>(u: &[nalgebra::SVector<f64, NQ>], dt: f64) -> 
     out
 }
 
-/// Measured states as CSV, `t,q1,..,qd1,..`, one row per output sample `t = 1..N`.
-pub fn measured_csv<const NX: usize>(y: &[nalgebra::SVector<f64, NX>], dt: f64) -> String {
-    let nq = NX / 2;
+/// Measured states as CSV, `t,q1..qn,qd1..qdn`, one row per output sample `t = 1..N`, values
+/// in their shortest exact form.
+pub fn measured_csv(y: &[Vec<f64>], dt: f64) -> String {
+    let nq = y.first().map_or(0, Vec::len) / 2;
     let mut out = String::from("t");
     for j in 1..=nq {
         let _ = write!(out, ",q{j}");
@@ -129,7 +144,7 @@ pub fn measured_csv<const NX: usize>(y: &[nalgebra::SVector<f64, NX>], dt: f64) 
     out.push('\n');
     for (t, yt) in y.iter().enumerate() {
         let _ = write!(out, "{}", (t + 1) as f64 * dt);
-        for v in yt.iter() {
+        for v in yt {
             let _ = write!(out, ",{v}");
         }
         out.push('\n');
@@ -137,151 +152,69 @@ pub fn measured_csv<const NX: usize>(y: &[nalgebra::SVector<f64, NX>], dt: f64) 
     out
 }
 
-/// Parse a CSV of `K` named columns (plus a leading `t` column, which is checked to be finite
-/// but otherwise ignored) into one vector per row. Column order in the file is free; extra
-/// columns are ignored. Errors name the file, the line and the column.
-pub fn parse_columns<const K: usize>(
-    file: &str,
-    text: &str,
-    columns: [&str; K],
-) -> crate::Result<Vec<nalgebra::SVector<f64, K>>> {
-    use crate::error::Error;
-    let bad = |line: usize, reason: String| Error::DataFile {
-        file: file.to_string(),
-        line,
-        reason,
-    };
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty());
-    let (_, header) = lines
-        .next()
-        .ok_or_else(|| bad(0, "the file is empty".into()))?;
-    let names: Vec<&str> = header.split(',').map(str::trim).collect();
-    let mut index = [0usize; K];
-    for (k, col) in columns.iter().enumerate() {
-        index[k] = names
-            .iter()
-            .position(|n| n == col)
-            .ok_or_else(|| bad(1, format!("missing column `{col}` (header: `{header}`)")))?;
+/// The last trial's torques per run against the actuator limit: `sample,time`, per joint
+/// `tau_max_jK` (the limit), then per run `<run>_tau_jK` (applied, after saturation) and
+/// `<run>_cmd_jK` (the servo's command before saturation).
+pub fn torques_csv(result: &ScenarioResult, max: &[f64]) -> String {
+    let nq = max.len();
+    let mut out = String::from("sample,time");
+    for j in 1..=nq {
+        let _ = write!(out, ",tau_max_j{j}");
     }
-    let t_index = names.iter().position(|n| *n == "t");
-    let mut rows = Vec::new();
-    for (i, line) in lines {
-        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
-        if cells.len() != names.len() {
-            return Err(bad(
-                i + 1,
-                format!("{} fields, the header has {}", cells.len(), names.len()),
-            ));
-        }
-        let parse = |c: usize| -> crate::Result<f64> {
-            let v: f64 = cells[c].parse().map_err(|_| {
-                bad(
-                    i + 1,
-                    format!("column `{}`: `{}` is not a number", names[c], cells[c]),
-                )
-            })?;
-            if v.is_finite() {
-                Ok(v)
-            } else {
-                Err(bad(
-                    i + 1,
-                    format!("column `{}`: value is not finite", names[c]),
-                ))
+    for r in &result.runs {
+        for kind in ["tau", "cmd"] {
+            for j in 1..=nq {
+                let _ = write!(out, ",{}_{kind}_j{j}", r.name);
             }
-        };
-        if let Some(t) = t_index {
-            parse(t)?;
         }
-        let mut v = nalgebra::SVector::<f64, K>::zeros();
-        for k in 0..K {
-            v[k] = parse(index[k])?;
-        }
-        rows.push(v);
     }
-    Ok(rows)
+    out.push('\n');
+    let samples = result.runs.first().map_or(0, |r| r.last_command.len());
+    for t in 0..samples {
+        let _ = write!(out, "{t},{}", t as f64 * result.dt);
+        for m in max {
+            let _ = write!(out, ",{m}");
+        }
+        for r in &result.runs {
+            for v in r.last_torques[t].iter().chain(&r.last_command[t]) {
+                let _ = write!(out, ",{v:.9e}");
+            }
+        }
+        out.push('\n');
+    }
+    out
 }
 
 /// Write a scenario's results under `dir/<name>/`: `trials.csv`, one `input_<run>.csv` per
-/// run (the last trial's feed-forward), and the figures `error_norms.svg` (one per figure
-/// group) and `tracking.svg`. Returns the Markdown section of `report.md` for it.
-pub fn write_scenario(
-    dir: &Path,
-    scenario: &crate::scenario::Scenario,
-    results: &[crate::scenario::RunResult],
-) -> crate::Result<String> {
-    let io = |path: &Path| {
-        let path = path.display().to_string();
-        move |e: std::io::Error| crate::Error::Io {
-            path,
-            reason: e.to_string(),
-        }
-    };
+/// run (the last trial's feed-forward), `torques.csv` when the robot has an actuator limit,
+/// and the figures `error_norms*.svg` (one per figure group), `tracking.svg`, `torques.svg`
+/// and `parameters.svg` (when a run estimates). Returns the Markdown section of `report.md`.
+pub fn write_scenario(dir: &Path, scenario: &Scenario, result: &ScenarioResult) -> Result<String> {
     let base = dir.join(&scenario.name);
-    let named: Vec<(&str, &Run<2, 4>)> =
-        results.iter().map(|r| (r.name.as_str(), &r.run)).collect();
     let trials = base.join("trials.csv");
-    let mut header: Vec<&str> = Vec::new();
-    let violations = results.iter().any(|r| r.max_violation.is_some());
-    if violations {
-        header.push("max_violation");
-    }
-    let estimates = results.iter().any(|r| r.run.estimator.is_some());
-    if estimates {
-        header.extend(["estimator", "i1_hat", "i2_hat"]);
-    }
-    let csv = named_trials_csv_with(&named, &header, |i, k| {
-        let r = &results[i];
-        let mut v = Vec::new();
-        if violations {
-            v.push(
-                r.max_violation
-                    .as_ref()
-                    .map_or(String::new(), |m| format!("{:.9e}", m[k])),
-            );
-        }
-        if estimates {
-            v.push(r.run.estimator.unwrap_or("raw").to_string());
-            if let Some(th) = &r.run.trials[k].theta_hat {
-                v.extend(th.iter().map(|t| format!("{t:.9e}")));
-            }
-        }
-        v
-    });
-    write_file(&trials, &csv).map_err(io(&trials))?;
+    write_file(&trials, &trials_csv(result)).map_err(io(&trials))?;
     let mut torque_figure = None;
-    if let Some(max) = scenario.servo.torque_limit {
+    if let Some(max) = &result.torque_limit {
         let p = base.join("torques.csv");
-        write_file(&p, &torques_csv(scenario.grid.dt, max, results)).map_err(io(&p))?;
+        write_file(&p, &torques_csv(result, max)).map_err(io(&p))?;
         let title = format!("{}: applied torque vs the actuator limit", scenario.name);
-        crate::figures::torques(
-            &base.join("torques.svg"),
-            &title,
-            scenario.grid.dt,
-            max,
-            &named,
-        )?;
+        crate::figures::torques(&base.join("torques.svg"), &title, result)?;
         torque_figure = Some(title);
     }
-    let dt = scenario.grid.dt;
-    for r in results {
+    for r in &result.runs {
         let p = base.join(format!("input_{}.csv", r.name));
-        write_file(&p, &input_csv(&r.run.last_input, dt)).map_err(io(&p))?;
+        write_file(&p, &input_csv(&r.last_input, result.dt)).map_err(io(&p))?;
     }
     let mut groups: Vec<&str> = Vec::new();
-    for r in results {
+    for r in &result.runs {
         if !groups.contains(&r.group.as_str()) {
             groups.push(&r.group);
         }
     }
     let mut md = format!("## {}\n\n{}\n\n", scenario.name, scenario.description);
     for g in &groups {
-        let members: Vec<(&str, &Run<2, 4>)> = results
-            .iter()
-            .filter(|r| r.group == *g)
-            .map(|r| (r.name.as_str(), &r.run))
+        let members: Vec<usize> = (0..result.runs.len())
+            .filter(|&i| result.runs[i].group == *g)
             .collect();
         let file = if g.is_empty() {
             "error_norms.svg".to_string()
@@ -293,65 +226,176 @@ pub fn write_scenario(
         } else {
             format!("{} ({g}): tracking-error norm per trial", scenario.name)
         };
-        crate::figures::error_norms(&base.join(&file), &title, &members)?;
+        crate::figures::error_norms(&base.join(&file), &title, result, &members)?;
         let _ = writeln!(md, "![{title}]({}/{file})\n", scenario.name);
     }
-    let reference = scenario.reference()?;
     crate::figures::tracking(
         &base.join("tracking.svg"),
         &format!("{}: last trial vs reference", scenario.name),
-        &reference,
-        &named,
+        result,
     )?;
-    let _ = writeln!(
-        md,
-        "![last trial vs reference]({}/tracking.svg)\n",
-        scenario.name
-    );
+    let _ = writeln!(md, "![last trial vs reference]({}/tracking.svg)\n", scenario.name);
     if let Some(title) = torque_figure {
         let _ = writeln!(md, "![{title}]({}/torques.svg)\n", scenario.name);
     }
+    if result.runs.iter().any(|r| r.estimator.is_some()) {
+        let title = format!("{}: parameter estimates per trial", scenario.name);
+        crate::figures::parameters(&base.join("parameters.svg"), &title, result)?;
+        let _ = writeln!(md, "![{title}]({}/parameters.svg)\n", scenario.name);
+    }
     md.push_str(
-        "| run | Σ‖e_θ‖ trial 0 (rad) | Σ‖e_θ‖ last (rad) | last / first | RMS e_θ last (deg) | peak τ last (N·m) | worst limit excess, trials 1.. (N·m) |\n",
+        "| run | Σ‖e_θ‖ trial 0 (rad) | Σ‖e_θ‖ last (rad) | last / first | worst joint RMS e_θ last (deg) | peak τ last (N·m) | worst limit excess, trials 1.. (N·m) | median update (ms) |\n",
     );
-    md.push_str("|---|---:|---:|---:|---:|---:|---:|\n");
-    for (i, (name, run)) in named.iter().enumerate() {
-        let excess = results[i]
-            .max_violation
-            .as_ref()
-            .map_or("–".to_string(), |m| {
-                format!("{:.3e}", m[1..].iter().fold(0.0f64, |a, &b| a.max(b)))
-            });
-        let (first, last) = (&run.trials[0], run.trials.last().expect("trial 0 exists"));
+    md.push_str("|---|---:|---:|---:|---:|---:|---:|---:|\n");
+    for r in &result.runs {
+        let excess = if r.trials.iter().any(|t| t.max_violation.is_some()) {
+            format!(
+                "{:.3e}",
+                r.trials[1..]
+                    .iter()
+                    .filter_map(|t| t.max_violation)
+                    .fold(0.0f64, f64::max)
+            )
+        } else {
+            "–".to_string()
+        };
+        let mut updates: Vec<f64> = r.trials[1..]
+            .iter()
+            .map(|t| t.update_time.as_secs_f64() * 1e3)
+            .collect();
+        updates.sort_by(f64::total_cmp);
+        let median = crate::scenario::quantile(&updates, 0.5);
+        let (first, last) = (&r.trials[0], r.last());
+        let worst_rms = last.rms_theta.iter().fold(0.0f64, |a, &b| a.max(b));
         let _ = writeln!(
             md,
-            "| {name} | {:.4} | {:.4} | {:.2} % | {:.3}, {:.3} | {:.2} | {excess} |",
+            "| {} | {:.4} | {:.4} | {:.2} % | {:.4} | {:.2} | {excess} | {} |",
+            r.name,
             first.e_theta_sum(),
             last.e_theta_sum(),
             100.0 * last.e_theta_sum() / first.e_theta_sum(),
-            last.rms_theta[0].to_degrees(),
-            last.rms_theta[1].to_degrees(),
-            last.peak_torque
+            worst_rms.to_degrees(),
+            last.peak_torque,
+            if updates.is_empty() {
+                "–".into()
+            } else {
+                format!("{median:.1}")
+            }
         );
     }
     md.push('\n');
-    for r in results {
-        if let Some(e) = &r.run.diverged {
+    let estimating: Vec<_> = result.runs.iter().filter(|r| r.estimator.is_some()).collect();
+    if !estimating.is_empty() {
+        md.push_str("| run | parameter | truth | nominal (trial 0 belief) | estimate after the last trial |\n|---|---|---:|---:|---:|\n");
+        for r in estimating {
+            let first = r.trials.first().and_then(|t| t.theta_hat.clone());
+            let last = r.last().theta_hat.clone();
+            for (k, p) in result.parameter_names.iter().enumerate() {
+                let _ = writeln!(
+                    md,
+                    "| {} | {p} | {:.6} | {} | {} |",
+                    r.name,
+                    result.true_parameters[k],
+                    first.as_ref().map_or("–".into(), |v| format!("{:.6} (after trial 0)", v[k])),
+                    last.as_ref().map_or("–".into(), |v| format!("{:.6}", v[k]))
+                );
+            }
+        }
+        md.push('\n');
+    }
+    for r in &result.runs {
+        if let Some(e) = &r.diverged {
             let _ = writeln!(md, "Run `{}` ended early: {e}.\n", r.name);
         }
     }
     Ok(md)
 }
 
+/// The raw Monte-Carlo values of a slice of seeds as CSV (`seed,law,trial,e_theta_sum`,
+/// shortest exact floats; `inf` after a divergence), for `qilc merge`.
+pub fn seeds_csv(values: &crate::scenario::SeedValues) -> String {
+    let mut out = format!("# trials = {}\nseed,law,group,trial,e_theta_sum\n", values.trials);
+    for (seed, runs) in &values.per_seed {
+        for (k, (name, group)) in values.runs.iter().enumerate() {
+            for (t, v) in runs[k].iter().enumerate() {
+                let _ = writeln!(out, "{seed},{name},{group},{t},{v}");
+            }
+        }
+    }
+    out
+}
+
+/// Parse a [`seeds_csv`] file back (errors name the file and line).
+pub fn parse_seeds_csv(file: &str, text: &str) -> Result<crate::scenario::SeedValues> {
+    let bad = |line: usize, reason: String| Error::DataFile {
+        file: file.to_string(),
+        line,
+        reason,
+    };
+    let mut lines = text.lines().enumerate();
+    let trials = lines
+        .next()
+        .and_then(|(_, l)| l.strip_prefix("# trials = "))
+        .and_then(|v| v.trim().parse::<usize>().ok())
+        .ok_or_else(|| bad(1, "expected `# trials = N` (a `qilc run --seeds` file)".into()))?;
+    match lines.next() {
+        Some((_, "seed,law,group,trial,e_theta_sum")) => {}
+        _ => return Err(bad(2, "expected the header `seed,law,group,trial,e_theta_sum`".into())),
+    }
+    let mut runs: Vec<(String, String)> = Vec::new();
+    let mut per_seed: Vec<(u64, Vec<Vec<f64>>)> = Vec::new();
+    for (i, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != 5 {
+            return Err(bad(i + 1, format!("{} fields, expected 5", f.len())));
+        }
+        let seed: u64 = f[0].parse().map_err(|_| bad(i + 1, format!("seed `{}`", f[0])))?;
+        let t: usize = f[3].parse().map_err(|_| bad(i + 1, format!("trial `{}`", f[3])))?;
+        let v: f64 = f[4].parse().map_err(|_| bad(i + 1, format!("value `{}`", f[4])))?;
+        if v.is_nan() || v < 0.0 || t > trials {
+            return Err(bad(i + 1, "value must be ≥ 0 (or inf) and the trial ≤ trials".into()));
+        }
+        let key = (f[1].to_string(), f[2].to_string());
+        let k = match runs.iter().position(|r| *r == key) {
+            Some(k) => k,
+            None => {
+                runs.push(key);
+                runs.len() - 1
+            }
+        };
+        let s = match per_seed.iter().position(|(x, _)| *x == seed) {
+            Some(s) => s,
+            None => {
+                per_seed.push((seed, Vec::new()));
+                per_seed.len() - 1
+            }
+        };
+        let entry = &mut per_seed[s].1;
+        while entry.len() <= k {
+            entry.push(vec![f64::NAN; trials + 1]);
+        }
+        entry[k][t] = v;
+    }
+    for (seed, v) in &per_seed {
+        if v.len() != runs.len() || v.iter().flatten().any(|x| x.is_nan()) {
+            return Err(bad(0, format!("seed {seed} is incomplete (every run and trial needs a row)")));
+        }
+    }
+    Ok(crate::scenario::SeedValues {
+        runs,
+        trials,
+        per_seed,
+    })
+}
+
 /// Write a Monte-Carlo study's percentiles under `dir/<name>/`: `monte_carlo.csv`
 /// (`law,trial,median,p10,p90` of Σ_j ‖e_θ,j‖₂) and `monte_carlo.svg`. Returns the Markdown
 /// section for `report.md`.
-pub fn write_monte_carlo(
-    dir: &Path,
-    scenario: &crate::scenario::Scenario,
-    bands: &[crate::scenario::Band],
-) -> crate::Result<String> {
-    let base = dir.join(&scenario.name);
+pub fn write_monte_carlo(dir: &Path, name: &str, bands: &[Band]) -> Result<String> {
+    let base = dir.join(name);
     let mut csv = String::from("law,trial,median,p10,p90\n");
     for b in bands {
         for &(t, med, lo, hi) in &b.trials {
@@ -359,16 +403,12 @@ pub fn write_monte_carlo(
         }
     }
     let path = base.join("monte_carlo.csv");
-    write_file(&path, &csv).map_err(|e| crate::Error::Io {
-        path: path.display().to_string(),
-        reason: e.to_string(),
-    })?;
-    let title = format!("{}: Monte-Carlo over noise seeds", scenario.name);
+    write_file(&path, &csv).map_err(io(&path))?;
+    let title = format!("{name}: Monte-Carlo over noise seeds");
     crate::figures::bands(&base.join("monte_carlo.svg"), &title, bands)?;
     let seeds = bands.first().map_or(0, |b| b.seeds);
     let mut md = format!(
-        "### {} — Monte-Carlo over {seeds} noise seeds\n\n![{title}]({}/monte_carlo.svg)\n\n",
-        scenario.name, scenario.name
+        "### {name} — Monte-Carlo over {seeds} noise seeds\n\n![{title}]({name}/monte_carlo.svg)\n\n"
     );
     md.push_str(
         "| run | median Σ‖e_θ‖ trial 0 | median last | 10–90 % last |\n|---|---:|---:|---:|\n",
@@ -383,34 +423,4 @@ pub fn write_monte_carlo(
     }
     md.push('\n');
     Ok(md)
-}
-
-/// The last trial's torques per run against the actuator limit: `sample,time,tau_min_j1,
-/// tau_max_j1,tau_min_j2,tau_max_j2`, then per run `<run>_tau_j{1,2}` (applied, after
-/// saturation) and `<run>_cmd_j{1,2}` (the servo's command before saturation).
-pub fn torques_csv(dt: f64, max: [f64; 2], results: &[crate::scenario::RunResult]) -> String {
-    let mut out = String::from("sample,time,tau_min_j1,tau_max_j1,tau_min_j2,tau_max_j2");
-    for r in results {
-        let n = &r.name;
-        let _ = write!(out, ",{n}_tau_j1,{n}_tau_j2,{n}_cmd_j1,{n}_cmd_j2");
-    }
-    out.push('\n');
-    let samples = results.first().map_or(0, |r| r.last_command.len());
-    for t in 0..samples {
-        let _ = write!(
-            out,
-            "{t},{},{},{},{},{}",
-            t as f64 * dt,
-            -max[0],
-            max[0],
-            -max[1],
-            max[1]
-        );
-        for r in results {
-            let (a, c) = (r.run.last_trial.torques[t], r.last_command[t]);
-            let _ = write!(out, ",{:.9e},{:.9e},{:.9e},{:.9e}", a[0], a[1], c[0], c[1]);
-        }
-        out.push('\n');
-    }
-    out
 }

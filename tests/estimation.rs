@@ -703,7 +703,7 @@ fn robustness_study_ukf_fed_law_beats_raw_measurements() {
     use qilc::scenario::{OutputSpec, Scenario};
     let scenario = Scenario::preset("robustness").unwrap();
     let results = scenario.run(|_, _| {}).unwrap();
-    let (raw, ukf) = (&results[0].run, &results[1].run);
+    let (raw, ukf) = (&results.runs[0], &results.runs[1]);
     assert_eq!((raw.estimator, ukf.estimator), (None, Some("ukf")));
     let last = scenario.learning.trials;
     assert_eq!(last, 15);
@@ -730,7 +730,7 @@ fn robustness_study_ukf_fed_law_beats_raw_measurements() {
     smoothed.runs.retain(|r| r.name == "ukf");
     smoothed.runs[0].estimator.as_mut().unwrap().output = OutputSpec::Smoothed;
     let sm = smoothed.run(|_, _| {}).unwrap();
-    let (sm_clean, _) = scenario.replay(&sm[0].run.last_input, 0).unwrap();
+    let (sm_clean, _) = scenario.replay(&sm.runs[0].last_input, 0).unwrap();
     assert!(
         ukf_clean < sm_clean,
         "repeatable {ukf_clean} vs smoothed {sm_clean}"
@@ -739,8 +739,8 @@ fn robustness_study_ukf_fed_law_beats_raw_measurements() {
         "robustness: trial {last} raw {r:.4} ukf {u:.4}; replay clean raw {raw_clean:.4} ukf \
          {ukf_clean:.4} smoothed-only {sm_clean:.4}; noisy mean raw {raw_noisy:.4} ukf {ukf_noisy:.4}"
     );
-    let truth = scenario.robot.inertia;
-    let start = scenario.nominal.inertia;
+    let truth = scenario.robot.inertia.unwrap();
+    let start = scenario.nominal.inertia.unwrap();
     let th = ukf.trials[last].theta_hat.clone().unwrap();
     assert!(
         (th[1] - truth[1]).abs() <= 0.25 * (start[1] - truth[1]).abs(),
@@ -756,7 +756,7 @@ fn robustness_study_ukf_fed_law_beats_raw_measurements() {
     let dir = std::env::temp_dir().join(format!("qilc-robustness-{}", std::process::id()));
     qilc::report::write_scenario(&dir, &scenario, &results).unwrap();
     let csv = std::fs::read_to_string(dir.join("robustness/trials.csv")).unwrap();
-    assert!(csv.starts_with("law,trial,e_theta_j1,e_theta_j2,e_v_j1,e_v_j2,du_norm,peak_torque,update_ms,estimator,i1_hat,i2_hat\n"));
+    assert!(csv.starts_with("law,trial,e_theta_j1,e_theta_j2,e_v_j1,e_v_j2,du_norm,peak_torque,update_ms,estimator,I1_hat,I2_hat\n"));
     assert_eq!(csv.lines().count(), 1 + 2 * (last + 1));
     assert!(csv.lines().nth(1).unwrap().ends_with(",raw,,"));
     assert!(csv.lines().last().unwrap().starts_with("ukf,15,"));

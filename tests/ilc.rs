@@ -132,7 +132,7 @@ fn exact_lti_model_error_decreases_monotonically() {
 fn improved_law_beats_original_on_the_convergence_preset() {
     let preset = qilc::scenario::Scenario::preset("convergence").unwrap();
     let results = preset.run(|_, _| {}).unwrap();
-    let (orig, imp) = (&results[0].run, &results[1].run);
+    let (orig, imp) = (&results.runs[0], &results.runs[1]);
     assert_eq!((orig.law, imp.law), (Law::Original, Law::Improved));
     assert_eq!(imp.trials.len(), 16);
     let e0 = imp.trials[0].e_theta_sum();
@@ -384,8 +384,8 @@ fn weights_study_switching_helps_and_lighter_r_learns_faster() {
     let scenario = qilc::scenario::Scenario::preset("weights").unwrap();
     let results = scenario.run(|_, _| {}).unwrap();
     let last = |name: &str| {
-        let r = results.iter().find(|r| r.name == name).unwrap();
-        r.run.trials.last().unwrap().e_theta_sum()
+        let r = results.runs.iter().find(|r| r.name == name).unwrap();
+        r.last().e_theta_sum()
     };
     // The paper's switching rule pays off: R := 0.01 below the threshold ends far lower.
     assert!(last("r1-switched") < 0.2 * last("r1-constant"));
@@ -396,7 +396,7 @@ fn weights_study_switching_helps_and_lighter_r_learns_faster() {
     // With the 12×-wrong model, light R is not robust: at Q = 1000 the error of R = 0.1 grows
     // again after its best trial, and R switching to 0.01 drives the simulation to overflow —
     // kept as a diverged run with its records, not a failed study.
-    let run = |name: &str| &results.iter().find(|r| r.name == name).unwrap().run;
+    let run = |name: &str| results.runs.iter().find(|r| r.name == name).unwrap();
     assert!(run("q1000-r1").diverged.is_none());
     let light = &run("q1000-r0.1").trials;
     let best = light
@@ -426,7 +426,7 @@ fn monte_carlo_percentiles_are_ordered_and_reproducible() {
     let mut s = Scenario::preset("convergence").unwrap();
     s.grid.samples = 100;
     s.learning.trials = 4;
-    s.plant.noise_sigma = Some([0.01, 0.01, 0.05, 0.05]);
+    s.plant.noise_sigma = Some(vec![0.01, 0.01, 0.05, 0.05]);
     s.monte_carlo = Some(MonteCarloSpec { seeds: 8 });
     let count = std::sync::atomic::AtomicUsize::new(0);
     let bands = s

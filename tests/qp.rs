@@ -596,13 +596,14 @@ fn constrained_study_meets_its_claims() {
     use qilc::scenario::Scenario;
     let scenario = Scenario::preset("constrained").unwrap();
     let results = scenario.run(|_, _| {}).unwrap();
-    let get = |name: &str| results.iter().find(|r| r.name == name).unwrap();
+    let get = |name: &str| results.runs.iter().find(|r| r.name == name).unwrap();
     let worst = |name: &str| {
-        get(name).max_violation.as_ref().unwrap()[1..]
+        get(name).trials[1..]
             .iter()
-            .fold(0.0f64, |m, &v| m.max(v))
+            .map(|t| t.max_violation.unwrap())
+            .fold(0.0f64, f64::max)
     };
-    let last = |name: &str| get(name).run.trials.last().unwrap().e_theta_sum();
+    let last = |name: &str| get(name).last().e_theta_sum();
     // The limits bind: the unconstrained law's input drives the command beyond them.
     assert!(worst("unconstrained") > 1.0);
     assert!(
@@ -613,10 +614,10 @@ fn constrained_study_meets_its_claims() {
     // in any learning trial, and it tracks better than clipping.
     assert!(worst("qp") <= 1e-6, "{}", worst("qp"));
     assert!(last("qp") < last("clipped"));
-    for rec in &get("qp").run.trials[1..] {
+    for rec in &get("qp").trials[1..] {
         assert!(rec.step_status.is_some());
     }
-    let max = scenario.servo.torque_limit.unwrap();
+    let max = scenario.servo.torque_limit.clone().unwrap();
     for c in &get("qp").last_command {
         assert!(c[0].abs() <= max[0] + 1e-6 && c[1].abs() <= max[1] + 1e-6);
     }

@@ -6,7 +6,6 @@ use std::process::{Command, Output};
 
 use nalgebra::SVector;
 use qilc::prelude::*;
-use qilc::report;
 use qilc::scenario::Scenario;
 
 fn tmp(name: &str) -> PathBuf {
@@ -176,7 +175,7 @@ fn scenario_errors_name_the_line_and_field() {
 fn noisy_scenario() -> Scenario {
     let mut s = Scenario::preset("convergence").unwrap();
     s.name = "noisy".into();
-    s.plant.noise_sigma = Some([0.002, 0.002, 0.01, 0.01]);
+    s.plant.noise_sigma = Some(vec![0.002, 0.002, 0.01, 0.01]);
     s.plant.seed = 42;
     s.learning.trials = 6;
     s.runs.retain(|r| r.name == "improved");
@@ -203,16 +202,16 @@ fn step_round_trip(
     let want =
         std::fs::read_to_string(dir.join(format!("run/{}/input_{run}.csv", only.name))).unwrap();
     let (state, _u0) = init_step(&dir, &file);
-    let mut plant = only.plant().unwrap();
-    let reference = only.reference().unwrap();
+    let mut plant = only.simulated_plant().unwrap();
+    let (nq, n, dt) = (only.joint_count().unwrap(), only.grid.samples, only.grid.dt);
     let mut states = Vec::new();
     for k in 0..only.learning.trials {
         let uk = dir.join(format!("u{k}.csv"));
-        let u = report::parse_columns("u", &std::fs::read_to_string(&uk).unwrap(), ["u1", "u2"])
+        let u = qilc::hardware::read_input("u", &std::fs::read_to_string(&uk).unwrap(), nq, dt, n)
             .unwrap();
-        let data = plant.run_trial(&reference, &u).unwrap();
+        let data = plant.run_trial(&u).unwrap();
         let yk = dir.join(format!("y{k}.csv"));
-        std::fs::write(&yk, report::measured_csv(&data.measured, only.grid.dt)).unwrap();
+        std::fs::write(&yk, qilc::report::measured_csv(&data.measured, only.grid.dt)).unwrap();
         let next = dir.join(format!("u{}.csv", k + 1));
         ok(&qilc(&step_args(
             s(&file),
@@ -322,12 +321,12 @@ fn qilc_step_refuses_bad_input_and_leaves_every_file_untouched() {
     let file = dir.join("noisy.toml");
     std::fs::write(&file, scenario.to_toml()).unwrap();
     let (state, u0) = init_step(&dir, &file);
-    let mut plant = scenario.plant().unwrap();
-    let reference = scenario.reference().unwrap();
-    let u =
-        report::parse_columns("u", &std::fs::read_to_string(&u0).unwrap(), ["u1", "u2"]).unwrap();
-    let data = plant.run_trial(&reference, &u).unwrap();
-    let good_y = report::measured_csv(&data.measured, scenario.grid.dt);
+    let mut plant = scenario.simulated_plant().unwrap();
+    let (n, dt) = (scenario.grid.samples, scenario.grid.dt);
+    let u = qilc::hardware::read_input("u", &std::fs::read_to_string(&u0).unwrap(), 2, dt, n)
+        .unwrap();
+    let data = plant.run_trial(&u).unwrap();
+    let good_y = qilc::report::measured_csv(&data.measured, scenario.grid.dt);
     let y = dir.join("y0.csv");
     std::fs::write(&y, &good_y).unwrap();
     let next = dir.join("u1.csv");
@@ -337,7 +336,7 @@ fn qilc_step_refuses_bad_input_and_leaves_every_file_untouched() {
     let other_dir = tmp("stepbad-other");
     let other_state = other_dir.join("state.toml");
     let mut other = scenario.clone();
-    other.runs[0].q = [999.0, 999.0];
+    other.runs[0].q = vec![999.0, 999.0];
     let other_file = other_dir.join("other.toml");
     std::fs::write(&other_file, other.to_toml()).unwrap();
     ok(&qilc(&[
@@ -361,8 +360,8 @@ fn qilc_step_refuses_bad_input_and_leaves_every_file_untouched() {
         .collect::<Vec<_>>()
         .join("\n");
     let cases: Vec<(&str, String, &str)> = vec![
-        ("short.csv", short_y, "length mismatch"),
-        ("nan.csv", nan_y, "value is not finite"),
+        ("short.csv", short_y, "rows: a trial has N = 200 samples"),
+        ("nan.csv", nan_y, "is not finite"),
         ("nocol.csv", no_col, "missing column `qd2`"),
     ];
     for (name, contents, _) in &cases {
@@ -399,7 +398,8 @@ fn qilc_step_refuses_bad_input_and_leaves_every_file_untouched() {
         s(&next),
     ));
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("length mismatch"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("49 rows") && err.contains("short_u.csv"), "{err}");
     assert_eq!(snapshot(&dir), before);
     // A state from another scenario.
     let out = qilc(&step_args(
@@ -460,15 +460,16 @@ fn qilc_step_refuses_bad_input_and_leaves_every_file_untouched() {
 #[test]
 fn torques_reconstructed_from_measurements_equal_the_plants() {
     let scenario = noisy_scenario();
-    let mut plant = scenario.plant().unwrap();
-    let reference = scenario.reference().unwrap();
-    let u: Vec<SVector<f64, 2>> = vec![SVector::from([1.0, -0.5]); scenario.grid.samples];
-    let data = plant.run_trial(&reference, &u).unwrap();
-    let rebuilt = scenario
-        .servo()
-        .torques_from_measurements(&reference, &u, &data.measured)
-        .unwrap();
+    let mut plant = scenario.simulated_plant().unwrap();
+    let reference = Reference::cosine_swing(&Grid::new(0.01, 200).unwrap(), [1.0, 0.8]);
+    let u = vec![vec![1.0, -0.5]; scenario.grid.samples];
+    let data = plant.run_trial(&u).unwrap();
+    let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
+    let us: Vec<SVector<f64, 2>> = u.iter().map(|r| SVector::from_row_slice(r)).collect();
+    let ys: Vec<SVector<f64, 4>> = data.measured.iter().map(|r| SVector::from_row_slice(r)).collect();
+    let rebuilt = servo.torques_from_measurements(&reference, &us, &ys).unwrap();
+    let rebuilt: Vec<Vec<f64>> = rebuilt.iter().map(|v| v.iter().copied().collect()).collect();
     assert_eq!(rebuilt, data.torques);
     // And noise really entered the loop (the measured and true states differ).
-    assert_ne!(data.measured, data.truth.unwrap());
+    assert_ne!(data.measured, data.truth);
 }

@@ -34,6 +34,15 @@ pub trait Process<const N: usize> {
     fn horizon(&self) -> Option<usize> {
         None
     }
+
+    /// `(f(X, t), ∂f/∂X)`: by default forward-mode AD of [`propagate`](Self::propagate), one
+    /// lane per state (with [`ArrayDual`](crate::ad::ArrayDual), the hot path's lean dual).
+    fn jacobian(&self, x: &SVector<f64, N>, t: usize) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+        crate::ad::jacobian(
+            |xd: SVector<crate::ad::ArrayDual<N>, N>| self.propagate(&xd, t),
+            x,
+        )
+    }
 }
 
 /// A process with additive Gaussian noise and a linear Gaussian measurement:
@@ -189,9 +198,12 @@ fn check_mean<const N: usize>(m: &SVector<f64, N>, sample: usize) -> Result<()> 
 /// How the EKF obtains `F = ∂f/∂X`.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum Jacobians {
-    /// Forward-mode automatic differentiation (`num_dual::jacobian`), exact; the default.
+    /// Forward-mode automatic differentiation through [`Process::jacobian`] (the lean
+    /// array dual by default), exact; the default.
     #[default]
     Ad,
+    /// Forward-mode AD with num-dual's `DualSVec64` (a reference for tests and benchmarks).
+    NumDual,
     /// Central differences with step `h`: a reference for tests and benchmarks only.
     CentralDifference(f64),
 }
@@ -255,7 +267,10 @@ impl Ekf {
         t: usize,
     ) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
         match self.jacobians {
-            Jacobians::Ad => jacobian(|xd: SVector<DualSVec64<N>, N>| process.propagate(&xd, t), x),
+            Jacobians::Ad => process.jacobian(x, t),
+            Jacobians::NumDual => {
+                jacobian(|xd: SVector<DualSVec64<N>, N>| process.propagate(&xd, t), x)
+            }
             Jacobians::CentralDifference(h) => {
                 let f0 = process.propagate(x, t);
                 let f = SMatrix::<f64, N, N>::from_columns(&std::array::from_fn::<_, N, _>(|i| {

@@ -82,13 +82,32 @@ impl Parameterisation {
         }
     }
 
-    /// `dθ/dφ` per component (the delta-method scaling of standard deviations).
-    fn slope<const NP: usize>(&self, theta: &SVector<f64, NP>) -> SVector<f64, NP> {
-        match self {
-            Parameterisation::Log => *theta,
-            Parameterisation::Direct => SVector::from_element(1.0),
+}
+
+/// The log mask of a parameterisation for parameters of which `positive` are positive by
+/// nature: under [`Parameterisation::Log`] exactly those are in log coordinates (a payload's
+/// first moments `m c` are signed and stay direct); under `Direct` none.
+fn log_mask<const NP: usize>(p: Parameterisation, positive: &[bool; NP]) -> [bool; NP] {
+    match p {
+        Parameterisation::Log => *positive,
+        Parameterisation::Direct => [false; NP],
+    }
+}
+
+/// `θ = g⁻¹(φ)` component by component (`exp` where `log[i]`).
+fn to_theta_masked<D: Scalar, const NP: usize>(log: &[bool; NP], phi: &SVector<D, NP>) -> SVector<D, NP> {
+    SVector::from_fn(|i, _| if log[i] { phi[i].exp() } else { phi[i] })
+}
+
+/// `φ = g(θ)`; errors for `θ ≤ 0` where logged.
+fn from_theta_masked<const NP: usize>(log: &[bool; NP], theta: &SVector<f64, NP>) -> Result<SVector<f64, NP>> {
+    crate::error::check_finite("parameter θ", std::iter::once(theta))?;
+    for i in 0..NP {
+        if log[i] {
+            positive("parameter θ (log parameterisation)", theta[i])?;
         }
     }
+    Ok(SVector::from_fn(|i, _| if log[i] { theta[i].ln() } else { theta[i] }))
 }
 
 /// Which input the filter's process integrates (see the module docs).
@@ -159,7 +178,7 @@ where
 #[derive(Debug, Clone, Copy)]
 pub struct JointProcess<'a, M, const NQ: usize, const NX: usize, const NP: usize, const NA: usize> {
     map: StepMap<'a, M, NQ, NX, NP>,
-    parameterisation: Parameterisation,
+    log: [bool; NP],
     inputs: Inputs<'a, NQ>,
 }
 
@@ -188,7 +207,7 @@ where
         };
         Self {
             map,
-            parameterisation,
+            log: log_mask(parameterisation, &[true; NP]),
             inputs: Inputs::Torque(tau),
         }
     }
@@ -208,14 +227,22 @@ where
         };
         Self {
             map,
-            parameterisation,
+            log: log_mask(parameterisation, &[true; NP]),
             inputs: Inputs::Servo(u, reference),
         }
     }
 
+    /// Keep only the parameters of `positive` in log coordinates (the others direct), e.g. a
+    /// payload's signed first moments; default: all of them under `Log`.
+    pub fn positive_parameters(mut self, positive: &[bool; NP]) -> Self {
+        for i in 0..NP {
+            self.log[i] = self.log[i] && positive[i];
+        }
+        self
+    }
+
     fn theta_of<D: Scalar>(&self, x: &SVector<D, NA>) -> SVector<D, NP> {
-        self.parameterisation
-            .to_theta(&SVector::<D, NP>::from_fn(|i, _| x[NX + i]))
+        to_theta_masked(&self.log, &SVector::<D, NP>::from_fn(|i, _| x[NX + i]))
     }
 }
 
@@ -277,6 +304,12 @@ pub struct JointSettings<const NX: usize, const NP: usize> {
     pub initial_state_std: SVector<f64, NX>,
     /// Parameter coordinates.
     pub parameterisation: Parameterisation,
+    /// Which parameters are positive by nature, and so in log coordinates under
+    /// [`Parameterisation::Log`] (the others stay direct, e.g. a payload's signed first
+    /// moments `m c`); the prior σ is then of `ln θ` for those and of `θ` for the others.
+    /// Default: all (pass the model's
+    /// [`Manipulator::positive_parameters`](crate::model::Manipulator::positive_parameters)).
+    pub positive: [bool; NP],
     /// Which input the process integrates.
     pub inputs: InputModel,
     /// Filtered or smoothed states for the learning law.
@@ -295,6 +328,7 @@ impl<const NX: usize, const NP: usize> JointSettings<NX, NP> {
             parameter_process_std: SVector::from_element(1e-3),
             initial_state_std: SVector::from_element(1e-3),
             parameterisation: Parameterisation::Log,
+            positive: [true; NP],
             inputs: InputModel::AppliedTorque,
             output: Output::Smoothed,
         }
@@ -315,6 +349,12 @@ impl<const NX: usize, const NP: usize> JointSettings<NX, NP> {
     /// Set the initial state spread.
     pub fn initial_state_std(mut self, std: [f64; NX]) -> Self {
         self.initial_state_std = SVector::from(std);
+        self
+    }
+
+    /// Set which parameters are positive (log coordinates under `Log`).
+    pub fn positive_parameters(mut self, positive: [bool; NP]) -> Self {
+        self.positive = positive;
         self
     }
 
@@ -392,6 +432,8 @@ pub struct JointTrial<const NA: usize> {
 pub struct JointEstimator<F, const NQ: usize, const NX: usize, const NP: usize, const NA: usize> {
     filter: F,
     settings: JointSettings<NX, NP>,
+    /// Which parameters are in log coordinates.
+    log: [bool; NP],
     phi: SVector<f64, NP>,
     phi_cov: SMatrix<f64, NP, NP>,
 }
@@ -420,13 +462,13 @@ where
         for &s in &theta_std {
             positive("parameter prior σ", s)?;
         }
-        let phi = settings
-            .parameterisation
-            .from_theta(&SVector::from(theta0))?;
+        let log = log_mask(settings.parameterisation, &settings.positive);
+        let phi = from_theta_masked(&log, &SVector::from(theta0))?;
         let std = SVector::<f64, NP>::from(theta_std);
         Ok(Self {
             filter,
             settings,
+            log,
             phi,
             phi_cov: SMatrix::from_diagonal(&std.component_mul(&std)),
         })
@@ -444,14 +486,15 @@ where
 
     /// The current parameter estimate `θ̂ = g⁻¹(φ̂)` (carried from trial to trial).
     pub fn theta(&self) -> SVector<f64, NP> {
-        self.settings.parameterisation.to_theta(&self.phi)
+        to_theta_masked(&self.log, &self.phi)
     }
 
     /// Its covariance by the delta method, `diag(dθ/dφ) P_φ diag(dθ/dφ)`.
     pub fn theta_covariance(&self) -> SMatrix<f64, NP, NP> {
-        let d = SMatrix::<f64, NP, NP>::from_diagonal(
-            &self.settings.parameterisation.slope(&self.theta()),
-        );
+        let theta = self.theta();
+        let d = SMatrix::<f64, NP, NP>::from_diagonal(&SVector::from_fn(|i, _| {
+            if self.log[i] { theta[i] } else { 1.0 }
+        }));
         d * self.phi_cov * d
     }
 
@@ -462,9 +505,7 @@ where
 
     /// The parameters `θ = g⁻¹(φ)` of a belief over `X`.
     pub fn theta_of(&self, x: &Gaussian<NA>) -> SVector<f64, NP> {
-        self.settings
-            .parameterisation
-            .to_theta(&SVector::from_fn(|i, _| x.mean[NX + i]))
+        to_theta_masked(&self.log, &SVector::from_fn(|i, _| x.mean[NX + i]))
     }
 
     /// The initial belief of a trial: `x0 = r(0)` with the configured spread, and the carried
@@ -556,6 +597,7 @@ where
             }
             InputModel::ServoOnEstimate => JointProcess::servo_loop(map, param, u, reference),
         };
+        let process = process.positive_parameters(&self.log);
         let (q, h, r) = self.noise();
         let ss = StateSpace::new(process, q, h, r)?;
         let initial = self.initial_belief(&reference.state::<NX>(0));

@@ -290,6 +290,12 @@ pub trait StepSolver<const NQ: usize, const NX: usize>: Send + Sync {
     fn last_status(&self) -> Option<StepStatus> {
         None
     }
+
+    /// Which solver answered the last successful solve, for solvers that fall back to another
+    /// (e.g. the interior-point fast path and Clarabel). `None` (the default) otherwise.
+    fn last_solver(&self) -> Option<&'static str> {
+        None
+    }
 }
 
 /// A Q-ILC learning law: which error it weighs, its weights, their schedule, and the solver of
@@ -377,6 +383,11 @@ impl<const NQ: usize, const NX: usize> QIlc<NQ, NX> {
     /// The solver's status for the last step ([`StepSolver::last_status`]).
     pub fn last_status(&self) -> Option<StepStatus> {
         self.solver.last_status()
+    }
+
+    /// Which solver answered the last step ([`StepSolver::last_solver`]).
+    pub fn last_solver(&self) -> Option<&'static str> {
+        self.solver.last_solver()
     }
 
     /// The weights the law uses after a trial with error norm `error_norm` (Σ_j ‖e_θ,j‖₂):

@@ -295,6 +295,46 @@ impl EstimationStudy {
     }
 }
 
+/// The paper arm's geometry and true inertias, as the estimation study's file gives them.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PaperArmSpec {
+    /// Link masses (kg).
+    pub m: [f64; 2],
+    /// Length of link 1 (m).
+    pub l1: f64,
+    /// Centre-of-mass distances (m).
+    pub lc: [f64; 2],
+    /// True inertias `[I1, I2]` (kg·m²).
+    pub inertia: [f64; 2],
+    /// Gravity (m/s²).
+    pub g: f64,
+}
+
+impl From<crate::model::TwoLinkArm> for PaperArmSpec {
+    fn from(a: crate::model::TwoLinkArm) -> Self {
+        Self {
+            m: a.m,
+            l1: a.l1,
+            lc: a.lc,
+            inertia: a.inertia,
+            g: a.g,
+        }
+    }
+}
+
+impl From<PaperArmSpec> for crate::model::TwoLinkArm {
+    fn from(r: PaperArmSpec) -> Self {
+        Self {
+            m: r.m,
+            l1: r.l1,
+            lc: r.lc,
+            inertia: r.inertia,
+            g: r.g,
+        }
+    }
+}
+
 /// The estimation study as a file (`qilc scenario estimation`, `qilc run`): the study's
 /// numbers, flat, with `kind = "estimation"` so `qilc run` knows it from a learning scenario.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -313,7 +353,7 @@ pub struct EstimationSpec {
     /// Measurement-noise σ `[q1, q2, q̇1, q̇2]` (rad, rad/s), plant and filters alike.
     pub noise_std: [f64; 4],
     /// The true arm.
-    pub robot: crate::scenario::RobotSpec,
+    pub robot: PaperArmSpec,
     /// The filters' initial inertias.
     pub initial_inertia: [f64; 2],
     /// Prior σ of log I.

@@ -4,5 +4,5 @@
 mod estimation;
 
 pub use estimation::{
-    EstimationPreset, EstimationSpec, EstimationStudy, FilterResult, FilterSummary,
+    EstimationPreset, EstimationSpec, EstimationStudy, FilterResult, FilterSummary, PaperArmSpec,
 };

@@ -1,0 +1,402 @@
+//! The built-in scenarios behind `qilc reproduce` and `qilc scenario NAME`: the paper's
+//! simulations 2–4 on the 2-link arm (DESIGN.md §7), the constrained study, and robot-scale
+//! studies on the Franka Panda and the UR5 from their URDFs.
+
+use std::f64::consts::PI;
+
+use super::Scenario;
+use super::spec::*;
+use crate::model::TwoLinkArm;
+
+impl RunSpec {
+    /// A run with per-joint weights `q`, `w`, `r` on `nq` joints, Riccati, no estimator.
+    pub fn new(name: &str, group: &str, law: LawSpec, nq: usize, q: f64, w: f64, r: f64) -> Self {
+        Self {
+            name: name.into(),
+            group: group.into(),
+            law,
+            q: vec![q; nq],
+            w: vec![w; nq],
+            r: vec![r; nq],
+            schedule: ScheduleSpec::Constant,
+            solver: SolverSpec::Riccati,
+            clip_feedforward: None,
+            constraints: None,
+            estimator: None,
+        }
+    }
+}
+
+impl Scenario {
+    /// Names of the built-in presets.
+    pub fn preset_names() -> &'static [&'static str] {
+        &[
+            "convergence",
+            "weights",
+            "constrained",
+            "robustness",
+            "robustness-mc",
+            "panda-payload",
+            "ur5-swing",
+        ]
+    }
+
+    /// A built-in preset by name.
+    pub fn preset(name: &str) -> Option<Self> {
+        match name {
+            "convergence" => Some(convergence()),
+            "weights" => Some(weights()),
+            "constrained" => Some(constrained()),
+            "robustness" => Some(robustness()),
+            "robustness-mc" => Some(robustness_mc()),
+            "panda-payload" => Some(panda_payload()),
+            "ur5-swing" => Some(ur5_swing()),
+            _ => None,
+        }
+    }
+}
+
+fn paper_robot(a: TwoLinkArm) -> RobotSpec {
+    RobotSpec {
+        m: Some(a.m),
+        l1: Some(a.l1),
+        lc: Some(a.lc),
+        inertia: Some(a.inertia),
+        g: Some(a.g),
+        ..RobotSpec::default()
+    }
+}
+
+/// The shared setting of the paper's simulations 2–4 (DESIGN.md §7): the arm, `dt = 0.01 s`,
+/// `N = 200`, the cosine swing `a = [1.0, 0.8]` rad, PD `Kp = 50`, `Kd = 10`, gravity
+/// compensation first, nominal inertias `[0.1, 1.0]`, 15 trials.
+fn paper_setting(name: &str, description: &str, runs: Vec<RunSpec>) -> Scenario {
+    Scenario {
+        name: name.into(),
+        description: description.into(),
+        robot: paper_robot(TwoLinkArm::paper()),
+        nominal: NominalSpec {
+            inertia: Some([0.1, 1.0]),
+            ..NominalSpec::default()
+        },
+        grid: GridSpec {
+            dt: 0.01,
+            samples: 200,
+        },
+        reference: ReferenceSpec::CosineSwing {
+            amplitude: vec![1.0, 0.8],
+            home: None,
+        },
+        servo: ServoSpec {
+            kp: vec![50.0; 2],
+            kd: vec![10.0; 2],
+            torque_limit: None,
+            torque_rate_limit: None,
+        },
+        plant: PlantSpec::default(),
+        monte_carlo: None,
+        learning: LearningSpec {
+            trials: 15,
+            first_input: FirstInputSpec::GravityCompensation,
+            linearize_along: AlongSpec::Measured,
+            keep_diverged: false,
+        },
+        runs,
+        base_dir: None,
+    }
+}
+
+/// Paper simulation 2: original vs improved Q-ILC without noise (`Q = 1000`, `W = 200`,
+/// `R = 1`).
+fn convergence() -> Scenario {
+    paper_setting(
+        "convergence",
+        "Paper simulation 2: original vs improved Q-ILC, no noise, nominal inertias [0.1, 1.0]",
+        vec![
+            RunSpec::new("original", "", LawSpec::Original, 2, 1000.0, 200.0, 1.0),
+            RunSpec::new("improved", "", LawSpec::Improved, 2, 1000.0, 200.0, 1.0),
+        ],
+    )
+}
+
+/// Paper simulation 3, the weight studies, with the paper's weights scaled to our `G`: the
+/// paper's `Q = I, W = 0.2 I` become `Q = 100, W = 20` (the ratios to `R` are what matter; at
+/// this scale `R = 1` learns slowly, as the paper's case 1 does). Groups: R switching (`R = 1`
+/// constant vs the paper's rule `R := 0.01` once Σ‖e_θ‖ < 1 rad), `R ∈ {0.1, 0.5, 1}`, and
+/// `Q ∈ {10, 50, 100}` (the paper's `{0.1, 0.5, 1}`) with R switching; and robustness: the
+/// ten times heavier `Q = 1000, W = 200` with `R = 1`, `R = 0.1`, and R switching, where the
+/// 12×-wrong model makes light R unstable (diverging runs end with their records).
+fn weights() -> Scenario {
+    let switch = ScheduleSpec::SwitchR {
+        threshold: 1.0,
+        r_after: 0.01,
+    };
+    let improved = |name: &str, group: &str, q: f64, r: f64, schedule| RunSpec {
+        schedule,
+        ..RunSpec::new(name, group, LawSpec::Improved, 2, q, 20.0, r)
+    };
+    let heavy = |name: &str, r: f64, schedule| RunSpec {
+        w: vec![200.0; 2],
+        ..improved(name, "robust", 1000.0, r, schedule)
+    };
+    let mut s = paper_setting(
+        "weights",
+        "Paper simulation 3: R switching, the influence of R, the influence of Q (improved Q-ILC)",
+        vec![
+            improved("r1-constant", "switching", 100.0, 1.0, ScheduleSpec::Constant),
+            improved("r1-switched", "switching", 100.0, 1.0, switch),
+            improved("r0.1", "r", 100.0, 0.1, ScheduleSpec::Constant),
+            improved("r0.5", "r", 100.0, 0.5, ScheduleSpec::Constant),
+            improved("r1", "r", 100.0, 1.0, ScheduleSpec::Constant),
+            improved("q10", "q", 10.0, 1.0, switch),
+            improved("q50", "q", 50.0, 1.0, switch),
+            improved("q100", "q", 100.0, 1.0, switch),
+            heavy("q1000-r1", 1.0, ScheduleSpec::Constant),
+            heavy("q1000-r0.1", 0.1, ScheduleSpec::Constant),
+            heavy("q1000-r1-switched", 1.0, switch),
+        ],
+    );
+    s.learning.keep_diverged = true;
+    s
+}
+
+/// The constrained study (DESIGN.md §3.2): the convergence motion on motors that saturate at
+/// `|τ| ≤ [33, 9.5] N·m` (the motion needs ≈ [36.1, 10.3]) with drives that accept a
+/// feed-forward rate of 100 N·m/s (the motion needs ≈ 75), learned by the unconstrained law,
+/// the same law with its next feed-forward clipped to the torque box, and the QP with the
+/// applied-torque box 0.05 N·m inside the motors' limit and the rate limit. Limits clipping
+/// cannot see — the servo's share of the applied torque, and the rate — and a light `R = 0.1`,
+/// so the difference is real. Nominal inertias `[0.1, 0.1]` (20 % off): the applied-torque
+/// prediction trusts the model, and with `[0.1, 1.0]` the QP's real command exceeds the limit
+/// by up to 1 N·m.
+fn constrained() -> Scenario {
+    let improved = |name: &str| RunSpec::new(name, "", LawSpec::Improved, 2, 1000.0, 200.0, 0.1);
+    let mut s = paper_setting(
+        "constrained",
+        "Torque and rate limits: unconstrained vs clipped feed-forward vs the constrained QP",
+        vec![
+            improved("unconstrained"),
+            RunSpec {
+                clip_feedforward: Some(vec![33.0, 9.5]),
+                ..improved("clipped")
+            },
+            RunSpec {
+                solver: SolverSpec::Qp,
+                constraints: Some(ConstraintSpec {
+                    applied_torque: Some(vec![32.95, 9.45]),
+                    torque_rate: Some(vec![100.0, 100.0]),
+                    tolerance: Some(1e-8),
+                    ..ConstraintSpec::default()
+                }),
+                ..improved("qp")
+            },
+        ],
+    );
+    s.nominal.inertia = Some([0.1, 0.1]);
+    s.servo.torque_limit = Some(vec![33.0, 9.5]);
+    s.servo.torque_rate_limit = Some(vec![100.0, 100.0]);
+    s
+}
+
+/// Paper simulation 4: measurement noise σ = [1°, 1°, 4°/s, 4°/s] (the servo acts on the noisy
+/// measurements) and nominal inertias [0.1, 1.0]; the improved law with R switching
+/// (`R := 0.01` below 0.1 rad), fed the UKF's estimates (log-inertias, prior σ 1, state process
+/// σ 1e-3, "repeatable" output: smoothed states minus the response to the servo's reaction to
+/// sensor noise) and linearized with θ̂ — against the same law fed the raw measurements.
+/// Seed 7, 15 trials.
+fn robustness() -> Scenario {
+    let deg = PI / 180.0;
+    let switch = ScheduleSpec::SwitchR {
+        threshold: 0.1,
+        r_after: 0.01,
+    };
+    let law = |name: &str| RunSpec {
+        schedule: switch,
+        ..RunSpec::new(name, "", LawSpec::Improved, 2, 1000.0, 200.0, 1.0)
+    };
+    let mut s = paper_setting(
+        "robustness",
+        "Paper simulation 4: improved Q-ILC + UKF vs raw measurements, noise and wrong inertias",
+        vec![
+            law("raw"),
+            RunSpec {
+                estimator: Some(EstimatorSpec {
+                    filter: FilterSpec::Ukf,
+                    output: OutputSpec::Repeatable,
+                    measurement_std: None,
+                    state_process_std: vec![1e-3; 4],
+                    parameter_process_std: vec![1e-3; 2],
+                    prior_std: vec![1.0, 1.0],
+                }),
+                ..law("ukf")
+            },
+        ],
+    );
+    s.plant = PlantSpec {
+        noise_sigma: Some(vec![deg, deg, 4.0 * deg, 4.0 * deg]),
+        seed: 7,
+    };
+    s
+}
+
+/// The robustness study over 20 noise seeds (7..26) in parallel: median and 10–90 % band of
+/// the error norm per trial, UKF-fed vs raw.
+fn robustness_mc() -> Scenario {
+    let mut s = robustness();
+    s.name = "robustness-mc".into();
+    s.description = "Paper simulation 4 over 20 noise seeds: median and 10–90 % band".into();
+    s.monte_carlo = Some(MonteCarloSpec { seeds: 20 });
+    s
+}
+
+/// The Panda's home pose (rad).
+pub const PANDA_HOME: [f64; 7] = [0.0, -PI / 4.0, 0.0, -3.0 * PI / 4.0, 0.0, PI / 2.0, PI / 4.0];
+
+/// A Franka Panda at 1 kHz doing a 4 s pick-and-place-like motion (minimum-jerk segments home →
+/// pick → place → home, stopping at each), carrying a 1.5 kg payload whose centre of mass is
+/// 5 cm off the flange, while the model believes 0.3 kg at the flange; PD gains of the Panda
+/// example; sensors with σ = 0.01° and 0.1°/s. Runs: improved Q-ILC on the raw measurements
+/// (`raw`); fed by the UKF estimating the payload (θ = [m, m c], log mass; `ukf`); the same
+/// with the QP keeping the applied torque inside the URDF's effort limits, the predicted
+/// states inside its position and velocity limits, and the feed-forward rate below
+/// 1000 N·m/s (libfranka's documented torque-rate limit; `ukf-qp`).
+fn panda_payload() -> Scenario {
+    let deg = PI / 180.0;
+    let home = PANDA_HOME.to_vec();
+    // Poses where the vendor-like gains keep the sampled loop well inside its stability bound
+    // (dt·λ_max(M⁻¹Kd) ≤ 1.2 along the path; a wrist closer to its singular pose needs lower
+    // wrist gains).
+    let pick = vec![0.4, -0.5, 0.0, -2.4, 0.0, 1.9, 1.2];
+    let place = vec![-0.4, -0.5, 0.0, -2.4, 0.0, 1.9, 0.3];
+    let law = |name: &str| RunSpec::new(name, "", LawSpec::Improved, 7, 1e6, 1e3, 1.0);
+    let ukf = EstimatorSpec {
+        filter: FilterSpec::Ukf,
+        output: OutputSpec::Smoothed,
+        measurement_std: None,
+        state_process_std: vec![1e-5; 14],
+        parameter_process_std: vec![1e-5; 4],
+        prior_std: vec![1.0, 0.1, 0.1, 0.1],
+    };
+    Scenario {
+        name: "panda-payload".into(),
+        description: "Franka Panda, 1 kHz pick-and-place with a 1.5 kg payload believed 0.3 kg: raw vs UKF-fed vs UKF + QP with the URDF's limits".into(),
+        robot: RobotSpec {
+            robot: Some("panda".into()),
+            parameters: Some(ParameterKind::Payload),
+            payload: Some(PayloadSpec {
+                mass: 1.5,
+                com: [0.05, 0.0, 0.0],
+                inertia: None,
+            }),
+            ..RobotSpec::default()
+        },
+        nominal: NominalSpec {
+            payload: Some(PayloadSpec {
+                mass: 0.3,
+                com: [0.0, 0.0, 0.0],
+                inertia: None,
+            }),
+            ..NominalSpec::default()
+        },
+        grid: GridSpec {
+            dt: 0.001,
+            samples: 4000,
+        },
+        reference: ReferenceSpec::Waypoints {
+            points: vec![home.clone(), pick, place, home],
+            durations: vec![1.3, 1.4, 1.3],
+        },
+        servo: ServoSpec {
+            kp: vec![600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0],
+            kd: vec![50.0, 50.0, 50.0, 50.0, 30.0, 25.0, 5.0],
+            torque_limit: None,
+            torque_rate_limit: Some(vec![1000.0; 7]),
+        },
+        plant: PlantSpec {
+            noise_sigma: Some(
+                [vec![0.01 * deg; 7], vec![0.1 * deg; 7]].concat(),
+            ),
+            seed: 3,
+        },
+        monte_carlo: None,
+        learning: LearningSpec {
+            trials: 15,
+            first_input: FirstInputSpec::GravityCompensation,
+            linearize_along: AlongSpec::Measured,
+            keep_diverged: false,
+        },
+        runs: vec![
+            law("raw"),
+            RunSpec {
+                estimator: Some(ukf.clone()),
+                ..law("ukf")
+            },
+            RunSpec {
+                estimator: Some(ukf),
+                solver: SolverSpec::Qp,
+                constraints: Some(ConstraintSpec {
+                    from_urdf: true,
+                    torque_rate: Some(vec![1000.0; 7]),
+                    ..ConstraintSpec::default()
+                }),
+                ..law("ukf-qp")
+            },
+        ],
+        base_dir: None,
+    }
+}
+
+/// A UR5 at 500 Hz swinging its shoulder and elbow under gravity (3 s cosine swing about a
+/// raised pose), with a 2 kg tool believed 1 kg: the original vs the improved law.
+fn ur5_swing() -> Scenario {
+    let law = |name: &str, l| RunSpec::new(name, "", l, 6, 1e6, 1e3, 1.0);
+    Scenario {
+        name: "ur5-swing".into(),
+        description: "UR5, 500 Hz shoulder-and-elbow swing under gravity, 2 kg tool believed 1 kg: original vs improved Q-ILC".into(),
+        robot: RobotSpec {
+            robot: Some("ur5".into()),
+            parameters: Some(ParameterKind::Payload),
+            payload: Some(PayloadSpec {
+                mass: 2.0,
+                com: [0.0, 0.0, 0.05],
+                inertia: None,
+            }),
+            ..RobotSpec::default()
+        },
+        nominal: NominalSpec {
+            payload: Some(PayloadSpec {
+                mass: 1.0,
+                com: [0.0, 0.0, 0.05],
+                inertia: None,
+            }),
+            ..NominalSpec::default()
+        },
+        grid: GridSpec {
+            dt: 0.002,
+            samples: 1500,
+        },
+        reference: ReferenceSpec::CosineSwing {
+            amplitude: vec![0.0, 0.8, -1.0, 0.0, 0.0, 0.0],
+            home: Some(vec![0.0, -PI / 2.0, PI / 2.0, -PI / 2.0, -PI / 2.0, 0.0]),
+        },
+        servo: ServoSpec {
+            kp: vec![3000.0, 3000.0, 1500.0, 300.0, 300.0, 100.0],
+            kd: vec![150.0, 150.0, 80.0, 20.0, 20.0, 5.0],
+            torque_limit: None,
+            torque_rate_limit: None,
+        },
+        plant: PlantSpec::default(),
+        monte_carlo: None,
+        learning: LearningSpec {
+            trials: 10,
+            first_input: FirstInputSpec::GravityCompensation,
+            linearize_along: AlongSpec::Measured,
+            keep_diverged: false,
+        },
+        runs: vec![
+            law("original", LawSpec::Original),
+            law("improved", LawSpec::Improved),
+        ],
+        base_dir: None,
+    }
+}

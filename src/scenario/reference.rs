@@ -1,0 +1,170 @@
+//! The scenario's desired trajectory: a cosine swing about a home pose, minimum-jerk segments
+//! through waypoints, or a CSV file the user brings; checked against the URDF's position
+//! limits before the first trial.
+
+use nalgebra::SVector;
+
+use super::Scenario;
+use super::robot::per_joint;
+use super::spec::ReferenceSpec;
+use crate::error::{Error, Result};
+use crate::model::serial::JointLimits;
+use crate::reference::{Grid, Reference};
+
+impl Scenario {
+    /// The grid.
+    pub fn grid(&self) -> Result<Grid> {
+        Grid::new(self.grid.dt, self.grid.samples)
+    }
+
+    /// The reference for `NQ` joints (see [`ReferenceSpec`]). Errors name the field, or the
+    /// file, line and column of a CSV reference.
+    pub fn reference_for<const NQ: usize>(&self) -> Result<Reference<NQ>> {
+        let grid = self.grid()?;
+        let field = |f: &str, e: Error| Error::ScenarioInvalid {
+            field: format!("reference.{f}"),
+            reason: e.to_string(),
+        };
+        match &self.reference {
+            ReferenceSpec::CosineSwing { amplitude, home } => {
+                let a = per_joint::<NQ>("reference.amplitude", amplitude)?;
+                let h = match home {
+                    Some(h) => per_joint::<NQ>("reference.home", h)?,
+                    None => [0.0; NQ],
+                };
+                for (f, v) in [("amplitude", &a), ("home", &h)] {
+                    crate::error::check_finite("value", std::iter::once(&SVector::from(*v)))
+                        .map_err(|e| field(f, e))?;
+                }
+                Ok(Reference::cosine_swing_about(&grid, h, a))
+            }
+            ReferenceSpec::Waypoints { points, durations } => {
+                let pts = points
+                    .iter()
+                    .enumerate()
+                    .map(|(k, p)| per_joint::<NQ>(&format!("reference.points[{k}]"), p))
+                    .collect::<Result<Vec<_>>>()?;
+                Reference::waypoints(&grid, &pts, durations).map_err(|e| field("durations", e))
+            }
+            ReferenceSpec::Csv { file } => {
+                let path = self.resolve_path(file);
+                let name = path.display().to_string();
+                let text = std::fs::read_to_string(&path).map_err(|e| Error::Io {
+                    path: name.clone(),
+                    reason: e.to_string(),
+                })?;
+                reference_from_csv(&grid, &name, &text)
+            }
+        }
+    }
+
+    /// Refuse a reference outside the URDF's position limits, naming the joint and the time.
+    pub(crate) fn check_reference_limits<const NQ: usize>(
+        &self,
+        reference: &Reference<NQ>,
+        limits: &JointLimits<NQ>,
+        joint_names: &[String],
+    ) -> Result<()> {
+        let grid = reference.grid();
+        for t in 0..=grid.len() {
+            let q = reference.q(t);
+            for j in 0..NQ {
+                if q[j] < limits.lower[j] || q[j] > limits.upper[j] {
+                    return Err(Error::ScenarioInvalid {
+                        field: "reference".into(),
+                        reason: format!(
+                            "joint {} (`{}`) at t = {:.4} s (sample {t}): q_d = {:.6} rad is outside the URDF's position limits [{}, {}]",
+                            j + 1,
+                            joint_names[j],
+                            grid.time(t),
+                            q[j],
+                            limits.lower[j],
+                            limits.upper[j]
+                        ),
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A reference from CSV text `t,q1..qn[,qd1..qdn]`: N + 1 rows on `grid` (`t_k = k·dt`
+/// checked to 1e-9 s), finite values; velocities by central differences of `q` (one-sided at
+/// the ends) when the `qd` columns are absent, accelerations by differences of the velocities.
+///
+/// ```
+/// use qilc::prelude::*;
+/// let grid = Grid::new(0.1, 2)?;
+/// let r = qilc::scenario::reference_from_csv::<1>(&grid, "r.csv", "t,q1\n0,0\n0.1,0.1\n0.2,0.3\n")?;
+/// assert!((r.qd(1)[0] - 1.5).abs() < 1e-12);
+/// let bad = qilc::scenario::reference_from_csv::<1>(&grid, "r.csv", "t,q1\n0,0\n0.1,0.1\n0.25,0.3\n");
+/// assert!(bad.unwrap_err().to_string().contains("r.csv, line 4"));
+/// # Ok::<(), qilc::Error>(())
+/// ```
+pub fn reference_from_csv<const NQ: usize>(
+    grid: &Grid,
+    file: &str,
+    text: &str,
+) -> Result<Reference<NQ>> {
+    let bad = |line: usize, reason: String| Error::DataFile {
+        file: file.to_string(),
+        line,
+        reason,
+    };
+    let q_cols: Vec<String> = (1..=NQ).map(|j| format!("q{j}")).collect();
+    let qd_cols: Vec<String> = (1..=NQ).map(|j| format!("qd{j}")).collect();
+    let header = text.lines().next().unwrap_or("");
+    let has_qd = header.split(',').any(|c| c.trim() == "qd1");
+    let mut cols: Vec<&str> = q_cols.iter().map(String::as_str).collect();
+    if has_qd {
+        cols.extend(qd_cols.iter().map(String::as_str));
+    }
+    let rows = crate::table::read_columns(file, text, &cols, true)?;
+    let n = grid.len();
+    if rows.len() != n + 1 {
+        return Err(bad(
+            0,
+            format!(
+                "{} rows: the grid needs N + 1 = {} (t = 0 … N·dt, dt = {})",
+                rows.len(),
+                n + 1,
+                grid.dt()
+            ),
+        ));
+    }
+    for (k, row) in rows.iter().enumerate() {
+        let want = grid.time(k);
+        if (row[0] - want).abs() > 1e-9 {
+            return Err(bad(
+                k + 2,
+                format!(
+                    "column `t`: {} is off the uniform grid t = k·dt = {want} (dt = {})",
+                    row[0],
+                    grid.dt()
+                ),
+            ));
+        }
+    }
+    let q: Vec<SVector<f64, NQ>> = rows
+        .iter()
+        .map(|r| SVector::from_fn(|j, _| r[1 + j]))
+        .collect();
+    let diff = |v: &[SVector<f64, NQ>]| -> Vec<SVector<f64, NQ>> {
+        (0..=n)
+            .map(|t| {
+                let (a, b) = (t.saturating_sub(1), (t + 1).min(n));
+                (v[b] - v[a]) / (grid.time(b) - grid.time(a))
+            })
+            .collect()
+    };
+    let qd = if has_qd {
+        rows.iter()
+            .map(|r| SVector::from_fn(|j, _| r[1 + NQ + j]))
+            .collect()
+    } else {
+        diff(&q)
+    };
+    let qdd = diff(&qd);
+    Reference::from_parts(grid, q, qd, qdd)
+}

@@ -1,0 +1,339 @@
+//! The scenario's robot: the paper arm, or a serial chain from a URDF (a file next to the
+//! scenario, or one of the robots shipped in the binary), and the true and nominal models built
+//! from it with the scenario's θ.
+
+use std::borrow::Cow;
+use std::path::Path;
+
+use super::Scenario;
+use super::spec::{ParameterKind, PayloadSpec};
+use crate::error::{Error, Result};
+use crate::model::serial::{JointLimits, Payload, SerialChain, actuated_joint_count};
+use crate::model::TwoLinkArm;
+
+/// A robot shipped with qilc: name, URDF text, default root and tip.
+pub struct Builtin {
+    /// The name scenarios use (`robot = "panda"`).
+    pub name: &'static str,
+    /// The URDF (the file under `robots/`).
+    pub urdf: &'static str,
+    /// Default root link.
+    pub root: &'static str,
+    /// Default tip link.
+    pub tip: &'static str,
+}
+
+/// The shipped robots (`robots/*.urdf`, built into the binary).
+pub const BUILTIN_ROBOTS: &[Builtin] = &[
+    Builtin {
+        name: "two_link",
+        urdf: include_str!("../../robots/two_link.urdf"),
+        root: "world",
+        tip: "link2",
+    },
+    Builtin {
+        name: "panda",
+        urdf: include_str!("../../robots/panda.urdf"),
+        root: "panda_link0",
+        tip: "panda_link8",
+    },
+    Builtin {
+        name: "ur5",
+        urdf: include_str!("../../robots/ur5.urdf"),
+        root: "base_link",
+        tip: "ee_link",
+    },
+    Builtin {
+        name: "so101",
+        urdf: include_str!("../../robots/so101.urdf"),
+        root: "base_link",
+        tip: "gripper_link",
+    },
+];
+
+/// Which model family a scenario's robot is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RobotKind {
+    /// The paper's 2-link arm (`TwoLinkArm`, θ = `[I1, I2]`).
+    PaperArm,
+    /// A URDF chain with this θ selection.
+    Urdf(ParameterKind),
+}
+
+/// The robot of a scenario, resolved: its kind, joint count, and for URDF robots the text.
+#[derive(Debug, Clone)]
+pub struct ResolvedRobot {
+    /// Model family.
+    pub kind: RobotKind,
+    /// Actuated joints.
+    pub nq: usize,
+    /// URDF text (empty for the paper arm).
+    pub text: Cow<'static, str>,
+    /// The file (or `robot:<name>`) the text came from.
+    pub file: String,
+    /// Root link.
+    pub root: String,
+    /// Tip link.
+    pub tip: String,
+}
+
+/// The typed models of a scenario: the true robot (the simulated plant), what the learner
+/// believes, and for URDF robots their limits and joint names.
+#[derive(Debug, Clone)]
+pub struct Models<M, const NQ: usize> {
+    /// The plant's model.
+    pub truth: M,
+    /// The learner's model.
+    pub nominal: M,
+    /// The URDF's limits (none for the paper arm).
+    pub limits: Option<JointLimits<NQ>>,
+    /// Joint names (`joint1`, … for the paper arm).
+    pub joint_names: Vec<String>,
+}
+
+fn invalid(field: &str, reason: impl Into<String>) -> Error {
+    Error::ScenarioInvalid {
+        field: field.into(),
+        reason: reason.into(),
+    }
+}
+
+/// `[f64; N]` from a per-joint list, naming the field when the length is wrong.
+pub(crate) fn per_joint<const N: usize>(field: &str, v: &[f64]) -> Result<[f64; N]> {
+    v.try_into().map_err(|_| {
+        invalid(
+            field,
+            format!("has {} values; it needs one per joint ({N})", v.len()),
+        )
+    })
+}
+
+impl Scenario {
+    /// Resolve the robot: which kind, how many joints, the URDF text. Errors name the field.
+    pub fn resolve_robot(&self) -> Result<ResolvedRobot> {
+        let r = &self.robot;
+        let paper = [
+            ("robot.m", r.m.is_some()),
+            ("robot.l1", r.l1.is_some()),
+            ("robot.lc", r.lc.is_some()),
+            ("robot.inertia", r.inertia.is_some()),
+            ("robot.g", r.g.is_some()),
+        ];
+        let urdf_fields = [
+            ("robot.root", r.root.is_some()),
+            ("robot.tip", r.tip.is_some()),
+            ("robot.parameters", r.parameters.is_some()),
+            ("robot.payload", r.payload.is_some()),
+            ("robot.masses", r.masses.is_some()),
+            ("robot.armature", r.armature.is_some()),
+            ("robot.gravity", r.gravity.is_some()),
+        ];
+        let (text, file, root, tip) = match (&r.robot, &r.urdf) {
+            (None, None) => {
+                if let Some((f, _)) = paper.iter().find(|(_, set)| !set) {
+                    return Err(invalid(
+                        f,
+                        "missing: the paper arm needs m, l1, lc, inertia and g (or give `urdf` or `robot` for a URDF robot)",
+                    ));
+                }
+                if let Some((f, _)) = urdf_fields.iter().find(|(_, set)| *set) {
+                    return Err(invalid(f, "only for URDF robots (`urdf` or `robot`)"));
+                }
+                return Ok(ResolvedRobot {
+                    kind: RobotKind::PaperArm,
+                    nq: 2,
+                    text: Cow::Borrowed(""),
+                    file: String::new(),
+                    root: String::new(),
+                    tip: String::new(),
+                });
+            }
+            (Some(_), Some(_)) => {
+                return Err(invalid(
+                    "robot.urdf",
+                    "give either `urdf` (a file) or `robot` (a shipped robot), not both",
+                ));
+            }
+            (Some(name), None) => {
+                let b = BUILTIN_ROBOTS.iter().find(|b| b.name == name).ok_or_else(|| {
+                    let names: Vec<&str> = BUILTIN_ROBOTS.iter().map(|b| b.name).collect();
+                    invalid(
+                        "robot.robot",
+                        format!("no shipped robot `{name}`; shipped: {}", names.join(", ")),
+                    )
+                })?;
+                (
+                    Cow::Borrowed(b.urdf),
+                    format!("robot:{name}"),
+                    r.root.clone().unwrap_or_else(|| b.root.into()),
+                    r.tip.clone().unwrap_or_else(|| b.tip.into()),
+                )
+            }
+            (None, Some(path)) => {
+                let full = self.resolve_path(path);
+                let text = std::fs::read_to_string(&full).map_err(|e| Error::Io {
+                    path: full.display().to_string(),
+                    reason: e.to_string(),
+                })?;
+                let (root, tip) = match (&r.root, &r.tip) {
+                    (Some(a), Some(b)) => (a.clone(), b.clone()),
+                    _ => {
+                        return Err(invalid(
+                            "robot.root",
+                            "a URDF file needs `root` and `tip` (the chain's end links)",
+                        ));
+                    }
+                };
+                (Cow::Owned(text), full.display().to_string(), root, tip)
+            }
+        };
+        if let Some((f, _)) = paper.iter().find(|(_, set)| *set) {
+            return Err(invalid(f, "only for the paper arm (not with `urdf`/`robot`)"));
+        }
+        let parameters = r.parameters.ok_or_else(|| {
+            invalid(
+                "robot.parameters",
+                "missing: choose the uncertain parameters θ (\"payload\" or \"link_masses\")",
+            )
+        })?;
+        let nq = actuated_joint_count(&text, &file, &root, &tip)?;
+        Ok(ResolvedRobot {
+            kind: RobotKind::Urdf(parameters),
+            nq,
+            text,
+            file,
+            root,
+            tip,
+        })
+    }
+
+    /// A path from the scenario file (relative to its directory, when known).
+    pub fn resolve_path(&self, path: &str) -> std::path::PathBuf {
+        let p = Path::new(path);
+        match &self.base_dir {
+            Some(dir) if p.is_relative() => dir.join(p),
+            _ => p.to_path_buf(),
+        }
+    }
+
+    /// The paper arm's true and nominal models.
+    pub(crate) fn paper_models(&self) -> Result<Models<TwoLinkArm, 2>> {
+        let r = &self.robot;
+        let missing = |f: &str| invalid(f, "missing");
+        let truth = TwoLinkArm {
+            m: r.m.ok_or_else(|| missing("robot.m"))?,
+            l1: r.l1.ok_or_else(|| missing("robot.l1"))?,
+            lc: r.lc.ok_or_else(|| missing("robot.lc"))?,
+            inertia: r.inertia.ok_or_else(|| missing("robot.inertia"))?,
+            g: r.g.ok_or_else(|| missing("robot.g"))?,
+        };
+        for (field, vals) in [
+            ("robot.m", &truth.m[..]),
+            ("robot.lc", &truth.lc[..]),
+            ("robot.inertia", &truth.inertia[..]),
+            ("robot.l1", &[truth.l1][..]),
+        ] {
+            for &v in vals {
+                crate::error::positive("value", v).map_err(|e| invalid(field, e.to_string()))?;
+            }
+        }
+        crate::error::non_negative("g", truth.g).map_err(|e| invalid("robot.g", e.to_string()))?;
+        if self.nominal.payload.is_some() || self.nominal.masses.is_some() {
+            return Err(invalid(
+                "nominal",
+                "the paper arm's nominal model is `inertia = [I1, I2]`",
+            ));
+        }
+        let nominal_inertia = self
+            .nominal
+            .inertia
+            .ok_or_else(|| invalid("nominal.inertia", "missing: the paper arm's believed [I1, I2]"))?;
+        for v in nominal_inertia {
+            crate::error::positive("inertia", v)
+                .map_err(|e| invalid("nominal.inertia", e.to_string()))?;
+        }
+        Ok(Models {
+            truth,
+            nominal: truth.with_inertias(nominal_inertia),
+            limits: None,
+            joint_names: vec!["joint1".into(), "joint2".into()],
+        })
+    }
+
+    /// A URDF robot's true and nominal chains with `NP` parameters.
+    pub(crate) fn urdf_models<const NQ: usize, const NP: usize>(
+        &self,
+        robot: &ResolvedRobot,
+    ) -> Result<Models<SerialChain<NQ, NP>, NQ>> {
+        let r = &self.robot;
+        let mut chain =
+            SerialChain::<NQ>::from_urdf_named(&robot.text, &robot.file, &robot.root, &robot.tip)?;
+        if let Some(g) = r.gravity {
+            chain = chain
+                .with_gravity(g)
+                .map_err(|e| invalid("robot.gravity", e.to_string()))?;
+        }
+        if let Some(a) = &r.armature {
+            chain = chain
+                .with_armature(per_joint::<NQ>("robot.armature", a)?)
+                .map_err(|e| invalid("robot.armature", e.to_string()))?;
+        }
+        let limits = *chain.limits();
+        let joint_names = chain.joint_names().iter().map(|s| s.to_string()).collect();
+        let payload = |field: &str, p: &Option<PayloadSpec>| -> Result<Payload> {
+            let p = p.ok_or_else(|| invalid(field, "missing: parameters = \"payload\" needs it"))?;
+            let out = Payload {
+                mass: p.mass,
+                com: p.com,
+                inertia: p.inertia.unwrap_or([[0.0; 3]; 3]),
+            };
+            if !(p.mass.is_finite() && p.mass > 0.0) {
+                return Err(invalid(field, format!("mass {} must be finite and > 0", p.mass)));
+            }
+            Ok(out)
+        };
+        let (truth, nominal) = match robot.kind {
+            RobotKind::Urdf(ParameterKind::Payload) => {
+                if r.masses.is_some() || self.nominal.masses.is_some() {
+                    return Err(invalid("robot.masses", "only with parameters = \"link_masses\""));
+                }
+                let truth = chain
+                    .clone()
+                    .with_parameters::<NP>(crate::model::serial::Parameters::payload(payload(
+                        "robot.payload",
+                        &r.payload,
+                    )?))?;
+                let nominal = chain.with_parameters::<NP>(crate::model::serial::Parameters::payload(
+                    payload("nominal.payload", &self.nominal.payload)?,
+                ))?;
+                (truth, nominal)
+            }
+            RobotKind::Urdf(ParameterKind::LinkMasses) => {
+                if r.payload.is_some() || self.nominal.payload.is_some() {
+                    return Err(invalid("robot.payload", "only with parameters = \"payload\""));
+                }
+                let base = chain.with_parameters::<NP>(crate::model::serial::Parameters::link_masses())?;
+                let with = |field: &str, m: &Option<Vec<f64>>| -> Result<SerialChain<NQ, NP>> {
+                    match m {
+                        None => Ok(base.clone()),
+                        Some(m) => base
+                            .clone()
+                            .with_theta(per_joint::<NP>(field, m)?)
+                            .map_err(|e| invalid(field, e.to_string())),
+                    }
+                };
+                (with("robot.masses", &r.masses)?, with("nominal.masses", &self.nominal.masses)?)
+            }
+            RobotKind::PaperArm => unreachable!("urdf_models is only called for URDF robots"),
+        };
+        if self.nominal.inertia.is_some() {
+            return Err(invalid("nominal.inertia", "only for the paper arm"));
+        }
+        Ok(Models {
+            truth,
+            nominal,
+            limits: Some(limits),
+            joint_names,
+        })
+    }
+}
