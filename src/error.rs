@@ -229,6 +229,50 @@ pub enum Error {
         /// The sample being processed.
         sample: usize,
     },
+
+    /// An eigenvalue or singular-value computation of the convergence analysis did not
+    /// converge: a Krylov iteration ran out of restarts, or a dense decomposition out of
+    /// iterations. Raise the iteration caps or loosen the tolerance in
+    /// [`analysis::Settings`](crate::analysis::Settings).
+    #[error(
+        "{what} did not converge after {applications} operator applications (relative residual {residual:.3e}, tolerance {tolerance:.1e})"
+    )]
+    EigenNotConverged {
+        /// Which quantity (e.g. `"spectral radius of the input map I − L V"`).
+        what: &'static str,
+        /// Operator applications made (0 for a dense decomposition).
+        applications: usize,
+        /// The best relative Ritz residual reached (NaN for a dense decomposition).
+        residual: f64,
+        /// The tolerance asked for.
+        tolerance: f64,
+    },
+
+    /// A dense computation was asked for a size past its limit; refused before allocating.
+    #[error(
+        "dense analysis of N·NQ = {size} exceeds the limit {limit} (it would need about {bytes} bytes): use the matrix-free method"
+    )]
+    DenseTooLarge {
+        /// `N·NQ`, the number of stacked inputs.
+        size: usize,
+        /// The configured limit.
+        limit: usize,
+        /// Memory the dense matrices would need (bytes).
+        bytes: usize,
+    },
+
+    /// A parameter box has a bound that is not finite or a minimum above its maximum.
+    #[error(
+        "parameter box component {component}: [{min}, {max}] is not a finite interval with min ≤ max"
+    )]
+    InvalidParameterBox {
+        /// The parameter (component of θ).
+        component: usize,
+        /// Its lower bound.
+        min: f64,
+        /// Its upper bound.
+        max: f64,
+    },
 }
 
 /// Shorthand for `Result<T, qilc::Error>`.

@@ -16,6 +16,8 @@
 //!   ([`ilc::Qp`], [`ilc::Constraints`]);
 //! * a trial loop ([`experiment`]) over any [`plant::Plant`] — a simulated robot or your
 //!   hardware driver;
+//! * convergence analysis before the first trial ([`analysis`]): spectral radius and monotone
+//!   norm of the linearized trial-to-trial maps against a true model or a parameter box;
 //! * whole experiments as TOML ([`scenario`]), their CSVs and SVG figures ([`report`],
 //!   [`figures`]), and learning between trials on a real robot ([`hardware`], `qilc step`).
 //!
@@ -42,6 +44,7 @@
 //! # Ok::<(), qilc::Error>(())
 //! ```
 
+pub mod analysis;
 pub mod bench_report;
 pub mod discrete;
 pub mod error;
@@ -62,6 +65,7 @@ pub use error::{Error, Result};
 
 /// Everything a typical experiment needs.
 pub mod prelude {
+    pub use crate::analysis::{Analyzer, Verdict};
     pub use crate::discrete::{Pd, StepMap, TorqueLimit, Trajectory};
     pub use crate::error::{Error, Result};
     pub use crate::estimate::{

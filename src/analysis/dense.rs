@@ -1,0 +1,156 @@
+//! The dense path: the lifted matrices formed explicitly (from [`Linearization::lifted`]) and
+//! their spectra by nalgebra's Schur, SVD and symmetric eigen-decompositions. `O(N³)` time and
+//! `O(N²)` memory; the oracle for the matrix-free path and the default while `N·NQ` is small.
+
+use nalgebra::linalg::{SVD, Schur, SymmetricEigen};
+use nalgebra::{Complex, DMatrix, SVector};
+
+use crate::error::{Error, Result};
+use crate::linearize::Linearization;
+
+/// The weighted rows: indices into the stacked `N·NX` error and their `√q̄`.
+#[derive(Debug, Clone)]
+pub(crate) struct Rows {
+    pub index: Vec<usize>,
+    pub sqrt_q: Vec<f64>,
+}
+
+impl Rows {
+    pub(crate) fn new<const NX: usize>(n: usize, sqrt_q: &SVector<f64, NX>) -> Self {
+        let index: Vec<usize> = (0..n * NX).filter(|i| sqrt_q[i % NX] > 0.0).collect();
+        let sqrt_q = index.iter().map(|i| sqrt_q[i % NX]).collect();
+        Self { index, sqrt_q }
+    }
+}
+
+/// `Ṽ = Q̄^{1/2} V` restricted to the weighted rows (`m_z × N·NQ`), from the lifted `G`, `H`.
+pub(crate) fn weighted_v<const NQ: usize, const NX: usize>(
+    lin: &Linearization<NQ, NX>,
+    rows: &Rows,
+) -> DMatrix<f64> {
+    let lifted = lin.lifted();
+    let nu = lin.len() * NQ;
+    DMatrix::from_fn(rows.index.len(), nu, |i, j| {
+        let row = rows.index[i];
+        let (sample, c) = (row / NX, row % NX);
+        let v = if c < NQ {
+            lifted.g[(sample * NQ + c, j)]
+        } else {
+            lifted.h[(sample * NQ + c - NQ, j)]
+        };
+        rows.sqrt_q[i] * v
+    })
+}
+
+/// The nominal side in dense form: `P = ṼᵀṼ + R` and `L̃ = P⁻¹Ṽᵀ`.
+#[derive(Debug, Clone)]
+pub(crate) struct DenseNominal {
+    pub rows: Rows,
+    pub p: DMatrix<f64>,
+    pub l: DMatrix<f64>,
+}
+
+impl DenseNominal {
+    pub(crate) fn new<const NQ: usize, const NX: usize>(
+        lin: &Linearization<NQ, NX>,
+        sqrt_q: &SVector<f64, NX>,
+        r: &SVector<f64, NQ>,
+    ) -> Result<Self> {
+        let rows = Rows::new(lin.len(), sqrt_q);
+        let v = weighted_v(lin, &rows);
+        let mut p = v.tr_mul(&v);
+        for i in 0..p.nrows() {
+            p[(i, i)] += r[i % NQ];
+        }
+        let chol = p.clone().cholesky().ok_or(Error::NotPositiveDefinite {
+            what: "dense normal matrix GᵀQG + HᵀWH + R",
+            sample: 0,
+        })?;
+        let l = chol.solve(&v.transpose());
+        Ok(Self { rows, p, l })
+    }
+}
+
+fn not_converged(what: &'static str, tolerance: f64) -> Error {
+    Error::EigenNotConverged {
+        what,
+        applications: 0,
+        residual: f64::NAN,
+        tolerance,
+    }
+}
+
+fn max_iterations(n: usize) -> usize {
+    1000 * n.max(10)
+}
+
+/// Eigenvalues of a general square matrix (real Schur form).
+pub(crate) fn eigenvalues(
+    m: DMatrix<f64>,
+    eps: f64,
+    what: &'static str,
+) -> Result<Vec<Complex<f64>>> {
+    let n = m.nrows();
+    let schur = Schur::try_new(m, eps, max_iterations(n)).ok_or(not_converged(what, eps))?;
+    Ok(schur.complex_eigenvalues().iter().copied().collect())
+}
+
+/// The largest singular value (0 for an empty matrix).
+pub(crate) fn largest_singular_value(m: DMatrix<f64>, eps: f64, what: &'static str) -> Result<f64> {
+    if m.is_empty() {
+        return Ok(0.0);
+    }
+    let n = m.nrows().max(m.ncols());
+    let svd =
+        SVD::try_new(m, false, false, eps, max_iterations(n)).ok_or(not_converged(what, eps))?;
+    Ok(svd.singular_values.max())
+}
+
+/// The smallest eigenvalue of a symmetric matrix.
+pub(crate) fn smallest_symmetric_eigenvalue(
+    m: DMatrix<f64>,
+    eps: f64,
+    what: &'static str,
+) -> Result<f64> {
+    let n = m.nrows();
+    let eig = SymmetricEigen::try_new(m, eps, max_iterations(n)).ok_or(not_converged(what, eps))?;
+    Ok(eig.eigenvalues.min())
+}
+
+/// The input map `E = I − L̃ Ṽ_true` (paper eq. 40).
+pub(crate) fn input_map(nominal: &DenseNominal, v_true: &DMatrix<f64>) -> DMatrix<f64> {
+    let nu = nominal.l.nrows();
+    DMatrix::identity(nu, nu) - &nominal.l * v_true
+}
+
+/// The error map `I − Ṽ_true L̃` on the weighted errors (paper eq. 36).
+pub(crate) fn error_map(nominal: &DenseNominal, v_true: &DMatrix<f64>) -> DMatrix<f64> {
+    let mz = v_true.nrows();
+    DMatrix::identity(mz, mz) - v_true * &nominal.l
+}
+
+/// The error map restricted to the errors the plant can produce, `range(Ṽ_true)`, in an
+/// orthonormal basis: with `Ṽ_true = Q R` (thin QR), `Qᵀ(I − Ṽ_true L̃)Q = I − R L̃ Q`.
+pub(crate) fn restricted_error_map(
+    nominal: &DenseNominal,
+    v_true: &DMatrix<f64>,
+    nq: usize,
+) -> Result<DMatrix<f64>> {
+    let nu = v_true.ncols();
+    if v_true.nrows() < nu {
+        return Err(Error::NotPositiveDefinite {
+            what: "true weighted sensitivity VᵀQ̄V (fewer weighted outputs than inputs)",
+            sample: 0,
+        });
+    }
+    let qr = v_true.clone().qr();
+    let (q, r) = (qr.q(), qr.r());
+    let rmax = r.diagonal().amax();
+    if let Some(j) = r.diagonal().iter().position(|d| d.abs() <= 1e-14 * rmax) {
+        return Err(Error::NotPositiveDefinite {
+            what: "true weighted sensitivity VᵀQ̄V (an input that moves no weighted output)",
+            sample: j / nq.max(1),
+        });
+    }
+    Ok(DMatrix::identity(nu, nu) - r * (&nominal.l * q))
+}

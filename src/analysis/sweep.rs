@@ -1,0 +1,200 @@
+//! Robustness over a parameter box: the law analysed against every true model in
+//! `θ ∈ [lo, hi]` that a sweep visits (the box's corners and seeded uniform samples), in
+//! parallel; the worst spectral radius and monotone norm and the `θ` that attain them.
+
+use nalgebra::SVector;
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+use rayon::prelude::*;
+
+use super::{Analysis, Analyzer, Verdict};
+use crate::error::{Error, Result};
+use crate::linearize::Linearization;
+
+/// Most corners a sweep visits (`2^12`); a box with more free dimensions must use samples.
+const MAX_CORNERS: usize = 4096;
+
+/// A box `lo ≤ θ ≤ hi` of uncertain parameters and how to sample it.
+///
+/// ```
+/// use nalgebra::SVector;
+/// use qilc::analysis::ParameterBox;
+/// let b = ParameterBox::around(&SVector::from([0.1, 1.0]), 0.2)?.samples(3);
+/// assert_eq!(b.points(7)?.len(), 4 + 3);
+/// assert!(ParameterBox::new([1.0, 0.0], [0.5, 1.0]).is_err()); // min > max
+/// # Ok::<(), qilc::Error>(())
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ParameterBox<const NP: usize> {
+    lo: SVector<f64, NP>,
+    hi: SVector<f64, NP>,
+    samples: usize,
+    corners: bool,
+}
+
+impl<const NP: usize> ParameterBox<NP> {
+    /// The box `[lo, hi]`; every bound finite and `lo ≤ hi`
+    /// ([`Error::InvalidParameterBox`] naming the component otherwise). Corners on, no samples.
+    pub fn new(lo: [f64; NP], hi: [f64; NP]) -> Result<Self> {
+        for j in 0..NP {
+            if !(lo[j].is_finite() && hi[j].is_finite() && lo[j] <= hi[j]) {
+                return Err(Error::InvalidParameterBox {
+                    component: j,
+                    min: lo[j],
+                    max: hi[j],
+                });
+            }
+        }
+        Ok(Self {
+            lo: SVector::from(lo),
+            hi: SVector::from(hi),
+            samples: 0,
+            corners: true,
+        })
+    }
+
+    /// `center · (1 ± fraction)` per component (e.g. `fraction = 0.2` for "nominal ± 20 %").
+    pub fn around(center: &SVector<f64, NP>, fraction: f64) -> Result<Self> {
+        crate::error::non_negative("parameter box fraction", fraction)?;
+        let a = center * (1.0 - fraction);
+        let b = center * (1.0 + fraction);
+        Self::new(
+            std::array::from_fn(|j| a[j].min(b[j])),
+            std::array::from_fn(|j| a[j].max(b[j])),
+        )
+    }
+
+    /// Also visit `k` uniform random points (seeded by the analysis seed).
+    pub fn samples(mut self, k: usize) -> Self {
+        self.samples = k;
+        self
+    }
+
+    /// Visit the corners (default true).
+    pub fn corners(mut self, corners: bool) -> Self {
+        self.corners = corners;
+        self
+    }
+
+    /// The lower corner.
+    pub fn lo(&self) -> &SVector<f64, NP> {
+        &self.lo
+    }
+
+    /// The upper corner.
+    pub fn hi(&self) -> &SVector<f64, NP> {
+        &self.hi
+    }
+
+    /// The points a sweep visits: the distinct corners (components with `lo = hi` add none),
+    /// then the seeded samples; the centre alone if neither is asked for. More than 4096
+    /// corners is [`Error::InvalidParameter`] (turn corners off and use samples).
+    pub fn points(&self, seed: u64) -> Result<Vec<SVector<f64, NP>>> {
+        let mut points = Vec::new();
+        if self.corners {
+            let free: Vec<usize> = (0..NP).filter(|&j| self.lo[j] < self.hi[j]).collect();
+            if free.len() >= usize::BITS as usize || (1usize << free.len()) > MAX_CORNERS {
+                return Err(Error::InvalidParameter {
+                    name: "parameter box corners",
+                    value: free.len() as f64,
+                    reason: "more than 2^12 corners: turn corners off and use samples",
+                });
+            }
+            for mask in 0..(1usize << free.len()) {
+                let mut p = self.lo;
+                for (bit, &j) in free.iter().enumerate() {
+                    if mask >> bit & 1 == 1 {
+                        p[j] = self.hi[j];
+                    }
+                }
+                points.push(p);
+            }
+        }
+        let mut rng = StdRng::seed_from_u64(seed);
+        for _ in 0..self.samples {
+            points.push(SVector::from_fn(|j, _| {
+                self.lo[j] + (self.hi[j] - self.lo[j]) * rng.random::<f64>()
+            }));
+        }
+        if points.is_empty() {
+            points.push((self.lo + self.hi) * 0.5);
+        }
+        Ok(points)
+    }
+}
+
+/// One visited model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SweepPoint<const NP: usize> {
+    /// Its parameters.
+    pub theta: SVector<f64, NP>,
+    /// The law analysed against it.
+    pub analysis: Analysis,
+}
+
+/// The sweep's result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepReport<const NP: usize> {
+    /// Every visited model, in [`ParameterBox::points`] order.
+    pub points: Vec<SweepPoint<NP>>,
+    /// The worst verdict over the points.
+    pub verdict: Verdict,
+    worst_radius: usize,
+    worst_norm: usize,
+}
+
+impl<const NP: usize> SweepReport<NP> {
+    /// The point with the largest spectral radius.
+    pub fn worst_radius(&self) -> &SweepPoint<NP> {
+        &self.points[self.worst_radius]
+    }
+
+    /// The point with the largest monotone norm.
+    pub fn worst_norm(&self) -> &SweepPoint<NP> {
+        &self.points[self.worst_norm]
+    }
+}
+
+impl<const NQ: usize, const NX: usize> Analyzer<'_, NQ, NX> {
+    /// Analyse the law against the true model of every point of `bx` (in parallel), where
+    /// `truth(θ)` linearizes the true model with parameters `θ` along the analysed trial.
+    /// The first error (in point order) is returned.
+    pub fn sweep<const NP: usize, F>(
+        &self,
+        bx: &ParameterBox<NP>,
+        truth: F,
+    ) -> Result<SweepReport<NP>>
+    where
+        F: Fn(&SVector<f64, NP>) -> Result<Linearization<NQ, NX>> + Sync,
+    {
+        let thetas = bx.points(self.settings.seed)?;
+        let points = thetas
+            .par_iter()
+            .map(|theta| {
+                let lin = truth(theta)?;
+                Ok(SweepPoint {
+                    theta: *theta,
+                    analysis: self.analyze(&lin)?,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let argmax = |key: fn(&SweepPoint<NP>) -> f64| {
+            (0..points.len())
+                .max_by(|&a, &b| key(&points[a]).total_cmp(&key(&points[b])))
+                .unwrap_or(0)
+        };
+        let worst_radius = argmax(|p| p.analysis.spectral_radius);
+        let worst_norm = argmax(|p| p.analysis.monotone_norm);
+        let verdict = points
+            .iter()
+            .map(|p| p.analysis.verdict)
+            .max()
+            .unwrap_or(Verdict::Monotone);
+        Ok(SweepReport {
+            points,
+            verdict,
+            worst_radius,
+            worst_norm,
+        })
+    }
+}
