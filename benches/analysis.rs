@@ -19,7 +19,7 @@ use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::{SMatrix, SVector};
-use qilc::analysis::{Analyzer, Method, Settings};
+use qilc::analysis::{Analyzer, Method, Settings, Setup};
 use qilc::prelude::*;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
@@ -35,16 +35,11 @@ fn arm(n: usize) -> (Linearization<2, 4>, Linearization<2, 4>) {
     let u: Vec<SVector<f64, 2>> = (0..n)
         .map(|t| nominal.gravity(&reference.q(t), &theta))
         .collect();
-    let dt = grid.dt();
-    let trial = StepMap::new(&truth, &servo, dt)
-        .simulate(&reference, &u, &truth.parameters())
-        .unwrap();
-    let lin = |m: &TwoLinkArm| {
-        StepMap::new(m, &servo, dt)
-            .linearize(&reference, &trial.states, &u, &m.parameters())
-            .unwrap()
-    };
-    (lin(&nominal), lin(&truth))
+    let setup = Setup::first_trial(nominal, &truth, servo, reference, u).unwrap();
+    (
+        setup.linearize(&nominal, &theta).unwrap(),
+        setup.linearize(&truth, &truth.parameters()).unwrap(),
+    )
 }
 
 /// A servo'd 7-joint LTV system at 1 kHz: per sample a slowly varying `M⁻¹ = gain·(I + S_t)`,

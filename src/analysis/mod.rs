@@ -109,22 +109,20 @@
 //!
 //! ```
 //! use qilc::prelude::*;
-//! use qilc::analysis::{Analyzer, Settings, Verdict};
+//! use qilc::analysis::{Analyzer, Settings, Setup, Verdict};
 //!
 //! // The convergence setting (DESIGN.md §7) on a shorter grid: linearize the nominal and the
-//! // true arm along the true arm's first trial.
+//! // true arm along the true arm's first trial under gravity compensation.
 //! let truth = TwoLinkArm::paper();
 //! let nominal = truth.with_inertias([0.1, 1.0]);
 //! let grid = Grid::new(0.01, 60)?;
 //! let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
 //! let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
 //! let theta = nominal.parameters();
-//! let u: Vec<_> = (0..60).map(|t| nominal.gravity(&reference.q(t), &theta)).collect();
-//! let trial = StepMap::new(&truth, &servo, 0.01).simulate(&reference, &u, &truth.parameters())?;
-//! let lin = |m: &TwoLinkArm| {
-//!     StepMap::new(m, &servo, 0.01).linearize(&reference, &trial.states, &u, &m.parameters())
-//! };
-//! let (v_nominal, v_true) = (lin(&nominal)?, lin(&truth)?);
+//! let u = (0..60).map(|t| nominal.gravity(&reference.q(t), &theta)).collect();
+//! let setup = Setup::first_trial(nominal, &truth, servo, reference, u)?;
+//! let v_nominal = setup.linearize(&nominal, &nominal.parameters())?;
+//! let v_true = setup.linearize(&truth, &truth.parameters())?;
 //!
 //! let heavy_r = Analyzer::new(&v_nominal, Law::Improved, Weights::diagonal(1000.0, 200.0, 1.0),
 //!                             Settings::default())?;
