@@ -46,11 +46,13 @@
 
 pub mod ad;
 pub mod analysis;
+#[cfg(feature = "cli")]
 pub mod bench_report;
 pub mod discrete;
 pub mod error;
 pub mod estimate;
 pub mod experiment;
+#[cfg(feature = "cli")]
 pub mod figures;
 pub mod hardware;
 pub mod ilc;

@@ -6,7 +6,9 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::scenario::{Band, Scenario, ScenarioResult};
+use crate::scenario::ScenarioResult;
+#[cfg(feature = "cli")]
+use crate::scenario::{Band, Scenario};
 
 /// Write `contents` to `path`, creating parent directories.
 pub fn write_file(path: &Path, contents: &str) -> std::io::Result<()> {
@@ -16,6 +18,7 @@ pub fn write_file(path: &Path, contents: &str) -> std::io::Result<()> {
     std::fs::write(path, contents)
 }
 
+#[cfg(feature = "cli")]
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> Error {
     let path = path.display().to_string();
     move |e| Error::Io {
@@ -185,6 +188,7 @@ pub fn torques_csv(result: &ScenarioResult, max: &[f64]) -> String {
     out
 }
 
+#[cfg(feature = "cli")]
 /// Write a scenario's results under `dir/<name>/`: `trials.csv`, one `input_<run>.csv` per
 /// run (the last trial's feed-forward), `torques.csv` when the robot has an actuator limit,
 /// and the figures `error_norms*.svg` (one per figure group), `tracking.svg`, `torques.svg`
@@ -391,6 +395,7 @@ pub fn parse_seeds_csv(file: &str, text: &str) -> Result<crate::scenario::SeedVa
     })
 }
 
+#[cfg(feature = "cli")]
 /// Write a Monte-Carlo study's percentiles under `dir/<name>/`: `monte_carlo.csv`
 /// (`law,trial,median,p10,p90` of Σ_j ‖e_θ,j‖₂) and `monte_carlo.svg`. Returns the Markdown
 /// section for `report.md`.

@@ -511,6 +511,7 @@ impl EstimationStudy {
     }
 
     /// Write `DIR/<name>/states.csv` and `DIR/<name>/estimation.svg`; return the report section.
+    #[cfg(feature = "cli")]
     pub fn write(&self, dir: &std::path::Path, name: &str) -> Result<String> {
         let base = dir.join(name);
         let path = base.join("states.csv");
