@@ -439,7 +439,10 @@ pub fn estimation(path: &Path, study: &crate::studies::EstimationStudy) -> Resul
 /// The last trial's applied torque per run against the actuator limit, one panel per joint.
 pub fn torques(path: &Path, title: &str, result: &ScenarioResult) -> Result<()> {
     let nq = result.joint_names.len();
-    let max = result.torque_limit.clone().unwrap_or_else(|| vec![f64::INFINITY; nq]);
+    let max = result
+        .torque_limit
+        .clone()
+        .unwrap_or_else(|| vec![f64::INFINITY; nq]);
     let panels: Vec<Panel<'_>> = (0..nq)
         .map(|j| Panel {
             title: format!("{}: applied torque, last trial", result.joint_names[j]),

@@ -233,7 +233,10 @@ where
         theta: exp.theta().iter().copied().collect(),
         estimator: exp.estimator_state(),
     };
-    Ok((u.iter().map(|v| v.iter().copied().collect()).collect(), state))
+    Ok((
+        u.iter().map(|v| v.iter().copied().collect()).collect(),
+        state,
+    ))
 }
 
 fn step_typed<M, const NQ: usize, const NX: usize, const NP: usize, const NA: usize>(

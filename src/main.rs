@@ -335,7 +335,8 @@ fn print_scenario(name: Option<&str>) -> Res<()> {
 
 /// `A..B` as a half-open range of seed offsets.
 fn seed_range(text: &str) -> Res<std::ops::Range<u64>> {
-    let bad = || format!("--seeds `{text}`: expected A..B with A < B (half-open, like Rust's ranges)");
+    let bad =
+        || format!("--seeds `{text}`: expected A..B with A < B (half-open, like Rust's ranges)");
     let (a, b) = text.split_once("..").ok_or_else(bad)?;
     let (a, b): (u64, u64) = (
         a.trim().parse().map_err(|_| bad())?,
@@ -355,7 +356,11 @@ fn run_file(file: &Path, out: &Path, seeds: Option<&str>, quiet: bool) -> Res<()
         .any(|l| l.trim_start().starts_with("kind") && l.contains("\"estimation\""));
     if is_estimation {
         if seeds.is_some() {
-            return Err(format!("{}: --seeds is for scenarios with [monte_carlo]", file.display()).into());
+            return Err(format!(
+                "{}: --seeds is for scenarios with [monte_carlo]",
+                file.display()
+            )
+            .into());
         }
         let spec = EstimationSpec::from_toml(&text).map_err(at)?;
         estimation(&spec, out)?;
@@ -375,7 +380,11 @@ fn run_file(file: &Path, out: &Path, seeds: Option<&str>, quiet: bool) -> Res<()
             .map_err(at)?;
         progress.bar.finish_and_clear();
         let path = out.join(&scenario.name).join("monte_carlo_seeds.csv");
-        let csv = format!("# scenario = {}\n{}", scenario.name, report::seeds_csv(&values));
+        let csv = format!(
+            "# scenario = {}\n{}",
+            scenario.name,
+            report::seeds_csv(&values)
+        );
         report::write_file(&path, &csv).map_err(|e| format!("{}: {e}", path.display()))?;
         println!(
             "{}: seeds {}..{} → {}",
@@ -420,7 +429,11 @@ fn merge(dirs: &[PathBuf], out: &Path) -> Res<()> {
         if let Some(n) = &name
             && *n != this
         {
-            return Err(format!("{}: slice of `{this}`, the others are of `{n}`", path.display()).into());
+            return Err(format!(
+                "{}: slice of `{this}`, the others are of `{n}`",
+                path.display()
+            )
+            .into());
         }
         name = Some(this);
         slices.push(report::parse_seeds_csv(&path.display().to_string(), rest)?);
@@ -431,7 +444,11 @@ fn merge(dirs: &[PathBuf], out: &Path) -> Res<()> {
     let md = report::write_monte_carlo(out, &name, &bands)?;
     let path = out.join(&name).join("report.md");
     report::write_file(&path, &md).map_err(|e| format!("{}: {e}", path.display()))?;
-    println!("{name}: merged {} seeds → {}", all.per_seed.len(), out.join(&name).display());
+    println!(
+        "{name}: merged {} seeds → {}",
+        all.per_seed.len(),
+        out.join(&name).display()
+    );
     print_bands(&bands);
     Ok(())
 }

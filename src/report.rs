@@ -238,7 +238,11 @@ pub fn write_scenario(dir: &Path, scenario: &Scenario, result: &ScenarioResult) 
         &format!("{}: last trial vs reference", scenario.name),
         result,
     )?;
-    let _ = writeln!(md, "![last trial vs reference]({}/tracking.svg)\n", scenario.name);
+    let _ = writeln!(
+        md,
+        "![last trial vs reference]({}/tracking.svg)\n",
+        scenario.name
+    );
     if let Some(title) = torque_figure {
         let _ = writeln!(md, "![{title}]({}/torques.svg)\n", scenario.name);
     }
@@ -288,7 +292,11 @@ pub fn write_scenario(dir: &Path, scenario: &Scenario, result: &ScenarioResult) 
         );
     }
     md.push('\n');
-    let estimating: Vec<_> = result.runs.iter().filter(|r| r.estimator.is_some()).collect();
+    let estimating: Vec<_> = result
+        .runs
+        .iter()
+        .filter(|r| r.estimator.is_some())
+        .collect();
     if !estimating.is_empty() {
         md.push_str("| run | parameter | truth | nominal (trial 0 belief) | estimate after the last trial |\n|---|---|---:|---:|---:|\n");
         for r in estimating {
@@ -300,7 +308,9 @@ pub fn write_scenario(dir: &Path, scenario: &Scenario, result: &ScenarioResult) 
                     "| {} | {p} | {:.6} | {} | {} |",
                     r.name,
                     result.true_parameters[k],
-                    first.as_ref().map_or("–".into(), |v| format!("{:.6} (after trial 0)", v[k])),
+                    first
+                        .as_ref()
+                        .map_or("–".into(), |v| format!("{:.6} (after trial 0)", v[k])),
                     last.as_ref().map_or("–".into(), |v| format!("{:.6}", v[k]))
                 );
             }
@@ -318,7 +328,10 @@ pub fn write_scenario(dir: &Path, scenario: &Scenario, result: &ScenarioResult) 
 /// The raw Monte-Carlo values of a slice of seeds as CSV (`seed,law,trial,e_theta_sum`,
 /// shortest exact floats; `inf` after a divergence), for `qilc merge`.
 pub fn seeds_csv(values: &crate::scenario::SeedValues) -> String {
-    let mut out = format!("# trials = {}\nseed,law,group,trial,e_theta_sum\n", values.trials);
+    let mut out = format!(
+        "# trials = {}\nseed,law,group,trial,e_theta_sum\n",
+        values.trials
+    );
     for (seed, runs) in &values.per_seed {
         for (k, (name, group)) in values.runs.iter().enumerate() {
             for (t, v) in runs[k].iter().enumerate() {
@@ -341,10 +354,20 @@ pub fn parse_seeds_csv(file: &str, text: &str) -> Result<crate::scenario::SeedVa
         .next()
         .and_then(|(_, l)| l.strip_prefix("# trials = "))
         .and_then(|v| v.trim().parse::<usize>().ok())
-        .ok_or_else(|| bad(1, "expected `# trials = N` (a `qilc run --seeds` file)".into()))?;
+        .ok_or_else(|| {
+            bad(
+                1,
+                "expected `# trials = N` (a `qilc run --seeds` file)".into(),
+            )
+        })?;
     match lines.next() {
         Some((_, "seed,law,group,trial,e_theta_sum")) => {}
-        _ => return Err(bad(2, "expected the header `seed,law,group,trial,e_theta_sum`".into())),
+        _ => {
+            return Err(bad(
+                2,
+                "expected the header `seed,law,group,trial,e_theta_sum`".into(),
+            ));
+        }
     }
     let mut runs: Vec<(String, String)> = Vec::new();
     let mut per_seed: Vec<(u64, Vec<Vec<f64>>)> = Vec::new();
@@ -356,11 +379,20 @@ pub fn parse_seeds_csv(file: &str, text: &str) -> Result<crate::scenario::SeedVa
         if f.len() != 5 {
             return Err(bad(i + 1, format!("{} fields, expected 5", f.len())));
         }
-        let seed: u64 = f[0].parse().map_err(|_| bad(i + 1, format!("seed `{}`", f[0])))?;
-        let t: usize = f[3].parse().map_err(|_| bad(i + 1, format!("trial `{}`", f[3])))?;
-        let v: f64 = f[4].parse().map_err(|_| bad(i + 1, format!("value `{}`", f[4])))?;
+        let seed: u64 = f[0]
+            .parse()
+            .map_err(|_| bad(i + 1, format!("seed `{}`", f[0])))?;
+        let t: usize = f[3]
+            .parse()
+            .map_err(|_| bad(i + 1, format!("trial `{}`", f[3])))?;
+        let v: f64 = f[4]
+            .parse()
+            .map_err(|_| bad(i + 1, format!("value `{}`", f[4])))?;
         if v.is_nan() || v < 0.0 || t > trials {
-            return Err(bad(i + 1, "value must be ≥ 0 (or inf) and the trial ≤ trials".into()));
+            return Err(bad(
+                i + 1,
+                "value must be ≥ 0 (or inf) and the trial ≤ trials".into(),
+            ));
         }
         let key = (f[1].to_string(), f[2].to_string());
         let k = match runs.iter().position(|r| *r == key) {
@@ -385,7 +417,10 @@ pub fn parse_seeds_csv(file: &str, text: &str) -> Result<crate::scenario::SeedVa
     }
     for (seed, v) in &per_seed {
         if v.len() != runs.len() || v.iter().flatten().any(|x| x.is_nan()) {
-            return Err(bad(0, format!("seed {seed} is incomplete (every run and trial needs a row)")));
+            return Err(bad(
+                0,
+                format!("seed {seed} is incomplete (every run and trial needs a row)"),
+            ));
         }
     }
     Ok(crate::scenario::SeedValues {

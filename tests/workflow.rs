@@ -211,7 +211,11 @@ fn step_round_trip(
             .unwrap();
         let data = plant.run_trial(&u).unwrap();
         let yk = dir.join(format!("y{k}.csv"));
-        std::fs::write(&yk, qilc::report::measured_csv(&data.measured, only.grid.dt)).unwrap();
+        std::fs::write(
+            &yk,
+            qilc::report::measured_csv(&data.measured, only.grid.dt),
+        )
+        .unwrap();
         let next = dir.join(format!("u{}.csv", k + 1));
         ok(&qilc(&step_args(
             s(&file),
@@ -323,8 +327,8 @@ fn qilc_step_refuses_bad_input_and_leaves_every_file_untouched() {
     let (state, u0) = init_step(&dir, &file);
     let mut plant = scenario.simulated_plant().unwrap();
     let (n, dt) = (scenario.grid.samples, scenario.grid.dt);
-    let u = qilc::hardware::read_input("u", &std::fs::read_to_string(&u0).unwrap(), 2, dt, n)
-        .unwrap();
+    let u =
+        qilc::hardware::read_input("u", &std::fs::read_to_string(&u0).unwrap(), 2, dt, n).unwrap();
     let data = plant.run_trial(&u).unwrap();
     let good_y = qilc::report::measured_csv(&data.measured, scenario.grid.dt);
     let y = dir.join("y0.csv");
@@ -399,7 +403,10 @@ fn qilc_step_refuses_bad_input_and_leaves_every_file_untouched() {
     ));
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("49 rows") && err.contains("short_u.csv"), "{err}");
+    assert!(
+        err.contains("49 rows") && err.contains("short_u.csv"),
+        "{err}"
+    );
     assert_eq!(snapshot(&dir), before);
     // A state from another scenario.
     let out = qilc(&step_args(
@@ -466,9 +473,18 @@ fn torques_reconstructed_from_measurements_equal_the_plants() {
     let data = plant.run_trial(&u).unwrap();
     let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
     let us: Vec<SVector<f64, 2>> = u.iter().map(|r| SVector::from_row_slice(r)).collect();
-    let ys: Vec<SVector<f64, 4>> = data.measured.iter().map(|r| SVector::from_row_slice(r)).collect();
-    let rebuilt = servo.torques_from_measurements(&reference, &us, &ys).unwrap();
-    let rebuilt: Vec<Vec<f64>> = rebuilt.iter().map(|v| v.iter().copied().collect()).collect();
+    let ys: Vec<SVector<f64, 4>> = data
+        .measured
+        .iter()
+        .map(|r| SVector::from_row_slice(r))
+        .collect();
+    let rebuilt = servo
+        .torques_from_measurements(&reference, &us, &ys)
+        .unwrap();
+    let rebuilt: Vec<Vec<f64>> = rebuilt
+        .iter()
+        .map(|v| v.iter().copied().collect())
+        .collect();
     assert_eq!(rebuilt, data.torques);
     // And noise really entered the loop (the measured and true states differ).
     assert_ne!(data.measured, data.truth);

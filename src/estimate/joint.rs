@@ -81,7 +81,6 @@ impl Parameterisation {
             }
         }
     }
-
 }
 
 /// The log mask of a parameterisation for parameters of which `positive` are positive by
@@ -95,19 +94,27 @@ fn log_mask<const NP: usize>(p: Parameterisation, positive: &[bool; NP]) -> [boo
 }
 
 /// `θ = g⁻¹(φ)` component by component (`exp` where `log[i]`).
-fn to_theta_masked<D: Scalar, const NP: usize>(log: &[bool; NP], phi: &SVector<D, NP>) -> SVector<D, NP> {
+fn to_theta_masked<D: Scalar, const NP: usize>(
+    log: &[bool; NP],
+    phi: &SVector<D, NP>,
+) -> SVector<D, NP> {
     SVector::from_fn(|i, _| if log[i] { phi[i].exp() } else { phi[i] })
 }
 
 /// `φ = g(θ)`; errors for `θ ≤ 0` where logged.
-fn from_theta_masked<const NP: usize>(log: &[bool; NP], theta: &SVector<f64, NP>) -> Result<SVector<f64, NP>> {
+fn from_theta_masked<const NP: usize>(
+    log: &[bool; NP],
+    theta: &SVector<f64, NP>,
+) -> Result<SVector<f64, NP>> {
     crate::error::check_finite("parameter θ", std::iter::once(theta))?;
     for i in 0..NP {
         if log[i] {
             positive("parameter θ (log parameterisation)", theta[i])?;
         }
     }
-    Ok(SVector::from_fn(|i, _| if log[i] { theta[i].ln() } else { theta[i] }))
+    Ok(SVector::from_fn(|i, _| {
+        if log[i] { theta[i].ln() } else { theta[i] }
+    }))
 }
 
 /// Which input the filter's process integrates (see the module docs).
@@ -235,8 +242,8 @@ where
     /// Keep only the parameters of `positive` in log coordinates (the others direct), e.g. a
     /// payload's signed first moments; default: all of them under `Log`.
     pub fn positive_parameters(mut self, positive: &[bool; NP]) -> Self {
-        for i in 0..NP {
-            self.log[i] = self.log[i] && positive[i];
+        for (log, &p) in self.log.iter_mut().zip(positive) {
+            *log = *log && p;
         }
         self
     }

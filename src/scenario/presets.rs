@@ -143,7 +143,13 @@ fn weights() -> Scenario {
         "weights",
         "Paper simulation 3: R switching, the influence of R, the influence of Q (improved Q-ILC)",
         vec![
-            improved("r1-constant", "switching", 100.0, 1.0, ScheduleSpec::Constant),
+            improved(
+                "r1-constant",
+                "switching",
+                100.0,
+                1.0,
+                ScheduleSpec::Constant,
+            ),
             improved("r1-switched", "switching", 100.0, 1.0, switch),
             improved("r0.1", "r", 100.0, 0.1, ScheduleSpec::Constant),
             improved("r0.5", "r", 100.0, 0.5, ScheduleSpec::Constant),
@@ -250,7 +256,15 @@ fn robustness_mc() -> Scenario {
 }
 
 /// The Panda's home pose (rad).
-pub const PANDA_HOME: [f64; 7] = [0.0, -PI / 4.0, 0.0, -3.0 * PI / 4.0, 0.0, PI / 2.0, PI / 4.0];
+pub const PANDA_HOME: [f64; 7] = [
+    0.0,
+    -PI / 4.0,
+    0.0,
+    -3.0 * PI / 4.0,
+    0.0,
+    PI / 2.0,
+    PI / 4.0,
+];
 
 /// A Franka Panda at 1 kHz doing a 4 s pick-and-place-like motion (minimum-jerk segments home →
 /// pick → place → home, stopping at each), carrying a 1.5 kg payload whose centre of mass is

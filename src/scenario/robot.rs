@@ -8,8 +8,8 @@ use std::path::Path;
 use super::Scenario;
 use super::spec::{ParameterKind, PayloadSpec};
 use crate::error::{Error, Result};
-use crate::model::serial::{JointLimits, Payload, SerialChain, actuated_joint_count};
 use crate::model::TwoLinkArm;
+use crate::model::serial::{JointLimits, Payload, SerialChain, actuated_joint_count};
 
 /// A robot shipped with qilc: name, URDF text, default root and tip.
 pub struct Builtin {
@@ -155,13 +155,16 @@ impl Scenario {
                 ));
             }
             (Some(name), None) => {
-                let b = BUILTIN_ROBOTS.iter().find(|b| b.name == name).ok_or_else(|| {
-                    let names: Vec<&str> = BUILTIN_ROBOTS.iter().map(|b| b.name).collect();
-                    invalid(
-                        "robot.robot",
-                        format!("no shipped robot `{name}`; shipped: {}", names.join(", ")),
-                    )
-                })?;
+                let b = BUILTIN_ROBOTS
+                    .iter()
+                    .find(|b| b.name == name)
+                    .ok_or_else(|| {
+                        let names: Vec<&str> = BUILTIN_ROBOTS.iter().map(|b| b.name).collect();
+                        invalid(
+                            "robot.robot",
+                            format!("no shipped robot `{name}`; shipped: {}", names.join(", ")),
+                        )
+                    })?;
                 (
                     Cow::Borrowed(b.urdf),
                     format!("robot:{name}"),
@@ -188,7 +191,10 @@ impl Scenario {
             }
         };
         if let Some((f, _)) = paper.iter().find(|(_, set)| *set) {
-            return Err(invalid(f, "only for the paper arm (not with `urdf`/`robot`)"));
+            return Err(invalid(
+                f,
+                "only for the paper arm (not with `urdf`/`robot`)",
+            ));
         }
         let parameters = r.parameters.ok_or_else(|| {
             invalid(
@@ -244,10 +250,12 @@ impl Scenario {
                 "the paper arm's nominal model is `inertia = [I1, I2]`",
             ));
         }
-        let nominal_inertia = self
-            .nominal
-            .inertia
-            .ok_or_else(|| invalid("nominal.inertia", "missing: the paper arm's believed [I1, I2]"))?;
+        let nominal_inertia = self.nominal.inertia.ok_or_else(|| {
+            invalid(
+                "nominal.inertia",
+                "missing: the paper arm's believed [I1, I2]",
+            )
+        })?;
         for v in nominal_inertia {
             crate::error::positive("inertia", v)
                 .map_err(|e| invalid("nominal.inertia", e.to_string()))?;
@@ -281,38 +289,50 @@ impl Scenario {
         let limits = *chain.limits();
         let joint_names = chain.joint_names().iter().map(|s| s.to_string()).collect();
         let payload = |field: &str, p: &Option<PayloadSpec>| -> Result<Payload> {
-            let p = p.ok_or_else(|| invalid(field, "missing: parameters = \"payload\" needs it"))?;
+            let p =
+                p.ok_or_else(|| invalid(field, "missing: parameters = \"payload\" needs it"))?;
             let out = Payload {
                 mass: p.mass,
                 com: p.com,
                 inertia: p.inertia.unwrap_or([[0.0; 3]; 3]),
             };
             if !(p.mass.is_finite() && p.mass > 0.0) {
-                return Err(invalid(field, format!("mass {} must be finite and > 0", p.mass)));
+                return Err(invalid(
+                    field,
+                    format!("mass {} must be finite and > 0", p.mass),
+                ));
             }
             Ok(out)
         };
         let (truth, nominal) = match robot.kind {
             RobotKind::Urdf(ParameterKind::Payload) => {
                 if r.masses.is_some() || self.nominal.masses.is_some() {
-                    return Err(invalid("robot.masses", "only with parameters = \"link_masses\""));
+                    return Err(invalid(
+                        "robot.masses",
+                        "only with parameters = \"link_masses\"",
+                    ));
                 }
-                let truth = chain
-                    .clone()
-                    .with_parameters::<NP>(crate::model::serial::Parameters::payload(payload(
+                let truth = chain.clone().with_parameters::<NP>(
+                    crate::model::serial::Parameters::payload(payload(
                         "robot.payload",
                         &r.payload,
-                    )?))?;
-                let nominal = chain.with_parameters::<NP>(crate::model::serial::Parameters::payload(
-                    payload("nominal.payload", &self.nominal.payload)?,
-                ))?;
+                    )?),
+                )?;
+                let nominal =
+                    chain.with_parameters::<NP>(crate::model::serial::Parameters::payload(
+                        payload("nominal.payload", &self.nominal.payload)?,
+                    ))?;
                 (truth, nominal)
             }
             RobotKind::Urdf(ParameterKind::LinkMasses) => {
                 if r.payload.is_some() || self.nominal.payload.is_some() {
-                    return Err(invalid("robot.payload", "only with parameters = \"payload\""));
+                    return Err(invalid(
+                        "robot.payload",
+                        "only with parameters = \"payload\"",
+                    ));
                 }
-                let base = chain.with_parameters::<NP>(crate::model::serial::Parameters::link_masses())?;
+                let base =
+                    chain.with_parameters::<NP>(crate::model::serial::Parameters::link_masses())?;
                 let with = |field: &str, m: &Option<Vec<f64>>| -> Result<SerialChain<NQ, NP>> {
                     match m {
                         None => Ok(base.clone()),
@@ -322,7 +342,10 @@ impl Scenario {
                             .map_err(|e| invalid(field, e.to_string())),
                     }
                 };
-                (with("robot.masses", &r.masses)?, with("nominal.masses", &self.nominal.masses)?)
+                (
+                    with("robot.masses", &r.masses)?,
+                    with("nominal.masses", &self.nominal.masses)?,
+                )
             }
             RobotKind::PaperArm => unreachable!("urdf_models is only called for URDF robots"),
         };

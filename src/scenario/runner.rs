@@ -17,8 +17,8 @@ use crate::error::{Error, Result};
 use crate::estimate::{Ekf, JointEstimator, JointSettings, Output, Ukf};
 use crate::experiment::{Experiment, FirstInput, LinearizeAlong, Run, TrialRecord};
 use crate::ilc::{
-    Clipped, Constant, Constraints, Dense, Interval, Law, QIlc, Qp, Riccati, StepSolver, StepStatus,
-    SwitchR, Weights,
+    Clipped, Constant, Constraints, Dense, Interval, Law, QIlc, Qp, Riccati, StepSolver,
+    StepStatus, SwitchR, Weights,
 };
 use crate::model::Manipulator;
 use crate::plant::{Plant, SimulatedPlant, TrialData};
@@ -337,16 +337,17 @@ impl Scenario {
                 .map(|v| per_joint::<NQ>(&f(name), v).map(Interval::symmetric))
                 .transpose()
         };
-        let interval = |name: &str, v: &Option<super::spec::IntervalSpec>| -> Result<Option<Interval<NQ>>> {
-            v.as_ref()
-                .map(|i| {
-                    Ok(Interval::new(
-                        per_joint::<NQ>(&f(&format!("{name}.min")), &i.min)?,
-                        per_joint::<NQ>(&f(&format!("{name}.max")), &i.max)?,
-                    ))
-                })
-                .transpose()
-        };
+        let interval =
+            |name: &str, v: &Option<super::spec::IntervalSpec>| -> Result<Option<Interval<NQ>>> {
+                v.as_ref()
+                    .map(|i| {
+                        Ok(Interval::new(
+                            per_joint::<NQ>(&f(&format!("{name}.min")), &i.min)?,
+                            per_joint::<NQ>(&f(&format!("{name}.max")), &i.max)?,
+                        ))
+                    })
+                    .transpose()
+            };
         let both = |a: Option<Interval<NQ>>, b: Option<Interval<NQ>>| match (a, b) {
             (Some(a), Some(b)) => Some(a.intersect(&b)),
             (a, b) => a.or(b),
@@ -375,7 +376,10 @@ impl Scenario {
             min: -l.velocity,
             max: l.velocity,
         });
-        if let Some(v) = both(interval("joint_velocities", &c.joint_velocities)?, urdf_velocity) {
+        if let Some(v) = both(
+            interval("joint_velocities", &c.joint_velocities)?,
+            urdf_velocity,
+        ) {
             out = out.joint_velocities(v);
         }
         out.validate().map_err(invalid(field))?;
@@ -383,7 +387,14 @@ impl Scenario {
     }
 
     /// The typed experiment of run `index` (without observers).
-    pub(crate) fn experiment_in<'o, M, const NQ: usize, const NX: usize, const NP: usize, const NA: usize>(
+    pub(crate) fn experiment_in<
+        'o,
+        M,
+        const NQ: usize,
+        const NX: usize,
+        const NP: usize,
+        const NA: usize,
+    >(
         &self,
         env: &Env<M, NQ, NX>,
         index: usize,
@@ -404,7 +415,9 @@ impl Scenario {
         if spec.law == LawSpec::Original {
             weights.w = SVector::zeros();
         }
-        weights.validate().map_err(invalid(format!("run[{index}]")))?;
+        weights
+            .validate()
+            .map_err(invalid(format!("run[{index}]")))?;
         let mut law = QIlc::new(spec.law.into(), weights);
         law = match spec.schedule {
             ScheduleSpec::Constant => law.schedule(Constant),
@@ -438,7 +451,10 @@ impl Scenario {
             (s, None) if s.is_qp() => {
                 return Err(Error::ScenarioInvalid {
                     field: field("constraints"),
-                    reason: format!("solver = \"{}\" needs a [run.constraints] table", solver_name(s)),
+                    reason: format!(
+                        "solver = \"{}\" needs a [run.constraints] table",
+                        solver_name(s)
+                    ),
                 });
             }
             (s, Some(_)) if !s.is_qp() => {
@@ -547,7 +563,8 @@ impl Scenario {
     where
         M: Manipulator<NQ, NX, NP>,
     {
-        let plant = SimulatedPlant::new(env.models.truth.clone(), env.plant_servo).seed(self.plant.seed);
+        let plant =
+            SimulatedPlant::new(env.models.truth.clone(), env.plant_servo).seed(self.plant.seed);
         match env.noise {
             Some(sigma) => plant.measurement_noise(sigma),
             None => Ok(plant),
@@ -603,7 +620,8 @@ where
 {
     let env = s.env::<M, NQ, NX, NP>(models)?;
     for i in 0..s.runs.len() {
-        s.experiment_in::<M, NQ, NX, NP, NA>(&env, i)?.initial_input()?;
+        s.experiment_in::<M, NQ, NX, NP, NA>(&env, i)?
+            .initial_input()?;
     }
     s.plant_in::<M, NQ, NX, NP>(&env)?;
     Ok(())
@@ -892,8 +910,11 @@ pub struct TrialRows {
 /// bench or a binding drives trial by trial (its noise generator runs on across trials, as in
 /// [`Scenario::run`]).
 pub struct ScenarioPlant {
-    trial: Box<dyn FnMut(&[Vec<f64>]) -> Result<TrialRows> + Send>,
+    trial: TrialFn,
 }
+
+/// One simulated trial, boxed over the robot's size.
+type TrialFn = Box<dyn FnMut(&[Vec<f64>]) -> Result<TrialRows> + Send>;
 
 impl std::fmt::Debug for ScenarioPlant {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
