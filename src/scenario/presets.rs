@@ -361,9 +361,10 @@ fn panda_payload() -> Scenario {
 }
 
 /// A UR5 at 500 Hz swinging its shoulder and elbow under gravity (3 s cosine swing about a
-/// raised pose), with a 2 kg tool believed 1 kg: the original vs the improved law.
+/// raised pose), with a 2 kg tool believed 1 kg: the original vs the improved law, `Q = 1e6`,
+/// `W = 3e5` (the improved law only), `R = 0.1`.
 fn ur5_swing() -> Scenario {
-    let law = |name: &str, l| RunSpec::new(name, "", l, 6, 1e6, 1e3, 1.0);
+    let law = |name: &str, l| RunSpec::new(name, "", l, 6, 1e6, 3e5, 0.1);
     Scenario {
         name: "ur5-swing".into(),
         description: "UR5, 500 Hz shoulder-and-elbow swing under gravity, 2 kg tool believed 1 kg: original vs improved Q-ILC".into(),
