@@ -72,4 +72,8 @@ where
     fn last_status(&self) -> Option<StepStatus> {
         self.inner.last_status()
     }
+
+    fn last_solver(&self) -> Option<&'static str> {
+        self.inner.last_solver()
+    }
 }

@@ -13,13 +13,15 @@
 //! [`Riccati`] solves the same problem in `O(N)`; both implement [`StepSolver`].
 //!
 //! With limits on the feed-forward, the applied torque, its rate or the predicted states
-//! ([`Constraints`]) the step is a QP: [`Qp`] solves it in sparse form with Clarabel in `O(N)`,
-//! [`CondensedQp`] in condensed form (an oracle); [`Clipped`] is the naive alternative (clip
-//! the unconstrained update into a box).
+//! ([`Constraints`]) the step is a QP: [`Ipm`] solves it by a structured interior-point method
+//! (one Riccati factorisation per iteration, Clarabel as its fallback), [`Qp`] in sparse form
+//! with Clarabel, both in `O(N)`, [`CondensedQp`] in condensed form (an oracle); [`Clipped`] is
+//! the naive alternative (clip the unconstrained update into a box).
 
 mod clipped;
 mod constraints;
 mod dense;
+mod ipm;
 mod qp;
 mod riccati;
 mod schedule;
@@ -27,6 +29,7 @@ mod schedule;
 pub use clipped::Clipped;
 pub use constraints::{Constraints, Interval, RateLimit};
 pub use dense::Dense;
+pub use ipm::{Ipm, IpmReport, IpmSettings, IpmSolution, IpmStatus};
 pub use qp::{CondensedQp, Qp, QpData, QpReport, QpSettings, QpSolution};
 pub use riccati::Riccati;
 pub use schedule::{Constant, Schedule, SwitchR};
@@ -290,6 +293,13 @@ pub trait StepSolver<const NQ: usize, const NX: usize>: Send + Sync {
     fn last_status(&self) -> Option<StepStatus> {
         None
     }
+
+    /// Which solver answered the last successful [`solve`](Self::solve), for solvers that
+    /// delegate (`"ipm"` or `"clarabel"` for [`Ipm`], `"clarabel"` for [`Qp`]). `None` (the
+    /// default) for closed-form solvers, and after a failed solve.
+    fn last_solver(&self) -> Option<&'static str> {
+        None
+    }
 }
 
 /// A Q-ILC learning law: which error it weighs, its weights, their schedule, and the solver of
@@ -377,6 +387,11 @@ impl<const NQ: usize, const NX: usize> QIlc<NQ, NX> {
     /// The solver's status for the last step ([`StepSolver::last_status`]).
     pub fn last_status(&self) -> Option<StepStatus> {
         self.solver.last_status()
+    }
+
+    /// Which solver answered the last step ([`StepSolver::last_solver`]).
+    pub fn last_solver(&self) -> Option<&'static str> {
+        self.solver.last_solver()
     }
 
     /// The weights the law uses after a trial with error norm `error_norm` (Σ_j ‖e_θ,j‖₂):

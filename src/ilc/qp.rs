@@ -154,6 +154,8 @@ impl QpSettings {
             .refinement
             .map_or(1e-13, |r| r.min(0.1 * tightest).max(1e-13));
         DefaultSettingsBuilder::default()
+            // Keep the problem's structure so that a kept solver accepts data updates.
+            .presolve_enable(false)
             .iterative_refinement_enable(self.refinement.is_some())
             .iterative_refinement_reltol(refine)
             .iterative_refinement_abstol(refine)
@@ -320,14 +322,14 @@ impl<const NQ: usize> Layout<NQ> {
 }
 
 /// The context the constraints need, checked.
-struct Data<'p, const NQ: usize, const NX: usize> {
-    u: &'p [SVector<f64, NQ>],
-    xbar: &'p [SVector<f64, NX>],
-    kp: SVector<f64, NQ>,
-    kd: SVector<f64, NQ>,
+pub(super) struct Data<'p, const NQ: usize, const NX: usize> {
+    pub(super) u: &'p [SVector<f64, NQ>],
+    pub(super) xbar: &'p [SVector<f64, NX>],
+    pub(super) kp: SVector<f64, NQ>,
+    pub(super) kd: SVector<f64, NQ>,
 }
 
-fn data<'p, const NQ: usize, const NX: usize>(
+pub(super) fn data<'p, const NQ: usize, const NX: usize>(
     c: &Constraints<NQ>,
     problem: &'p StepProblem<'_, NQ, NX>,
     solver: &'static str,
@@ -350,7 +352,7 @@ fn data<'p, const NQ: usize, const NX: usize>(
 }
 
 /// The servo command of the last trial, `τ̃(t) = u(t) + Kp e_θ(t) + Kd e_v(t)`, `e(0) = 0`.
-fn command<const NQ: usize, const NX: usize>(
+pub(super) fn command<const NQ: usize, const NX: usize>(
     d: &Data<'_, NQ, NX>,
     e: &[SVector<f64, NX>],
     t: usize,
@@ -463,24 +465,90 @@ impl CscBuilder {
     }
 }
 
-/// Run Clarabel on `data`, map its status, and return `(x, z, s, report)`.
+/// A Clarabel solver kept across solves, with what it was built for: reused through Clarabel's
+/// data-update API while the sparsity pattern, the cones and the settings stay the same.
+struct Warm {
+    solver: DefaultSolver<f64>,
+    cones: Vec<SupportedConeT<f64>>,
+    settings: QpSettings,
+}
+
+impl std::fmt::Debug for Warm {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Warm")
+            .field("cones", &self.cones)
+            .field("settings", &self.settings)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Warm {
+    /// The kept solver loaded with `data` (`update_P`, `update_q`, `update_A`, `update_b`), or
+    /// `None` if it cannot take it (other cones or settings, another sparsity pattern, or an
+    /// update refused).
+    fn reuse(mut self, data: &QpData, settings: &QpSettings) -> Option<DefaultSolver<f64>> {
+        if self.cones != data.cones || self.settings != *settings {
+            return None;
+        }
+        if !self.solver.is_data_update_allowed() {
+            return None;
+        }
+        let s = &mut self.solver;
+        s.update_P(&data.p).ok()?;
+        s.update_q(&data.q).ok()?;
+        s.update_A(&data.a).ok()?;
+        s.update_b(&data.b).ok()?;
+        Some(self.solver)
+    }
+}
+
+/// Run Clarabel on `data` (on the kept solver in `warm` when it can take the data, else on a
+/// fresh one, which is then kept), map its status, and return `(x, z, s, report)`.
 fn run<const NQ: usize>(
     data: &QpData,
     settings: &QpSettings,
     n_du: usize,
+    warm: Option<&Mutex<Option<Warm>>>,
 ) -> Result<QpSolution<NQ>> {
-    let mut solver = DefaultSolver::new(
-        &data.p,
-        &data.q,
-        &data.a,
-        &data.b,
-        &data.cones,
-        settings.clarabel()?,
-    )
-    .map_err(|e| Error::QpSetup {
-        reason: e.to_string(),
-    })?;
+    let clarabel_settings = settings.clarabel()?;
+    // A poisoned lock only means an earlier solve panicked; start afresh then.
+    let mut kept = warm.map(|m| m.lock().unwrap_or_else(|p| p.into_inner()));
+    let reused = kept
+        .as_mut()
+        .and_then(|k| k.take())
+        .and_then(|w| w.reuse(data, settings));
+    let mut solver = match reused {
+        Some(solver) => solver,
+        None => DefaultSolver::new(
+            &data.p,
+            &data.q,
+            &data.a,
+            &data.b,
+            &data.cones,
+            clarabel_settings,
+        )
+        .map_err(|e| Error::QpSetup {
+            reason: e.to_string(),
+        })?,
+    };
     solver.solve();
+    let out = solution::<NQ>(data, &solver, n_du);
+    if let Some(k) = kept.as_mut() {
+        **k = Some(Warm {
+            solver,
+            cones: data.cones.clone(),
+            settings: *settings,
+        });
+    }
+    out
+}
+
+/// Map Clarabel's outcome to a [`QpSolution`] or an error carrying its status.
+fn solution<const NQ: usize>(
+    data: &QpData,
+    solver: &DefaultSolver<f64>,
+    n_du: usize,
+) -> Result<QpSolution<NQ>> {
     let sol = &solver.solution;
     let status = match sol.status {
         SolverStatus::Solved => StepStatus::Solved,
@@ -569,14 +637,20 @@ pub struct Qp<const NQ: usize> {
     constraints: Constraints<NQ>,
     settings: QpSettings,
     last: Mutex<Option<QpReport>>,
+    keep_warm: bool,
+    warm: Mutex<Option<Warm>>,
 }
 
 impl<const NQ: usize> Clone for Qp<NQ> {
+    /// The same solver and settings with the last report; the clone starts its own Clarabel
+    /// solver on its first solve.
     fn clone(&self) -> Self {
         Self {
             constraints: self.constraints,
             settings: self.settings,
             last: Mutex::new(self.last_report()),
+            keep_warm: self.keep_warm,
+            warm: Mutex::new(None),
         }
     }
 }
@@ -614,10 +688,12 @@ pub struct CondensedQp<const NQ: usize> {
     constraints: Constraints<NQ>,
     settings: QpSettings,
     last: Mutex<Option<QpReport>>,
+    keep_warm: bool,
+    warm: Mutex<Option<Warm>>,
 }
 
 macro_rules! common_api {
-    ($t:ident, $name:literal) => {
+    ($t:ident, $name:literal, $warm:literal) => {
         impl<const NQ: usize> $t<NQ> {
             /// A solver for these constraints, with Clarabel's default tolerances (1e-8) and
             /// verbose off. The set is validated here ([`Constraints::validate`]).
@@ -627,7 +703,23 @@ macro_rules! common_api {
                     constraints,
                     settings: QpSettings::default(),
                     last: Mutex::new(None),
+                    keep_warm: $warm,
+                    warm: Mutex::new(None),
                 })
+            }
+
+            /// Keep one Clarabel solver across solves and load each new problem into it through
+            /// Clarabel's data-update API (default: on for [`Qp`], off for [`CondensedQp`]). The
+            /// kept solver keeps its symbolic factorisation and the equilibration scaling of
+            /// the problem it was built for; a problem with another sparsity pattern, other
+            /// cones or other settings gets a fresh solver (which is then kept). Off: a fresh
+            /// solver per solve.
+            pub fn keep_warm(mut self, keep: bool) -> Self {
+                self.keep_warm = keep;
+                if !keep {
+                    self.warm = Mutex::new(None);
+                }
+                self
             }
 
             /// Use these Clarabel settings.
@@ -685,7 +777,8 @@ macro_rules! common_api {
                     *g = None; // a failed solve must not leave an earlier status behind
                 }
                 let data = self.assemble(problem)?;
-                let sol = run::<NQ>(&data, &self.settings, problem.len() * NQ)?;
+                let warm = self.keep_warm.then_some(&self.warm);
+                let sol = run::<NQ>(&data, &self.settings, problem.len() * NQ, warm)?;
                 if let Ok(mut g) = self.last.lock() {
                     *g = Some(sol.report);
                 }
@@ -705,12 +798,16 @@ macro_rules! common_api {
             fn last_status(&self) -> Option<StepStatus> {
                 self.last_report().map(|r| r.status)
             }
+
+            fn last_solver(&self) -> Option<&'static str> {
+                self.last_report().map(|_| "clarabel")
+            }
         }
     };
 }
 
-common_api!(Qp, "qp");
-common_api!(CondensedQp, "qp-condensed");
+common_api!(Qp, "qp", true);
+common_api!(CondensedQp, "qp-condensed", false);
 
 impl<const NQ: usize> Qp<NQ> {
     /// The sparse QP of one step (see the module documentation), built directly in CSC form.

@@ -1,0 +1,392 @@
+//! The structured interior-point solver: the same optimum as a tight Clarabel solve on random
+//! linear time-varying problems (NQ = 1, 2, 3, 7; every constraint kind active, one-sided and
+//! infinite bounds), the Riccati step when nothing binds, the Clarabel fallback on infeasible,
+//! tight and capped solves, and which solver answered in every record.
+
+use clarabel::solver::SolverStatus;
+use nalgebra::{SMatrix, SVector};
+use qilc::ilc::{Constraints, Interval, Ipm, IpmSettings, IpmStatus, Qp, QpSettings};
+use qilc::prelude::*;
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+
+/// A tight Clarabel solve, the oracle.
+fn oracle<const NQ: usize>(c: Constraints<NQ>) -> Qp<NQ> {
+    Qp::new(c).unwrap().settings(
+        QpSettings::default()
+            .tolerance(1e-10)
+            .refinement(Some(1e-12))
+            .max_iterations(400),
+    )
+}
+
+/// One step's data for any NQ: a random stable LTV system, error and trial context.
+struct Case<const NQ: usize, const NX: usize> {
+    lin: Linearization<NQ, NX>,
+    e: Vec<SVector<f64, NX>>,
+    u: Vec<SVector<f64, NQ>>,
+    tau: Vec<SVector<f64, NQ>>,
+    xbar: Vec<SVector<f64, NX>>,
+    servo: Pd<NQ>,
+    dt: f64,
+}
+
+fn random_case<const NQ: usize, const NX: usize>(seed: u64, n: usize) -> Case<NQ, NX> {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut r = |s: f64| rng.random_range(-s..s);
+    let mut a = Vec::with_capacity(n);
+    let mut b = Vec::with_capacity(n);
+    for _ in 0..n {
+        let off = 0.3 / NX as f64;
+        a.push(SMatrix::<f64, NX, NX>::identity() * 0.9 + SMatrix::from_fn(|_, _| r(off)));
+        b.push(SMatrix::<f64, NX, NQ>::from_fn(|_, _| r(0.3)));
+    }
+    let e = (0..n).map(|_| SVector::from_fn(|_, _| r(1.0))).collect();
+    let u = (0..n).map(|_| SVector::from_fn(|_, _| r(2.0))).collect();
+    let tau = (0..n).map(|_| SVector::from_fn(|_, _| r(2.0))).collect();
+    let xbar = (0..n).map(|_| SVector::from_fn(|_, _| r(1.0))).collect();
+    let kp: [f64; NQ] = std::array::from_fn(|_| 1.0 + r(1.0).abs() * 2.0);
+    let kd: [f64; NQ] = std::array::from_fn(|_| 0.2 + r(0.3).abs());
+    Case {
+        lin: Linearization { a, b },
+        e,
+        u,
+        tau,
+        xbar,
+        servo: Pd::diagonal(kp, kd),
+        dt: 0.01,
+    }
+}
+
+/// The 2-link arm of the benches (the `constrained` study's motion), `n` samples over 2 s.
+fn arm_case(n: usize) -> Case<2, 4> {
+    let truth = TwoLinkArm::paper();
+    let nominal = truth.with_inertias([0.1, 0.1]);
+    let grid = Grid::new(2.0 / n as f64, n).unwrap();
+    let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
+    let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
+    let theta = nominal.parameters();
+    let u: Vec<_> = (0..n)
+        .map(|t| nominal.gravity(&reference.q(t), &theta))
+        .collect();
+    let traj = StepMap::new(&truth, &servo, grid.dt())
+        .simulate(&reference, &u, &truth.parameters())
+        .unwrap();
+    let lin = StepMap::new(&nominal, &servo, grid.dt())
+        .linearize(&reference, &traj.states, &u, &theta)
+        .unwrap();
+    let xbar: Vec<_> = traj.states[1..].to_vec();
+    let e = xbar
+        .iter()
+        .enumerate()
+        .map(|(t, x)| reference.state::<4>(t + 1) - x)
+        .collect();
+    Case {
+        lin,
+        e,
+        u,
+        tau: traj.torques,
+        xbar,
+        servo,
+        dt: grid.dt(),
+    }
+}
+
+impl<const NQ: usize, const NX: usize> Case<NQ, NX> {
+    fn problem(&self, weights: Weights<NQ>) -> StepProblem<'_, NQ, NX> {
+        StepProblem::new(&self.lin, &self.e, weights)
+            .unwrap()
+            .with_context(TrialContext {
+                input: &self.u,
+                torques: &self.tau,
+                states: &self.xbar,
+                servo: &self.servo,
+            })
+            .unwrap()
+    }
+
+    fn command(&self, t: usize) -> SVector<f64, NQ> {
+        if t == 0 {
+            return self.u[0];
+        }
+        let e = self.e[t - 1];
+        SVector::from_fn(|j, _| {
+            self.u[t][j] + self.servo.kp[j] * e[j] + self.servo.kd[j] * e[NQ + j]
+        })
+    }
+
+    fn predict(&self, du: &[SVector<f64, NQ>]) -> Vec<SVector<f64, NX>> {
+        let mut dx = SVector::zeros();
+        du.iter()
+            .enumerate()
+            .map(|(t, d)| {
+                dx = self.lin.a[t] * dx + self.lin.b[t] * d;
+                dx
+            })
+            .collect()
+    }
+
+    /// Every constrained quantity of a step, per kind: feed-forward, applied, rate, angle,
+    /// velocity (the rate per sample, `u(t+1) − u(t)`, t = 0..N−2).
+    fn quantities(&self, du: &[SVector<f64, NQ>]) -> [Vec<SVector<f64, NQ>>; 5] {
+        let n = du.len();
+        let dx = self.predict(du);
+        let dx_at = |t: usize| if t == 0 { SVector::zeros() } else { dx[t - 1] };
+        let mut out: [Vec<SVector<f64, NQ>>; 5] = Default::default();
+        for t in 0..n {
+            out[0].push(self.u[t] + du[t]);
+            let d = dx_at(t);
+            out[1].push(
+                self.command(t) + du[t]
+                    - SVector::<f64, NQ>::from_fn(|j, _| {
+                        self.servo.kp[j] * d[j] + self.servo.kd[j] * d[NQ + j]
+                    }),
+            );
+            if t + 1 < n {
+                out[2].push(self.u[t + 1] + du[t + 1] - self.u[t] - du[t]);
+            }
+            let x = self.xbar[t] + dx[t];
+            out[3].push(SVector::from_fn(|j, _| x[j]));
+            out[4].push(SVector::from_fn(|j, _| x[NQ + j]));
+        }
+        out
+    }
+
+    /// Largest violation of each constraint kind in `c`, evaluated independently of the
+    /// solvers: `[feed-forward, applied, rate, angle, velocity]`.
+    fn violations(&self, c: &Constraints<NQ>, du: &[SVector<f64, NQ>]) -> [f64; 5] {
+        let q = self.quantities(du);
+        let worst = |v: &[SVector<f64, NQ>], b: Option<&Interval<NQ>>| {
+            b.map_or(0.0, |b| v.iter().fold(0.0f64, |m, x| m.max(b.excess(x))))
+        };
+        let rate = c.rate().map_or(0.0, |r| {
+            q[2].iter().fold(0.0f64, |m, d| {
+                (0..NQ).fold(m, |m, j| m.max(d[j].abs() - r.rho[j] * r.dt))
+            })
+        });
+        [
+            worst(&q[0], c.feedforward_box()),
+            worst(&q[1], c.applied()),
+            rate,
+            worst(&q[3], c.angles()),
+            worst(&q[4], c.velocities()),
+        ]
+    }
+}
+
+fn worst(v: [f64; 5]) -> f64 {
+    v.into_iter().fold(0.0, f64::max)
+}
+
+fn rel<const NQ: usize>(a: &[SVector<f64, NQ>], b: &[SVector<f64, NQ>]) -> f64 {
+    let num: f64 = a.iter().zip(b).map(|(x, y)| (x - y).norm_squared()).sum();
+    let den: f64 = b.iter().map(|y| y.norm_squared()).sum();
+    (num / den.max(1e-300)).sqrt()
+}
+
+/// How the sides of a box are chosen per joint.
+#[derive(Clone, Copy, Debug)]
+enum Sides {
+    /// Both sides finite.
+    Both,
+    /// Joint-dependent: upper only, lower only, both or neither (infinite), cycling.
+    Mixed,
+}
+
+/// The hull of `v` over samples, per joint, with the sides per `sides`.
+fn hull<const NQ: usize>(v: &[SVector<f64, NQ>], sides: Sides) -> Interval<NQ> {
+    let mut min = SVector::<f64, NQ>::from_element(f64::INFINITY);
+    let mut max = SVector::<f64, NQ>::from_element(f64::NEG_INFINITY);
+    for x in v {
+        min = min.zip_map(x, f64::min);
+        max = max.zip_map(x, f64::max);
+    }
+    for j in 0..NQ {
+        let pad = 1e-6 * (1.0 + max[j].abs().max(min[j].abs()));
+        min[j] -= pad;
+        max[j] += pad;
+    }
+    if let Sides::Mixed = sides {
+        for j in 0..NQ {
+            match j % 4 {
+                0 => min[j] = f64::NEG_INFINITY,
+                1 => max[j] = f64::INFINITY,
+                2 => {}
+                _ => {
+                    min[j] = f64::NEG_INFINITY;
+                    max[j] = f64::INFINITY;
+                }
+            }
+        }
+    }
+    Interval { min, max }
+}
+
+/// Limits of every kind in `kinds` (feed-forward, applied, rate, angle, velocity), feasible by
+/// construction: the hulls of what the step `θ·Δu_free` gives (`Δu_free` the unconstrained
+/// step), which the unconstrained step itself leaves.
+fn binding<const NQ: usize, const NX: usize>(
+    case: &Case<NQ, NX>,
+    weights: Weights<NQ>,
+    kinds: [bool; 5],
+    theta: f64,
+    sides: Sides,
+) -> Constraints<NQ> {
+    let free = Riccati.solve(&case.problem(weights)).unwrap();
+    let inside: Vec<_> = free.iter().map(|d| d * theta).collect();
+    let q = case.quantities(&inside);
+    let mut c = Constraints::new();
+    if kinds[0] {
+        c = c.feedforward(hull(&q[0], sides));
+    }
+    if kinds[1] {
+        c = c.applied_torque(hull(&q[1], sides));
+    }
+    if kinds[2] {
+        let peak = |q: &[SVector<f64, NQ>]| {
+            q.iter().fold(SVector::<f64, NQ>::zeros(), |m, d| {
+                m.zip_map(d, |a, v| a.max(v.abs()))
+            })
+        };
+        // A rate limit alone is always feasible (a constant input meets it): θ times the
+        // unconstrained step's peak rate. With other limits: the peak rate of θ·Δu_free.
+        let alone = kinds == [false, false, true, false, false];
+        let rho = if alone {
+            peak(&case.quantities(&free)[2]) * theta
+        } else {
+            peak(&q[2]) * (1.0 + 1e-6)
+        };
+        let mut rho: [f64; NQ] = (rho / case.dt).map(|r| r.max(1e-3)).into();
+        if let Sides::Mixed = sides {
+            for (j, r) in rho.iter_mut().enumerate() {
+                if j % 3 == 2 {
+                    *r = f64::INFINITY;
+                }
+            }
+        }
+        c = c.torque_rate(rho, case.dt);
+    }
+    if kinds[3] {
+        c = c.joint_angles(hull(&q[3], sides));
+    }
+    if kinds[4] {
+        c = c.joint_velocities(hull(&q[4], sides));
+    }
+    c
+}
+
+/// IPM vs the tight Clarabel oracle on one case; returns (relative objective difference,
+/// IPM iterations).
+fn compare<const NQ: usize, const NX: usize>(
+    case: &Case<NQ, NX>,
+    weights: Weights<NQ>,
+    c: Constraints<NQ>,
+    label: &str,
+) -> (f64, u32) {
+    let problem = case.problem(weights);
+    let ipm = Ipm::new(c).unwrap();
+    let sol = ipm.solve_ipm(&problem).unwrap();
+    let tight = oracle(c).solve_qp(&problem).unwrap();
+    let (ji, jc) = (problem.objective(&sol.du), tight.report.objective);
+    let d = (ji - jc).abs() / jc.abs().max(1e-300);
+    let v = case.violations(&c, &sol.du);
+    eprintln!(
+        "{label}: {:?} it {} J {ji:.6e} vs {jc:.6e} rel {d:.1e} viol {:.1e} refinements {}",
+        sol.report.status,
+        sol.report.iterations,
+        worst(v),
+        sol.report.refinements
+    );
+    assert_eq!(sol.report.status, IpmStatus::Solved, "{label}");
+    assert!(
+        d <= 1e-8,
+        "{label}: objective {ji} vs Clarabel {jc} ({d:.2e})"
+    );
+    assert!(worst(v) <= 1e-8, "{label}: violation {v:?}");
+    // The reported objective is J of the returned step.
+    assert!((sol.report.objective - ji).abs() <= 1e-10 * ji.abs().max(1.0));
+    // Through the StepSolver: the IPM answered.
+    let du = ipm.solve(&problem).unwrap();
+    assert_eq!(
+        StepSolver::<NQ, NX>::last_solver(&ipm),
+        Some("ipm"),
+        "{label}"
+    );
+    assert_eq!(
+        StepSolver::<NQ, NX>::last_status(&ipm),
+        Some(StepStatus::Solved)
+    );
+    assert!(rel(&du, &sol.du) <= 1e-12, "{label}: repeat solve differs");
+    (d, sol.report.iterations)
+}
+
+fn sweep<const NQ: usize, const NX: usize>(seeds: std::ops::Range<u64>, ns: &[usize]) {
+    let kinds_sets = [
+        [true, true, true, true, true],
+        [false, true, true, false, false],
+        [true, false, false, true, true],
+        [false, false, true, false, false],
+    ];
+    // Per kind: cases where it was selected, and where it bound on the unconstrained step.
+    let mut selected = [0usize; 5];
+    let mut bound = [0usize; 5];
+    let mut iterations = Vec::new();
+    for seed in seeds {
+        for &n in ns {
+            let case = random_case::<NQ, NX>(seed * 1000 + n as u64, n);
+            let weights = Weights::per_joint(
+                std::array::from_fn(|j| 5.0 + j as f64),
+                std::array::from_fn(|j| if j % 2 == 0 { 1.0 } else { 0.0 }),
+                std::array::from_fn(|j| 0.1 + 0.1 * j as f64),
+            );
+            let free = Riccati.solve(&case.problem(weights)).unwrap();
+            for (ki, kinds) in kinds_sets.iter().enumerate() {
+                for sides in [Sides::Both, Sides::Mixed] {
+                    let c = binding(&case, weights, *kinds, 0.3, sides);
+                    let v = case.violations(&c, &free);
+                    let label = format!("NQ {NQ} seed {seed} N {n} kinds {ki} {sides:?}");
+                    // (A rate limit alone has no rows at N = 1: the IPM is then one solve.)
+                    // One-sided boxes may miss the side the step leaves by.
+                    let rows = !(n < 2 && ki == 3) && matches!(sides, Sides::Both);
+                    assert!(!rows || worst(v) > 1e-4, "{label}: nothing binds: {v:?}");
+                    for k in 0..5 {
+                        if kinds[k] {
+                            selected[k] += 1;
+                            bound[k] += usize::from(v[k] > 1e-4);
+                        }
+                    }
+                    iterations.push(compare(&case, weights, c, &label).1);
+                }
+            }
+        }
+    }
+    eprintln!("NQ {NQ}: binding per kind {bound:?} of {selected:?}; iterations {iterations:?}");
+    for k in 0..5 {
+        assert!(
+            2 * bound[k] >= selected[k],
+            "kind {k} bound in only {} of {} cases",
+            bound[k],
+            selected[k]
+        );
+    }
+}
+
+#[test]
+fn ipm_equals_clarabel_nq1() {
+    sweep::<1, 2>(0..3, &[1, 2, 7, 60, 300]);
+}
+
+#[test]
+fn ipm_equals_clarabel_nq2() {
+    sweep::<2, 4>(0..3, &[1, 3, 40, 200]);
+}
+
+#[test]
+fn ipm_equals_clarabel_nq3() {
+    sweep::<3, 6>(0..2, &[2, 25, 120]);
+}
+
+#[test]
+fn ipm_equals_clarabel_nq7() {
+    sweep::<7, 14>(0..2, &[1, 20, 80]);
+}
