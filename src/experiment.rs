@@ -61,6 +61,10 @@ pub struct TrialRecord<const NQ: usize> {
     /// The status an iterative solver (the QP) reported for that update: `AlmostSolved` flags
     /// a step solved to reduced accuracy. `None` for trial 0 and closed-form solvers.
     pub step_status: Option<StepStatus>,
+    /// Which solver answered that update, for solvers that delegate (`"ipm"` or `"clarabel"`
+    /// for [`Ipm`](crate::ilc::Ipm), `"clarabel"` for [`Qp`](crate::ilc::Qp)); `None` for
+    /// trial 0 and closed-form solvers.
+    pub step_solver: Option<&'static str>,
     /// The parameter estimate `θ̂` after this trial, when an estimator runs.
     pub theta_hat: Option<Vec<f64>>,
 }
@@ -430,6 +434,7 @@ where
         let mut update_time = Duration::ZERO;
         let mut weights = None;
         let mut step_status = None;
+        let mut step_solver = None;
         let mut limit = f64::INFINITY;
         let mut previous: Option<(Vec<SVector<f64, NQ>>, TrialData<NQ, NX>)> = None;
         loop {
@@ -464,6 +469,7 @@ where
                 update_time,
                 weights,
                 step_status,
+                step_solver,
                 theta_hat: estimate.as_ref().map(|e| e.theta.iter().copied().collect()),
             };
             let norm = record.e_theta_sum();
@@ -494,6 +500,7 @@ where
             update_time = estimate_time + start.elapsed();
             weights = Some(used);
             step_status = self.law.last_status();
+            step_solver = self.law.last_solver();
             du_norm = next
                 .iter()
                 .zip(&u)

@@ -27,8 +27,8 @@ use crate::error::{Error, Result};
 use crate::estimate::{Ekf, JointSettings, Output, TwoLinkEstimator, Ukf};
 use crate::experiment::{Experiment, FirstInput, LinearizeAlong, Run, TrialRecord};
 use crate::ilc::{
-    Clipped, Constant, Constraints, Dense, Interval, Law, QIlc, Qp, Riccati, StepSolver, SwitchR,
-    Weights,
+    Clipped, Constant, Constraints, Dense, Interval, Ipm, Law, QIlc, Qp, Riccati, StepSolver,
+    SwitchR, Weights,
 };
 use crate::model::{Manipulator, TwoLinkArm};
 use crate::plant::{Plant, SimulatedPlant, TrialData};
@@ -336,7 +336,7 @@ pub struct ConstraintSpec {
     /// Joint-velocity limits on the predicted trajectory (rad/s).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joint_velocities: Option<IntervalSpec>,
-    /// Clarabel's tolerance (default: the solver's).
+    /// The QP solvers' tolerance (IPM and Clarabel; default: the solvers').
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tolerance: Option<f64>,
 }
@@ -418,8 +418,11 @@ pub enum SolverSpec {
     Riccati,
     /// The paper's dense formula.
     Dense,
-    /// The constrained QP (Clarabel, sparse form) with the run's `[run.constraints]`.
+    /// The constrained QP with the run's `[run.constraints]`: the structured interior-point
+    /// solver ([`Ipm`](crate::ilc::Ipm)), with Clarabel as its fallback.
     Qp,
+    /// The same QP solved by Clarabel alone ([`Qp`], sparse form).
+    Clarabel,
 }
 
 /// One run's records and last trial.
@@ -547,13 +550,13 @@ impl Scenario {
             }
             let field = |f: &str| format!("run[{i}].{f}");
             match (run.solver, &run.constraints, &run.clip_feedforward) {
-                (SolverSpec::Qp, None, _) => {
+                (SolverSpec::Qp | SolverSpec::Clarabel, None, _) => {
                     return Err(Error::ScenarioInvalid {
                         field: field("constraints"),
                         reason: "solver = \"qp\" needs a [run.constraints] table".into(),
                     });
                 }
-                (SolverSpec::Qp, _, Some(_)) => {
+                (SolverSpec::Qp | SolverSpec::Clarabel, _, Some(_)) => {
                     return Err(Error::ScenarioInvalid {
                         field: field("clip_feedforward"),
                         reason: "clipping is the alternative to the QP, not an addition".into(),
@@ -660,7 +663,7 @@ impl Scenario {
         let solver = match spec.solver {
             SolverSpec::Riccati => boxed(Riccati, spec.clip_feedforward)?,
             SolverSpec::Dense => boxed(Dense, spec.clip_feedforward)?,
-            SolverSpec::Qp => {
+            SolverSpec::Qp | SolverSpec::Clarabel => {
                 let c = spec.constraints.unwrap_or_default();
                 let constraints = c.constraints(self.grid.dt);
                 let nominal = self.nominal();
@@ -669,10 +672,19 @@ impl Scenario {
                     .check_hold(&nominal.gravity(&r.q(0), &nominal.parameters()))
                     .map_err(invalid(format!("run[{index}].constraints")))?;
                 let qp = Qp::new(constraints)?;
-                Box::new(match c.tolerance {
+                let qp = match c.tolerance {
                     Some(tol) => qp.tolerance(tol),
                     None => qp,
-                })
+                };
+                if spec.solver == SolverSpec::Clarabel {
+                    Box::new(qp) as Box<dyn StepSolver<2, 4>>
+                } else {
+                    let ipm = Ipm::new(constraints)?.fallback_settings(*qp.qp_settings());
+                    Box::new(match c.tolerance {
+                        Some(tol) => ipm.tolerance(tol),
+                        None => ipm,
+                    })
+                }
             }
         };
         law = law.solver_boxed(solver);

@@ -390,3 +390,399 @@ fn ipm_equals_clarabel_nq3() {
 fn ipm_equals_clarabel_nq7() {
     sweep::<7, 14>(0..2, &[1, 20, 80]);
 }
+
+/// The bench's limits (the `constrained` preset's applied box) with a rate limit `rho` N·m/s.
+fn arm_limits(case: &Case<2, 4>, rho: f64) -> Constraints<2> {
+    Constraints::new()
+        .applied_torque(TorqueLimit::symmetric([32.95, 9.45]))
+        .torque_rate([rho, rho], case.dt)
+}
+
+const ARM_WEIGHTS: [f64; 3] = [1000.0, 200.0, 0.1];
+
+fn arm_weights() -> Weights<2> {
+    Weights::diagonal(ARM_WEIGHTS[0], ARM_WEIGHTS[1], ARM_WEIGHTS[2])
+}
+
+#[test]
+fn arm_step_equals_clarabel() {
+    // The bench problem itself at a size the tests can afford.
+    let case = arm_case(500);
+    let c = arm_limits(&case, 100.0);
+    let free = Riccati.solve(&case.problem(arm_weights())).unwrap();
+    let v = case.violations(&c, &free);
+    assert!(v[1] > 1.0 && v[2] > 0.01, "the limits bind: {v:?}");
+    let (_, it) = compare(&case, arm_weights(), c, "arm N 500 rate 100");
+    assert!(it <= 20, "{it} iterations");
+}
+
+#[test]
+fn unconstrained_equals_riccati() {
+    fn check<const NQ: usize, const NX: usize>(case: &Case<NQ, NX>, weights: Weights<NQ>) {
+        let riccati = Riccati.solve(&case.problem(weights)).unwrap();
+        // No limit at all: no rows, no context needed, one LQ solve.
+        let bare = StepProblem::new(&case.lin, &case.e, weights).unwrap();
+        let ipm = Ipm::new(Constraints::new()).unwrap();
+        let sol = ipm.solve_ipm(&bare).unwrap();
+        assert_eq!(sol.report.status, IpmStatus::Solved);
+        assert_eq!((sol.report.rows, sol.report.iterations), (0, 0));
+        assert!(
+            rel(&sol.du, &riccati) <= 1e-8,
+            "{:.1e}",
+            rel(&sol.du, &riccati)
+        );
+        // Limits far away: rows exist, none binds, the same step.
+        let loose = Constraints::new()
+            .feedforward(Interval::symmetric([1e4; NQ]))
+            .applied_torque(Interval::symmetric([1e4; NQ]))
+            .torque_rate([1e6; NQ], case.dt)
+            .joint_angles(Interval::symmetric([1e3; NQ]))
+            .joint_velocities(Interval::new([-1e3; NQ], [f64::INFINITY; NQ]));
+        let problem = case.problem(weights);
+        let ipm = Ipm::new(loose).unwrap();
+        let sol = ipm.solve_ipm(&problem).unwrap();
+        assert_eq!(sol.report.status, IpmStatus::Solved);
+        assert!(sol.report.rows > 0);
+        let r = rel(&sol.du, &riccati);
+        eprintln!(
+            "NQ {NQ}: loose limits, {} iterations, rel {r:.1e}",
+            sol.report.iterations
+        );
+        assert!(r <= 1e-8, "loose limits: {r:.1e}");
+    }
+    check(
+        &random_case::<2, 4>(11, 80),
+        Weights::diagonal(10.0, 2.0, 0.5),
+    );
+    check(
+        &random_case::<3, 6>(12, 50),
+        Weights::per_joint([5.0, 1.0, 2.0], [0.0, 0.0, 1.0], [0.1, 2.0, 0.3]),
+    );
+    check(
+        &random_case::<1, 2>(13, 1),
+        Weights::diagonal(1.0, 1.0, 0.1),
+    );
+    check(&arm_case(100), arm_weights());
+}
+
+#[test]
+fn infeasible_limits_fall_back_to_clarabel_infeasibility() {
+    // A rate limit the motion cannot meet within the applied box: Clarabel certifies it.
+    let case = arm_case(400);
+    let c = arm_limits(&case, 10.0);
+    let problem = case.problem(arm_weights());
+    let ipm = Ipm::new(c).unwrap();
+    match ipm.solve(&problem) {
+        Err(Error::QpInfeasible { status }) => assert!(matches!(
+            status,
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible
+        )),
+        other => panic!("expected QpInfeasible from Clarabel, got {other:?}"),
+    }
+    let report = ipm.last_report().unwrap();
+    eprintln!("IPM on infeasible limits: {report:?}");
+    assert!(matches!(
+        report.status,
+        IpmStatus::Stalled | IpmStatus::MaxIterations
+    ));
+    assert!(
+        report.iterations < ipm.ipm_settings().max_iter,
+        "the stall rule stops it before the cap ({} iterations)",
+        report.iterations
+    );
+    assert!(report.primal_residual > 1e-3, "{report:?}");
+    // A failed step leaves no status or solver behind.
+    assert_eq!(StepSolver::<2, 4>::last_status(&ipm), None);
+    assert_eq!(StepSolver::<2, 4>::last_solver(&ipm), None);
+
+    // Angle limits no bounded input reaches (random LTV system, feed-forward box).
+    let case = random_case::<2, 4>(14, 30);
+    let far = Constraints::new()
+        .feedforward(Interval::symmetric([3.0, 3.0]))
+        .joint_angles(Interval::new([1e6, -1e3], [2e6, 1e3]));
+    let ipm = Ipm::new(far).unwrap();
+    assert!(matches!(
+        ipm.solve(&case.problem(Weights::diagonal(10.0, 2.0, 0.2))),
+        Err(Error::QpInfeasible { .. })
+    ));
+    assert_ne!(ipm.last_report().unwrap().status, IpmStatus::Solved);
+}
+
+#[test]
+fn tight_rate_limit_is_solved_to_the_same_optimum() {
+    // The prototype's hard case: rate 20 N·m/s (0.04 N·m per sample at N = 1000), which
+    // Clarabel needs 35 iterations for.
+    let case = arm_case(1000);
+    let c = arm_limits(&case, 20.0);
+    let problem = case.problem(arm_weights());
+    let tight = oracle(c).solve_qp(&problem).unwrap();
+    let ipm = Ipm::new(c).unwrap();
+    let du = ipm.solve(&problem).unwrap();
+    let report = ipm.last_report().unwrap();
+    let solver = StepSolver::<2, 4>::last_solver(&ipm);
+    let j = problem.objective(&du);
+    let d = (j - tight.report.objective).abs() / tight.report.objective;
+    eprintln!("rate 20: {solver:?}, IPM {report:?}, rel {d:.1e}");
+    assert_eq!(solver, Some("ipm"), "{report:?}");
+    assert_eq!(report.status, IpmStatus::Solved);
+    assert!(
+        d <= 1e-8,
+        "objective {j} vs {} ({d:.1e})",
+        tight.report.objective
+    );
+    assert!(worst(case.violations(&c, &du)) <= 1e-8);
+
+    // The same case through the fallback (an IPM capped at 5 iterations): Clarabel's answer,
+    // status and name.
+    let capped = Ipm::new(c).unwrap().max_iterations(5);
+    let du = capped.solve(&problem).unwrap();
+    assert_eq!(
+        capped.last_report().unwrap().status,
+        IpmStatus::MaxIterations
+    );
+    assert_eq!(StepSolver::<2, 4>::last_solver(&capped), Some("clarabel"));
+    assert_eq!(
+        StepSolver::<2, 4>::last_status(&capped),
+        Some(StepStatus::Solved)
+    );
+    let direct = Qp::new(c).unwrap().solve_qp(&problem).unwrap();
+    assert!(
+        rel(&du, &direct.du) <= 1e-12,
+        "the fallback is Clarabel's solve"
+    );
+    let d = (problem.objective(&du) - tight.report.objective).abs() / tight.report.objective;
+    assert!(d <= 1e-7, "fallback objective {d:.1e}");
+    assert!(worst(case.violations(&c, &du)) <= 1e-6);
+}
+
+#[test]
+fn iteration_cap_is_respected_and_falls_back() {
+    let case = random_case::<3, 6>(15, 60);
+    let weights = Weights::diagonal(5.0, 1.0, 0.2);
+    let c = binding(&case, weights, [true; 5], 0.3, Sides::Both);
+    let problem = case.problem(weights);
+    let full = Ipm::new(c).unwrap().solve_ipm(&problem).unwrap().report;
+    assert_eq!(full.status, IpmStatus::Solved);
+    assert!(full.iterations > 3, "{full:?}");
+    for cap in [1, 3] {
+        let ipm = Ipm::new(c).unwrap().max_iterations(cap);
+        let sol = ipm.solve_ipm(&problem).unwrap();
+        assert_eq!(sol.report.status, IpmStatus::MaxIterations);
+        assert_eq!(sol.report.iterations, cap);
+        let du = ipm.solve(&problem).unwrap();
+        assert_eq!(StepSolver::<3, 6>::last_solver(&ipm), Some("clarabel"));
+        let direct = Qp::new(c).unwrap().solve_qp(&problem).unwrap();
+        assert!(rel(&du, &direct.du) <= 1e-12);
+    }
+}
+
+#[test]
+fn almost_solved_is_used_only_when_accepted() {
+    // Tolerances below double precision: the IPM stalls at an iterate that meets the
+    // reduced tolerance.
+    let case = random_case::<2, 4>(16, 40);
+    let weights = Weights::diagonal(10.0, 2.0, 0.2);
+    let c = binding(
+        &case,
+        weights,
+        [false, true, true, false, true],
+        0.3,
+        Sides::Both,
+    );
+    let problem = case.problem(weights);
+    let tight = oracle(c).solve_qp(&problem).unwrap().report.objective;
+    let strict = Ipm::new(c).unwrap().tolerance(1e-17);
+    assert_eq!(
+        strict.solve_ipm(&problem).unwrap().report.status,
+        IpmStatus::AlmostSolved
+    );
+    strict.solve(&problem).unwrap();
+    assert_eq!(StepSolver::<2, 4>::last_solver(&strict), Some("clarabel"));
+    let accepting = Ipm::new(c).unwrap().settings(
+        IpmSettings::default()
+            .tolerance(1e-17)
+            .accept_almost_solved(true),
+    );
+    let du = accepting.solve(&problem).unwrap();
+    assert_eq!(StepSolver::<2, 4>::last_solver(&accepting), Some("ipm"));
+    assert_eq!(
+        StepSolver::<2, 4>::last_status(&accepting),
+        Some(StepStatus::AlmostSolved)
+    );
+    let d = (problem.objective(&du) - tight).abs() / tight;
+    assert!(d <= 1e-8, "{d:.1e}");
+}
+
+#[test]
+fn bad_input_is_a_typed_error() {
+    let case = random_case::<2, 4>(17, 20);
+    let weights = Weights::diagonal(10.0, 2.0, 0.2);
+    let c = binding(&case, weights, [true; 5], 0.3, Sides::Both);
+    let problem = case.problem(weights);
+    for settings in [
+        IpmSettings::default().tolerance(0.0),
+        IpmSettings::default().tolerance(f64::NAN),
+        IpmSettings::default().max_iterations(0),
+        IpmSettings::default().regularization(-1.0),
+        IpmSettings::default().refinement_tol(f64::INFINITY),
+        IpmSettings::default().reduced_tolerance(0.0),
+    ] {
+        let ipm = Ipm::new(c).unwrap().settings(settings);
+        assert!(
+            matches!(ipm.solve(&problem), Err(Error::InvalidParameter { .. })),
+            "{settings:?}"
+        );
+        assert_eq!(ipm.last_report(), None);
+    }
+    let bare = StepProblem::new(&case.lin, &case.e, weights).unwrap();
+    assert!(matches!(
+        Ipm::new(c).unwrap().solve(&bare),
+        Err(Error::MissingContext { solver: "ipm" })
+    ));
+    assert!(matches!(
+        Ipm::new(Constraints::<2>::new().torque_rate([1.0, 0.0], 0.01)),
+        Err(Error::InvalidConstraint { joint: 1, .. })
+    ));
+    // Bad fallback settings surface when the fallback runs.
+    let ipm = Ipm::new(c)
+        .unwrap()
+        .max_iterations(1)
+        .fallback_settings(QpSettings::default().tolerance(-1.0));
+    assert!(matches!(
+        ipm.solve(&problem),
+        Err(Error::InvalidParameter { .. })
+    ));
+}
+
+#[test]
+fn kept_clarabel_solver_gives_the_fresh_answers() {
+    // One Qp across problems of two sizes (the kept solver is reloaded, then replaced when the
+    // pattern changes, then replaced again): the same optima as fresh solvers.
+    let weights = arm_weights();
+    let mut scaled = arm_case(200);
+    for e in scaled.e.iter_mut() {
+        *e *= 0.6;
+    }
+    let cases = [arm_case(200), scaled, arm_case(150), arm_case(200)];
+    let c = arm_limits(&cases[0], 100.0);
+    let kept = Qp::new(c).unwrap();
+    for (k, case) in cases.iter().enumerate() {
+        let problem = case.problem(weights);
+        let warm = kept.solve_qp(&problem).unwrap();
+        let fresh = Qp::new(c)
+            .unwrap()
+            .keep_warm(false)
+            .solve_qp(&problem)
+            .unwrap();
+        let tight = oracle(c).solve_qp(&problem).unwrap().report.objective;
+        let (jw, jf) = (problem.objective(&warm.du), problem.objective(&fresh.du));
+        eprintln!(
+            "problem {k}: kept {:.1e}, fresh {:.1e} (iterations {} / {})",
+            (jw - tight).abs() / tight,
+            (jf - tight).abs() / tight,
+            warm.report.iterations,
+            fresh.report.iterations
+        );
+        assert_eq!(warm.report.status, StepStatus::Solved);
+        assert!((jw - tight).abs() <= 1e-7 * tight, "problem {k}");
+        assert!(worst(case.violations(&c, &warm.du)) <= 1e-6);
+    }
+    assert_eq!(StepSolver::<2, 4>::last_solver(&kept), Some("clarabel"));
+}
+
+#[test]
+fn records_say_which_solver_answered() {
+    let truth = TwoLinkArm::paper();
+    let nominal = truth.with_inertias([0.1, 1.0]);
+    let grid = Grid::new(0.01, 60).unwrap();
+    let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
+    let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
+    let limits = Constraints::new()
+        .applied_torque(TorqueLimit::symmetric([60.0, 30.0]))
+        .torque_rate([400.0, 400.0], grid.dt());
+    let mut plant = SimulatedPlant::new(
+        truth,
+        servo.with_limit(TorqueLimit::symmetric([60.0, 30.0])),
+    );
+    let run = |solver: Box<dyn StepSolver<2, 4>>, plant: &mut SimulatedPlant<_, 2, 4, 2>| {
+        let law = QIlc::improved(Weights::diagonal(1000.0, 200.0, 1.0)).solver_boxed(solver);
+        Experiment::new(nominal, servo, reference.clone(), law)
+            .first_input(FirstInput::GravityCompensation)
+            .trials(3)
+            .run(plant)
+            .unwrap()
+    };
+    let by_ipm = run(Box::new(Ipm::new(limits).unwrap()), &mut plant);
+    let by_clarabel = run(Box::new(Qp::new(limits).unwrap()), &mut plant);
+    let capped = run(
+        Box::new(Ipm::new(limits).unwrap().max_iterations(2)),
+        &mut plant,
+    );
+    let closed = run(Box::new(Riccati), &mut plant);
+    for (r, name) in [
+        (&by_ipm, Some("ipm")),
+        (&by_clarabel, Some("clarabel")),
+        (&capped, Some("clarabel")),
+        (&closed, None),
+    ] {
+        assert_eq!(r.trials[0].step_solver, None);
+        for rec in &r.trials[1..] {
+            assert_eq!(rec.step_solver, name);
+            assert_eq!(rec.step_status.is_some(), name.is_some());
+        }
+    }
+    // The same learning, whichever solver answered.
+    for k in 1..=3 {
+        let (a, b) = (
+            by_ipm.trials[k].e_theta_sum(),
+            by_clarabel.trials[k].e_theta_sum(),
+        );
+        assert!((a - b).abs() <= 1e-6 * b, "trial {k}: {a} vs {b}");
+    }
+    // QIlc exposes it too.
+    let mut law =
+        QIlc::improved(Weights::diagonal(1000.0, 200.0, 1.0)).solver(Ipm::new(limits).unwrap());
+    assert_eq!(law.last_solver(), None);
+    let case = arm_case(200);
+    let ctx = TrialContext {
+        input: &case.u,
+        torques: &case.tau,
+        states: &case.xbar,
+        servo: &case.servo,
+    };
+    law.step(&case.lin, &case.e, 1.0, Some(ctx)).unwrap();
+    assert_eq!(law.last_solver(), Some("ipm"));
+}
+
+#[test]
+fn scenario_qp_is_the_ipm_and_clarabel_alone_agrees() {
+    use qilc::scenario::{Scenario, SolverSpec};
+    let mut sc = Scenario::preset("constrained").unwrap();
+    sc.learning.trials = 3;
+    let qp = sc
+        .runs
+        .iter()
+        .find(|r| r.solver == SolverSpec::Qp)
+        .cloned()
+        .unwrap();
+    let mut alone = qp.clone();
+    alone.name = "clarabel".into();
+    alone.solver = SolverSpec::Clarabel;
+    sc.runs = vec![qp, alone];
+    sc.validate().unwrap();
+    let results = sc.run(|_, _| {}).unwrap();
+    let (a, b) = (&results[0].run, &results[1].run);
+    for k in 1..=3 {
+        assert_eq!(a.trials[k].step_solver, Some("ipm"));
+        assert_eq!(b.trials[k].step_solver, Some("clarabel"));
+        let (ea, eb) = (a.trials[k].e_theta_sum(), b.trials[k].e_theta_sum());
+        assert!((ea - eb).abs() <= 1e-6 * eb, "trial {k}: {ea} vs {eb}");
+    }
+    // Parsed from text too.
+    let toml = sc.to_toml();
+    assert!(toml.contains("solver = \"clarabel\""), "{toml}");
+    assert_eq!(
+        Scenario::from_toml(&toml).unwrap().runs[1].solver,
+        SolverSpec::Clarabel
+    );
+}

@@ -565,9 +565,11 @@ fn experiment_records_the_qp_status() {
         ));
     }
     assert!(run.trials[3].e_theta_sum() < run.trials[0].e_theta_sum());
-    // Reduced accuracy reaches the record.
+    // Reduced accuracy reaches the record. (A fresh Clarabel solver per trial: a kept solver
+    // without refinement has been seen to meet 1e-16 on a later trial and report Solved.)
     let qp = Qp::new(Constraints::new().applied_torque(TorqueLimit::symmetric([60.0, 30.0])))
         .unwrap()
+        .keep_warm(false)
         .tolerance(1e-16)
         .max_iterations(400);
     let law = QIlc::improved(Weights::diagonal(1000.0, 200.0, 1.0)).solver(qp);

@@ -28,6 +28,14 @@
 //! `P = GᵀQG + HᵀWH + R`, `q = −(GᵀQ e_θ + HᵀW e_v)`, inequality rows mapped through `G`, `H`.
 //! `O(N²)` memory, `O(N³)` per factorisation.
 //!
+//! **Kept warm.** A [`Qp`] keeps one Clarabel solver across solves (trials): a new problem
+//! with the same sparsity pattern, cones and settings is loaded into it with Clarabel's
+//! data-update API (`update_P`, `update_q`, `update_A`, `update_b`; presolve off so updates are
+//! allowed), which keeps the symbolic factorisation of the KKT matrix and the equilibration
+//! computed for the first problem; anything else (another `N`, other limits, a refused update)
+//! gets a fresh solver, which is then kept ([`Qp::keep_warm`]). Clarabel does not warm-start
+//! its iterates, so a kept solver gives the fresh solver's answer to its tolerance.
+//!
 //! Outcome: `Solved` and `AlmostSolved` are accepted (the latter reported by
 //! [`StepSolver::last_status`] and hence in the trial record); an infeasibility certificate is
 //! [`Error::QpInfeasible`], any other stop [`Error::QpNotConverged`] — both carry Clarabel's
@@ -69,9 +77,11 @@ pub struct QpSettings {
     pub verbose: bool,
     /// Iterative refinement of each KKT solve to this relative and absolute tolerance (capped
     /// at a tenth of the tightest termination tolerance, floored at 1e-13), or `None` for none
-    /// (Clarabel `iterative_refinement_*`). Default `Some(1e-10)`: measured at
-    /// N = 1000, 25% faster than Clarabel's 1e-13 with the same iterations and status; switching
-    /// it off halves the time again, at some risk to robustness.
+    /// (Clarabel `iterative_refinement_*`). Default `None`: measured on the 2-link constrained
+    /// step (applied box + rate 100, 20 and 10 N·m/s; an infeasible box) at N = 1000 and
+    /// 10 000, off took 40–60% less time than `Some(1e-10)` with the same iterations and
+    /// statuses in every case, the objective within 1.7e-8 of a 1e-10 solve (refined:
+    /// 3.9e-10). Turn it on for tighter answers at tolerances below 1e-8.
     pub refinement: Option<f64>,
 }
 
@@ -84,7 +94,7 @@ impl Default for QpSettings {
             max_iter: 200,
             time_limit: f64::INFINITY,
             verbose: false,
-            refinement: Some(1e-10),
+            refinement: None,
         }
     }
 }
