@@ -1,16 +1,23 @@
-//! One learning update on the arm: the constrained step (sparse QP up to N = 2000, condensed QP
-//! at N = 200) against the unconstrained solvers (Riccati up to N = 100 000, dense up to 500),
-//! over the same 2 s motion sampled at N points. Function ids `sparse_qp`, `condensed_qp`,
+//! One learning update on the arm: the constrained step (applied-torque box + rate limit, the
+//! `constrained` preset's limits) by the structured interior-point solver (`ipm`), by Clarabel
+//! kept warm across solves (`clarabel_warm`: the [`Qp`] default, one solver reloaded through
+//! Clarabel's data-update API, refinement off) and by a fresh Clarabel solver per solve with
+//! refinement 1e-10 (`sparse_qp`, the configuration before the IPM, kept as the reference
+//! series), for N = 200 … 10 000; the condensed QP at N = 200; against the unconstrained solvers
+//! (Riccati up to N = 100 000, dense up to 1000), over the same 2 s motion sampled at N points.
+//! Function ids `ipm`, `clarabel_warm`, `sparse_qp`, `sparse_qp_applied_only`, `condensed_qp`,
 //! `riccati`, `dense` in group `update`.
 //!
-//! `cargo bench --bench update`. DESIGN.md §4 target: sparse QP ≤ 50 ms at N = 1000.
+//! `cargo bench --bench update` (one solver: `cargo bench --bench update -- update/ipm`).
+//! DESIGN.md §4 targets: IPM ≤ 8 ms at N = 1000 and N = 10 000 / N = 1000 ≤ 13×; Clarabel
+//! fallback ≤ 35 ms at N = 1000.
 
 use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::SVector;
-use qilc::ilc::{CondensedQp, Constraints, Qp};
+use qilc::ilc::{CondensedQp, Constraints, Ipm, Qp, QpSettings};
 use qilc::prelude::*;
 
 /// The step data after trial 0 of the constrained study's motion with `n` samples over 2 s.
@@ -77,6 +84,14 @@ impl Step {
     }
 }
 
+/// Clarabel as before the IPM: a fresh solver per solve, refinement 1e-10.
+fn cold(c: Constraints<2>) -> Qp<2> {
+    Qp::new(c)
+        .unwrap()
+        .keep_warm(false)
+        .settings(QpSettings::default().refinement(Some(1e-10)))
+}
+
 fn update(c: &mut Criterion) {
     let mut group = c.benchmark_group("update");
     for n in [100usize, 200, 500, 1000, 2000, 10_000, 100_000] {
@@ -87,7 +102,21 @@ fn update(c: &mut Criterion) {
         });
         // At N = 100 (dt = 20 ms) these limits admit no input change: the QP is infeasible.
         if (200..=10_000).contains(&n) {
-            let qp = Qp::new(s.constraints()).unwrap();
+            let ipm = Ipm::new(s.constraints()).unwrap();
+            // Every timed solve must be the IPM's own (no fallback).
+            StepSolver::<2, 4>::solve(&ipm, &problem).unwrap();
+            assert_eq!(StepSolver::<2, 4>::last_solver(&ipm), Some("ipm"));
+            group.bench_with_input(BenchmarkId::new("ipm", n), &n, |b, _| {
+                b.iter(|| StepSolver::<2, 4>::solve(&ipm, black_box(&problem)).unwrap())
+            });
+            if [1000, 10_000].contains(&n) {
+                // The kept solver is built on the first (warm-up) solve and reloaded after.
+                let warm = Qp::new(s.constraints()).unwrap();
+                group.bench_with_input(BenchmarkId::new("clarabel_warm", n), &n, |b, _| {
+                    b.iter(|| StepSolver::<2, 4>::solve(&warm, black_box(&problem)).unwrap())
+                });
+            }
+            let qp = cold(s.constraints());
             group.bench_with_input(BenchmarkId::new("sparse_qp", n), &n, |b, _| {
                 b.iter(|| StepSolver::<2, 4>::solve(&qp, black_box(&problem)).unwrap())
             });
@@ -95,8 +124,7 @@ fn update(c: &mut Criterion) {
         if n == 1000 {
             // The applied-torque box alone (8000 inequality rows instead of 12 000).
             let applied =
-                Qp::new(Constraints::new().applied_torque(TorqueLimit::symmetric([32.95, 9.45])))
-                    .unwrap();
+                cold(Constraints::new().applied_torque(TorqueLimit::symmetric([32.95, 9.45])));
             group.bench_with_input(BenchmarkId::new("sparse_qp_applied_only", n), &n, |b, _| {
                 b.iter(|| StepSolver::<2, 4>::solve(&applied, black_box(&problem)).unwrap())
             });
@@ -107,7 +135,9 @@ fn update(c: &mut Criterion) {
             });
         }
         if n == 200 {
-            let condensed = CondensedQp::new(s.constraints()).unwrap();
+            let condensed = CondensedQp::new(s.constraints())
+                .unwrap()
+                .settings(QpSettings::default().refinement(Some(1e-10)));
             group.bench_with_input(BenchmarkId::new("condensed_qp", n), &n, |b, _| {
                 b.iter(|| StepSolver::<2, 4>::solve(&condensed, black_box(&problem)).unwrap())
             });

@@ -160,6 +160,45 @@ pub fn markdown(m: &[Measurement]) -> String {
             head.push(format!("sparse QP at N = 1000: {}", human(x.mean_s)));
         }
     }
+    let verdict = |ok: bool| if ok { "met" } else { "missed" };
+    if let Some(x) = find(m, "update", "ipm", Some(1000)) {
+        head.push(format!(
+            "constrained step at N = 1000, structured IPM: {} (target ≤ 8 ms: {})",
+            human(x.mean_s),
+            verdict(x.mean_s <= 8e-3)
+        ));
+    }
+    if let Some(r) = ratio(
+        find(m, "update", "ipm", Some(10_000)),
+        find(m, "update", "ipm", Some(1000)),
+    ) {
+        head.push(format!(
+            "IPM N = 10 000 / N = 1000 = {r:.1}× for 10× the samples (target ≤ 13×: {})",
+            verdict(r <= 13.0)
+        ));
+    }
+    if let Some(x) = find(m, "update", "clarabel_warm", Some(1000)) {
+        head.push(format!(
+            "constrained step at N = 1000, Clarabel kept warm (the fallback): {} (target ≤ 35 ms: {})",
+            human(x.mean_s),
+            verdict(x.mean_s <= 35e-3)
+        ));
+    }
+    for n in [1000, 10_000] {
+        for (f, what) in [
+            ("clarabel_warm", "Clarabel warm"),
+            ("sparse_qp", "cold Clarabel"),
+        ] {
+            if let Some(r) = ratio(
+                find(m, "update", f, Some(n)),
+                find(m, "update", "ipm", Some(n)),
+            ) {
+                head.push(format!(
+                    "constrained step at N = {n}: {what} / IPM = {r:.1}×"
+                ));
+            }
+        }
+    }
     for h in &head {
         let _ = writeln!(md, "* {h}");
     }
@@ -264,14 +303,30 @@ mod tests {
         fake(&dir, "update", "dense", Some(1000), 4.0e9);
         fake(&dir, "step_jacobian", "ad", None, 1000.0);
         fake(&dir, "step_jacobian", "central_fd", None, 2500.0);
+        fake(&dir, "update", "ipm", Some(1000), 5.0e6);
+        fake(&dir, "update", "ipm", Some(10_000), 7.0e7);
+        fake(&dir, "update", "clarabel_warm", Some(1000), 4.0e7);
         let m = read(&dir).unwrap();
-        assert_eq!(m.len(), 5);
+        assert_eq!(m.len(), 8);
         assert_eq!(m[0].group, "step_jacobian");
         let md = markdown(&m);
         assert!(md.contains("central FD / AD = 2.50×"), "{md}");
         assert!(md.contains("dense / Riccati = 20000×"), "{md}");
         assert!(md.contains("= 120× for 100× the samples"), "{md}");
         assert!(md.contains("| update | dense | 1000 | 4.00 s |"), "{md}");
+        assert!(
+            md.contains("structured IPM: 5.00 ms (target ≤ 8 ms: met)"),
+            "{md}"
+        );
+        assert!(
+            md.contains("= 14.0× for 10× the samples (target ≤ 13×: missed)"),
+            "{md}"
+        );
+        assert!(
+            md.contains("(the fallback): 40.00 ms (target ≤ 35 ms: missed)"),
+            "{md}"
+        );
+        assert!(md.contains("N = 1000: Clarabel warm / IPM = 8.0×"), "{md}");
         let spliced = splice(
             "a\n<!-- bench:start -->\nold\n<!-- bench:end -->\nb",
             "new\n",

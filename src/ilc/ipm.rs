@@ -104,8 +104,11 @@
 //! ρ₂ = ΛGΔv − SΔλ − (r_c − Λr_p)
 //! ```
 //!
-//! are solved again with the same factorisation and the correction added, until they are at
-//! round-off ([`IpmSettings::refinement_steps`]). Because the dual regularisation enters the
+//! are solved again with the same factorisation and the correction added, while they exceed
+//! [`IpmSettings::refinement_tol`] of the right-hand side and keep halving, at most
+//! [`IpmSettings::refinement_steps`] times. The corrector's solve (the step taken) is always
+//! checked; the predictor's (which only sets σ and the second-order term) only after a step
+//! shorter than 0.8, when the iteration is in trouble. Because the dual regularisation enters the
 //! full system (not only the reduced Hessian), each correction contracts the error by
 //! `δ/(δ + s/λ + (GH̃⁻¹Gᵀ)_ii) < 1`. A factorisation that still fails is retried with 100× the
 //! regularisation, then reported as [`IpmStatus::NumericalError`].
@@ -541,9 +544,15 @@ type Pair<const NQ: usize> = [Vec<V<NQ>>; 2];
 type Rowv<const NQ: usize> = [Pair<NQ>; KINDS];
 
 const KINDS: usize = 5;
-const SIGN: [f64; 2] = [1.0, -1.0];
+/// The sign of side `side` of a box: `+φ ≤ hi` (0), `−φ ≤ −lo` (1).
+#[inline(always)]
+fn sign(side: usize) -> f64 {
+    if side == 0 { 1.0 } else { -1.0 }
+}
 /// Fraction of the step to the boundary.
 const TAU: f64 = 0.995;
+/// The predictor's solve is refined only when the last step was shorter than this.
+const REFINE_PREDICTOR_BELOW: f64 = 0.8;
 /// `μ₀` of the start relative to the objective's scale per row.
 const START_MU: f64 = 10.0;
 /// Iterations without 10% progress that count as a stall.
@@ -586,13 +595,12 @@ impl<const NQ: usize> RowSet<NQ> {
 
 fn zeros_pair<const NQ: usize>(p: &mut Pair<NQ>, len: usize, value: f64) {
     for side in p.iter_mut() {
-        side.clear();
-        side.resize(len, V::from_element(value));
+        resize(side, len, V::from_element(value));
     }
 }
 
 /// The row function `φ` of `kind` at stage `t`, from stage-indexed `x` (`x[0] = 0`) and `u`.
-#[inline]
+#[inline(always)]
 fn phi<const NQ: usize, const NX: usize>(
     kind: Kind,
     kpd: &M<NQ, NX>,
@@ -609,36 +617,38 @@ fn phi<const NQ: usize, const NX: usize>(
     }
 }
 
-/// `gx, gu += ∇φᵀη` at stage `t`.
-#[inline]
-fn add_transpose<const NQ: usize, const NX: usize>(
+/// `∇φᵀη` at stage `t`, split by where it lands: `gx` on `δx(t)`, `gu` on `Δu(t)` and
+/// `gu_prev` on `Δu(t−1)` (the rate rows).
+#[inline(always)]
+fn add_transpose_stage<const NQ: usize, const NX: usize>(
     kind: Kind,
     kpd: &M<NQ, NX>,
     eta: &V<NQ>,
     t: usize,
-    gx: &mut [V<NX>],
-    gu: &mut [V<NQ>],
+    gx: &mut V<NX>,
+    gu: &mut V<NQ>,
+    gu_prev: &mut V<NQ>,
 ) {
     match kind {
-        Kind::Feedforward => gu[t] += eta,
+        Kind::Feedforward => *gu += eta,
         Kind::Applied => {
-            gu[t] += eta;
+            *gu += eta;
             if t >= 1 {
-                gx[t] -= kpd.tr_mul(eta);
+                *gx -= kpd.tr_mul(eta);
             }
         }
         Kind::Rate => {
-            gu[t] += eta;
-            gu[t - 1] -= eta;
+            *gu += eta;
+            *gu_prev -= eta;
         }
         Kind::Angle => {
             for j in 0..NQ {
-                gx[t][j] += eta[j];
+                gx[j] += eta[j];
             }
         }
         Kind::Velocity => {
             for j in 0..NQ {
-                gx[t][NQ + j] += eta[j];
+                gx[NQ + j] += eta[j];
             }
         }
     }
@@ -698,11 +708,11 @@ struct Work<const NQ: usize, const NX: usize> {
     /// Their residual (refinement) and scratch for adjoint sweeps.
     r1x: Vec<V<NX>>,
     r1u: Vec<V<NQ>>,
-    /// Linear terms of the LQ sweep.
-    hx: Vec<V<NX>>,
-    hu: Vec<V<NQ>>,
     f: Factors<NQ, NX>,
     refinements: u32,
+    /// Max norms of the right-hand sides `c1` and `c2` of the current solve.
+    c1_norm: f64,
+    c2_norm: f64,
     /// `max ‖Q̄e‖` for the dual scale.
     qe_norm: f64,
 }
@@ -742,8 +752,6 @@ impl<const NQ: usize, const NX: usize> Default for Work<NQ, NX> {
             c1u: Vec::new(),
             r1x: Vec::new(),
             r1u: Vec::new(),
-            hx: Vec::new(),
-            hu: Vec::new(),
             f: Factors {
                 chol: Vec::new(),
                 kx: Vec::new(),
@@ -751,13 +759,16 @@ impl<const NQ: usize, const NX: usize> Default for Work<NQ, NX> {
                 kff: Vec::new(),
             },
             refinements: 0,
+            c1_norm: 0.0,
+            c2_norm: 0.0,
             qe_norm: 0.0,
         }
     }
 }
 
+/// Give `v` length `n` (allocating only when it grows past its capacity). Contents are not
+/// reset: every array is written before it is read in a solve.
 fn resize<T: Copy>(v: &mut Vec<T>, n: usize, value: T) {
-    v.clear();
     v.resize(n, value);
 }
 
@@ -899,13 +910,11 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
         resize(&mut self.cdu, n, V::zeros());
         resize(&mut self.c1u, n, V::zeros());
         resize(&mut self.r1u, n, V::zeros());
-        resize(&mut self.hu, n, V::zeros());
         resize(&mut self.x, n + 1, V::zeros());
         resize(&mut self.ddx, n + 1, V::zeros());
         resize(&mut self.cdx, n + 1, V::zeros());
         resize(&mut self.c1x, n + 1, V::zeros());
         resize(&mut self.r1x, n + 1, V::zeros());
-        resize(&mut self.hx, n + 1, V::zeros());
         resize(&mut self.f.chol, n, Cholesky::pack_dirty(M::identity()));
         resize(&mut self.f.kx, n, M::zeros());
         resize(&mut self.f.kw, n, M::zeros());
@@ -955,6 +964,7 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
         // (primal residual, other measure) of the last STALL_WINDOW iterations (a ring).
         let mut window = [(f64::INFINITY, f64::INFINITY); STALL_WINDOW];
         let mut iter: u32 = 0;
+        let mut last_alpha = 0.0;
         loop {
             let (pres, dres, gap, gap_tol) = self.residuals(&p, set);
             report.primal_residual = pres;
@@ -1006,9 +1016,14 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
 
             // Predictor: r_c = Sλ (c1 = −r_d was left by `residuals`).
             self.rhs_complementarity(0.0, false);
-            self.solve_refined(&p, set);
-            self.slack_direction(&p);
-            let alpha_aff = self.max_step_unbounded().min(1.0);
+            // (The predictor only sets σ and the second-order term: refined only after a short
+            // step, when the iteration is in trouble.)
+            if last_alpha >= REFINE_PREDICTOR_BELOW {
+                self.solve_once(&p, false);
+            } else {
+                self.solve_refined(&p, set);
+            }
+            let alpha_aff = self.slack_direction(&p).min(1.0);
             let mu_aff = self.mu_after(alpha_aff);
             let sigma = if mu > 0.0 {
                 (mu_aff / mu).clamp(0.0, 1.0).powi(3)
@@ -1018,13 +1033,13 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
             // Corrector: r_c = Sλ + ΔS_aff Δλ_aff − σμ, same factorisation.
             self.rhs_complementarity(sigma * mu, true);
             self.solve_refined(&p, set);
-            self.slack_direction(&p);
-            let alpha = (TAU * self.max_step_unbounded()).min(1.0);
-            if !(alpha >= 1e-12) {
+            let alpha = (TAU * self.slack_direction(&p)).min(1.0);
+            if alpha.is_nan() || alpha < 1e-12 {
                 report.status = IpmStatus::Stalled;
                 break;
             }
             self.take_step(alpha);
+            last_alpha = alpha;
             iter += 1;
         }
         report.iterations = iter;
@@ -1120,7 +1135,7 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
                 let ph = phi(rs.kind, &p.kpd, &self.x, &self.du, rs.first + i);
                 for side in 0..2 {
                     let mask = rs.mask[side];
-                    let s = (self.h[k][side][i] - ph * SIGN[side]).map(|v| v.max(floor));
+                    let s = (self.h[k][side][i] - ph * sign(side)).map(|v| v.max(floor));
                     // Absent sides: s = 1, λ = 0 (inert).
                     self.s[k][side][i] = s.component_mul(&mask) + (V::repeat(1.0) - mask);
                     self.l[k][side][i] = s.map(|v| mu0 / v).component_mul(&mask);
@@ -1131,76 +1146,86 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
     }
 
     /// Residuals at the iterate: `r_p` into `self.rp`, `−r_d` into `c1`. Returns the scaled
-    /// primal residual, the scaled reduced dual residual, `sᵀλ` and the gap tolerance.
+    /// primal residual, the scaled reduced dual residual, `sᵀλ` and the gap tolerance. One
+    /// backward pass: each stage's rows, its stationarity and the adjoint sweep.
     fn residuals(&mut self, p: &Data<'_, NQ, NX>, set: &IpmSettings) -> (f64, f64, f64, f64) {
         let n = self.n;
-        let mut pres = 0.0f64;
-        let mut gap = 0.0;
-        // Stationarity without the rows: g + Hv.
-        self.c1x[0] = V::zeros();
-        let mut hv_norm = 0.0f64;
-        for t in 1..=n {
-            let g = p.qbar.component_mul(&(self.x[t] - p.e[t - 1]));
-            hv_norm = hv_norm.max(max_abs(&p.qbar.component_mul(&self.x[t])));
-            self.c1x[t] = g;
-        }
-        for t in 0..n {
-            let g = p.r.component_mul(&self.du[t]);
-            hv_norm = hv_norm.max(max_abs(&g));
-            self.c1u[t] = g;
-        }
-        // Gᵀλ, its norm and r_p.
-        let mut gl_norm = 0.0f64;
+        let (mut pres, mut gap, mut f) = (0.0f64, 0.0, 0.0);
+        let (mut hv_norm, mut gl_norm, mut c1_norm, mut dres) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
         let kscale = 1.0 + p.kpd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        for k in 0..KINDS {
-            let rs = self.rows[k];
-            for i in 0..rs.len {
-                let t = rs.first + i;
+        let mut pending = V::<NQ>::zeros();
+        let mut nu = V::<NX>::zeros();
+        for t in (0..=n).rev() {
+            // c1 = −(g + Hv) of the stage, and its share of ½vᵀHv + gᵀv.
+            let mut cx = V::<NX>::zeros();
+            if t >= 1 {
+                let x = &self.x[t];
+                let qx = p.qbar.component_mul(x);
+                let qe = p.qbar.component_mul(&p.e[t - 1]);
+                hv_norm = hv_norm.max(max_abs(&qx));
+                f += x.dot(&(qx * 0.5 - qe));
+                cx = qe - qx;
+            }
+            let mut cu = pending;
+            if t < n {
+                let g = p.r.component_mul(&self.du[t]);
+                hv_norm = hv_norm.max(max_abs(&g));
+                f += 0.5 * g.dot(&self.du[t]);
+                cu -= g;
+            }
+            pending = V::zeros();
+            // The rows: r_p, sᵀλ, and −Gᵀλ into c1.
+            for k in 0..KINDS {
+                let rs = self.rows[k];
+                let Some(i) = rs.index(t) else { continue };
                 let ph = phi(rs.kind, &p.kpd, &self.x, &self.du, t);
                 for side in 0..2 {
-                    let r = (ph * SIGN[side] + self.s[k][side][i] - self.h[k][side][i])
-                        .component_mul(&rs.mask[side]);
+                    let h = &self.h[k][side][i];
+                    let r =
+                        (ph * sign(side) + self.s[k][side][i] - h).component_mul(&rs.mask[side]);
                     for j in 0..NQ {
-                        pres = pres.max(r[j].abs() / (1.0 + self.h[k][side][i][j].abs()));
+                        pres = pres.max(r[j].abs() / (1.0 + h[j].abs()));
                     }
                     self.rp[k][side][i] = r;
                     gap += self.s[k][side][i].dot(&self.l[k][side][i]);
                 }
-                let eta = self.l[k][0][i] - self.l[k][1][i];
+                let eta = self.l[k][1][i] - self.l[k][0][i];
                 gl_norm = gl_norm.max(max_abs(&eta) * kscale);
-                add_transpose(rs.kind, &p.kpd, &eta, t, &mut self.c1x, &mut self.c1u);
+                add_transpose_stage(rs.kind, &p.kpd, &eta, t, &mut cx, &mut cu, &mut pending);
+            }
+            self.c1x[t] = cx;
+            c1_norm = c1_norm.max(max_abs(&cx));
+            // The reduced dual residual by the adjoint sweep.
+            if t == n {
+                nu = cx;
+            } else {
+                self.c1u[t] = cu;
+                c1_norm = c1_norm.max(max_abs(&cu));
+                dres = dres.max(max_abs(&(cu + p.b[t].tr_mul(&nu))));
+                if t >= 1 {
+                    nu = cx + p.a[t].tr_mul(&nu);
+                }
             }
         }
-        // Reduced dual residual by the adjoint sweep; then c1 = −r_d.
-        let dres = self.project_norm_c1(p);
-        for v in self.c1x.iter_mut() {
-            *v = -*v;
-        }
-        for v in self.c1u.iter_mut() {
-            *v = -*v;
-        }
+        self.c1_norm = c1_norm;
         let dscale = 1.0 + self.qe_norm.max(hv_norm).max(gl_norm);
-        let f = self.qp_objective(p);
         let gap_tol = set.tol_gap_abs.max(set.tol_gap_rel * f.abs());
         (pres, dres / dscale, gap, gap_tol)
-    }
-
-    /// `‖(g_u + Bᵀν)‖∞` for the stage gradient in `c1` (ν by the adjoint sweep).
-    fn project_norm_c1(&mut self, p: &Data<'_, NQ, NX>) -> f64 {
-        project_norm(p, &self.c1x, &self.c1u)
     }
 
     /// Factorise the regularised Newton system at the iterate. False on a failed Cholesky.
     fn factor(&mut self, p: &Data<'_, NQ, NX>, eps_p: f64, delta: f64) -> bool {
         let n = self.n;
         let kpd = p.kpd;
-        // 1/(s + δλ) and Σ_δ per row; Σ per kind and stage is the sum over the two sides.
-        for k in 0..KINDS {
-            let rs = self.rows[k];
-            for side in 0..2 {
-                let mask = rs.mask[side];
-                for i in 0..rs.len {
-                    let (s, l) = (&self.s[k][side][i], &self.l[k][side][i]);
+        // 1/(s + δλ) and Σ_δ per row of stage t; Σ per kind and stage is the sum over the two
+        // sides. (Computed in the backward loop, stage by stage, while the rows are in cache.)
+        let update_sigma = |w: &mut Self, t: usize| {
+            for k in 0..KINDS {
+                let rs = w.rows[k];
+                let Some(i) = rs.index(t) else { continue };
+                for side in 0..2 {
+                    let mask = rs.mask[side];
+                    let (s, l) = (&w.s[k][side][i], &w.l[k][side][i]);
                     let inv = V::<NQ>::from_fn(|j, _| {
                         if mask[j] > 0.0 {
                             1.0 / (s[j] + delta * l[j])
@@ -1208,11 +1233,11 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
                             0.0
                         }
                     });
-                    self.inv[k][side][i] = inv;
-                    self.sig[k][side][i] = inv.component_mul(l);
+                    w.sig[k][side][i] = inv.component_mul(l);
+                    w.inv[k][side][i] = inv;
                 }
             }
-        }
+        };
         let sigma = |w: &Self, k: usize, i: usize| -> V<NQ> { w.sig[k][0][i] + w.sig[k][1][i] };
         // Stage Hessian blocks of (δx(t), w(t), Δu(t)).
         let hess = |w: &Self, t: usize| {
@@ -1260,10 +1285,12 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
             }
             (hxx, hww, huu, hux, huw)
         };
+        update_sigma(self, n);
         let (mut pxx, _, _, _, _) = hess(self, n);
         let mut pxw = M::<NX, NQ>::zeros();
         let mut pww = M::<NQ, NQ>::zeros();
         for t in (0..n).rev() {
+            update_sigma(self, t);
             let (hxx, hww, huu, hux, huw) = hess(self, t);
             let (a, b) = (&p.a[t], &p.b[t]);
             let pb = pxx * b + pxw; // NX×NQ: P_xx B + P_xw
@@ -1297,6 +1324,7 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
     /// `c2 = r_c − Λr_p` with `r_c = Sλ − target·1`, plus `ΔS Δλ` of the direction in store
     /// (the predictor's) for the corrector.
     fn rhs_complementarity(&mut self, target: f64, corrector: bool) {
+        let mut norm = 0.0f64;
         for k in 0..KINDS {
             let rs = self.rows[k];
             for side in 0..2 {
@@ -1310,10 +1338,13 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
                     if corrector {
                         rc += self.ds[k][side][i].component_mul(&self.dl[k][side][i]);
                     }
-                    self.c2[k][side][i] = (rc - l.component_mul(rp)).component_mul(&rs.mask[side]);
+                    let c2 = (rc - l.component_mul(rp)).component_mul(&rs.mask[side]);
+                    norm = norm.max(max_abs(&c2));
+                    self.c2[k][side][i] = c2;
                 }
             }
         }
+        self.c2_norm = norm;
     }
 
     /// Solve the regularised system for `(c1, c2)` into the direction, then refine it against
@@ -1324,25 +1355,12 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
         if set.refinement_steps == 0 {
             return;
         }
-        let mut bnorm = 0.0f64;
-        for v in &self.c1u {
-            bnorm = bnorm.max(max_abs(v));
-        }
-        for v in &self.c1x {
-            bnorm = bnorm.max(max_abs(v));
-        }
-        for k in 0..KINDS {
-            for side in 0..2 {
-                for v in &self.c2[k][side] {
-                    bnorm = bnorm.max(max_abs(v));
-                }
-            }
-        }
+        let bnorm = self.c1_norm.max(self.c2_norm);
         let target = set.refinement_tol * (1.0 + bnorm);
         let mut last = f64::INFINITY;
         for _ in 0..set.refinement_steps {
             let r = self.refinement_residual(p);
-            if !(r > target) || r > 0.5 * last {
+            if r.is_nan() || r <= target || r > 0.5 * last {
                 break;
             }
             last = r;
@@ -1352,25 +1370,33 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
     }
 
     /// Exact residual of the current direction against `(c1, c2)`, into `(r1, r2)`;
-    /// returns its max norm (stationarity projected onto the null space of E).
+    /// returns its max norm (stationarity projected onto the null space of E). One backward
+    /// pass: each stage's rows, its stationarity residual and the adjoint sweep.
     fn refinement_residual(&mut self, p: &Data<'_, NQ, NX>) -> f64 {
         let n = self.n;
-        self.r1x[0] = V::zeros();
-        for t in 1..=n {
-            self.r1x[t] = p.qbar.component_mul(&self.ddx[t]) - self.c1x[t];
-        }
-        for t in 0..n {
-            self.r1u[t] = p.r.component_mul(&self.ddu[t]) - self.c1u[t];
-        }
         let mut r2n = 0.0f64;
-        for k in 0..KINDS {
-            let rs = self.rows[k];
-            for i in 0..rs.len {
-                let t = rs.first + i;
+        let mut worst = 0.0f64;
+        let mut pending = V::<NQ>::zeros();
+        let mut nu = V::<NX>::zeros();
+        for t in (0..=n).rev() {
+            let mut rx = if t >= 1 {
+                p.qbar.component_mul(&self.ddx[t]) - self.c1x[t]
+            } else {
+                V::zeros()
+            };
+            let mut ru = if t < n {
+                p.r.component_mul(&self.ddu[t]) - self.c1u[t] + pending
+            } else {
+                V::zeros()
+            };
+            pending = V::zeros();
+            for k in 0..KINDS {
+                let rs = self.rows[k];
+                let Some(i) = rs.index(t) else { continue };
                 let ph = phi(rs.kind, &p.kpd, &self.ddx, &self.ddu, t);
                 for side in 0..2 {
                     let (s, l) = (&self.s[k][side][i], &self.l[k][side][i]);
-                    let r = (l.component_mul(&(ph * SIGN[side]))
+                    let r = (l.component_mul(&(ph * sign(side)))
                         - s.component_mul(&self.dl[k][side][i])
                         - self.c2[k][side][i])
                         .component_mul(&rs.mask[side]);
@@ -1378,135 +1404,148 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
                     self.r2[k][side][i] = r;
                 }
                 let eta = self.dl[k][0][i] - self.dl[k][1][i];
-                add_transpose(rs.kind, &p.kpd, &eta, t, &mut self.r1x, &mut self.r1u);
+                add_transpose_stage(rs.kind, &p.kpd, &eta, t, &mut rx, &mut ru, &mut pending);
             }
-        }
-        let r1n = project_norm(p, &self.r1x, &self.r1u);
-        r1n.max(r2n)
-    }
-
-    /// One solve with the factorisation: the direction from `(c1, c2)`, or (`correction`) the
-    /// correction from `−(r1, r2)` added to the direction.
-    fn solve_once(&mut self, p: &Data<'_, NQ, NX>, correction: bool) {
-        let n = self.n;
-        let sgn = if correction { -1.0 } else { 1.0 };
-        // LQ linear terms h = −(c1 + Gᵀ(c2/(s + δλ))).
-        {
-            let (c1x, c1u) = if correction {
-                (&self.r1x, &self.r1u)
+            self.r1x[t] = rx;
+            if t == n {
+                nu = rx;
             } else {
-                (&self.c1x, &self.c1u)
-            };
-            for t in 0..=n {
-                self.hx[t] = -c1x[t] * sgn;
-            }
-            for t in 0..n {
-                self.hu[t] = -c1u[t] * sgn;
-            }
-        }
-        for k in 0..KINDS {
-            let rs = self.rows[k];
-            let c2 = if correction { &self.r2[k] } else { &self.c2[k] };
-            for i in 0..rs.len {
-                let t = rs.first + i;
-                // −Gᵀ(c2/(s + δλ)) for the two sides.
-                let eta = (c2[1][i].component_mul(&self.inv[k][1][i])
-                    - c2[0][i].component_mul(&self.inv[k][0][i]))
-                    * sgn;
-                add_transpose(rs.kind, &p.kpd, &eta, t, &mut self.hx, &mut self.hu);
-            }
-        }
-        // Backward vector sweep.
-        let mut px = self.hx[n];
-        let mut pw = V::<NQ>::zeros();
-        for t in (0..n).rev() {
-            let qu = self.hu[t] + p.b[t].tr_mul(&px) + pw;
-            let mut k = -qu;
-            self.f.chol[t].solve_mut(&mut k);
-            self.f.kff[t] = k;
-            if t >= 1 {
-                px = self.hx[t] + p.a[t].tr_mul(&px) + self.f.kx[t].tr_mul(&qu);
-                pw = self.f.kw[t].tr_mul(&qu);
-            }
-        }
-        // Forward sweep.
-        let (outx, outu) = if correction {
-            (&mut self.cdx, &mut self.cdu)
-        } else {
-            (&mut self.ddx, &mut self.ddu)
-        };
-        outx[0] = V::zeros();
-        let mut prev = V::<NQ>::zeros();
-        for t in 0..n {
-            let d = self.f.kx[t] * outx[t] + self.f.kw[t] * prev + self.f.kff[t];
-            outu[t] = d;
-            outx[t + 1] = p.a[t] * outx[t] + p.b[t] * d;
-            prev = d;
-        }
-        // Δλ = Σ_δ·(GΔv) − c2/(s + δλ).
-        for k in 0..KINDS {
-            let rs = self.rows[k];
-            for i in 0..rs.len {
-                let t = rs.first + i;
-                let ph = phi(rs.kind, &p.kpd, outx, outu, t);
-                for side in 0..2 {
-                    let c2 = if correction {
-                        &self.r2[k][side][i]
-                    } else {
-                        &self.c2[k][side][i]
-                    };
-                    // Δλ = Σ_δ·(sign φ) − c2/(s + δλ)  (0 where absent: inv = Σ_δ = 0).
-                    let v = self.sig[k][side][i].component_mul(&ph) * SIGN[side]
-                        - c2.component_mul(&self.inv[k][side][i]) * sgn;
-                    if correction {
-                        self.dl[k][side][i] += v;
-                    } else {
-                        self.dl[k][side][i] = v;
-                    }
+                self.r1u[t] = ru;
+                worst = worst.max(max_abs(&(ru + p.b[t].tr_mul(&nu))));
+                if t >= 1 {
+                    nu = rx + p.a[t].tr_mul(&nu);
                 }
             }
         }
-        if correction {
-            for t in 0..n {
-                self.ddu[t] += self.cdu[t];
+        worst.max(r2n)
+    }
+
+    /// One solve with the factorisation: the direction from `(c1, c2)`, or (`correction`) the
+    /// correction from `−(r1, r2)` added to the direction. One backward sweep (building the LQ
+    /// linear terms `h = −(c1 + Gᵀ(c2/(s + δλ)))` stage by stage) and one forward sweep (with
+    /// `Δλ = Σ_δ·(GΔv) − c2/(s + δλ)` of each stage's rows).
+    fn solve_once(&mut self, p: &Data<'_, NQ, NX>, correction: bool) {
+        let Work {
+            n,
+            rows,
+            inv,
+            sig,
+            c2,
+            r2,
+            dl,
+            ddu,
+            ddx,
+            cdu,
+            cdx,
+            c1x,
+            c1u,
+            r1x,
+            r1u,
+            f,
+            ..
+        } = self;
+        let n = *n;
+        let sgn = if correction { -1.0 } else { 1.0 };
+        let (c1x, c1u, c2) = if correction {
+            (&*r1x, &*r1u, &*r2)
+        } else {
+            (&*c1x, &*c1u, &*c2)
+        };
+        // The rows' share of h at stage t (into x(t), u(t) and, for rate rows, u(t−1)).
+        let rows_h = |t: usize, hx: &mut V<NX>, hu: &mut V<NQ>, hu_prev: &mut V<NQ>| {
+            for k in 0..KINDS {
+                let rs = &rows[k];
+                let Some(i) = rs.index(t) else { continue };
+                let eta = (c2[k][1][i].component_mul(&inv[k][1][i])
+                    - c2[k][0][i].component_mul(&inv[k][0][i]))
+                    * sgn;
+                add_transpose_stage(rs.kind, &p.kpd, &eta, t, hx, hu, hu_prev);
             }
+        };
+        // Backward vector sweep.
+        let mut px = -c1x[n] * sgn;
+        let (mut unused, mut pending) = (V::<NQ>::zeros(), V::<NQ>::zeros());
+        rows_h(n, &mut px, &mut unused, &mut pending);
+        let mut pw = V::<NQ>::zeros();
+        for t in (0..n).rev() {
+            let mut hx = -c1x[t] * sgn;
+            let mut hu = -c1u[t] * sgn + pending;
+            pending = V::zeros();
+            rows_h(t, &mut hx, &mut hu, &mut pending);
+            let qu = hu + p.b[t].tr_mul(&px) + pw;
+            let mut k = -qu;
+            f.chol[t].solve_mut(&mut k);
+            f.kff[t] = k;
+            if t >= 1 {
+                px = hx + p.a[t].tr_mul(&px) + f.kx[t].tr_mul(&qu);
+                pw = f.kw[t].tr_mul(&qu);
+            }
+        }
+        // Forward sweep, with Δλ of each stage's rows.
+        let mut forward = |outx: &mut [V<NX>], outu: &mut [V<NQ>]| {
+            outx[0] = V::zeros();
+            let mut prev = V::<NQ>::zeros();
             for t in 0..=n {
-                self.ddx[t] += self.cdx[t];
+                if t < n {
+                    outu[t] = f.kx[t] * outx[t] + f.kw[t] * prev + f.kff[t];
+                }
+                for k in 0..KINDS {
+                    let rs = &rows[k];
+                    let Some(i) = rs.index(t) else { continue };
+                    let ph = phi(rs.kind, &p.kpd, outx, outu, t);
+                    for side in 0..2 {
+                        // Δλ = Σ_δ·(sign φ) − c2/(s + δλ)  (0 where absent: inv = Σ_δ = 0).
+                        let v = sig[k][side][i].component_mul(&ph) * sign(side)
+                            - c2[k][side][i].component_mul(&inv[k][side][i]) * sgn;
+                        if correction {
+                            dl[k][side][i] += v;
+                        } else {
+                            dl[k][side][i] = v;
+                        }
+                    }
+                }
+                if t < n {
+                    let d = outu[t];
+                    outx[t + 1] = p.a[t] * outx[t] + p.b[t] * d;
+                    prev = d;
+                }
             }
+        };
+        if correction {
+            forward(cdx, cdu);
+            for (d, c) in ddu.iter_mut().zip(cdu.iter()) {
+                *d += c;
+            }
+            for (d, c) in ddx.iter_mut().zip(cdx.iter()) {
+                *d += c;
+            }
+        } else {
+            forward(ddx, ddu);
         }
     }
 
-    /// `Δs = −r_p − GΔv`.
-    fn slack_direction(&mut self, p: &Data<'_, NQ, NX>) {
+    /// `Δs = −r_p − GΔv`; returns the largest step in (0, ∞] keeping `s, λ ≥ 0` along
+    /// `(Δs, Δλ)`.
+    fn slack_direction(&mut self, p: &Data<'_, NQ, NX>) -> f64 {
+        let mut alpha = f64::INFINITY;
+        let mut bound = |v: &V<NQ>, d: &V<NQ>| {
+            for j in 0..NQ {
+                // v + α d ≥ 0 limits α to v/(−d) where d < 0; divide only if it binds.
+                if d[j] < 0.0 && v[j] < -alpha * d[j] {
+                    alpha = v[j] / -d[j];
+                }
+            }
+        };
         for k in 0..KINDS {
             let rs = self.rows[k];
             for i in 0..rs.len {
                 let ph = phi(rs.kind, &p.kpd, &self.ddx, &self.ddu, rs.first + i);
                 for side in 0..2 {
-                    self.ds[k][side][i] =
-                        (-self.rp[k][side][i] - ph * SIGN[side]).component_mul(&rs.mask[side]);
+                    let ds = (-self.rp[k][side][i] - ph * sign(side)).component_mul(&rs.mask[side]);
+                    bound(&self.s[k][side][i], &ds);
+                    bound(&self.l[k][side][i], &self.dl[k][side][i]);
+                    self.ds[k][side][i] = ds;
                 }
-            }
-        }
-    }
-
-    /// The largest step in (0, ∞] keeping `s, λ ≥ 0` along `(Δs, Δλ)`.
-    fn max_step_unbounded(&self) -> f64 {
-        let mut alpha = f64::INFINITY;
-        let mut scan = |v: &[V<NQ>], d: &[V<NQ>]| {
-            for (v, d) in v.iter().zip(d) {
-                for j in 0..NQ {
-                    // v + α d ≥ 0 limits α to v/(−d) where d < 0; divide only if it binds.
-                    if d[j] < 0.0 && v[j] < -alpha * d[j] {
-                        alpha = v[j] / -d[j];
-                    }
-                }
-            }
-        };
-        for k in 0..KINDS {
-            for side in 0..2 {
-                scan(&self.s[k][side], &self.ds[k][side]);
-                scan(&self.l[k][side], &self.dl[k][side]);
             }
         }
         alpha
@@ -1549,24 +1588,4 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
             }
         }
     }
-}
-
-/// `max_t ‖g_u(t) + B_tᵀν(t+1)‖∞` with `ν(N) = g_x(N)`, `ν(t) = g_x(t) + A_tᵀν(t+1)`: the
-/// gradient with respect to `Δu` after `δx` is eliminated.
-fn project_norm<const NQ: usize, const NX: usize>(
-    p: &Data<'_, NQ, NX>,
-    gx: &[V<NX>],
-    gu: &[V<NQ>],
-) -> f64 {
-    let n = gu.len();
-    let mut nu = gx[n];
-    let mut worst = 0.0f64;
-    for t in (0..n).rev() {
-        let r = gu[t] + p.b[t].tr_mul(&nu);
-        worst = worst.max(max_abs(&r));
-        if t >= 1 {
-            nu = gx[t] + p.a[t].tr_mul(&nu);
-        }
-    }
-    worst
 }
