@@ -12,8 +12,9 @@
 //!   ([`ilc`]), with a dense solver (the paper's formula) and an `O(N)` Riccati solver;
 //! * EKF and UKF joint estimation of states and inertias with RTS smoothing ([`estimate`]),
 //!   feeding the law (observer-based Q-ILC, paper eq. 28);
-//! * the learning step as a sparse QP in Clarabel with torque, rate and state limits
-//!   ([`ilc::Qp`], [`ilc::Constraints`]);
+//! * the learning step as a QP with torque, rate and state limits ([`ilc::Constraints`]),
+//!   solved by a structured interior-point method in `O(N)` ([`ilc::Ipm`]: one Riccati
+//!   factorisation per iteration) with Clarabel behind it ([`ilc::Qp`]);
 //! * a trial loop ([`experiment`]) over any [`plant::Plant`] — a simulated robot or your
 //!   hardware driver;
 //! * whole experiments as TOML ([`scenario`]), their CSVs and SVG figures ([`report`],
@@ -71,8 +72,9 @@ pub mod prelude {
         Experiment, FirstInput, Learned, LinearizeAlong, Run, TrialRecord,
     };
     pub use crate::ilc::{
-        Clipped, Constant, Constraints, Dense, Interval, Law, QIlc, Qp, QpSettings, Riccati,
-        Schedule, StepProblem, StepSolver, StepStatus, SwitchR, TrialContext, Weights,
+        Clipped, Constant, Constraints, Dense, Interval, Ipm, IpmSettings, Law, QIlc, Qp,
+        QpSettings, Riccati, Schedule, StepProblem, StepSolver, StepStatus, SwitchR, TrialContext,
+        Weights,
     };
     pub use crate::linearize::{Difference, Lifted, Linearization};
     pub use crate::model::{Manipulator, Scalar, TwoLinkArm};

@@ -419,7 +419,7 @@ pub enum SolverSpec {
     /// The paper's dense formula.
     Dense,
     /// The constrained QP with the run's `[run.constraints]`: the structured interior-point
-    /// solver ([`Ipm`](crate::ilc::Ipm)), with Clarabel as its fallback.
+    /// solver ([`Ipm`]), with Clarabel as its fallback.
     Qp,
     /// The same QP solved by Clarabel alone ([`Qp`], sparse form).
     Clarabel,

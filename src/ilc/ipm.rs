@@ -87,9 +87,16 @@
 //! The predictor solves with `r_c = Sλ` (σ = 0); `α_aff` is the largest step in `[0, 1]`
 //! keeping `s, λ ≥ 0`, `μ_aff = (s + α_aff Δs)ᵀ(λ + α_aff Δλ)/m` and `σ = (μ_aff/μ)³`. The
 //! corrector solves with `r_c = Sλ + ΔS_aff Δλ_aff − σμ·1`, and the iterate moves by
-//! `α = min(1, 0.995·α_max)` (one step length for primal and dual). The start is Mehrotra's: the
-//! least-squares point `min ½vᵀHv + gᵀv + ½‖Gv − h‖²` (one factorisation with `Σ = I`),
-//! `s = h − Gv`, `λ = −s`, both shifted positive per constraint kind.
+//! `α = min(1, 0.995·α_max)` (one step length for primal and dual).
+//!
+//! The start is the unconstrained step (one factorisation with no rows: the [`Riccati`]
+//! step), each slack `s = h − Gv` floored at a tenth of its constraint kind's mean `|h|`, and
+//! `λ = μ₀/s` — perfectly centred — with `μ₀ = 10·max(1, |½vᵀHv + gᵀv|)/m`, so that `sᵀλ`
+//! starts at ten times the objective's scale whatever the rows' units. (Measured on the 2-link
+//! bench problem: 10 iterations at N = 1000 against 16 from Mehrotra's least-squares start,
+//! whose `sᵀλ` starts 10³ times too high; on the tight rate-limit case 29 against 35.)
+//!
+//! [`Riccati`]: super::Riccati
 //!
 //! # Regularisation and iterative refinement
 //!
@@ -326,8 +333,8 @@ struct State {
     last: Option<(StepStatus, &'static str)>,
     /// Report of the last IPM run.
     report: Option<IpmReport>,
-    /// Storage kept across solves (`Work<NQ, NX>`, typed at run time because `Ipm<NQ>` serves
-    /// every `NX`).
+    /// Storage kept across solves (a `Box<Work<NQ, NX>>`, typed at run time because `Ipm<NQ>`
+    /// serves every `NX`).
     work: Option<Box<dyn Any + Send>>,
 }
 
@@ -462,40 +469,33 @@ impl<const NQ: usize> Ipm<NQ> {
         problem: &StepProblem<'_, NQ, NX>,
     ) -> Result<IpmSolution<NQ>> {
         let mut state = self.lock();
-        let report = self.run(&mut state, problem)?;
-        let du = work_of::<NQ, NX>(&mut state).du.clone();
+        let (report, du) = self.run(&mut state, problem)?;
         Ok(IpmSolution { du, report })
     }
 
+    /// Run the IPM on the kept workspace; returns the report and the last iterate's `Δu`.
     fn run<const NX: usize>(
         &self,
         state: &mut State,
         problem: &StepProblem<'_, NQ, NX>,
-    ) -> Result<IpmReport> {
+    ) -> Result<(IpmReport, Vec<SVector<f64, NQ>>)> {
         const { assert!(NX == 2 * NQ, "the state is [q; q̇]: NX must be 2·NQ") };
         state.report = None;
         self.settings.validate()?;
-        let work = work_of::<NQ, NX>(state);
-        work.setup(&self.constraints, problem)?;
-        let report = work.solve(problem, &self.settings);
+        // The workspace kept from the last solve if it has these sizes, else a new one.
+        let mut work = state
+            .work
+            .take()
+            .and_then(|w| w.downcast::<Work<NQ, NX>>().ok())
+            .unwrap_or_default();
+        let out = work.setup(&self.constraints, problem).map(|()| {
+            let report = work.solve(problem, &self.settings);
+            (report, work.du.clone())
+        });
+        state.work = Some(work);
+        let (report, du) = out?;
         state.report = Some(report);
-        Ok(report)
-    }
-}
-
-/// The workspace kept in the solver, created (or re-typed) on first use.
-fn work_of<const NQ: usize, const NX: usize>(state: &mut State) -> &mut Work<NQ, NX> {
-    let fresh = !matches!(&state.work, Some(w) if w.is::<Work<NQ, NX>>());
-    if fresh {
-        state.work = Some(Box::new(Work::<NQ, NX>::default()));
-    }
-    match state
-        .work
-        .as_mut()
-        .and_then(|w| w.downcast_mut::<Work<NQ, NX>>())
-    {
-        Some(w) => w,
-        None => unreachable!("the workspace was just created with this type"),
+        Ok((report, du))
     }
 }
 
@@ -507,7 +507,7 @@ impl<const NQ: usize, const NX: usize> StepSolver<NQ, NX> for Ipm<NQ> {
     fn solve(&self, problem: &StepProblem<'_, NQ, NX>) -> Result<Vec<SVector<f64, NQ>>> {
         let mut state = self.lock();
         state.last = None;
-        let report = self.run(&mut state, problem)?;
+        let (report, du) = self.run(&mut state, problem)?;
         let accept = match report.status {
             IpmStatus::Solved => Some(StepStatus::Solved),
             IpmStatus::AlmostSolved if self.settings.accept_almost_solved => {
@@ -517,7 +517,7 @@ impl<const NQ: usize, const NX: usize> StepSolver<NQ, NX> for Ipm<NQ> {
         };
         if let Some(status) = accept {
             state.last = Some((status, "ipm"));
-            return Ok(work_of::<NQ, NX>(&mut state).du.clone());
+            return Ok(du);
         }
         let sol = self.fallback.solve_qp(problem)?;
         state.last = Some((sol.report.status, "clarabel"));
