@@ -184,7 +184,7 @@ pub fn markdown(m: &[Measurement]) -> String {
             verdict(x.mean_s <= 35e-3)
         ));
     }
-    for n in [1000, 10_000] {
+    for (n, label) in [(1000, "1000"), (10_000, "10 000")] {
         for (f, what) in [
             ("clarabel_warm", "Clarabel warm"),
             ("sparse_qp", "cold Clarabel"),
@@ -194,7 +194,7 @@ pub fn markdown(m: &[Measurement]) -> String {
                 find(m, "update", "ipm", Some(n)),
             ) {
                 head.push(format!(
-                    "constrained step at N = {n}: {what} / IPM = {r:.1}×"
+                    "constrained step at N = {label}: {what} / IPM = {r:.1}×"
                 ));
             }
         }
