@@ -115,9 +115,10 @@
 //! [`IpmSettings::refinement_tol`] of the right-hand side and keep halving, at most
 //! [`IpmSettings::refinement_steps`] times. The corrector's solve (the step taken) is always
 //! checked; the predictor's (which only sets σ and the second-order term) only after a step
-//! shorter than 0.8, when the iteration is in trouble. Because the dual regularisation enters the
-//! full system (not only the reduced Hessian), each correction contracts the error by
-//! `δ/(δ + s/λ + (GH̃⁻¹Gᵀ)_ii) < 1`. A factorisation that still fails is retried with 100× the
+//! shorter than 0.8, when the iteration is in trouble. Because the dual regularisation is
+//! refined in the full system (not in the reduced Hessian, where capping `Σ` would make the
+//! iteration diverge), each correction contracts its share of the error by the eigenvalues of
+//! `δ(S/Λ + δ + GH̃⁻¹Gᵀ)⁻¹`, all in (0, 1). A factorisation that still fails is retried with 100× the
 //! regularisation, then reported as [`IpmStatus::NumericalError`].
 //!
 //! # Stopping rule
@@ -132,10 +133,13 @@
 //!
 //! (`r_d,reduced` is the gradient of the Lagrangian with respect to `Δu` after `δx` is
 //! eliminated by an adjoint sweep). It stops without convergence at the iteration cap
-//! ([`IpmStatus::MaxIterations`]), when the step length collapses or the residuals stop
-//! improving (no halving of the worst scaled residual in 8 iterations: [`IpmStatus::Stalled`],
-//! which is how infeasible limits show up), or on a numerical failure. A stop whose iterate meets
-//! the reduced tolerance ([`IpmSettings::reduced_tolerance`]) is [`IpmStatus::AlmostSolved`].
+//! ([`IpmStatus::MaxIterations`]), when the residuals stop improving or the step collapses
+//! ([`IpmStatus::Stalled`]: while the primal residual is above tolerance, less than 10% decrease
+//! of it in 5 iterations — with infeasible limits it cannot reach zero and the step length
+//! goes to zero, so this is how they show up, after 5–20 iterations; once it is below, less
+//! than 10% decrease of the worse of the scaled dual residual and gap; or a step below 1e-12),
+//! or on a numerical failure. A stop whose iterate meets the reduced tolerance
+//! ([`IpmSettings::reduced_tolerance`]) is [`IpmStatus::AlmostSolved`].
 //!
 //! # Fallback
 //!
@@ -1097,10 +1101,9 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
     /// `μ₀ = 10·max(1, |½vᵀHv + gᵀv|)/m` (perfectly centred, at the objective's scale).
     /// Returns false if the factorisation failed.
     fn start(&mut self, p: &Data<'_, NQ, NX>, eps_p: f64, delta: f64) -> bool {
+        // No rows in the first factorisation: s = 1, λ = 0 (Σ = 0), c2 = 0.
         for k in 0..KINDS {
-            let mask = self.rows[k].mask;
             for side in 0..2 {
-                let _ = mask;
                 self.s[k][side].iter_mut().for_each(|v| *v = V::repeat(1.0));
                 self.l[k][side].iter_mut().for_each(|v| *v = V::zeros());
                 self.c2[k][side].iter_mut().for_each(|v| *v = V::zeros());
