@@ -2,11 +2,13 @@
 //!
 //! The arm must swing through a motion that needs ≈ 36 N·m at joint 1, but its motors give at
 //! most 33 N·m. The QP keeps the torque the motors actually see — feed-forward plus the PD
-//! loop's share — inside the limit, and the feed-forward's rate below 100 N·m/s.
+//! loop's share — inside the limit, and the feed-forward's rate below 100 N·m/s. The structured
+//! interior-point solver (`Ipm`) solves each step, with Clarabel behind it; the last column says
+//! which answered.
 //!
 //! Run with `cargo run --release --example torque_limits`.
 
-use qilc::ilc::{Constraints, Qp};
+use qilc::ilc::{Constraints, Ipm};
 use qilc::prelude::*;
 
 fn main() -> Result<()> {
@@ -23,7 +25,7 @@ fn main() -> Result<()> {
         .torque_rate([100.0, 100.0], grid.dt());
     limits.check_hold(&nominal.gravity(&reference.q(0), &nominal.parameters()))?;
 
-    let law = QIlc::improved(Weights::diagonal(1000.0, 200.0, 0.1)).solver(Qp::new(limits)?);
+    let law = QIlc::improved(Weights::diagonal(1000.0, 200.0, 0.1)).solver(Ipm::new(limits)?);
     // The simulated robot saturates at its motors' limit; the learning model does not.
     let mut robot = SimulatedPlant::new(truth, servo.with_limit(motors));
     let run = Experiment::new(nominal, servo, reference, law)
@@ -31,15 +33,16 @@ fn main() -> Result<()> {
         .trials(10)
         .run(&mut robot)?;
 
-    println!("trial  Σ‖e_θ‖ (rad)  peak |τ| (N·m)  update (ms)  QP status");
+    println!("trial  Σ‖e_θ‖ (rad)  peak |τ| (N·m)  update (ms)  QP status  solver");
     for t in &run.trials {
         println!(
-            "{:>5}  {:>12.4}  {:>14.3}  {:>11.1}  {:?}",
+            "{:>5}  {:>12.4}  {:>14.3}  {:>11.1}  {:?}  {}",
             t.index,
             t.e_theta_sum(),
             t.peak_torque,
             t.update_time.as_secs_f64() * 1e3,
-            t.step_status
+            t.step_status,
+            t.step_solver.unwrap_or("–")
         );
     }
     Ok(())
