@@ -61,8 +61,9 @@ pub struct TrialRecord<const NQ: usize> {
     /// The status an iterative solver (the QP) reported for that update: `AlmostSolved` flags
     /// a step solved to reduced accuracy. `None` for trial 0 and closed-form solvers.
     pub step_status: Option<StepStatus>,
-    /// Which solver answered that update, for solvers with a fallback
-    /// ([`StepSolver::last_solver`](crate::ilc::StepSolver::last_solver)).
+    /// Which solver answered that update, for solvers that delegate (`"ipm"` or `"clarabel"`
+    /// for [`Ipm`](crate::ilc::Ipm), `"clarabel"` for [`Qp`](crate::ilc::Qp)); `None` for
+    /// trial 0 and closed-form solvers.
     pub step_solver: Option<&'static str>,
     /// The parameter estimate `θ̂` after this trial, when an estimator runs.
     pub theta_hat: Option<Vec<f64>>,

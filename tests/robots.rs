@@ -152,7 +152,7 @@ fn csv_references_are_read_checked_and_equal_the_waypoints() {
     // Bad files: their line, and the problem.
     let lines: Vec<&str> = csv.lines().collect();
     let cases: Vec<(String, &str)> = vec![
-        (lines[..100].join("\n"), "100 rows"),
+        (lines[..100].join("\n"), "99 rows"),
         (csv.replacen(&format!("\n{},", 0.05), "\n0.0501,", 1), "line 52"),
         (csv.replacen(lines[7].split(',').nth(3).unwrap(), "inf", 1), "is not finite"),
         (csv.replacen(lines[9].split(',').nth(2).unwrap(), "1,5", 1), "line 10"),

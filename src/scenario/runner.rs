@@ -17,7 +17,7 @@ use crate::error::{Error, Result};
 use crate::estimate::{Ekf, JointEstimator, JointSettings, Output, Ukf};
 use crate::experiment::{Experiment, FirstInput, LinearizeAlong, Run, TrialRecord};
 use crate::ilc::{
-    Clipped, Constant, Constraints, Dense, Interval, Law, QIlc, Qp, Riccati, StepSolver,
+    Clipped, Constant, Constraints, Dense, Interval, Ipm, Law, QIlc, Qp, Riccati, StepSolver,
     StepStatus, SwitchR, Weights,
 };
 use crate::model::Manipulator;
@@ -482,10 +482,19 @@ impl Scenario {
                         .map_err(invalid(field("constraints.tolerance")))?;
                 }
                 let qp = Qp::new(constraints)?;
-                Box::new(match c.tolerance {
+                let qp = match c.tolerance {
                     Some(tol) => qp.tolerance(tol),
                     None => qp,
-                })
+                };
+                if spec.solver == SolverSpec::Clarabel {
+                    Box::new(qp) as Box<dyn StepSolver<NQ, NX>>
+                } else {
+                    let ipm = Ipm::new(constraints)?.fallback_settings(*qp.qp_settings());
+                    Box::new(match c.tolerance {
+                        Some(tol) => ipm.tolerance(tol),
+                        None => ipm,
+                    })
+                }
             }
             (SolverSpec::Qp | SolverSpec::Clarabel, None) => unreachable!("checked above"),
         };

@@ -321,7 +321,7 @@ pub struct ConstraintSpec {
     /// Joint-velocity limits on the predicted trajectory (rad/s).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joint_velocities: Option<IntervalSpec>,
-    /// The solver's tolerance (default: the solver's).
+    /// The QP solvers' tolerance (IPM and Clarabel; default: the solvers').
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tolerance: Option<f64>,
 }
@@ -380,9 +380,10 @@ pub enum SolverSpec {
     Riccati,
     /// The paper's dense formula.
     Dense,
-    /// The constrained QP with the run's `[run.constraints]` (the fast path).
+    /// The constrained QP with the run's `[run.constraints]`: the structured interior-point
+    /// solver ([`Ipm`](crate::ilc::Ipm)), with Clarabel as its fallback.
     Qp,
-    /// The constrained QP solved by Clarabel alone.
+    /// The same QP solved by Clarabel alone ([`Qp`](crate::ilc::Qp), sparse form).
     Clarabel,
 }
 
