@@ -272,8 +272,10 @@ where
     exp.set_theta(SVector::from_iterator(state.theta.iter().copied()))?;
     let u = vectors::<NQ>("feed-forward input u", u)?;
     let measured = vectors::<NX>("measured states", measured)?;
-    let torques = exp
-        .servo()
+    // The robot's servo, saturating at its actuator limit: the torques the motors applied
+    // (what `qilc run` hands the estimator).
+    let torques = env
+        .plant_servo
         .torques_from_measurements(exp.reference(), &u, &measured)?;
     let data = TrialData {
         measured,

@@ -10,10 +10,19 @@ fn out_dir(name: &str) -> PathBuf {
 }
 
 #[test]
-fn reproduce_writes_the_convergence_csv_with_the_papers_claim() {
-    let dir = out_dir("reproduce");
+fn run_writes_the_convergence_csv_with_the_papers_claim() {
+    let dir = out_dir("convergence");
+    std::fs::create_dir_all(&dir).unwrap();
+    let preset = Command::new(env!("CARGO_BIN_EXE_qilc"))
+        .args(["scenario", "convergence"])
+        .output()
+        .unwrap();
+    let file = dir.join("convergence.toml");
+    std::fs::write(&file, &preset.stdout).unwrap();
     let status = Command::new(env!("CARGO_BIN_EXE_qilc"))
-        .args(["reproduce", "--out"])
+        .arg("run")
+        .arg(&file)
+        .arg("--out")
         .arg(&dir)
         .output()
         .unwrap();

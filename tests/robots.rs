@@ -68,7 +68,10 @@ fn per_joint_fields_are_checked_with_the_field_named() {
     assert_eq!(field_of(s2.check().unwrap_err()), "run[1].r");
     let mut s3 = base.clone();
     s3.runs[1].estimator.as_mut().unwrap().prior_std.pop();
-    assert_eq!(field_of(s3.check().unwrap_err()), "run[1].estimator.prior_std");
+    assert_eq!(
+        field_of(s3.check().unwrap_err()),
+        "run[1].estimator.prior_std"
+    );
     let mut s4 = base.clone();
     s4.plant.noise_sigma.as_mut().unwrap().truncate(7);
     assert_eq!(field_of(s4.check().unwrap_err()), "plant.noise_sigma");
@@ -148,14 +151,26 @@ fn csv_references_are_read_checked_and_equal_the_waypoints() {
     let peak = (0..=300)
         .map(|t| reference.qd(t).abs().max())
         .fold(0.0f64, f64::max);
-    assert!(err < 1e-3 * peak, "differentiated velocity error {err} (peak {peak})");
+    assert!(
+        err < 1e-3 * peak,
+        "differentiated velocity error {err} (peak {peak})"
+    );
     // Bad files: their line, and the problem.
     let lines: Vec<&str> = csv.lines().collect();
     let cases: Vec<(String, &str)> = vec![
         (lines[..100].join("\n"), "99 rows"),
-        (csv.replacen(&format!("\n{},", 0.05), "\n0.0501,", 1), "line 52"),
-        (csv.replacen(lines[7].split(',').nth(3).unwrap(), "inf", 1), "is not finite"),
-        (csv.replacen(lines[9].split(',').nth(2).unwrap(), "1,5", 1), "line 10"),
+        (
+            csv.replacen(&format!("\n{},", 0.05), "\n0.0501,", 1),
+            "line 52",
+        ),
+        (
+            csv.replacen(lines[7].split(',').nth(3).unwrap(), "inf", 1),
+            "is not finite",
+        ),
+        (
+            csv.replacen(lines[9].split(',').nth(2).unwrap(), "1,5", 1),
+            "line 10",
+        ),
         (csv.replace("q7", "q8"), "missing column `q7`"),
         ("".into(), "empty"),
     ];
@@ -163,7 +178,10 @@ fn csv_references_are_read_checked_and_equal_the_waypoints() {
         std::fs::write(dir.join("ref.csv"), &text).unwrap();
         let e = Scenario::from_file(&dir.join("s.toml")).unwrap_err();
         let msg = e.to_string();
-        assert!(msg.contains("ref.csv") && msg.contains(want), "{want}: {msg}");
+        assert!(
+            msg.contains("ref.csv") && msg.contains(want),
+            "{want}: {msg}"
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -172,7 +190,10 @@ fn csv_references_are_read_checked_and_equal_the_waypoints() {
 fn a_user_urdf_file_next_to_the_scenario_is_used() {
     let dir = tmp("userurdf");
     std::fs::copy(
-        concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/robots/ur5.urdf"),
+        concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../shared/data/robots/ur5.urdf"
+        ),
         dir.join("my_arm.urdf"),
     )
     .unwrap();
@@ -191,9 +212,17 @@ fn a_user_urdf_file_next_to_the_scenario_is_used() {
     u.learning.trials = 2;
     std::fs::write(dir.join("s.toml"), u.to_toml()).unwrap();
     let out = dir.join("out");
-    ok(&qilc(&["--quiet", "run", s(&dir.join("s.toml")), "--out", s(&out)]));
+    ok(&qilc(&[
+        "--quiet",
+        "run",
+        s(&dir.join("s.toml")),
+        "--out",
+        s(&out),
+    ]));
     let csv = std::fs::read_to_string(out.join("ur5-swing/trials.csv")).unwrap();
-    assert!(csv.starts_with("law,trial,e_theta_j1,e_theta_j2,e_theta_j3,e_theta_j4,e_theta_j5,e_theta_j6,e_v_j1"));
+    assert!(csv.starts_with(
+        "law,trial,e_theta_j1,e_theta_j2,e_theta_j3,e_theta_j4,e_theta_j5,e_theta_j6,e_v_j1"
+    ));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

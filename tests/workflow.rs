@@ -64,6 +64,7 @@ fn every_preset_round_trips_through_toml_and_qilc_run() {
     let (a, b) = (dir.join("reproduce"), dir.join("run"));
     ok(&qilc(&["reproduce", "--out", s(&a)]));
     assert!(a.join("report.md").exists());
+    panda_preset_claims(&a.join("panda-payload/trials.csv"));
     let names = ok(&qilc(&["scenario"]));
     let names: Vec<&str> = names.trim().split(", ").collect();
     for preset in [
@@ -72,6 +73,8 @@ fn every_preset_round_trips_through_toml_and_qilc_run() {
         "constrained",
         "robustness",
         "robustness-mc",
+        "panda-payload",
+        "ur5-swing",
         "estimation",
     ] {
         assert!(names.contains(&preset), "{preset} missing from {names:?}");
@@ -488,4 +491,129 @@ fn torques_reconstructed_from_measurements_equal_the_plants() {
     assert_eq!(rebuilt, data.torques);
     // And noise really entered the loop (the measured and true states differ).
     assert_ne!(data.measured, data.truth);
+}
+
+/// The `panda-payload` preset's claims, from the trials.csv `qilc reproduce` wrote: every run
+/// cuts the error ≥ 10× in 15 trials, the UKF's payload mass ends within 5 % of the truth
+/// (1.5 kg), and the QP run's command never exceeds the URDF's effort limits nor its
+/// feed-forward the rate limit from trial 1 on.
+fn panda_preset_claims(csv: &Path) {
+    let text = std::fs::read_to_string(csv).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|c| *c == name)
+            .unwrap_or_else(|| panic!("{name}"))
+    };
+    for j in 1..=7 {
+        col(&format!("e_theta_j{j}"));
+        col(&format!("e_v_j{j}"));
+    }
+    let (viol, mass) = (col("max_violation"), col("payload_mass_hat"));
+    col("payload_mcx_hat");
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let e = |r: &[&str]| {
+        (1..=7)
+            .map(|j| r[col(&format!("e_theta_j{j}"))].parse::<f64>().unwrap())
+            .sum::<f64>()
+    };
+    for run in ["raw", "ukf", "ukf-qp"] {
+        let runs: Vec<&Vec<&str>> = rows.iter().filter(|r| r[0] == run).collect();
+        assert_eq!(runs.len(), 16, "{run}");
+        let (first, last) = (e(runs[0]), e(runs[15]));
+        println!(
+            "panda-payload {run}: {first:.4} → {last:.5} rad ({:.0}×)",
+            first / last
+        );
+        assert!(first / last >= 10.0, "{run}: {first} → {last}");
+        if run != "raw" {
+            let m: f64 = runs[15][mass].parse().unwrap();
+            assert!((m - 1.5).abs() <= 0.05 * 1.5, "{run}: payload mass {m}");
+        }
+        if run == "ukf-qp" {
+            for r in &runs[1..] {
+                let v: f64 = r[viol].parse().unwrap();
+                assert!(v <= 1e-9, "{run} trial {}: limit excess {v}", r[1]);
+            }
+        }
+    }
+}
+
+#[test]
+fn monte_carlo_slices_merged_equal_one_run_to_the_bit() {
+    let dir = tmp("mcmerge");
+    let mut mc = Scenario::preset("robustness-mc").unwrap();
+    mc.grid.samples = 60;
+    mc.learning.trials = 3;
+    mc.monte_carlo = Some(qilc::scenario::MonteCarloSpec { seeds: 6 });
+    let file = dir.join("mc.toml");
+    std::fs::write(&file, mc.to_toml()).unwrap();
+    let whole = dir.join("whole");
+    ok(&qilc(&["--quiet", "run", s(&file), "--out", s(&whole)]));
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    ok(&qilc(&[
+        "--quiet",
+        "run",
+        s(&file),
+        "--seeds",
+        "0..4",
+        "--out",
+        s(&a),
+    ]));
+    ok(&qilc(&[
+        "--quiet",
+        "run",
+        s(&file),
+        "--seeds",
+        "4..6",
+        "--out",
+        s(&b),
+    ]));
+    let merged = dir.join("merged");
+    ok(&qilc(&["merge", s(&a), s(&b), "--out", s(&merged)]));
+    let read =
+        |d: &Path, f: &str| std::fs::read_to_string(d.join("robustness-mc").join(f)).unwrap();
+    assert_eq!(
+        read(&merged, "monte_carlo.csv"),
+        read(&whole, "monte_carlo.csv")
+    );
+    assert!(merged.join("robustness-mc/monte_carlo.svg").exists());
+    // Overlapping slices and bad ranges are refused.
+    let c = dir.join("c");
+    ok(&qilc(&[
+        "--quiet",
+        "run",
+        s(&file),
+        "--seeds",
+        "3..5",
+        "--out",
+        s(&c),
+    ]));
+    let out = qilc(&["merge", s(&a), s(&c), "--out", s(&merged)]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("seed 3 appears in two slices"));
+    let out = qilc(&["run", s(&file), "--seeds", "5..5", "--out", s(&c)]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--seeds"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn qilc_step_on_the_panda_with_noise_and_the_ukf_reproduces_qilc_run() {
+    let mut p = Scenario::preset("panda-payload").unwrap();
+    p.grid.samples = 1000;
+    p.learning.trials = 3;
+    if let qilc::scenario::ReferenceSpec::Waypoints { durations, .. } = &mut p.reference {
+        *durations = vec![0.33, 0.34, 0.33];
+    }
+    let states = step_round_trip("step-panda", &p, "ukf");
+    // θ̂ (4) with P_φ (16) travel in the state file, and the payload mass estimate moves.
+    assert!(states.iter().all(|st| st.estimator.len() == 20));
+    assert!(
+        (states[2].theta[0] - 0.3).abs() > 0.2,
+        "{:?}",
+        states[2].theta
+    );
 }
