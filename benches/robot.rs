@@ -2,11 +2,17 @@
 //!
 //! Rows: `panda/qdd_f64` (CRBA + Cholesky + RNEA), per-step Jacobians of the closed-loop RK4
 //! step `panda/step_jacobian_{ad,central_fd,full_ad}` (structured AD, central differences,
-//! num-dual straight through the step), and the linearization of a whole N = 4000 trial on one
-//! and on two threads `panda_linearize/{threads_1,threads_2}/4000`.
+//! num-dual straight through the step), the linearization of a whole N = 4000 trial on one and
+//! on two threads `panda_linearize/{threads_1,threads_2}/4000`, and the learning step of that
+//! trial (`panda_step/{riccati,ipm,clarabel}/4000`: unconstrained, and with the URDF's effort
+//! box on the applied torque plus a 1000 N·m/s rate limit) and the estimators over it
+//! (`panda_filter/{ekf,ukf}/4000`: the 18-state joint filter of `[q; q̇; payload m, m c]`
+//! with the RTS smoother, as the experiment runs them between trials).
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::SVector;
+use qilc::estimate::{Estimator, JointEstimator, JointSettings};
+use qilc::ilc::{Constraints, Interval, Ipm};
 use qilc::model::serial::{Payload, SerialChain};
 use qilc::prelude::*;
 use std::f64::consts::PI;
@@ -112,5 +118,141 @@ fn linearize(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, dynamics, linearize);
+/// The trial-0 data of the Panda preset's motion on a 4 s grid, with noise, and its
+/// linearization.
+struct Trial {
+    chain: SerialChain<7, 4>,
+    truth: SerialChain<7, 4>,
+    servo: Pd<7>,
+    reference: Reference<7>,
+    u: Vec<SVector<f64, 7>>,
+    data: TrialData<7, 14>,
+    lin: Linearization<7, 14>,
+    error: Vec<SVector<f64, 14>>,
+}
+
+fn trial(n: usize) -> Trial {
+    let chain = panda();
+    let truth = chain
+        .clone()
+        .with_theta(Payload::point(1.5, [0.05, 0.0, 0.0]).theta())
+        .unwrap();
+    let servo = servo();
+    let grid = Grid::new(1e-3, n).unwrap();
+    let reference = Reference::cosine_swing_about(&grid, HOME, [0.4, 0.3, 0.4, 0.4, 0.5, 0.5, 0.6]);
+    let th = chain.parameters();
+    let u: Vec<_> = (0..n)
+        .map(|t| chain.gravity(&reference.q(t), &th))
+        .collect();
+    let deg = PI / 180.0;
+    let sigma: [f64; 14] = std::array::from_fn(|i| if i < 7 { 0.01 * deg } else { 0.1 * deg });
+    let data = SimulatedPlant::new(truth.clone(), servo)
+        .measurement_noise(sigma)
+        .unwrap()
+        .seed(3)
+        .run_trial(&reference, &u)
+        .unwrap();
+    let map = StepMap::new(&chain, &servo, 1e-3);
+    let along: Vec<_> = std::iter::once(reference.state::<14>(0))
+        .chain(data.measured[..n - 1].iter().copied())
+        .collect();
+    let lin = map.linearize(&reference, &along, &u, &th).unwrap();
+    let error = (0..n)
+        .map(|t| reference.state::<14>(t + 1) - data.measured[t])
+        .collect();
+    Trial {
+        chain,
+        truth,
+        servo,
+        reference,
+        u,
+        data,
+        lin,
+        error,
+    }
+}
+
+fn step(c: &mut Criterion) {
+    let n = 4000;
+    let t = trial(n);
+    let weights = Weights::diagonal(1e6, 1e3, 1.0);
+    let context = TrialContext {
+        input: &t.u,
+        torques: &t.data.torques,
+        states: &t.data.measured,
+        servo: &t.servo,
+    };
+    let problem = StepProblem::new(&t.lin, &t.error, weights)
+        .unwrap()
+        .with_context(context)
+        .unwrap();
+    let limits = *t.chain.limits();
+    let constraints = Constraints::new()
+        .applied_torque(Interval {
+            min: -limits.effort,
+            max: limits.effort,
+        })
+        .torque_rate([1000.0; 7], 1e-3);
+    let ipm = Ipm::new(constraints).unwrap();
+    let clarabel = Qp::new(constraints).unwrap();
+    let a = StepSolver::<7, 14>::solve(&ipm, &problem).unwrap();
+    let b = StepSolver::<7, 14>::solve(&clarabel, &problem).unwrap();
+    let (ja, jb) = (problem.objective(&a), problem.objective(&b));
+    println!(
+        "panda step: IPM answered by {:?}, objective {ja:.9e} vs Clarabel {jb:.9e} (rel. {:.1e})",
+        StepSolver::<7, 14>::last_solver(&ipm),
+        (ja - jb).abs() / jb
+    );
+    let mut g = c.benchmark_group("panda_step");
+    g.warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(4))
+        .sample_size(10);
+    g.bench_with_input(BenchmarkId::new("riccati", n), &n, |bch, _| {
+        bch.iter(|| StepSolver::<7, 14>::solve(&Riccati, black_box(&problem)).unwrap())
+    });
+    g.bench_with_input(BenchmarkId::new("ipm", n), &n, |bch, _| {
+        bch.iter(|| StepSolver::<7, 14>::solve(&ipm, black_box(&problem)).unwrap())
+    });
+    g.bench_with_input(BenchmarkId::new("clarabel", n), &n, |bch, _| {
+        bch.iter(|| StepSolver::<7, 14>::solve(&clarabel, black_box(&problem)).unwrap())
+    });
+    g.finish();
+}
+
+fn filters(c: &mut Criterion) {
+    let n = 4000;
+    let t = trial(n);
+    let deg = PI / 180.0;
+    let sigma: [f64; 14] = std::array::from_fn(|i| if i < 7 { 0.01 * deg } else { 0.1 * deg });
+    let settings = JointSettings::<14, 4>::new(sigma)
+        .state_process_std([1e-5; 14])
+        .parameter_process_std([1e-5; 4])
+        .positive_parameters(t.chain.positive_parameters());
+    let theta0: [f64; 4] = t.chain.parameters().into();
+    let prior = [1.0, 0.1, 0.1, 0.1];
+    let _ = &t.truth;
+    let mut g = c.benchmark_group("panda_filter");
+    g.warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(6))
+        .sample_size(10);
+    g.bench_with_input(BenchmarkId::new("ukf", n), &n, |bch, _| {
+        bch.iter(|| {
+            let mut est: JointEstimator<Ukf, 7, 14, 4, 18> =
+                JointEstimator::new(Ukf::default(), theta0, prior, settings).unwrap();
+            est.estimate(&t.chain, &t.servo, &t.reference, &t.u, &t.data)
+                .unwrap()
+        })
+    });
+    g.bench_with_input(BenchmarkId::new("ekf", n), &n, |bch, _| {
+        bch.iter(|| {
+            let mut est: JointEstimator<Ekf, 7, 14, 4, 18> =
+                JointEstimator::new(Ekf::new(), theta0, prior, settings).unwrap();
+            est.estimate(&t.chain, &t.servo, &t.reference, &t.u, &t.data)
+                .unwrap()
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, dynamics, linearize, step, filters);
 criterion_main!(benches);

@@ -88,7 +88,8 @@ fn lifted(c: &mut Criterion) {
         let ad = map
             .linearize(&reference, &traj.states, &u, &theta)
             .unwrap()
-            .lifted();
+            .lifted()
+            .unwrap();
         if n <= 200 {
             let fd = map.lifted_fd(&reference, &u, &theta, 1e-5).unwrap();
             println!(
@@ -100,7 +101,7 @@ fn lifted(c: &mut Criterion) {
         g.bench_with_input(BenchmarkId::new("ad", n), &n, |bch, _| {
             bch.iter(|| {
                 let lin = map.linearize(&reference, &traj.states, &u, &theta).unwrap();
-                black_box(lin.lifted())
+                black_box(lin.lifted().unwrap())
             })
         });
         g.bench_with_input(BenchmarkId::new("fd", n), &n, |bch, _| {

@@ -223,6 +223,21 @@ pub enum Error {
         parameters: Vec<f64>,
     },
 
+    /// A computation would need more memory than the budget ([`crate::memory`]): refused
+    /// before allocating.
+    #[error(
+        "{what} would need {} ({bytes} bytes), more than the {} available (set QILC_MEMORY_LIMIT to change the budget)",
+        human_bytes(*bytes), human_bytes(u128::from(*available))
+    )]
+    OutOfMemory {
+        /// What would be allocated.
+        what: &'static str,
+        /// Bytes it would need.
+        bytes: u128,
+        /// The budget (bytes).
+        available: u64,
+    },
+
     /// A URDF robot description is malformed, or describes a chain qilc cannot use: the file,
     /// the element (`link `…``, `joint `…``, the root or tip) and what is wrong with it.
     #[error("{file}: {element}: {problem}")]
@@ -300,6 +315,18 @@ pub enum Error {
         /// Its upper bound.
         max: f64,
     },
+}
+
+/// Formatting of byte counts in messages (`1.5 GiB`).
+pub(crate) fn human_bytes(b: u128) -> String {
+    let units = ["B", "KiB", "MiB", "GiB", "TiB", "PiB", "EiB"];
+    let mut v = b as f64;
+    let mut k = 0;
+    while v >= 1024.0 && k + 1 < units.len() {
+        v /= 1024.0;
+        k += 1;
+    }
+    format!("{v:.1} {}", units[k])
 }
 
 /// What is wrong with a URDF description ([`Error::Urdf`]).

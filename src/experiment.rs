@@ -429,7 +429,8 @@ where
         self.servo.validate()?;
         self.law.validate()?;
         let mut u = self.initial_input()?;
-        let mut records = Vec::with_capacity(self.trials + 1);
+        // Grown as trials finish (a huge trial count must not reserve memory up front).
+        let mut records = Vec::with_capacity(self.trials.saturating_add(1).min(1024));
         let mut du_norm = 0.0;
         let mut update_time = Duration::ZERO;
         let mut weights = None;

@@ -58,6 +58,7 @@ pub mod figures;
 pub mod hardware;
 pub mod ilc;
 pub mod linearize;
+pub mod memory;
 pub mod model;
 pub mod plant;
 pub mod reference;

@@ -319,9 +319,16 @@ impl<const NQ: usize, const NX: usize> Linearization<NQ, NX> {
     }
 
     /// The lifted `G` and `H` by forward column propagation:
-    /// `S ← B_j; for i = j+1..N: block(i, j) = C S; S ← A_i S`. `O(N²)` small products.
-    pub fn lifted(&self) -> Lifted {
+    /// `S ← B_j; for i = j+1..N: block(i, j) = C S; S ← A_i S`. `O(N²)` small products and
+    /// `2 (N·NQ)²` numbers of memory: refused with [`Error::OutOfMemory`] beyond the budget
+    /// ([`crate::memory`]) before allocating.
+    pub fn lifted(&self) -> Result<Lifted> {
         let n = self.len();
+        let m = (n * NQ) as u128;
+        crate::memory::check(
+            "the lifted sensitivities G, H",
+            crate::memory::bytes(2 * m * m, 8),
+        )?;
         let mut g = DMatrix::zeros(n * NQ, n * NQ);
         let mut h = DMatrix::zeros(n * NQ, n * NQ);
         for j in 0..n {
@@ -338,6 +345,6 @@ impl<const NQ: usize, const NX: usize> Linearization<NQ, NX> {
                 }
             }
         }
-        Lifted { g, h }
+        Ok(Lifted { g, h })
     }
 }

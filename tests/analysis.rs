@@ -341,7 +341,7 @@ fn exact_model_is_monotone_with_the_predicted_contraction() {
     let setup = p.setup(p.u0.clone());
     let [lin, _] = linearizations(&setup, &p.truth);
     let e0 = setup.error().unwrap().to_vec();
-    let lifted = lin.lifted();
+    let lifted = lin.lifted().unwrap();
     let n = 80;
     for (law, weights) in [
         (Law::Improved, Weights::diagonal(1000.0, 200.0, 1.0)),

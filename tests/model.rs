@@ -85,7 +85,7 @@ fn lifted_sensitivities_from_ad_equal_finite_difference_resimulation() {
         .collect();
     let traj = map.simulate(&reference, &u, &theta).unwrap();
     let lin = map.linearize(&reference, &traj.states, &u, &theta).unwrap();
-    let ad = lin.lifted();
+    let ad = lin.lifted().unwrap();
     let fd = map.lifted_fd(&reference, &u, &theta, 1e-5).unwrap();
     assert_eq!(ad.g.shape(), (80, 80));
     let (eg, eh) = (

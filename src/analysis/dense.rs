@@ -27,10 +27,10 @@ impl Rows {
 pub(crate) fn weighted_v<const NQ: usize, const NX: usize>(
     lin: &Linearization<NQ, NX>,
     rows: &Rows,
-) -> DMatrix<f64> {
-    let lifted = lin.lifted();
+) -> Result<DMatrix<f64>> {
+    let lifted = lin.lifted()?;
     let nu = lin.len() * NQ;
-    DMatrix::from_fn(rows.index.len(), nu, |i, j| {
+    Ok(DMatrix::from_fn(rows.index.len(), nu, |i, j| {
         let row = rows.index[i];
         let (sample, c) = (row / NX, row % NX);
         let v = if c < NQ {
@@ -39,7 +39,7 @@ pub(crate) fn weighted_v<const NQ: usize, const NX: usize>(
             lifted.h[(sample * NQ + c - NQ, j)]
         };
         rows.sqrt_q[i] * v
-    })
+    }))
 }
 
 /// The nominal side in dense form: `P = ṼᵀṼ + R` and `L̃ = P⁻¹Ṽᵀ`.
@@ -57,7 +57,7 @@ impl DenseNominal {
         r: &SVector<f64, NQ>,
     ) -> Result<Self> {
         let rows = Rows::new(lin.len(), sqrt_q);
-        let v = weighted_v(lin, &rows);
+        let v = weighted_v(lin, &rows)?;
         let mut p = v.tr_mul(&v);
         for i in 0..p.nrows() {
             p[(i, i)] += r[i % NQ];

@@ -703,17 +703,21 @@ impl<'a, const NQ: usize, const NX: usize> Analyzer<'a, NQ, NX> {
         x - self.v_true_adjoint(truth, &self.op.adjoint_z(x))
     }
 
-    fn dense_true(&self, truth: &Linearization<NQ, NX>) -> Option<(&DenseNominal, DMatrix<f64>)> {
+    fn dense_true(
+        &self,
+        truth: &Linearization<NQ, NX>,
+    ) -> Result<Option<(&DenseNominal, DMatrix<f64>)>> {
         self.dense
             .as_ref()
-            .map(|d| (d, dense::weighted_v(truth, &d.rows)))
+            .map(|d| dense::weighted_v(truth, &d.rows).map(|v| (d, v)))
+            .transpose()
     }
 
     /// `ρ(I − L V_true)` (paper eq. 40) and the dominant eigenvalue.
     pub fn spectral_radius(&self, truth: &Linearization<NQ, NX>) -> Result<Estimate> {
         self.check_truth(truth)?;
         const WHAT: &str = "spectral radius of the input map I − L V";
-        if let Some((d, vt)) = self.dense_true(truth) {
+        if let Some((d, vt)) = self.dense_true(truth)? {
             let values = dense::eigenvalues(
                 dense::input_map(d, &vt),
                 self.settings.dense_tolerance,
@@ -740,7 +744,7 @@ impl<'a, const NQ: usize, const NX: usize> Analyzer<'a, NQ, NX> {
     pub fn monotone_norm(&self, truth: &Linearization<NQ, NX>) -> Result<Estimate> {
         self.check_truth(truth)?;
         const WHAT: &str = "monotone norm of the error map I − V L";
-        if let Some((d, vt)) = self.dense_true(truth) {
+        if let Some((d, vt)) = self.dense_true(truth)? {
             let m = dense::restricted_error_map(d, &vt, NQ)?;
             let s = dense::largest_singular_value(m, self.settings.dense_tolerance, WHAT)?;
             return Ok(Estimate::dense(s, Complex::new(s * s, 0.0)));
@@ -767,7 +771,7 @@ impl<'a, const NQ: usize, const NX: usize> Analyzer<'a, NQ, NX> {
     pub fn error_map_norm(&self, truth: &Linearization<NQ, NX>) -> Result<Estimate> {
         self.check_truth(truth)?;
         const WHAT: &str = "weighted norm of the error map I − V L";
-        if let Some((d, vt)) = self.dense_true(truth) {
+        if let Some((d, vt)) = self.dense_true(truth)? {
             let s = dense::largest_singular_value(
                 dense::error_map(d, &vt),
                 self.settings.dense_tolerance,
@@ -814,7 +818,7 @@ impl<'a, const NQ: usize, const NX: usize> Analyzer<'a, NQ, NX> {
         let (q_max, w_max) = (self.weights.q.max(), self.weights.w.max());
         let r_min = self.weights.r.min();
         let (norm, norm_inf, sg, sh, sp) = if let Some(d) = &self.dense {
-            let lifted = self.nominal.lifted();
+            let lifted = self.nominal.lifted()?;
             let sg = dense::largest_singular_value(lifted.g, tol, "σ_max(G)")?;
             let sh = dense::largest_singular_value(lifted.h, tol, "σ_max(H)")?;
             let sp = dense::smallest_symmetric_eigenvalue(d.p.clone(), tol, "σ_min(P)")?;

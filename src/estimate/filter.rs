@@ -18,7 +18,7 @@ use crate::model::Scalar;
 
 /// A discrete process `X(t+1) = f(X(t), t)`, generic over the scalar so the EKF can
 /// differentiate it with dual numbers and the UKF can evaluate it on sigma points.
-pub trait Process<const N: usize> {
+pub trait Process<const N: usize>: Sync {
     /// `f(X, t)`: the state at `t + 1` from the state at `t` (`t = 0..N−1`).
     fn propagate<D: Scalar>(&self, x: &SVector<D, N>, t: usize) -> SVector<D, N>;
 
@@ -441,6 +441,72 @@ impl Ukf {
             plus[i] = g(&(belief.mean + d))?;
             minus[i] = g(&(belief.mean - d))?;
         }
+        Self::combine(
+            belief,
+            &l,
+            gamma,
+            (wm0, wc0, wi),
+            center,
+            &plus,
+            &minus,
+            sample,
+        )
+    }
+
+    /// [`transform`](Self::transform) with the sigma points evaluated on two threads (rayon)
+    /// for `N ≥ 12` (a 7-joint arm's joint filter has 37 points of a full RK4 step each), in
+    /// the same order and arithmetic: the result is identical to the sequential one.
+    pub fn transform_sync<const N: usize, const M: usize>(
+        &self,
+        belief: &Gaussian<N>,
+        g: impl Fn(&SVector<f64, N>) -> Result<SVector<f64, M>> + Sync,
+        which: &'static str,
+        sample: usize,
+    ) -> Result<(Gaussian<M>, SMatrix<f64, N, M>)> {
+        if N < 12 {
+            return self.transform(belief, g, which, sample);
+        }
+        let (wm0, wc0, wi) = self.weights(N)?;
+        let gamma = (0.5 / wi).sqrt();
+        let l = cholesky(&belief.cov, which, sample, self.jitter)?.l();
+        let side = |sign: f64| -> Result<[SVector<f64, M>; N]> {
+            let mut out = [SVector::<f64, M>::zeros(); N];
+            for (i, o) in out.iter_mut().enumerate() {
+                *o = g(&(belief.mean + l.column(i) * (sign * gamma)))?;
+            }
+            Ok(out)
+        };
+        let (first, minus) = rayon::join(
+            || -> Result<_> { Ok((g(&belief.mean)?, side(1.0)?)) },
+            || side(-1.0),
+        );
+        let ((center, plus), minus) = (first?, minus?);
+        Self::combine(
+            belief,
+            &l,
+            gamma,
+            (wm0, wc0, wi),
+            center,
+            &plus,
+            &minus,
+            sample,
+        )
+    }
+
+    /// Eq. 67–68: the weighted mean and covariance of the propagated points and the
+    /// cross-covariance with the input points.
+    #[allow(clippy::too_many_arguments)]
+    fn combine<const N: usize, const M: usize>(
+        belief: &Gaussian<N>,
+        l: &SMatrix<f64, N, N>,
+        gamma: f64,
+        (wm0, wc0, wi): (f64, f64, f64),
+        center: SVector<f64, M>,
+        plus: &[SVector<f64, M>; N],
+        minus: &[SVector<f64, M>; N],
+        sample: usize,
+    ) -> Result<(Gaussian<M>, SMatrix<f64, N, M>)> {
+        let _ = belief;
         let mut mean = center * wm0;
         for i in 0..N {
             mean += (plus[i] + minus[i]) * wi;
@@ -477,7 +543,7 @@ impl GaussianFilter for Ukf {
         belief: &Gaussian<N>,
         q: &SMatrix<f64, N, N>,
     ) -> Result<Prediction<N>> {
-        let (mut prior, cross) = self.transform(
+        let (mut prior, cross) = self.transform_sync(
             belief,
             |x| {
                 process.admissible(x, t)?;

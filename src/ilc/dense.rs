@@ -1,5 +1,6 @@
 //! The paper's dense formula, `Δu = (GᵀQG + HᵀWH + R)⁻¹ (GᵀQ e_θ + HᵀW e_v)`, by Cholesky.
-//! `O(N³)`: the oracle in tests, usable for N up to a few hundred.
+//! `O(N³)`: the oracle in tests, usable for N up to a few hundred. Sizes whose matrices would
+//! not fit are refused before allocating ([`Error::OutOfMemory`]).
 
 use nalgebra::{DMatrix, DVector, SVector};
 
@@ -18,7 +19,13 @@ impl<const NQ: usize, const NX: usize> StepSolver<NQ, NX> for Dense {
     fn solve(&self, problem: &StepProblem<'_, NQ, NX>) -> Result<Vec<SVector<f64, NQ>>> {
         let n = problem.len();
         let m = n * NQ;
-        let lifted = problem.linearization().lifted();
+        let mm = m as u128;
+        // G, H, QG, WH and the normal matrix: five (N·NQ)² blocks.
+        crate::memory::check(
+            "the dense solver's matrices",
+            crate::memory::bytes(5 * mm * mm, 8),
+        )?;
+        let lifted = problem.linearization().lifted()?;
         let w = problem.weights();
         let e = problem.error();
         // Stacked weights and errors, sample-major then joint.

@@ -945,7 +945,12 @@ impl<const NQ: usize> CondensedQp<NQ> {
         let d = data(c, problem, "qp-condensed")?;
         let n = problem.len();
         let nv = n * NQ;
-        let lifted = problem.linearization().lifted();
+        let nn = nv as u128;
+        crate::memory::check(
+            "the condensed QP's dense matrices",
+            crate::memory::bytes(6 * nn * nn, 8),
+        )?;
+        let lifted = problem.linearization().lifted()?;
         let (g, h) = (&lifted.g, &lifted.h);
         let w = problem.weights();
         let e = problem.error();

@@ -254,6 +254,10 @@ impl Scenario {
     where
         M: Manipulator<NQ, NX, NP>,
     {
+        crate::memory::check(
+            "this scenario (grid.samples, learning.trials and the runs' solvers)",
+            self.memory_estimate::<NQ, NX, NP>(),
+        )?;
         let reference = self.reference_for::<NQ>()?;
         if let Some(l) = &models.limits {
             self.check_reference_limits(&reference, l, &models.joint_names)?;
@@ -310,6 +314,43 @@ impl Scenario {
             rate_limit,
             noise,
         })
+    }
+
+    /// An upper estimate of the memory one run of this scenario needs (bytes): the reference,
+    /// the trial data the loop keeps, the per-trial records, the linearization and the step
+    /// solver's storage (dense: `5 (N·NQ)²` numbers; Clarabel: a bound on its sparse KKT
+    /// factor), the estimator's filtered, predicted and smoothed beliefs; times the threads a
+    /// Monte-Carlo sweep runs at once.
+    pub fn memory_estimate<const NQ: usize, const NX: usize, const NP: usize>(&self) -> u128 {
+        let n = self.grid.samples as u128 + 1;
+        let (nq, nx, na) = (NQ as u128, NX as u128, (NX + NP) as u128);
+        let trials = self.learning.trials as u128 + 1;
+        let mut per_run = n * 3 * nq // reference
+            + 3 * n * (2 * nq + 2 * nx) // this trial, the last, and the recorder's copies
+            + trials * (4 * nq + NP as u128 + 32) // records
+            + n * (nx * nx + nx * nq + nx) // linearization and the trajectory along it
+            + n * (nq * nx + 2 * nq); // Riccati gains and the step
+        let mut worst_solver = 0u128;
+        let mut estimator = 0u128;
+        for r in &self.runs {
+            let m = n * nq;
+            let solver = match r.solver {
+                SolverSpec::Dense => 5 * m * m,
+                SolverSpec::Riccati => 0,
+                SolverSpec::Qp => 12 * n * (nx + nq) * (nx + nq) + 60 * n * (nx + nq) * (nx + nq),
+                SolverSpec::Clarabel => 60 * n * (nx + nq) * (nx + nq),
+            };
+            worst_solver = worst_solver.max(solver);
+            if r.estimator.is_some() {
+                estimator = estimator.max(n * (4 * na * na + 4 * na));
+            }
+        }
+        per_run += worst_solver + estimator;
+        let parallel = match self.monte_carlo {
+            Some(mc) => (mc.seeds as u128).min(rayon::current_num_threads() as u128),
+            None => 1,
+        };
+        crate::memory::bytes(per_run.saturating_mul(parallel), 8)
     }
 
     /// The constraint set of a QP run.
@@ -602,20 +643,35 @@ fn solver_name(s: SolverSpec) -> &'static str {
     }
 }
 
-/// Records every trial's input and data on the way through.
-struct Recording<P, const NQ: usize, const NX: usize> {
+/// Scores every trial's servo command against the robot's limits on the way through, and keeps
+/// the last trial's command (memory independent of the trial count).
+struct Recording<'e, P, const NQ: usize, const NX: usize> {
     inner: P,
-    trials: Vec<(Vec<SVector<f64, NQ>>, TrialData<NQ, NX>)>,
+    servo: &'e Pd<NQ>,
+    limit: Option<[f64; NQ]>,
+    rate: Option<[f64; NQ]>,
+    dt: f64,
+    violations: Vec<f64>,
+    last_command: Vec<SVector<f64, NQ>>,
 }
 
-impl<P: Plant<NQ, NX>, const NQ: usize, const NX: usize> Plant<NQ, NX> for Recording<P, NQ, NX> {
+impl<P: Plant<NQ, NX>, const NQ: usize, const NX: usize> Plant<NQ, NX>
+    for Recording<'_, P, NQ, NX>
+{
     fn run_trial(
         &mut self,
         reference: &Reference<NQ>,
         u: &[SVector<f64, NQ>],
     ) -> Result<TrialData<NQ, NX>> {
         let data = self.inner.run_trial(reference, u)?;
-        self.trials.push((u.to_vec(), data.clone()));
+        let command = self
+            .servo
+            .torques_from_measurements(reference, u, &data.measured)?;
+        if self.limit.is_some() || self.rate.is_some() {
+            self.violations
+                .push(violation(self.limit, self.rate, self.dt, u, &command));
+        }
+        self.last_command = command;
         Ok(data)
     }
 }
@@ -671,33 +727,25 @@ where
 {
     let env = s.env::<M, NQ, NX, NP>(models)?;
     let mut out = Vec::with_capacity(s.runs.len());
-    let limited = env.torque_limit.is_some() || env.rate_limit.is_some();
     for (i, spec) in s.runs.iter().enumerate() {
         let mut plant = Recording {
             inner: s.plant_in::<M, NQ, NX, NP>(&env)?,
-            trials: Vec::with_capacity(s.learning.trials.min(10_000) + 1),
+            servo: &env.servo,
+            limit: env.torque_limit,
+            rate: env.rate_limit,
+            dt: s.grid.dt,
+            violations: Vec::new(),
+            last_command: Vec::new(),
         };
         let run: Run<NQ, NX> = s
             .experiment_in::<M, NQ, NX, NP, NA>(&env, i)?
             .observe(|rec| progress(i, &TrialRow::from_record(rec)))
             .run(&mut plant)?;
         let mut trials: Vec<TrialRow> = run.trials.iter().map(TrialRow::from_record).collect();
-        let mut last_command = Vec::new();
-        for (k, (u, data)) in plant.trials.iter().enumerate() {
-            let command = env
-                .servo
-                .torques_from_measurements(&env.reference, u, &data.measured)?;
-            if limited && let Some(row) = trials.get_mut(k) {
-                row.max_violation = Some(violation(
-                    env.torque_limit,
-                    env.rate_limit,
-                    s.grid.dt,
-                    u,
-                    &command,
-                ));
-            }
-            last_command = command;
+        for (row, v) in trials.iter_mut().zip(&plant.violations) {
+            row.max_violation = Some(*v);
         }
+        let last_command = plant.last_command;
         let states = run
             .last_trial
             .truth
