@@ -32,5 +32,16 @@ fn main() -> Result<()> {
             i.e_theta_sum()
         );
     }
+    // The headline, checked (regression values measured 2026-12: original 0.3554, improved
+    // 0.0301 rad after 15 trials; margins 15 %): the improved law learns an order of magnitude
+    // further on the same wrong model.
+    let (original, improved) = (
+        runs[0].trials.last().unwrap().e_theta_sum(),
+        runs[1].trials.last().unwrap().e_theta_sum(),
+    );
+    assert!(
+        improved < 0.035 && original > 0.30 && improved < original / 5.0,
+        "original {original:.4}, improved {improved:.4}"
+    );
     Ok(())
 }

@@ -46,8 +46,15 @@ pub fn read(dir: &Path) -> Result<Vec<Measurement>> {
             if path.file_name().is_some_and(|n| n == "new") {
                 let bench = path.join("benchmark.json");
                 let est = path.join("estimates.json");
-                if !(bench.exists() && est.exists()) {
-                    continue;
+                // A measurement directory must be complete: a half-written one (a bench
+                // interrupted while saving) is reported, not skipped.
+                for f in [&bench, &est] {
+                    if !f.exists() {
+                        return Err(io(f)(
+                            "missing: criterion's output is incomplete (re-run `cargo bench`)"
+                                .into(),
+                        ));
+                    }
                 }
                 let parse = |p: &Path| -> Result<serde_json::Value> {
                     let text = std::fs::read_to_string(p).map_err(|e| io(p)(e.to_string()))?;
@@ -56,10 +63,17 @@ pub fn read(dir: &Path) -> Result<Vec<Measurement>> {
                 let (b, e) = (parse(&bench)?, parse(&est)?);
                 let mean_ns = e["mean"]["point_estimate"]
                     .as_f64()
-                    .ok_or_else(|| io(&est)("no mean.point_estimate".into()))?;
+                    .filter(|v| v.is_finite() && *v > 0.0)
+                    .ok_or_else(|| io(&est)("no finite, positive mean.point_estimate".into()))?;
+                let id = |key: &str| -> Result<String> {
+                    b[key]
+                        .as_str()
+                        .map(str::to_string)
+                        .ok_or_else(|| io(&bench)(format!("no `{key}`")))
+                };
                 out.push(Measurement {
-                    group: b["group_id"].as_str().unwrap_or("").to_string(),
-                    function: b["function_id"].as_str().unwrap_or("").to_string(),
+                    group: id("group_id")?,
+                    function: id("function_id")?,
                     n: b["value_str"].as_str().and_then(|v| v.parse().ok()),
                     mean_s: mean_ns * 1e-9,
                 });
@@ -340,5 +354,73 @@ mod tests {
         scaling_figure(&m, "update", &dir.join("scaling.svg")).unwrap();
         assert!(std::fs::metadata(dir.join("scaling.svg")).unwrap().len() > 1000);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[cfg(test)]
+mod reading {
+    use super::*;
+
+    fn measurement(dir: &Path, bench: Option<&str>, est: Option<&str>) {
+        let new = dir.join("group/function/100/new");
+        std::fs::create_dir_all(&new).unwrap();
+        if let Some(b) = bench {
+            std::fs::write(new.join("benchmark.json"), b).unwrap();
+        }
+        if let Some(e) = est {
+            std::fs::write(new.join("estimates.json"), e).unwrap();
+        }
+    }
+
+    fn scratch(name: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("qilc-br-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    const BENCH: &str = r#"{"group_id":"g","function_id":"f","value_str":"100"}"#;
+
+    #[test]
+    fn complete_output_is_read_and_malformed_output_is_an_error_naming_the_file() {
+        let d = scratch("ok");
+        measurement(
+            &d,
+            Some(BENCH),
+            Some(r#"{"mean":{"point_estimate":2500.0}}"#),
+        );
+        let m = read(&d).unwrap();
+        assert_eq!(m.len(), 1);
+        assert_eq!((m[0].group.as_str(), m[0].n), ("g", Some(100)));
+        assert!((m[0].mean_s - 2.5e-6).abs() < 1e-18);
+        let cases = [
+            ("half", Some(BENCH), None, "estimates.json: missing"),
+            ("json", Some(BENCH), Some("{not json"), "estimates.json"),
+            (
+                "mean",
+                Some(BENCH),
+                Some(r#"{"mean":{}}"#),
+                "point_estimate",
+            ),
+            (
+                "neg",
+                Some(BENCH),
+                Some(r#"{"mean":{"point_estimate":-1.0}}"#),
+                "positive",
+            ),
+            (
+                "group",
+                Some(r#"{"function_id":"f"}"#),
+                Some(r#"{"mean":{"point_estimate":1.0}}"#),
+                "group_id",
+            ),
+        ];
+        for (name, b, e, want) in cases {
+            let d = scratch(name);
+            measurement(&d, b, e);
+            let err = read(&d).unwrap_err().to_string();
+            assert!(err.contains(want), "{name}: {err}");
+            let _ = std::fs::remove_dir_all(&d);
+        }
+        let _ = std::fs::remove_dir_all(&d);
     }
 }

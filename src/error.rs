@@ -303,6 +303,36 @@ pub enum Error {
         bytes: usize,
     },
 
+    /// The input given to a learning step is not the one the state emitted for that trial
+    /// (e.g. the previous trial's file): both digests and, when the emitted input is at hand, the
+    /// first differing sample (0-based) and joint (1-based) with the two values.
+    #[error(
+        "the input is not the one emitted for trial {trial} (digest {expected}, this file {found}){}; if the robot really ran this input, pass --input-applied (Stepper::step_applied)",
+        match first_difference { Some((t, j, a, b)) => format!("; first difference at sample {t}, joint {j}: emitted {a}, given {b}"), None => String::new() }
+    )]
+    InputMismatch {
+        /// The trial the state expects data from.
+        trial: usize,
+        /// Digest recorded in the state.
+        expected: String,
+        /// Digest of the given input.
+        found: String,
+        /// `(sample, joint, emitted, given)` of the first difference, if known.
+        first_difference: Option<(usize, usize, f64, f64)>,
+    },
+
+    /// Another process holds the lock of a learning state (a second `qilc step` on the same
+    /// state): nothing was read or written.
+    #[error(
+        "{state} is locked by another running step (lock file {lock}); wait for it to finish — a crashed step releases its lock"
+    )]
+    StateLocked {
+        /// The state file.
+        state: String,
+        /// The lock file.
+        lock: String,
+    },
+
     /// A parameter box has a bound that is not finite or a minimum above its maximum.
     #[error(
         "parameter box component {component}: [{min}, {max}] is not a finite interval with min ≤ max"

@@ -5,7 +5,13 @@
 //! state. The state — which scenario and run it belongs to, the trial index, the schedule's and
 //! the estimator's state — is written atomically (a temporary file in the same directory,
 //! flushed, then renamed over the old one), so a crash leaves the old state intact and the step
-//! can simply be repeated.
+//! can simply be repeated. A lock file beside the state ([`StateLock`]) keeps a second step on
+//! the same state from running at the same time.
+//!
+//! The state also records a digest of the input it emitted for the next trial
+//! ([`input_digest`]): a step fed another input — say the previous trial's file by mistake — is
+//! refused ([`Error::InputMismatch`]) unless the caller says the robot really ran it
+//! ([`Stepper::step_applied`], `qilc step --input-applied`).
 //!
 //! The applied torques are reconstructed from `u` and `y` exactly as the servo computed them
 //! ([`Pd::torques_from_measurements`](crate::discrete::Pd::torques_from_measurements)), so the
@@ -13,7 +19,8 @@
 //! simulated plant reproduces `qilc run` to the bit.
 
 use std::io::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
@@ -47,6 +54,14 @@ pub struct LearningState {
     /// empty without an estimator.
     #[serde(default)]
     pub estimator: Vec<f64>,
+    /// [`input_digest`] of the input emitted for trial `trial`: the input the next step
+    /// expects (empty: not recorded, no check).
+    #[serde(default)]
+    pub input_digest: String,
+    /// Where that input was written (empty if unknown); used to name the first differing
+    /// sample when another input is given.
+    #[serde(default)]
+    pub input_file: String,
 }
 
 impl LearningState {
@@ -80,6 +95,91 @@ pub fn fingerprint(scenario: &Scenario) -> Result<String> {
         h = h.wrapping_mul(0x0000_0100_0000_01b3);
     }
     Ok(format!("{h:016x}"))
+}
+
+/// FNV-1a (64 bit) of an input's sample count, widths and the bit patterns of its values, as
+/// 16 hex digits. Equal for the input a step emitted and the same input read back from its CSV
+/// file (the CSV writer prints every `f64` so that it parses back to the same bits).
+pub fn input_digest(u: &[Vec<f64>]) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |bytes: [u8; 8]| {
+        for b in bytes {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    };
+    eat((u.len() as u64).to_le_bytes());
+    for row in u {
+        eat((row.len() as u64).to_le_bytes());
+        for v in row {
+            eat(v.to_bits().to_le_bytes());
+        }
+    }
+    format!("{h:016x}")
+}
+
+/// The first `(sample, joint, a, b)` where two inputs differ (`a` from `expected`), if any;
+/// a missing sample or joint reads as NaN.
+fn first_difference(expected: &[Vec<f64>], found: &[Vec<f64>]) -> Option<(usize, usize, f64, f64)> {
+    let rows = expected.len().max(found.len());
+    (0..rows).find_map(|t| {
+        let (a, b) = (expected.get(t), found.get(t));
+        let width = a.map_or(0, Vec::len).max(b.map_or(0, Vec::len));
+        (0..width).find_map(|j| {
+            let x = a.and_then(|r| r.get(j)).copied().unwrap_or(f64::NAN);
+            let y = b.and_then(|r| r.get(j)).copied().unwrap_or(f64::NAN);
+            (x.to_bits() != y.to_bits()).then_some((t, j + 1, x, y))
+        })
+    })
+}
+
+/// An exclusive lock on a learning state, held while a step reads and replaces it: a second
+/// `qilc step` on the same state refuses to start ([`Error::StateLocked`]) instead of racing
+/// the first. The lock is the operating system's advisory lock on a file `.NAME.lock` beside
+/// the state; it is released when the value is dropped or the process dies (even by
+/// `kill -9`), so a crashed step never leaves a stale lock.
+#[derive(Debug)]
+pub struct StateLock {
+    _file: std::fs::File,
+    path: PathBuf,
+}
+
+impl StateLock {
+    /// Take the lock of the state file `state`, or fail at once if another process holds it.
+    pub fn acquire(state: &Path) -> Result<Self> {
+        let dir = state
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        let name = state.file_name().ok_or_else(|| Error::Io {
+            path: state.display().to_string(),
+            reason: "not a file path".into(),
+        })?;
+        let path = dir.join(format!(".{}.lock", name.to_string_lossy()));
+        let io = |e: std::io::Error| Error::Io {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        };
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .map_err(io)?;
+        match file.try_lock() {
+            Ok(()) => Ok(Self { _file: file, path }),
+            Err(std::fs::TryLockError::WouldBlock) => Err(Error::StateLocked {
+                state: state.display().to_string(),
+                lock: path.display().to_string(),
+            }),
+            Err(std::fs::TryLockError::Error(e)) => Err(io(e)),
+        }
+    }
+
+    /// The lock file's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
 }
 
 /// The learning steps of one run of a scenario.
@@ -172,9 +272,54 @@ impl<'s> Stepper<'s> {
         Ok(())
     }
 
+    /// Check that `u` is the input the state's last step emitted ([`LearningState::input_digest`];
+    /// no check if the state has none). On a mismatch the error carries both digests and, when
+    /// `emitted` (the emitted input, e.g. read back from [`LearningState::input_file`]) is
+    /// given and matches the state's digest, the first differing sample.
+    pub fn check_input(
+        &self,
+        state: &LearningState,
+        u: &[Vec<f64>],
+        emitted: Option<&[Vec<f64>]>,
+    ) -> Result<()> {
+        if state.input_digest.is_empty() {
+            return Ok(());
+        }
+        let found = input_digest(u);
+        if found == state.input_digest {
+            return Ok(());
+        }
+        let first = emitted
+            .filter(|e| input_digest(e) == state.input_digest)
+            .and_then(|e| first_difference(e, u));
+        Err(Error::InputMismatch {
+            trial: state.trial,
+            expected: state.input_digest.clone(),
+            found,
+            first_difference: first,
+        })
+    }
+
     /// One learning step: the next input and the new state from the last trial's input
     /// `u(0..N−1)` and measurements `y(1..N)` (per sample: `[q1..qn, q̇1..q̇n]`).
+    ///
+    /// `u` must be the input the previous step emitted ([`Stepper::check_input`]); when the
+    /// robot ran something else (clipped by its driver, edited by hand), say so with
+    /// [`Stepper::step_applied`].
     pub fn step(
+        &self,
+        state: &LearningState,
+        u: &[Vec<f64>],
+        measured: &[Vec<f64>],
+    ) -> Result<(Vec<Vec<f64>>, LearningState)> {
+        self.check_state(state)?;
+        self.check_input(state, u, None)?;
+        with_robot!(self.scenario, step_typed, self.run, state, u, measured)
+    }
+
+    /// [`Stepper::step`] for an input `u` the robot really applied although it is not the one
+    /// the state emitted: no digest check; the learner uses `u` as given.
+    pub fn step_applied(
         &self,
         state: &LearningState,
         u: &[Vec<f64>],
@@ -222,7 +367,11 @@ where
 {
     let env = s.env::<M, NQ, NX, NP>(models)?;
     let exp = s.experiment_in::<M, NQ, NX, NP, NA>(&env, run)?;
-    let u = exp.initial_input()?;
+    let u: Vec<Vec<f64>> = exp
+        .initial_input()?
+        .iter()
+        .map(|v| v.iter().copied().collect())
+        .collect();
     let state = LearningState {
         scenario: s.name.clone(),
         fingerprint: fingerprint(s)?,
@@ -232,11 +381,10 @@ where
         schedule: exp.law().schedule_state(),
         theta: exp.theta().iter().copied().collect(),
         estimator: exp.estimator_state(),
+        input_digest: input_digest(&u),
+        input_file: String::new(),
     };
-    Ok((
-        u.iter().map(|v| v.iter().copied().collect()).collect(),
-        state,
-    ))
+    Ok((u, state))
 }
 
 fn step_typed<M, const NQ: usize, const NX: usize, const NP: usize, const NA: usize>(
@@ -267,9 +415,14 @@ where
             state.theta[k]
         )));
     }
-    exp.law_mut().restore_schedule(&state.schedule)?;
-    exp.restore_estimator(&state.estimator)?;
-    exp.set_theta(SVector::from_iterator(state.theta.iter().copied()))?;
+    // Contents that do not fit are the state file's fault: say so.
+    let contents = |e: Error| bad(e.to_string());
+    exp.law_mut()
+        .restore_schedule(&state.schedule)
+        .map_err(contents)?;
+    exp.restore_estimator(&state.estimator).map_err(contents)?;
+    exp.set_theta(SVector::from_iterator(state.theta.iter().copied()))
+        .map_err(contents)?;
     let u = vectors::<NQ>("feed-forward input u", u)?;
     let measured = vectors::<NX>("measured states", measured)?;
     // The robot's servo, saturating at its actuator limit: the torques the motors applied
@@ -283,21 +436,21 @@ where
         truth: None,
     };
     let learned = exp.learn(&u, &data)?;
+    let next_input: Vec<Vec<f64>> = learned
+        .next_input
+        .iter()
+        .map(|v| v.iter().copied().collect())
+        .collect();
     let next = LearningState {
         trial: state.trial + 1,
         schedule: exp.law().schedule_state(),
         theta: exp.theta().iter().copied().collect(),
         estimator: exp.estimator_state(),
+        input_digest: input_digest(&next_input),
+        input_file: String::new(),
         ..state.clone()
     };
-    Ok((
-        learned
-            .next_input
-            .iter()
-            .map(|v| v.iter().copied().collect())
-            .collect(),
-        next,
-    ))
+    Ok((next_input, next))
 }
 
 /// Read a feed-forward file `t,u1..un` of `n` rows on the grid `t = k·dt`, `k = 0..n−1`
@@ -361,12 +514,18 @@ fn read_on_grid(
     Ok(out)
 }
 
-/// Write `contents` to `path` atomically: a temporary file in the same directory, flushed to
-/// disk, then renamed over `path`. If anything fails the old file is untouched.
+/// Atomic writes of this process so far (for [`write_atomically`]'s fault injection).
+static ATOMIC_WRITES: AtomicUsize = AtomicUsize::new(0);
+
+/// Write `contents` to `path` atomically: a temporary file in the same directory (the
+/// `tempfile` crate), flushed to disk, renamed over `path`, and the directory synced. If
+/// anything fails the old file is untouched and the temporary file removed.
 ///
-/// For tests of that guarantee, setting the environment variable `QILC_FAIL_BEFORE_RENAME`
-/// makes it stop with an error after writing the temporary file and before the rename — the
-/// moment a crash would hurt most.
+/// For tests of that guarantee, the environment variable `QILC_FAIL_BEFORE_RENAME=K` makes the
+/// K-th atomic write of the process (1 = the first; any other value: every write) stop with an
+/// error after writing and syncing its temporary file and before the rename — the moment a
+/// crash would hurt most. `qilc step` writes the next input first and the state second, so
+/// `K = 2` fails the state's replacement.
 pub fn write_atomically(path: &Path, contents: &str) -> Result<()> {
     let io = |e: std::io::Error| Error::Io {
         path: path.display().to_string(),
@@ -380,25 +539,39 @@ pub fn write_atomically(path: &Path, contents: &str) -> Result<()> {
         path: path.display().to_string(),
         reason: "not a file path".into(),
     })?;
-    let tmp = dir.join(format!(
-        ".{}.tmp-{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(contents.as_bytes()).map_err(io)?;
-        f.sync_all().map_err(io)?;
-        if std::env::var_os("QILC_FAIL_BEFORE_RENAME").is_some() {
+    let count = ATOMIC_WRITES.fetch_add(1, Ordering::SeqCst) + 1;
+    let prefix = format!(".{}.", name.to_string_lossy());
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(&prefix).suffix(".tmp");
+    // The replacement keeps the old file's permissions; a new file gets the usual 0644
+    // (less the umask) rather than the temporary file's private 0600.
+    #[cfg(unix)]
+    let permissions = {
+        use std::os::unix::fs::PermissionsExt as _;
+        std::fs::metadata(path)
+            .map(|m| m.permissions())
+            .unwrap_or_else(|_| std::fs::Permissions::from_mode(0o644))
+    };
+    #[cfg(unix)]
+    builder.permissions(permissions);
+    let mut tmp = builder.tempfile_in(dir).map_err(io)?;
+    tmp.write_all(contents.as_bytes()).map_err(io)?;
+    tmp.as_file().sync_all().map_err(io)?;
+    if let Some(k) = std::env::var_os("QILC_FAIL_BEFORE_RENAME") {
+        let k = k.to_str().and_then(|k| k.parse::<usize>().ok());
+        if k.is_none_or(|k| k == count) {
             return Err(Error::Io {
                 path: path.display().to_string(),
-                reason: "injected failure before rename (QILC_FAIL_BEFORE_RENAME)".into(),
+                reason: format!(
+                    "injected failure before rename (QILC_FAIL_BEFORE_RENAME, write {count})"
+                ),
             });
         }
-        std::fs::rename(&tmp, path).map_err(io)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
     }
-    result
+    tmp.persist(path).map_err(|e| io(e.error))?;
+    // The rename is durable once the directory entry is.
+    if let Ok(d) = std::fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+    Ok(())
 }

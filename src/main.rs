@@ -7,7 +7,9 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use qilc::hardware::{LearningState, Stepper, read_input, read_measured, write_atomically};
+use qilc::hardware::{
+    LearningState, StateLock, Stepper, read_input, read_measured, write_atomically,
+};
 use qilc::report;
 use qilc::scenario::{Scenario, SeedValues};
 use qilc::studies::EstimationSpec;
@@ -117,6 +119,11 @@ enum Command {
         /// Where to write the next feed-forward CSV.
         #[arg(long)]
         output: PathBuf,
+        /// The `--input` file is what the robot really ran although it is not the input the
+        /// last step emitted (clipped by the driver, edited by hand): learn from it anyway.
+        /// Without this flag such an input is refused.
+        #[arg(long, conflicts_with = "init")]
+        input_applied: bool,
     },
 }
 
@@ -150,14 +157,18 @@ fn main() -> ExitCode {
             input,
             measured,
             output,
+            input_applied,
         } => step(
             &scenario,
             run.as_deref(),
             &state,
-            init,
-            input,
-            measured,
-            &output,
+            StepFiles {
+                init,
+                input,
+                measured,
+                output,
+                input_applied,
+            },
         ),
     };
     match result {
@@ -453,20 +464,30 @@ fn merge(dirs: &[PathBuf], out: &Path) -> Res<()> {
     Ok(())
 }
 
-fn step(
-    scenario_file: &Path,
-    run: Option<&str>,
-    state_file: &Path,
+/// The files and switches of one `qilc step`.
+struct StepFiles {
     init: bool,
     input: Option<PathBuf>,
     measured: Option<PathBuf>,
-    output: &Path,
-) -> Res<()> {
+    output: PathBuf,
+    input_applied: bool,
+}
+
+fn step(scenario_file: &Path, run: Option<&str>, state_file: &Path, files: StepFiles) -> Res<()> {
     let scenario = Scenario::from_file(scenario_file)
         .map_err(|e| format!("{}: {e}", scenario_file.display()))?;
-    let stepper = Stepper::new(&scenario, run)?;
+    let stepper =
+        Stepper::new(&scenario, run).map_err(|e| format!("{}: {e}", scenario_file.display()))?;
     let dt = scenario.grid.dt;
-    if init {
+    let output = &files.output;
+    // Held until the step has written everything: a second step on this state refuses.
+    let _lock = StateLock::acquire(state_file)?;
+    // Where the next step will look for the emitted input (to name the first difference).
+    let output_abs = std::path::absolute(output)
+        .unwrap_or_else(|_| output.clone())
+        .display()
+        .to_string();
+    if files.init {
         if state_file.exists() {
             return Err(format!(
                 "{} exists: refusing to overwrite a learning state (delete it to start over)",
@@ -474,7 +495,8 @@ fn step(
             )
             .into());
         }
-        let (u, state) = stepper.init()?;
+        let (u, mut state) = stepper.init()?;
+        state.input_file = output_abs;
         write_atomically(output, &report::input_csv(&u, dt))?;
         write_atomically(state_file, &state.to_toml())?;
         println!(
@@ -485,22 +507,62 @@ fn step(
         return Ok(());
     }
     let (input, measured) = (
-        input.expect("clap requires it"),
-        measured.expect("clap requires it"),
+        files.input.expect("clap requires it"),
+        files.measured.expect("clap requires it"),
     );
     let state = LearningState::from_toml(&read(state_file)?)
         .map_err(|e| format!("{}: {e}", state_file.display()))?;
+    // Every refusal from here on leaves the state as it was: say so, and how to go on.
+    let unchanged = |e: String| -> Box<dyn std::error::Error> {
+        format!(
+            "{e}\n  {} is unchanged: it still expects trial {}'s data; fix the cause (or re-run \
+             trial {} with its input) and repeat this step",
+            state_file.display(),
+            state.trial,
+            state.trial
+        )
+        .into()
+    };
     let (nq, n) = (stepper.joints()?, scenario.grid.samples);
     let name = |p: &Path| p.display().to_string();
-    let u = read_input(&name(&input), &read(&input)?, nq, dt, n)?;
-    let y = read_measured(&name(&measured), &read(&measured)?, nq, dt, n)?;
-    let (next, new_state) = stepper
-        .step(&state, &u, &y)
-        .map_err(|e| format!("{}: {e}", state_file.display()))?;
+    let u = read(&input)
+        .and_then(|text| Ok(read_input(&name(&input), &text, nq, dt, n)?))
+        .map_err(|e| unchanged(e.to_string()))?;
+    let y = read(&measured)
+        .and_then(|text| Ok(read_measured(&name(&measured), &text, nq, dt, n)?))
+        .map_err(|e| unchanged(e.to_string()))?;
+    let stepped = if files.input_applied {
+        stepper.step_applied(&state, &u, &y)
+    } else {
+        // The emitted input, read back to locate the first difference if `u` is another one.
+        let emitted = std::fs::read_to_string(&state.input_file)
+            .ok()
+            .and_then(|text| read_input(&state.input_file, &text, nq, dt, n).ok());
+        stepper
+            .check_input(&state, &u, emitted.as_deref())
+            .map_err(|e| unchanged(format!("{}: {e}", input.display())))?;
+        stepper.step(&state, &u, &y)
+    };
+    // A state that does not fit is the state file's fault; anything else happened while
+    // learning from the trial's data.
+    let (next, mut new_state) = stepped.map_err(|e| {
+        unchanged(match &e {
+            qilc::Error::DataFile { file, .. } if file == "learning state" => {
+                format!("{}: {e}", state_file.display())
+            }
+            _ => format!(
+                "learning from {} and {}: {e}",
+                input.display(),
+                measured.display()
+            ),
+        })
+    })?;
+    new_state.input_file = output_abs;
     // Input first, then state: a crash in between leaves the old state, and re-running the
     // step recomputes the same input.
-    write_atomically(output, &report::input_csv(&next, dt))?;
-    write_atomically(state_file, &new_state.to_toml())?;
+    write_atomically(output, &report::input_csv(&next, dt))
+        .map_err(|e| unchanged(e.to_string()))?;
+    write_atomically(state_file, &new_state.to_toml()).map_err(|e| unchanged(e.to_string()))?;
     println!(
         "learned from trial {} → input for trial {} in {}",
         state.trial,

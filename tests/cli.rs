@@ -206,3 +206,50 @@ fn inspect_prints_the_chain_and_the_dynamics_at_given_states() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("tip link `panda_link99`"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn runs_too_big_for_memory_are_refused_at_once_with_the_estimate() {
+    let dir = out_dir("too-big");
+    std::fs::create_dir_all(&dir).unwrap();
+    let conv = String::from_utf8(qilc(&["scenario", "convergence"]).stdout).unwrap();
+    let mc = String::from_utf8(qilc(&["scenario", "robustness-mc"]).stdout).unwrap();
+    let set = |text: &str, key: &str, value: &str| {
+        text.lines()
+            .map(|l| {
+                if l.starts_with(&format!("{key} = ")) {
+                    format!("{key} = {value}")
+                } else {
+                    l.to_string()
+                }
+            })
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    let cases = [
+        ("samples", set(&conv, "samples", "100000000000"), vec![]),
+        ("trials", set(&conv, "trials", "100000000000"), vec![]),
+        ("seeds", set(&mc, "seeds", "100000000000"), vec![]),
+        ("seed-range", mc.clone(), vec!["--seeds", "0..100000000000"]),
+    ];
+    for (name, text, extra) in cases {
+        let file = dir.join(format!("{name}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let mut args = vec!["--quiet", "run", file.to_str().unwrap()];
+        args.extend(extra);
+        args.extend(["--out", dir.to_str().unwrap()]);
+        let start = std::time::Instant::now();
+        let out = qilc(&args);
+        let took = start.elapsed();
+        assert!(!out.status.success(), "{name} must be refused");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("would need") && err.contains("QILC_MEMORY_LIMIT"),
+            "{name}: {err}"
+        );
+        assert!(
+            took.as_secs_f64() < 5.0,
+            "{name}: refused only after {took:?}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1089,3 +1089,29 @@ fn observer_based_experiment_records_theta_hat() {
     );
     assert!(run.trials[3].e_theta_sum() < 0.5 * run.trials[0].e_theta_sum());
 }
+
+#[test]
+fn an_estimation_study_whose_startup_covers_the_trial_is_refused_not_nan() {
+    let mut p = EstimationPreset {
+        samples: 20,
+        runs: 1,
+        ..EstimationPreset::default()
+    };
+    p.startup = 20;
+    assert!(matches!(
+        p.run(),
+        Err(Error::InvalidParameter {
+            name: "startup",
+            ..
+        })
+    ));
+    p.startup = 19;
+    let study = p.run().unwrap();
+    assert!(
+        study
+            .summary
+            .iter()
+            .all(|f| f.rms_theta_after_startup.iter().all(|v| v.is_finite())),
+        "one sample after start-up gives a finite RMS"
+    );
+}

@@ -305,10 +305,18 @@ fn step_args<'a>(
     ]
 }
 
-/// Everything in `dir`, by name and contents.
+/// Everything in `dir`, by name and contents (but the empty lock files a step creates beside
+/// its state).
 fn snapshot(dir: &Path) -> Vec<(String, Vec<u8>)> {
     let mut files: Vec<_> = std::fs::read_dir(dir)
         .unwrap()
+        .filter(|e| {
+            !e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .ends_with(".lock")
+        })
         .map(|e| {
             let e = e.unwrap();
             (
@@ -616,4 +624,483 @@ fn qilc_step_on_the_panda_with_noise_and_the_ukf_reproduces_qilc_run() {
         "{:?}",
         states[2].theta
     );
+}
+
+/// `scenario` written to `dir`, a fresh learning state, and trial 0 on the simulated plant:
+/// (scenario file, state, u0, y0).
+fn first_trial(dir: &Path, scenario: &Scenario) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
+    let file = dir.join("scenario.toml");
+    std::fs::write(&file, scenario.to_toml()).unwrap();
+    let (state, u0) = init_step(dir, &file);
+    let (nq, n, dt) = (
+        scenario.joint_count().unwrap(),
+        scenario.grid.samples,
+        scenario.grid.dt,
+    );
+    let u = qilc::hardware::read_input("u0", &std::fs::read_to_string(&u0).unwrap(), nq, dt, n)
+        .unwrap();
+    let data = scenario.simulated_plant().unwrap().run_trial(&u).unwrap();
+    let y0 = dir.join("y0.csv");
+    std::fs::write(&y0, qilc::report::measured_csv(&data.measured, dt)).unwrap();
+    (file, state, u0, y0)
+}
+
+/// The robustness study's UKF run at N = 4000: a step long enough (≈ 0.1–0.5 s) for a kill to
+/// land anywhere in it.
+fn slow_step_scenario() -> Scenario {
+    let mut s = Scenario::preset("robustness").unwrap();
+    s.name = "slow-step".into();
+    s.grid.dt = 0.001;
+    s.grid.samples = 4000;
+    s.runs.retain(|r| r.name == "ukf");
+    s
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn qilc_step_refuses_an_input_it_did_not_emit_unless_told_it_was_applied() {
+    let dir = tmp("digest");
+    let scenario = noisy_scenario();
+    let (file, state, u0, y0) = first_trial(&dir, &scenario);
+    let u1 = dir.join("u1.csv");
+    ok(&qilc(&step_args(
+        s(&file),
+        s(&state),
+        s(&u0),
+        s(&y0),
+        s(&u1),
+    )));
+    let u2 = dir.join("u2.csv");
+    let (n, dt) = (scenario.grid.samples, scenario.grid.dt);
+    let read_u = |p: &Path| {
+        qilc::hardware::read_input("u", &std::fs::read_to_string(p).unwrap(), 2, dt, n).unwrap()
+    };
+    let (d0, d1) = (
+        qilc::hardware::input_digest(&read_u(&u0)),
+        qilc::hardware::input_digest(&read_u(&u1)),
+    );
+    assert_ne!(d0, d1);
+    // The first cell where trial 0's and trial 1's inputs differ, found from the text.
+    let (t_diff, j_diff) = std::fs::read_to_string(&u0)
+        .unwrap()
+        .lines()
+        .zip(std::fs::read_to_string(&u1).unwrap().lines())
+        .skip(1)
+        .enumerate()
+        .find_map(|(t, (a, b))| {
+            a.split(',')
+                .zip(b.split(','))
+                .skip(1)
+                .position(|(x, y)| x != y)
+                .map(|j| (t, j + 1))
+        })
+        .unwrap();
+
+    // Trial 0's input again, by mistake.
+    let before = snapshot(&dir);
+    let out = qilc(&step_args(s(&file), s(&state), s(&u0), s(&y0), s(&u2)));
+    assert!(!out.status.success());
+    let err = stderr(&out);
+    for want in [
+        "u0.csv".to_string(),
+        "not the one emitted for trial 1".into(),
+        format!("digest {d1}, this file {d0}"),
+        format!("first difference at sample {t_diff}, joint {j_diff}"),
+        "--input-applied".into(),
+        "unchanged: it still expects trial 1's data".into(),
+    ] {
+        assert!(err.contains(&want), "missing `{want}` in: {err}");
+    }
+    assert_eq!(snapshot(&dir), before);
+
+    // The right input with one value edited at sample 37, joint 2.
+    let edited = dir.join("u1_edited.csv");
+    let text: Vec<String> = std::fs::read_to_string(&u1)
+        .unwrap()
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            if i == 38 {
+                let mut c: Vec<String> = l.split(',').map(str::to_string).collect();
+                c[2] = format!("{}", c[2].parse::<f64>().unwrap() + 0.5);
+                c.join(",")
+            } else {
+                l.to_string()
+            }
+        })
+        .collect();
+    std::fs::write(&edited, text.join("\n") + "\n").unwrap();
+    let before = snapshot(&dir);
+    let out = qilc(&step_args(s(&file), s(&state), s(&edited), s(&y0), s(&u2)));
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("first difference at sample 37, joint 2"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(snapshot(&dir), before);
+
+    // Said to be what the robot ran: learned from as given.
+    let mut args = step_args(s(&file), s(&state), s(&edited), s(&y0), s(&u2)).to_vec();
+    args.push("--input-applied");
+    ok(&qilc(&args));
+    let st = qilc::hardware::LearningState::from_toml(&std::fs::read_to_string(&state).unwrap())
+        .unwrap();
+    assert_eq!(st.trial, 2);
+    assert_eq!(st.input_digest, qilc::hardware::input_digest(&read_u(&u2)));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_second_step_on_a_locked_state_refuses_and_nothing_is_lost() {
+    let dir = tmp("lock");
+    let (file, state, u0, y0) = first_trial(&dir, &noisy_scenario());
+    let u1 = dir.join("u1.csv");
+    {
+        let lock = qilc::hardware::StateLock::acquire(&state).unwrap();
+        assert!(matches!(
+            qilc::hardware::StateLock::acquire(&state),
+            Err(Error::StateLocked { .. })
+        ));
+        let before = snapshot(&dir);
+        let out = qilc(&step_args(s(&file), s(&state), s(&u0), s(&y0), s(&u1)));
+        assert!(!out.status.success());
+        let err = stderr(&out);
+        assert!(
+            err.contains("is locked by another running step") && err.contains("state.toml"),
+            "{err}"
+        );
+        assert_eq!(snapshot(&dir), before);
+        drop(lock);
+    }
+    // Two steps started together on a slow step: each one either learns or is refused (by the
+    // lock while the other runs, or by the digest once the other has moved the state on), and
+    // the state ends exactly one trial further.
+    let dir2 = tmp("lock2");
+    let (file, state, u0, y0) = first_trial(&dir2, &slow_step_scenario());
+    let u1 = dir2.join("u1.csv");
+    let spawn = || {
+        Command::new(env!("CARGO_BIN_EXE_qilc"))
+            .args(step_args(s(&file), s(&state), s(&u0), s(&y0), s(&u1)))
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (a, b) = (spawn(), spawn());
+    let outs = [a.wait_with_output().unwrap(), b.wait_with_output().unwrap()];
+    let learned = outs.iter().filter(|o| o.status.success()).count();
+    assert_eq!(learned, 1, "exactly one step learns");
+    let refused = outs.iter().find(|o| !o.status.success()).unwrap();
+    let err = stderr(refused);
+    assert!(
+        err.contains("is locked by another running step")
+            || err.contains("not the one emitted for trial 0"),
+        "{err}"
+    );
+    let st = qilc::hardware::LearningState::from_toml(&std::fs::read_to_string(&state).unwrap())
+        .unwrap();
+    assert_eq!(st.trial, 1);
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&dir2);
+}
+
+#[test]
+fn a_failure_replacing_the_state_leaves_the_old_state_and_the_step_repeats() {
+    let dir = tmp("faultstate");
+    let (file, state, u0, y0) = first_trial(&dir, &noisy_scenario());
+    let u1 = dir.join("u1.csv");
+    let old_state = std::fs::read(&state).unwrap();
+    // Write 1 is the next input, write 2 the state.
+    let out = Command::new(env!("CARGO_BIN_EXE_qilc"))
+        .args(step_args(s(&file), s(&state), s(&u0), s(&y0), s(&u1)))
+        .env("QILC_FAIL_BEFORE_RENAME", "2")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = stderr(&out);
+    assert!(
+        err.contains("injected failure") && err.contains("write 2") && err.contains("state.toml"),
+        "{err}"
+    );
+    assert!(
+        err.contains("unchanged: it still expects trial 0's data"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read(&state).unwrap(),
+        old_state,
+        "old state intact"
+    );
+    let first_u1 = std::fs::read(&u1).expect("the input is written before the state");
+    assert!(
+        snapshot(&dir)
+            .iter()
+            .all(|(name, _)| !name.ends_with(".tmp")),
+        "no temporary file left behind"
+    );
+    // Repeating the step gives the same input and moves the state on.
+    ok(&qilc(&step_args(
+        s(&file),
+        s(&state),
+        s(&u0),
+        s(&y0),
+        s(&u1),
+    )));
+    assert_eq!(std::fs::read(&u1).unwrap(), first_u1);
+    let st = qilc::hardware::LearningState::from_toml(&std::fs::read_to_string(&state).unwrap())
+        .unwrap();
+    assert_eq!(st.trial, 1);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Kill iterations of the crash test (and the time bound it stops at).
+const KILL_ITERATIONS: usize = 30;
+
+#[test]
+fn kill_9_at_random_points_of_a_step_leaves_the_old_or_the_new_state() {
+    use rand::{RngExt, SeedableRng};
+    let dir = tmp("kill");
+    let (file, state, u0, y0) = first_trial(&dir, &slow_step_scenario());
+    let u1 = dir.join("u1.csv");
+    let args = step_args(s(&file), s(&state), s(&u0), s(&y0), s(&u1));
+    let old_state = std::fs::read(&state).unwrap();
+    let start = std::time::Instant::now();
+    ok(&qilc(&args));
+    let duration = start.elapsed();
+    let (new_state, new_u1) = (std::fs::read(&state).unwrap(), std::fs::read(&u1).unwrap());
+    assert_ne!(old_state, new_state);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    let (mut iterations, mut old_seen, mut new_seen) = (0, 0, 0);
+    while iterations < KILL_ITERATIONS && std::time::Instant::now() < deadline {
+        std::fs::write(&state, &old_state).unwrap();
+        let _ = std::fs::remove_file(&u1);
+        let mut child = Command::new(env!("CARGO_BIN_EXE_qilc"))
+            .args(args)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(duration.mul_f64(1.2 * rng.random::<f64>()));
+        let _ = child.kill(); // SIGKILL
+        let _ = child.wait();
+        let st = std::fs::read(&state).unwrap();
+        assert!(
+            st == old_state || st == new_state,
+            "iteration {iterations}: the state is neither the old nor the new one"
+        );
+        if let Ok(u) = std::fs::read(&u1) {
+            assert_eq!(u, new_u1, "iteration {iterations}: a partial input");
+        }
+        if st == new_state {
+            assert!(u1.exists(), "the input is written before the state");
+            new_seen += 1;
+        } else {
+            old_seen += 1;
+            // The step simply repeats.
+            ok(&qilc(&args));
+            assert_eq!(std::fs::read(&state).unwrap(), new_state);
+            assert_eq!(std::fs::read(&u1).unwrap(), new_u1);
+        }
+        iterations += 1;
+    }
+    eprintln!(
+        "kill -9 loop: {iterations} kills over a {duration:?} step: {old_seen} left the old \
+         state, {new_seen} the new one"
+    );
+    assert!(
+        iterations >= 10,
+        "only {iterations} kills in the time bound"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn numerical_faults_leave_the_state_at_the_last_good_trial_and_say_how_to_resume() {
+    let dir = tmp("numfault");
+    let scenario = noisy_scenario();
+    let (file, state, u0, y0) = first_trial(&dir, &scenario);
+    let u1 = dir.join("u1.csv");
+    let y_text = std::fs::read_to_string(&y0).unwrap();
+    let with_line = |line: usize, f: &dyn Fn(&str) -> String| {
+        y_text
+            .lines()
+            .enumerate()
+            .map(|(i, l)| if i + 1 == line { f(l) } else { l.to_string() })
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    // Measurements that go non-finite mid-trial (sample 100 of 200 is on line 101).
+    let inf_y = dir.join("inf.csv");
+    std::fs::write(
+        &inf_y,
+        with_line(101, &|l| {
+            let mut c: Vec<&str> = l.split(',').collect();
+            c[3] = "inf";
+            c.join(",")
+        }),
+    )
+    .unwrap();
+    // Finite but absurd measurements from sample 100 on (an encoder glitch): the estimator or
+    // the linearization must fail cleanly, not learn garbage.
+    let wild_y = dir.join("wild.csv");
+    let wild: Vec<String> = y_text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            if i >= 101 {
+                let c: Vec<&str> = l.split(',').collect();
+                format!("{},1e200,-1e200,1e200,1e200", c[0])
+            } else {
+                l.to_string()
+            }
+        })
+        .collect();
+    std::fs::write(&wild_y, wild.join("\n")).unwrap();
+    let before = snapshot(&dir);
+    for (y, want) in [
+        (
+            &inf_y,
+            "inf.csv, line 101: column `qd1`: `inf` is not finite",
+        ),
+        (&wild_y, "not positive definite at sample"),
+    ] {
+        let out = qilc(&step_args(s(&file), s(&state), s(&u0), s(y), s(&u1)));
+        assert!(!out.status.success(), "{} must be refused", y.display());
+        let err = stderr(&out);
+        assert!(err.contains(want), "{err}");
+        if y == &wild_y {
+            assert!(
+                err.contains("wild.csv"),
+                "the error names the data file: {err}"
+            );
+        }
+        assert!(
+            err.contains("state.toml is unchanged: it still expects trial 0's data")
+                && err.contains("repeat this step"),
+            "{err}"
+        );
+        assert!(!err.contains("NaN"), "{err}");
+        assert_eq!(snapshot(&dir), before);
+    }
+    // A QP that hits its iteration limit.
+    let qp_dir = tmp("numfault-qp");
+    let mut qp = noisy_scenario();
+    qp.runs[0].solver = qilc::scenario::SolverSpec::Qp;
+    qp.runs[0].constraints = Some(qilc::scenario::ConstraintSpec {
+        applied_torque: Some(vec![60.0, 30.0]),
+        max_iterations: Some(2),
+        ..Default::default()
+    });
+    let (file, state, u0, y0) = first_trial(&qp_dir, &qp);
+    let before = snapshot(&qp_dir);
+    let out = qilc(&step_args(
+        s(&file),
+        s(&state),
+        s(&u0),
+        s(&y0),
+        s(&qp_dir.join("u1.csv")),
+    ));
+    assert!(!out.status.success());
+    let err = stderr(&out);
+    assert!(
+        err.contains("did not converge") && err.contains("unchanged: it still expects trial 0"),
+        "{err}"
+    );
+    assert_eq!(snapshot(&qp_dir), before);
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&qp_dir);
+}
+
+#[test]
+fn corrupted_or_foreign_state_contents_are_refused() {
+    let mut scenario = Scenario::preset("robustness").unwrap();
+    scenario.learning.trials = 2;
+    scenario.runs.retain(|r| r.name == "ukf" || r.name == "raw");
+    let dir = tmp("corrupt");
+    let file = dir.join("scenario.toml");
+    std::fs::write(&file, scenario.to_toml()).unwrap();
+    let state = dir.join("state.toml");
+    let u0 = dir.join("u0.csv");
+    ok(&qilc(&[
+        "step",
+        "--init",
+        "--scenario",
+        s(&file),
+        "--run",
+        "ukf",
+        "--state",
+        s(&state),
+        "--output",
+        s(&u0),
+    ]));
+    let (nq, n, dt) = (2, scenario.grid.samples, scenario.grid.dt);
+    let u = qilc::hardware::read_input("u0", &std::fs::read_to_string(&u0).unwrap(), nq, dt, n)
+        .unwrap();
+    let data = scenario.simulated_plant().unwrap().run_trial(&u).unwrap();
+    let y0 = dir.join("y0.csv");
+    std::fs::write(&y0, qilc::report::measured_csv(&data.measured, dt)).unwrap();
+    let good = qilc::hardware::LearningState::from_toml(&std::fs::read_to_string(&state).unwrap())
+        .unwrap();
+    let mut cases: Vec<(&str, qilc::hardware::LearningState, &str)> = Vec::new();
+    let mut c = good.clone();
+    c.run = "raw".into();
+    cases.push(("another run", c, "belongs to run `raw`"));
+    let mut c = good.clone();
+    c.schedule = vec![0.0, 1.0, 2.0];
+    cases.push(("schedule", c, "schedule"));
+    let mut c = good.clone();
+    c.theta = vec![0.1, -1.0];
+    cases.push(("negative inertia", c, "theta[1] = -1 must be > 0"));
+    let mut c = good.clone();
+    c.theta = vec![0.1];
+    cases.push(("short theta", c, "theta must hold 2 finite values"));
+    let mut c = good.clone();
+    c.estimator.truncate(3);
+    cases.push(("short belief", c, "must hold φ̂"));
+    let mut c = good.clone();
+    c.estimator[2] = -1.0; // P_φ[0][0] < 0
+    cases.push((
+        "belief covariance",
+        c,
+        "P_φ is not symmetric positive definite",
+    ));
+    let mut c = good.clone();
+    c.samples = 17;
+    cases.push(("samples", c, "has 17 samples per trial"));
+    let mut c = good.clone();
+    c.fingerprint = "0123456789abcdef".into();
+    cases.push(("fingerprint", c, "fingerprint"));
+    for (what, st, want) in cases {
+        let bad = dir.join("bad_state.toml");
+        std::fs::write(&bad, st.to_toml()).unwrap();
+        let before = snapshot(&dir);
+        let out = qilc(&[
+            "step",
+            "--scenario",
+            s(&file),
+            "--run",
+            "ukf",
+            "--state",
+            s(&bad),
+            "--input",
+            s(&u0),
+            "--measured",
+            s(&y0),
+            "--output",
+            s(&dir.join("u1.csv")),
+        ]);
+        assert!(!out.status.success(), "{what} must be refused");
+        let err = stderr(&out);
+        assert!(
+            err.contains(want) && err.contains("bad_state.toml"),
+            "{what}: {err}"
+        );
+        assert_eq!(snapshot(&dir), before, "{what}: files changed");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }

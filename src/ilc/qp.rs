@@ -1059,3 +1059,27 @@ impl<const NQ: usize> CondensedQp<NQ> {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Clarabel refuses problem data whose dimensions do not agree; qilc's builders never make
+    /// such data, so this reaches `QpSetup` by hand to check the mapping of Clarabel's error.
+    #[test]
+    fn clarabel_rejecting_the_problem_data_is_qp_setup() {
+        let data = QpData {
+            p: CscMatrix::identity(2),
+            q: vec![0.0; 3], // P is 2×2
+            a: CscMatrix::identity(2),
+            b: vec![1.0; 2],
+            cones: vec![SupportedConeT::NonnegativeConeT(2)],
+            n_eq: 0,
+            constant: 0.0,
+        };
+        match run::<1>(&data, &QpSettings::default(), 2, None) {
+            Err(Error::QpSetup { reason }) => assert!(!reason.is_empty()),
+            other => panic!("expected QpSetup, got {other:?}"),
+        }
+    }
+}

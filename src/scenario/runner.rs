@@ -522,19 +522,30 @@ impl Scenario {
                     crate::error::positive("tolerance", tol)
                         .map_err(invalid(field("constraints.tolerance")))?;
                 }
-                let qp = Qp::new(constraints)?;
-                let qp = match c.tolerance {
-                    Some(tol) => qp.tolerance(tol),
-                    None => qp,
-                };
+                if c.max_iterations == Some(0) {
+                    return Err(Error::ScenarioInvalid {
+                        field: field("constraints.max_iterations"),
+                        reason: "must be ≥ 1".into(),
+                    });
+                }
+                let mut qp = Qp::new(constraints)?;
+                if let Some(tol) = c.tolerance {
+                    qp = qp.tolerance(tol);
+                }
+                if let Some(cap) = c.max_iterations {
+                    qp = qp.max_iterations(cap);
+                }
                 if spec.solver == SolverSpec::Clarabel {
                     Box::new(qp) as Box<dyn StepSolver<NQ, NX>>
                 } else {
-                    let ipm = Ipm::new(constraints)?.fallback_settings(*qp.qp_settings());
-                    Box::new(match c.tolerance {
-                        Some(tol) => ipm.tolerance(tol),
-                        None => ipm,
-                    })
+                    let mut ipm = Ipm::new(constraints)?.fallback_settings(*qp.qp_settings());
+                    if let Some(tol) = c.tolerance {
+                        ipm = ipm.tolerance(tol);
+                    }
+                    if let Some(cap) = c.max_iterations {
+                        ipm = ipm.max_iterations(cap);
+                    }
+                    Box::new(ipm)
                 }
             }
             (SolverSpec::Qp | SolverSpec::Clarabel, None) => unreachable!("checked above"),
@@ -837,6 +848,15 @@ impl Scenario {
     ) -> Result<SeedValues> {
         use rayon::prelude::*;
         self.validate()?;
+        // What the slice keeps: per seed, per run, per trial one value (plus the vectors'
+        // headers) — refused before the first seed runs if it cannot fit.
+        let count = u128::from(seeds.end.saturating_sub(seeds.start));
+        let per = (self.runs.len() as u128) * (self.learning.trials as u128 + 1) * 8
+            + (self.runs.len() as u128 + 2) * 24;
+        crate::memory::check(
+            "the Monte-Carlo values of every seed",
+            count.saturating_mul(per),
+        )?;
         let per_seed: Vec<(u64, Vec<Vec<f64>>)> = seeds
             .clone()
             .into_par_iter()

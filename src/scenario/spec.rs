@@ -324,6 +324,10 @@ pub struct ConstraintSpec {
     /// The QP solvers' tolerance (IPM and Clarabel; default: the solvers').
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tolerance: Option<f64>,
+    /// The QP solvers' iteration cap (IPM and Clarabel; default: the solvers'). A step that
+    /// hits it fails with `QpNotConverged`, leaving the learning state at the last good trial.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_iterations: Option<u32>,
 }
 
 /// A per-joint interval.

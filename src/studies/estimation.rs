@@ -151,6 +151,14 @@ impl EstimationPreset {
             });
         }
         let grid = Grid::new(self.dt, self.samples)?;
+        if self.startup >= self.samples {
+            // The RMS after start-up would average over no samples (0/0 = NaN).
+            return Err(crate::error::Error::InvalidParameter {
+                name: "startup",
+                value: self.startup as f64,
+                reason: "must be smaller than samples: the RMS after start-up needs samples",
+            });
+        }
         let zeros = vec![SVector::<f64, 2>::zeros(); self.samples + 1];
         let reference = Reference::from_samples(&grid, zeros.clone(), zeros)?;
         let servo = Pd::none();
