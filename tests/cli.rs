@@ -53,11 +53,12 @@ fn run_writes_the_convergence_csv_with_the_papers_claim() {
         sum_e_theta("improved", 15),
         sum_e_theta("original", 15),
     );
+    // Regression values (measured 0.643 % and 0.085; margins ≈ 10 %).
     assert!(
-        i15 <= 0.02 * i0,
+        i15 <= 0.0070 * i0,
         "improved trial 15 = {i15}, trial 0 = {i0}"
     );
-    assert!(i15 <= 0.5 * o15, "improved {i15} vs original {o15}");
+    assert!(i15 <= 0.094 * o15, "improved {i15} vs original {o15}");
     // Trial 0 has no update.
     let first = rows.iter().find(|r| r[1] == "0").unwrap();
     assert_eq!(first[6].parse::<f64>().unwrap(), 0.0);

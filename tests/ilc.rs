@@ -146,9 +146,12 @@ fn improved_law_beats_original_on_the_convergence_preset() {
             "trial {k}"
         );
     }
-    // The acceptance numbers of `qilc reproduce`.
-    assert!(imp.trials[15].e_theta_sum() <= 0.02 * e0);
-    assert!(imp.trials[15].e_theta_sum() <= 0.5 * orig.trials[15].e_theta_sum());
+    // The paper's claim in the README's numbers, as regression values (measured: improved
+    // 0.0301 = 0.643 % of trial 0, original 0.3554, ratio 0.085; margins ≈ 10 %).
+    let (i15, o15) = (imp.trials[15].e_theta_sum(), orig.trials[15].e_theta_sum());
+    assert!(i15 <= 0.0070 * e0, "improved trial 15: {i15}");
+    assert!(i15 <= 0.094 * o15, "improved / original = {}", i15 / o15);
+    assert!((o15 - 0.3554).abs() < 0.035, "original trial 15: {o15}");
 }
 
 #[test]

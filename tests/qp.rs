@@ -616,6 +616,16 @@ fn constrained_study_meets_its_claims() {
     // in any learning trial, and it tracks better than clipping.
     assert!(worst("qp") <= 1e-6, "{}", worst("qp"));
     assert!(last("qp") < last("clipped"));
+    // The README's numbers as regression values (measured: trial 15 QP 0.2382, clipped 0.2736,
+    // unconstrained 0.2779; worst excess 46.9 and 4.55 N·m; margins ≈ 5 %).
+    assert!(
+        last("qp") <= 0.90 * last("clipped"),
+        "{} vs {}",
+        last("qp"),
+        last("clipped")
+    );
+    assert!((last("qp") - 0.2382).abs() < 0.012, "{}", last("qp"));
+    assert!(worst("unconstrained") > 44.0 && worst("clipped") > 4.3);
     for rec in &get("qp").trials[1..] {
         assert!(rec.step_status.is_some());
     }
