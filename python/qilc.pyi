@@ -1,0 +1,382 @@
+"""qilc — estimation-based quadratic iterative learning control for robot manipulators.
+
+Type stubs of the compiled module. Shapes: ``nq`` joints, ``nx = 2·nq`` states
+``x = [q; q̇]``, ``np`` uncertain parameters θ, ``N`` samples per trial, ``K`` trials of a run.
+Every array is numpy ``float64`` (``trial`` is ``int64``). Inputs may be float64 arrays of any
+memory layout or nested sequences of numbers; arrays of another dtype and wrong shapes raise
+``ValueError`` naming the argument and the expected shape.
+"""
+
+from os import PathLike
+from typing import Literal, Mapping, Optional, Sequence, TypedDict, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+ArrayLike = npt.ArrayLike
+F64 = npt.NDArray[np.float64]
+StrPath = Union[str, PathLike[str]]
+
+# Exceptions ---------------------------------------------------------------------------------
+
+class QilcError(Exception):
+    """Base class of every error qilc raises; ``str(e)`` is the library's message."""
+
+    kind: str
+    """The Rust error variant, e.g. ``"LengthMismatch"``, ``"ScenarioInvalid"``."""
+
+class InputError(QilcError):
+    """A value, setting or file qilc rejects (parameters, weights, constraints, lengths,
+    non-finite data, scenario or URDF problems, data or learning-state files, I/O, an
+    unstable servo, a state from another scenario or run, an existing state file)."""
+
+class SolverError(QilcError):
+    """A computation that could not finish (a matrix or covariance not positive definite,
+    a QP infeasible or not converged, an eigenvalue iteration that did not converge)."""
+
+class DivergenceError(QilcError):
+    """A simulation, trial or filter that went non-finite or past the divergence limit."""
+
+# Robots -------------------------------------------------------------------------------------
+
+class Payload(TypedDict, total=False):
+    mass: float
+    """kg, > 0 (required)."""
+    com: ArrayLike
+    """(3,) centre of mass in the tip link's frame, m (required)."""
+    inertia: ArrayLike
+    """(3, 3) rotational inertia about the centre of mass, kg·m² (default 0: a point mass)."""
+
+class Limits(TypedDict):
+    lower: F64
+    """(nq,) lower position limits (rad or m), -inf where none."""
+    upper: F64
+    """(nq,) upper position limits."""
+    velocity: F64
+    """(nq,) largest |q̇| (rad/s or m/s), inf where none."""
+    effort: F64
+    """(nq,) largest |τ| (N·m or N), inf where none."""
+
+class Robot:
+    """A manipulator's rigid-body model with its uncertain parameters θ.
+
+    The dynamics methods take one state, ``(nq,)``, or a batch, ``(K, nq)``, and use the
+    robot's own θ unless ``theta`` ``(np,)`` is given.
+    """
+
+    @staticmethod
+    def from_urdf(
+        path: StrPath,
+        root: str,
+        tip: str,
+        parameters: Optional[Literal["payload", "link_masses"]] = None,
+        *,
+        payload: Optional[Payload] = None,
+        gravity: Optional[ArrayLike] = None,
+        armature: Optional[ArrayLike] = None,
+    ) -> Robot:
+        """The serial chain ``root`` → ``tip`` of a URDF file (1 to 7 actuated joints).
+
+        ``parameters``: None (θ empty), ``"payload"`` (θ = [m, m·c_x, m·c_y, m·c_z] of
+        ``payload`` on the tip link, np = 4) or ``"link_masses"`` (θ = the moving bodies'
+        masses, np = nq). ``gravity`` (3,) in the root frame (default [0, 0, -9.81]);
+        ``armature`` (nq,) added to M's diagonal. Raises InputError.
+        """
+    @staticmethod
+    def builtin(
+        name: str,
+        parameters: Optional[Literal["payload", "link_masses"]] = None,
+        *,
+        root: Optional[str] = None,
+        tip: Optional[str] = None,
+        payload: Optional[Payload] = None,
+        gravity: Optional[ArrayLike] = None,
+        armature: Optional[ArrayLike] = None,
+    ) -> Robot:
+        """A robot shipped with qilc: ``"two_link"``, ``"panda"``, ``"ur5"``, ``"so101"``."""
+    @staticmethod
+    def builtin_names() -> list[str]: ...
+    @staticmethod
+    def paper_arm(
+        inertia: Optional[ArrayLike] = None,
+        *,
+        m: Optional[ArrayLike] = None,
+        l1: Optional[float] = None,
+        lc: Optional[ArrayLike] = None,
+        g: Optional[float] = None,
+    ) -> Robot:
+        """The paper's 2-link arm (θ = [I1, I2]); defaults m = [1, 1], l1 = 1, lc = [0.5, 0.5],
+        inertia = [1/12, 1/12], g = 9.81."""
+    @property
+    def nq(self) -> int: ...
+    @property
+    def nx(self) -> int: ...
+    @property
+    def np(self) -> int: ...
+    @property
+    def joint_names(self) -> list[str]: ...
+    @property
+    def parameter_names(self) -> list[str]: ...
+    @property
+    def positive_parameters(self) -> list[bool]: ...
+    @property
+    def theta(self) -> F64:
+        """(np,)"""
+    @property
+    def limits(self) -> Limits: ...
+    def with_theta(self, theta: ArrayLike) -> Robot:
+        """The same robot with θ (np,) (finite; masses and inertias > 0)."""
+    def mass_matrix(self, q: ArrayLike, theta: Optional[ArrayLike] = None) -> F64:
+        """M(q; θ): q (nq,) → (nq, nq); (K, nq) → (K, nq, nq)."""
+    def bias(self, q: ArrayLike, qd: ArrayLike, theta: Optional[ArrayLike] = None) -> F64:
+        """C(q, q̇) q̇ + g(q) + friction: (nq,) → (nq,); (K, nq) → (K, nq)."""
+    def gravity(self, q: ArrayLike, theta: Optional[ArrayLike] = None) -> F64:
+        """g(q): (nq,) → (nq,); (K, nq) → (K, nq)."""
+    def forward_dynamics(
+        self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike, theta: Optional[ArrayLike] = None
+    ) -> F64:
+        """q̈ = M⁻¹(τ − bias): (nq,) → (nq,); (K, nq) → (K, nq). SolverError if M is not
+        positive definite."""
+    def inverse_dynamics(
+        self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike, theta: Optional[ArrayLike] = None
+    ) -> F64:
+        """τ = M q̈ + bias: (nq,) → (nq,); (K, nq) → (K, nq)."""
+
+class ServoDict(TypedDict, total=False):
+    kp: ArrayLike
+    kd: ArrayLike
+    torque_limit: Optional[ArrayLike]
+
+class Servo:
+    """τ = sat(u + Kp (q_d − q) + Kd (q̇_d − q̇)); gains (nq,) ≥ 0, optional symmetric
+    actuator limit (nq,) > 0. Wherever a Servo is taken, a dict with the same keys works."""
+
+    def __init__(
+        self, kp: ArrayLike, kd: ArrayLike, torque_limit: Optional[ArrayLike] = None
+    ) -> None: ...
+    @property
+    def kp(self) -> F64: ...
+    @property
+    def kd(self) -> F64: ...
+    @property
+    def torque_limit(self) -> Optional[F64]: ...
+    @property
+    def nq(self) -> int: ...
+
+ServoLike = Union[Servo, ServoDict, Mapping[str, object]]
+
+class Reference:
+    """A desired trajectory q_d, q̇_d, q̈_d at t = 0..=N (sample 0 is every trial's x0)."""
+
+    def __init__(
+        self, dt: float, q: ArrayLike, qd: ArrayLike, qdd: Optional[ArrayLike] = None
+    ) -> None:
+        """From samples q, qd (N+1, nq) (qdd (N+1, nq) by central differences of qd if
+        not given)."""
+    @staticmethod
+    def cosine_swing(
+        dt: float, samples: int, amplitude: ArrayLike, home: Optional[ArrayLike] = None
+    ) -> Reference:
+        """q_d = home + (a/2)(1 − cos 2πt/T), T = samples·dt; amplitude, home (nq,)."""
+    @staticmethod
+    def waypoints(dt: float, samples: int, points: ArrayLike, durations: ArrayLike) -> Reference:
+        """Minimum-jerk segments through points (P, nq) with durations (P−1,) (s)."""
+    @property
+    def dt(self) -> float: ...
+    @property
+    def samples(self) -> int:
+        """N."""
+    @property
+    def nq(self) -> int: ...
+    @property
+    def q(self) -> F64:
+        """(N+1, nq)"""
+    @property
+    def qd(self) -> F64:
+        """(N+1, nq)"""
+    @property
+    def qdd(self) -> F64:
+        """(N+1, nq)"""
+    @property
+    def x(self) -> F64:
+        """[q_d, q̇_d]: (N+1, nx)"""
+    @property
+    def time(self) -> F64:
+        """(N+1,)"""
+
+def linearize(
+    robot: Robot,
+    servo: ServoLike,
+    reference: Reference,
+    x: ArrayLike,
+    u: ArrayLike,
+    theta: Optional[ArrayLike] = None,
+) -> tuple[F64, F64]:
+    """A_t = ∂F/∂x, B_t = ∂F/∂u of the closed-loop step map along x(0..N−1) (N, nx) (or
+    (N+1, nx)) and u(0..N−1) (N, nq), by automatic differentiation.
+    Returns (A (N, nx, nx), B (N, nx, nq))."""
+
+class Trajectory(TypedDict):
+    states: F64
+    """x(0..=N): (N+1, nx)"""
+    torques: F64
+    """τ(0..N−1): (N, nq)"""
+
+def simulate(
+    robot: Robot,
+    servo: ServoLike,
+    reference: Reference,
+    u: ArrayLike,
+    theta: Optional[ArrayLike] = None,
+) -> Trajectory:
+    """One closed-loop trial from x0 = reference.x[0] under u (N, nq)."""
+
+def step_map(
+    robot: Robot,
+    servo: ServoLike,
+    reference: Reference,
+    t: int,
+    x: ArrayLike,
+    u: ArrayLike,
+    theta: Optional[ArrayLike] = None,
+) -> F64:
+    """x(t+1) = F(x, u, t; θ): x (nx,), u (nq,) → (nx,), 0 ≤ t < N."""
+
+# Scenarios ----------------------------------------------------------------------------------
+
+class RunRecords(TypedDict):
+    name: str
+    group: str
+    law: Literal["original", "improved"]
+    estimator: Optional[str]
+    diverged: Optional[str]
+    trial: npt.NDArray[np.int64]
+    """(K,) trial indices, 0 = the initial input."""
+    e_theta: F64
+    """(K, nq) ‖e_θ,j‖₂ over the trial (rad), from the true states."""
+    e_v: F64
+    """(K, nq) ‖e_v,j‖₂ (rad/s)."""
+    rms_theta: F64
+    """(K, nq) RMS angle error (rad)."""
+    max_theta: F64
+    """(K, nq) largest |e_θ| (rad)."""
+    e_theta_sum: F64
+    """(K,) Σ_j ‖e_θ,j‖₂."""
+    du_norm: F64
+    """(K,) ‖u_k − u_{k−1}‖₂."""
+    peak_torque: F64
+    """(K,) largest |τ| applied (N·m)."""
+    update_time: F64
+    """(K,) seconds of the learning step that produced the trial's input."""
+    theta_hat: Optional[F64]
+    """(K, np) the estimate after each trial (NaN rows without one), or None."""
+    max_violation: Optional[F64]
+    """(K,) worst excess over the actuator or rate limit (N·m), or None."""
+    step_solver: Optional[list[Optional[str]]]
+    last_input: F64
+    """(N, nq) the last trial's feed-forward."""
+    last_torques: F64
+    """(N, nq) its applied torques."""
+    last_command: F64
+    """(N, nq) the servo's command before saturation."""
+    last_states: F64
+    """(N, nx) its states x(1..N)."""
+
+class ScenarioResult(TypedDict):
+    scenario: str
+    joint_names: list[str]
+    parameter_names: list[str]
+    true_parameters: F64
+    """(np,)"""
+    reference: F64
+    """q_d(0..=N): (N+1, nq)"""
+    dt: float
+    torque_limit: Optional[F64]
+    """(nq,) or None"""
+    trials_csv: str
+    """The trials.csv `qilc run` writes."""
+    runs: dict[str, RunRecords]
+
+class TrialData(TypedDict):
+    measured: F64
+    """y(1..N): (N, nx)"""
+    torques: F64
+    """τ(0..N−1): (N, nq)"""
+    truth: F64
+    """x(1..N): (N, nx)"""
+
+class Plant:
+    """A scenario's simulated robot (Scenario.simulated_plant())."""
+
+    def run_trial(self, u: ArrayLike) -> TrialData:
+        """One trial under u (N, nq)."""
+    @property
+    def nq(self) -> int: ...
+    @property
+    def samples(self) -> int: ...
+
+class Scenario:
+    """A whole experiment (the TOML files of `qilc run`)."""
+
+    @staticmethod
+    def preset(name: str) -> Scenario: ...
+    @staticmethod
+    def preset_names() -> list[str]: ...
+    @staticmethod
+    def from_toml(text: str, base_dir: Optional[StrPath] = None) -> Scenario: ...
+    @staticmethod
+    def from_file(path: StrPath) -> Scenario: ...
+    def to_toml(self) -> str: ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def description(self) -> str: ...
+    @property
+    def run_names(self) -> list[str]: ...
+    @property
+    def dt(self) -> float: ...
+    @property
+    def samples(self) -> int: ...
+    @property
+    def trials(self) -> int: ...
+    @property
+    def nq(self) -> int: ...
+    def servo(self) -> Servo:
+        """The learner's servo (kp, kd; no saturation)."""
+    def reference(self) -> Reference: ...
+    def run(self) -> ScenarioResult:
+        """Run every run (GIL released). Raises InputError, SolverError, DivergenceError."""
+    def simulated_plant(self) -> Plant: ...
+
+class LearningState(TypedDict):
+    scenario: str
+    fingerprint: str
+    run: str
+    trial: int
+    samples: int
+    schedule: F64
+    theta: F64
+    estimator: F64
+
+class Stepper:
+    """The learning step between trials on a real robot (`qilc step`), with the learning
+    state in ``state_path`` (written atomically)."""
+
+    def __init__(self, scenario: Scenario, run: Optional[str], state_path: StrPath) -> None: ...
+    def first_input(self) -> F64:
+        """Write a fresh state (refuses if the file exists); trial 0's u (N, nq)."""
+    def step(self, u: ArrayLike, y: ArrayLike) -> F64:
+        """Learn from u (N, nq) and y = [q, q̇](1..N) (N, nx); write the state; the next
+        u (N, nq)."""
+    @property
+    def state(self) -> Optional[LearningState]: ...
+    @property
+    def trial(self) -> int: ...
+    @property
+    def state_path(self) -> str: ...
+    @property
+    def nq(self) -> int: ...
+    @property
+    def samples(self) -> int: ...

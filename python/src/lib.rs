@@ -1,0 +1,32 @@
+//! Python bindings of qilc: the `qilc` Python module (PyO3 + numpy, built by maturin).
+//!
+//! Thin over the library's size-independent API ([`qilc::scenario::Scenario`],
+//! [`qilc::hardware::Stepper`]) and, for robots, over its const-generic models through one
+//! run-time dispatch on the joint count (`NQ = 1..=7`, [`robot`]). Arrays are numpy `float64`
+//! in and out; every [`qilc::Error`] becomes a `qilc.QilcError` subclass carrying the Rust
+//! message ([`errors`]); a wrong shape or dtype is a `ValueError` naming the argument and the
+//! expected shape ([`arrays`]); long computations run with the GIL released and behind
+//! `catch_unwind`, so no panic crosses into Python.
+
+mod arrays;
+mod errors;
+mod robot;
+mod scenario;
+
+use pyo3::prelude::*;
+
+/// qilc — estimation-based quadratic iterative learning control for robot manipulators.
+///
+/// Robots (`Robot.from_urdf`, `Robot.builtin`, `Robot.paper_arm`) with their dynamics,
+/// whole experiments (`Scenario`), the learning step between trials on a real robot
+/// (`Stepper`), and the linearization of the closed-loop step map (`linearize`, `simulate`,
+/// `step_map`). Arrays are numpy float64; shapes are in each docstring, with `nq` joints,
+/// `nx = 2·nq` states `[q; q̇]`, `np` parameters θ and `N` samples per trial.
+#[pymodule(name = "qilc")]
+fn qilc_python(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    errors::register(m)?;
+    robot::register(m)?;
+    scenario::register(m)?;
+    Ok(())
+}

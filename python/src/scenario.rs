@@ -1,0 +1,566 @@
+//! Scenarios, their results, the simulated plant and the learning step for hardware — all
+//! over the library's size-independent API (`Scenario::run`, `ScenarioPlant`,
+//! `hardware::Stepper`), so no dispatch is needed here except for the reference.
+
+use std::path::PathBuf;
+use std::sync::Mutex;
+
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use qilc::hardware::{LearningState, Stepper as RustStepper, write_atomically};
+use qilc::scenario::{RunResult, Scenario as RustScenario, ScenarioPlant, ScenarioResult};
+
+use crate::arrays::{self, Dim};
+use crate::errors::{detached, guarded, input_error, to_py, to_py_prefixed};
+use crate::robot::{PyReference, RefData, Servo, ServoData, with_joints};
+
+/// A whole experiment: robot (true and nominal parameters), grid, reference, servo loop,
+/// plant noise and the learning runs that share them — the scenario files of `qilc run`.
+///
+/// Build one with `Scenario.preset(name)`, `Scenario.from_toml(text)` or
+/// `Scenario.from_file(path)`; `to_toml()` gives the file back (bit for bit). Shapes: `nq`
+/// joints, `nx = 2·nq` states, `np` parameters θ, `N = samples`, `K` trials of a run
+/// (trial 0, the initial input, and the learning trials).
+#[pyclass(name = "Scenario", module = "qilc", frozen)]
+#[derive(Clone)]
+pub(crate) struct Scenario {
+    pub(crate) inner: RustScenario,
+}
+
+fn reference_of<const NQ: usize, const NX: usize>(s: &RustScenario) -> qilc::Result<RefData> {
+    Ok(RefData::from_typed(&s.reference_for::<NQ>()?))
+}
+
+#[pymethods]
+impl Scenario {
+    /// Scenario.preset(name) -> Scenario
+    /// --
+    ///
+    /// A built-in preset (`Scenario.preset_names()`; `qilc scenario NAME` prints the same).
+    /// Raises InputError for an unknown name.
+    #[staticmethod]
+    fn preset(py: Python<'_>, name: &str) -> PyResult<Self> {
+        match RustScenario::preset(name) {
+            Some(inner) => Ok(Self { inner }),
+            None => Err(to_py(
+                py,
+                qilc::Error::ScenarioInvalid {
+                    field: "name".into(),
+                    reason: format!(
+                        "no preset `{name}`; presets: {}",
+                        RustScenario::preset_names().join(", ")
+                    ),
+                },
+            )),
+        }
+    }
+
+    /// Scenario.preset_names() -> list[str]
+    /// --
+    ///
+    /// The names of the built-in presets.
+    #[staticmethod]
+    fn preset_names() -> Vec<&'static str> {
+        RustScenario::preset_names().to_vec()
+    }
+
+    /// Scenario.from_toml(text, base_dir=None) -> Scenario
+    /// --
+    ///
+    /// Parse and check a scenario (TOML, the format of `qilc run`). Relative paths in it (a
+    /// URDF, a CSV reference) are taken from `base_dir`, default the current directory.
+    /// Raises InputError naming the line, column and field.
+    #[staticmethod]
+    #[pyo3(signature = (text, base_dir=None))]
+    fn from_toml(py: Python<'_>, text: &str, base_dir: Option<PathBuf>) -> PyResult<Self> {
+        let inner = detached(py, || RustScenario::from_toml_in(text, base_dir))?;
+        Ok(Self { inner })
+    }
+
+    /// Scenario.from_file(path) -> Scenario
+    /// --
+    ///
+    /// Read and check a scenario file; relative paths in it are taken from its directory.
+    #[staticmethod]
+    fn from_file(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
+        let inner = detached(py, || RustScenario::from_file(&path))?;
+        Ok(Self { inner })
+    }
+
+    /// to_toml() -> str
+    /// --
+    ///
+    /// The scenario as TOML (floats in their shortest exact form: parsing it gives back the
+    /// same scenario bit for bit).
+    fn to_toml(&self) -> String {
+        self.inner.to_toml()
+    }
+
+    /// The scenario's name.
+    #[getter]
+    fn name(&self) -> String {
+        self.inner.name.clone()
+    }
+
+    /// One line on what the scenario shows.
+    #[getter]
+    fn description(&self) -> String {
+        self.inner.description.clone()
+    }
+
+    /// The names of its runs, in order.
+    #[getter]
+    fn run_names(&self) -> Vec<String> {
+        self.inner.runs.iter().map(|r| r.name.clone()).collect()
+    }
+
+    /// Sampling period dt (s).
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.inner.grid.dt
+    }
+
+    /// Samples per trial N.
+    #[getter]
+    fn samples(&self) -> usize {
+        self.inner.grid.samples
+    }
+
+    /// Learning trials per run (after trial 0).
+    #[getter]
+    fn trials(&self) -> usize {
+        self.inner.learning.trials
+    }
+
+    /// The robot's joint count nq (resolves the robot; raises InputError if it cannot).
+    #[getter]
+    fn nq(&self, py: Python<'_>) -> PyResult<usize> {
+        guarded(py, || self.inner.joint_count())
+    }
+
+    /// servo() -> Servo
+    /// --
+    ///
+    /// The servo loop as the learner models it: the scenario's kp, kd, without saturation
+    /// (the simulated plant saturates at `servo.torque_limit` or the URDF's effort limits).
+    fn servo(&self) -> Servo {
+        let s = &self.inner.servo;
+        Servo {
+            data: ServoData {
+                kp: s.kp.clone(),
+                kd: s.kd.clone(),
+                torque_limit: None,
+            },
+        }
+    }
+
+    /// reference() -> Reference
+    /// --
+    ///
+    /// The scenario's desired trajectory on its grid (q_d, q̇_d, q̈_d at t = 0..=N).
+    fn reference(&self, py: Python<'_>) -> PyResult<PyReference> {
+        let s = &self.inner;
+        let data = detached(py, || {
+            let nq = s.joint_count()?;
+            with_joints!(nq, reference_of(s))
+        })?;
+        Ok(PyReference { data })
+    }
+
+    /// run() -> dict
+    /// --
+    ///
+    /// Run every run of the scenario (the GIL is released meanwhile) and return the results:
+    ///
+    /// * "scenario": str; "joint_names": list[str] (nq); "parameter_names": list[str] (np);
+    ///   "true_parameters": (np,); "reference": q_d(0..=N) (N+1, nq); "dt": float;
+    ///   "torque_limit": (nq,) or None (the plant's actuator limit);
+    /// * "trials_csv": str, the `trials.csv` that `qilc run` writes for the same scenario;
+    /// * "runs": dict run name → dict, in the scenario's order, each with
+    ///   "name", "group", "law" ("original"/"improved"), "estimator" (str or None),
+    ///   "diverged" (the message, when `learning.keep_diverged` let a run end early, else
+    ///   None); per trial k = 0..K−1: "trial" (K,) int64, "e_theta", "e_v", "rms_theta",
+    ///   "max_theta" (K, nq) (rad, rad/s; per-joint 2-norms, RMS and largest |e_θ| over the
+    ///   trial, from the true states), "e_theta_sum" (K,), "du_norm" (K,), "peak_torque" (K,)
+    ///   (N·m), "update_time" (K,) (s, the learning step that produced the trial's input),
+    ///   "theta_hat" (K, np) or None (the estimate after each trial; NaN in a row without
+    ///   one), "max_violation" (K,) or None (N·m, when the robot has limits), "step_solver"
+    ///   list[str | None] (K) or None; and the last trial's "last_input" u (N, nq),
+    ///   "last_torques" τ (N, nq), "last_command" τ̃ before saturation (N, nq),
+    ///   "last_states" x(1..N) (N, nx).
+    ///
+    /// Raises InputError for a scenario that cannot run, SolverError or DivergenceError when
+    /// a run fails.
+    fn run<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let s = &self.inner;
+        let (result, csv) = detached(py, || {
+            let result = s.run(|_, _| {})?;
+            let csv = qilc::report::trials_csv(&result);
+            Ok((result, csv))
+        })?;
+        result_dict(py, s, &result, csv)
+    }
+
+    /// simulated_plant() -> Plant
+    /// --
+    ///
+    /// The scenario's simulated robot (true parameters, actuator saturation, measurement
+    /// noise from `plant.seed`), to drive trial by trial — e.g. with a `Stepper`, as a test
+    /// bench for the hardware loop. Its noise generator runs on across trials, as in `run()`.
+    fn simulated_plant(&self, py: Python<'_>) -> PyResult<Plant> {
+        let s = &self.inner;
+        let plant = detached(py, || s.simulated_plant())?;
+        let nq = guarded(py, || s.joint_count())?;
+        Ok(Plant {
+            inner: Mutex::new(plant),
+            nq,
+            n: s.grid.samples,
+        })
+    }
+
+    fn __eq__(&self, other: &Bound<'_, PyAny>) -> bool {
+        other
+            .cast::<Scenario>()
+            .is_ok_and(|o| o.get().inner == self.inner)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Scenario({:?}, runs={:?})",
+            self.inner.name,
+            self.run_names()
+        )
+    }
+}
+
+fn run_dict<'py>(
+    py: Python<'py>,
+    run: &RunResult,
+    nq: usize,
+    np: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let k = run.trials.len();
+    d.set_item("name", &run.name)?;
+    d.set_item("group", &run.group)?;
+    d.set_item("law", run.law.name())?;
+    d.set_item("estimator", run.estimator)?;
+    d.set_item("diverged", run.diverged.as_ref().map(|e| e.to_string()))?;
+    let trial: Vec<i64> = run.trials.iter().map(|t| t.index as i64).collect();
+    d.set_item("trial", numpy::PyArray1::from_vec(py, trial))?;
+    let per_joint = |f: &dyn Fn(&qilc::scenario::TrialRow) -> &Vec<f64>| -> PyResult<_> {
+        let v: Vec<f64> = run.trials.iter().flat_map(|t| f(t).clone()).collect();
+        arrays::array(py, v, &[k, nq])
+    };
+    d.set_item("e_theta", per_joint(&|t| &t.e_theta)?)?;
+    d.set_item("e_v", per_joint(&|t| &t.e_v)?)?;
+    d.set_item("rms_theta", per_joint(&|t| &t.rms_theta)?)?;
+    d.set_item("max_theta", per_joint(&|t| &t.max_theta)?)?;
+    let scalar = |f: &dyn Fn(&qilc::scenario::TrialRow) -> f64| {
+        arrays::vector(py, run.trials.iter().map(f).collect())
+    };
+    d.set_item("e_theta_sum", scalar(&|t| t.e_theta_sum())?)?;
+    d.set_item("du_norm", scalar(&|t| t.du_norm)?)?;
+    d.set_item("peak_torque", scalar(&|t| t.peak_torque)?)?;
+    d.set_item("update_time", scalar(&|t| t.update_time.as_secs_f64())?)?;
+    let theta_hat = if run.trials.iter().any(|t| t.theta_hat.is_some()) {
+        let v: Vec<f64> = run
+            .trials
+            .iter()
+            .flat_map(|t| t.theta_hat.clone().unwrap_or_else(|| vec![f64::NAN; np]))
+            .collect();
+        Some(arrays::array(py, v, &[k, np])?)
+    } else {
+        None
+    };
+    d.set_item("theta_hat", theta_hat)?;
+    let violation = if run.trials.iter().any(|t| t.max_violation.is_some()) {
+        Some(scalar(&|t| t.max_violation.unwrap_or(f64::NAN))?)
+    } else {
+        None
+    };
+    d.set_item("max_violation", violation)?;
+    let solvers: Option<Vec<Option<&str>>> = run
+        .trials
+        .iter()
+        .any(|t| t.step_solver.is_some())
+        .then(|| run.trials.iter().map(|t| t.step_solver).collect());
+    d.set_item("step_solver", solvers)?;
+    d.set_item("last_input", arrays::matrix(py, &run.last_input, nq)?)?;
+    d.set_item("last_torques", arrays::matrix(py, &run.last_torques, nq)?)?;
+    d.set_item("last_command", arrays::matrix(py, &run.last_command, nq)?)?;
+    d.set_item("last_states", arrays::matrix(py, &run.last_states, 2 * nq)?)?;
+    Ok(d)
+}
+
+fn result_dict<'py>(
+    py: Python<'py>,
+    s: &RustScenario,
+    r: &ScenarioResult,
+    csv: String,
+) -> PyResult<Bound<'py, PyDict>> {
+    let nq = r.joint_names.len();
+    let np = r.parameter_names.len();
+    let d = PyDict::new(py);
+    d.set_item("scenario", &s.name)?;
+    d.set_item("joint_names", r.joint_names.clone())?;
+    d.set_item("parameter_names", r.parameter_names.clone())?;
+    d.set_item(
+        "true_parameters",
+        arrays::vector(py, r.true_parameters.clone())?,
+    )?;
+    d.set_item("reference", arrays::matrix(py, &r.reference, nq)?)?;
+    d.set_item("dt", r.dt)?;
+    d.set_item(
+        "torque_limit",
+        r.torque_limit
+            .clone()
+            .map(|v| arrays::vector(py, v))
+            .transpose()?,
+    )?;
+    d.set_item("trials_csv", csv)?;
+    let runs = PyDict::new(py);
+    for run in &r.runs {
+        runs.set_item(&run.name, run_dict(py, run, nq, np)?)?;
+    }
+    d.set_item("runs", runs)?;
+    Ok(d)
+}
+
+/// A scenario's simulated robot, trial by trial (`Scenario.simulated_plant()`).
+#[pyclass(name = "Plant", module = "qilc", frozen)]
+pub(crate) struct Plant {
+    inner: Mutex<ScenarioPlant>,
+    nq: usize,
+    n: usize,
+}
+
+#[pymethods]
+impl Plant {
+    /// run_trial(u) -> dict
+    /// --
+    ///
+    /// Run one trial under the feed-forward u(0..N−1), (N, nq). Returns {"measured": y(1..N)
+    /// (N, nx) (with the scenario's measurement noise), "torques": τ(0..N−1) (N, nq) (applied,
+    /// after saturation), "truth": x(1..N) (N, nx) (the true states)}.
+    fn run_trial<'py>(
+        &self,
+        py: Python<'py>,
+        u: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let (nq, n) = (self.nq, self.n);
+        let u = arrays::read(u, "u", &[Dim(n, "N"), Dim(nq, "nq")])?;
+        let rows: Vec<Vec<f64>> = u.chunks(nq).map(<[f64]>::to_vec).collect();
+        let inner = &self.inner;
+        let data = detached(py, move || {
+            let mut plant = inner.lock().map_err(|_| qilc::Error::InvalidParameter {
+                name: "plant",
+                value: f64::NAN,
+                reason: "a previous trial panicked; build a new plant",
+            })?;
+            plant.run_trial(&rows)
+        })?;
+        let d = PyDict::new(py);
+        d.set_item("measured", arrays::matrix(py, &data.measured, 2 * nq)?)?;
+        d.set_item("torques", arrays::matrix(py, &data.torques, nq)?)?;
+        d.set_item("truth", arrays::matrix(py, &data.truth, 2 * nq)?)?;
+        Ok(d)
+    }
+
+    /// Number of joints.
+    #[getter]
+    fn nq(&self) -> usize {
+        self.nq
+    }
+
+    /// Samples per trial N.
+    #[getter]
+    fn samples(&self) -> usize {
+        self.n
+    }
+}
+
+/// The learning step between trials on a real robot: what `qilc step` does, from Python.
+///
+/// Stepper(scenario, run, state_path): the learning steps of the run named `run` of the
+/// scenario (None if it has one run), with the learning state in the file `state_path`
+/// (TOML, the same file `qilc step --state` reads and writes; written atomically: a
+/// temporary file in the same directory, flushed, then renamed, so a crash never loses or
+/// corrupts it).
+///
+/// `first_input()` starts (like `qilc step --init`: refuses if the state file exists) and
+/// returns trial 0's feed-forward; after each trial `step(u, y)` reads the state, learns from
+/// the trial's feed-forward u (N, nq) and measurements y = [q, q̇](1..N) (N, nx), writes the
+/// new state and returns the next feed-forward (N, nq). A state from another scenario, run or
+/// grid is refused with InputError, as by `qilc step`.
+#[pyclass(name = "Stepper", module = "qilc", frozen)]
+pub(crate) struct Stepper {
+    scenario: RustScenario,
+    run: Option<String>,
+    path: PathBuf,
+    nq: usize,
+}
+
+impl Stepper {
+    fn stepper(&self) -> qilc::Result<RustStepper<'_>> {
+        RustStepper::new(&self.scenario, self.run.as_deref())
+    }
+
+    fn read_state(&self, py: Python<'_>) -> PyResult<LearningState> {
+        let text = std::fs::read_to_string(&self.path).map_err(|e| {
+            to_py(
+                py,
+                qilc::Error::Io {
+                    path: self.path.display().to_string(),
+                    reason: format!("{e} (call first_input() to start a learning state)"),
+                },
+            )
+        })?;
+        LearningState::from_toml(&text)
+            .map_err(|e| to_py_prefixed(py, e, Some(&self.path.display().to_string())))
+    }
+}
+
+#[pymethods]
+impl Stepper {
+    #[new]
+    #[pyo3(signature = (scenario, run, state_path))]
+    fn py_new(
+        py: Python<'_>,
+        scenario: &Bound<'_, Scenario>,
+        run: Option<String>,
+        state_path: PathBuf,
+    ) -> PyResult<Self> {
+        let scenario = scenario.get().inner.clone();
+        let nq = guarded(py, || {
+            let stepper = RustStepper::new(&scenario, run.as_deref())?;
+            stepper.joints()
+        })?;
+        Ok(Self {
+            scenario,
+            run,
+            path: state_path,
+            nq,
+        })
+    }
+
+    /// first_input() -> ndarray
+    /// --
+    ///
+    /// Start learning: write a fresh learning state to `state_path` and return trial 0's
+    /// feed-forward u(0..N−1), (N, nq). Refuses (InputError) if the state file exists —
+    /// delete it to start over.
+    fn first_input<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        if self.path.exists() {
+            return Err(input_error(
+                py,
+                "StateExists",
+                format!(
+                    "{} exists: refusing to overwrite a learning state (delete it to start over)",
+                    self.path.display()
+                ),
+            ));
+        }
+        let u = detached(py, || {
+            let (u, state) = self.stepper()?.init()?;
+            write_atomically(&self.path, &state.to_toml())?;
+            Ok(u)
+        })?;
+        arrays::matrix(py, &u, self.nq)
+    }
+
+    /// step(u, y) -> ndarray
+    /// --
+    ///
+    /// One learning step from the last trial: its applied feed-forward u(0..N−1), (N, nq),
+    /// and measurements y(1..N) = [q1..qn, q̇1..q̇n] per sample, (N, nx). Reads the state
+    /// file, checks it belongs to this scenario and run, learns, writes the new state
+    /// atomically and returns the next trial's feed-forward, (N, nq). The GIL is released
+    /// during the step.
+    fn step<'py>(
+        &self,
+        py: Python<'py>,
+        u: &Bound<'py, PyAny>,
+        y: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let (nq, n) = (self.nq, self.scenario.grid.samples);
+        let u = arrays::read(u, "u", &[Dim(n, "N"), Dim(nq, "nq")])?;
+        let y = arrays::read(y, "y", &[Dim(n, "N"), Dim(2 * nq, "nx")])?;
+        let state = self.read_state(py)?;
+        let u: Vec<Vec<f64>> = u.chunks(nq).map(<[f64]>::to_vec).collect();
+        let y: Vec<Vec<f64>> = y.chunks(2 * nq).map(<[f64]>::to_vec).collect();
+        // Errors of the step itself are prefixed with the state file, as `qilc step` prints
+        // them (the inner result); writing the state names its file already (the outer one).
+        let learned = detached(py, || {
+            let stepper = self.stepper()?;
+            let (next, new_state) = match stepper.step(&state, &u, &y) {
+                Ok(v) => v,
+                Err(e) => return Ok(Err(e)),
+            };
+            write_atomically(&self.path, &new_state.to_toml())?;
+            Ok(Ok(next))
+        })?;
+        let next =
+            learned.map_err(|e| to_py_prefixed(py, e, Some(&self.path.display().to_string())))?;
+        arrays::matrix(py, &next, nq)
+    }
+
+    /// The learning state in the file, as a dict (`scenario`, `fingerprint`, `run`, `trial`,
+    /// `samples`, `schedule`, `theta`, `estimator`), or None when there is no file yet.
+    #[getter]
+    fn state<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        if !self.path.exists() {
+            return Ok(None);
+        }
+        let s = self.read_state(py)?;
+        let d = PyDict::new(py);
+        d.set_item("scenario", s.scenario)?;
+        d.set_item("fingerprint", s.fingerprint)?;
+        d.set_item("run", s.run)?;
+        d.set_item("trial", s.trial)?;
+        d.set_item("samples", s.samples)?;
+        d.set_item("schedule", arrays::vector(py, s.schedule)?)?;
+        d.set_item("theta", arrays::vector(py, s.theta)?)?;
+        d.set_item("estimator", arrays::vector(py, s.estimator)?)?;
+        Ok(Some(d))
+    }
+
+    /// The index of the trial whose data the next `step` consumes (0 after `first_input`).
+    #[getter]
+    fn trial(&self, py: Python<'_>) -> PyResult<usize> {
+        Ok(self.read_state(py)?.trial)
+    }
+
+    /// The learning-state file.
+    #[getter]
+    fn state_path(&self) -> PathBuf {
+        self.path.clone()
+    }
+
+    /// Number of joints nq.
+    #[getter]
+    fn nq(&self) -> usize {
+        self.nq
+    }
+
+    /// Samples per trial N.
+    #[getter]
+    fn samples(&self) -> usize {
+        self.scenario.grid.samples
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Stepper(scenario={:?}, run={:?}, state_path={:?})",
+            self.scenario.name, self.run, self.path
+        )
+    }
+}
+
+/// Register the classes of this module.
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Scenario>()?;
+    m.add_class::<Plant>()?;
+    m.add_class::<Stepper>()?;
+    Ok(())
+}

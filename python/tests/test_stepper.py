@@ -1,0 +1,161 @@
+"""`qilc.Stepper`: the hardware learning loop from Python. Driven by the scenario's simulated
+plant it reproduces `Scenario.run()` to the bit; it reads and writes the same atomic state
+file as `qilc step` and refuses what `qilc step` refuses."""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import qilc
+from conftest import qilc_cli
+
+
+def drive(scenario: qilc.Scenario, run: str, state: Path):
+    """Run the hardware loop on the simulated plant: per trial the input, the plant's data
+    and the learning state after the step."""
+    stepper = qilc.Stepper(scenario, run, state)
+    plant = scenario.simulated_plant()
+    u = stepper.first_input()
+    trials = []
+    for _ in range(scenario.trials):
+        data = plant.run_trial(u)
+        nxt = stepper.step(u, data["measured"])
+        trials.append((u, data, stepper.state))
+        u = nxt
+    trials.append((u, plant.run_trial(u), stepper.state))
+    return trials
+
+
+@pytest.mark.parametrize(
+    "preset,run",
+    [("convergence", "original"), ("convergence", "improved"), ("robustness", "ukf"), ("robustness", "raw")],
+)
+def test_stepper_reproduces_run(preset, run, tmp_path):
+    scenario = qilc.Scenario.preset(preset)
+    expected = scenario.run()["runs"][run]
+    trials = drive(scenario, run, tmp_path / "state.toml")
+    assert len(trials) == len(expected["trial"])
+    u_last, data_last, state = trials[-1]
+    assert np.array_equal(u_last, expected["last_input"])
+    assert np.array_equal(data_last["truth"], expected["last_states"])
+    assert np.array_equal(data_last["torques"], expected["last_torques"])
+    assert state["trial"] == scenario.trials
+    # Per trial: the true error norms and the parameter estimate the state carries.
+    ref = scenario.reference().q[1:]
+    for k, (u, data, st) in enumerate(trials):
+        e = np.sqrt(((ref - data["truth"][:, : ref.shape[1]]) ** 2).sum(axis=0))
+        np.testing.assert_allclose(e, expected["e_theta"][k], rtol=1e-12)
+        if expected["theta_hat"] is not None and k < len(trials) - 1:
+            assert np.array_equal(st["theta"], expected["theta_hat"][k]), k
+
+
+def test_state_file_is_the_cli_s(tmp_path):
+    """A state started from Python continues under `qilc step`, and `qilc step` computes the
+    same next input as `Stepper.step` from the same state."""
+    scenario = qilc.Scenario.preset("robustness")
+    path = tmp_path / "robustness.toml"
+    path.write_text(scenario.to_toml())
+    state = tmp_path / "state.toml"
+    stepper = qilc.Stepper(scenario, "ukf", state)
+    plant = scenario.simulated_plant()
+    u = stepper.first_input()
+    y = plant.run_trial(u)["measured"]
+    u1 = stepper.step(u, y)
+    y1 = plant.run_trial(u1)["measured"]
+    # Both learn from trial 1, from copies of the same state.
+    state_cli = tmp_path / "state_cli.toml"
+    state_cli.write_bytes(state.read_bytes())
+    dt, n = scenario.dt, scenario.samples
+    with open(tmp_path / "u.csv", "w") as f:
+        f.write("t," + ",".join(f"u{j + 1}" for j in range(u1.shape[1])) + "\n")
+        for t, row in enumerate(u1):
+            f.write(",".join([repr(float(t * dt))] + [repr(float(v)) for v in row]) + "\n")
+    with open(tmp_path / "y.csv", "w") as f:
+        nq = u1.shape[1]
+        f.write("t," + ",".join([f"q{j + 1}" for j in range(nq)] + [f"qd{j + 1}" for j in range(nq)]) + "\n")
+        for t, row in enumerate(y1):
+            f.write(",".join([repr(float((t + 1) * dt))] + [repr(float(v)) for v in row]) + "\n")
+    qilc_cli(
+        "step", "--scenario", str(path), "--run", "ukf", "--state", str(state_cli),
+        "--input", str(tmp_path / "u.csv"), "--measured", str(tmp_path / "y.csv"),
+        "--output", str(tmp_path / "u2.csv"),
+    )
+    u2 = stepper.step(u1, y1)
+    rows = list(csv.reader(io.StringIO((tmp_path / "u2.csv").read_text())))
+    u2_cli = np.array([[float(v) for v in r[1:]] for r in rows[1:]])
+    assert np.array_equal(u2, u2_cli)
+    assert state.read_text() == state_cli.read_text()
+    assert n == len(u2)
+
+
+def test_refusals(tmp_path):
+    conv = qilc.Scenario.preset("convergence")
+    state = tmp_path / "state.toml"
+    # Several runs and none chosen; an unknown run.
+    with pytest.raises(qilc.InputError, match="choose one"):
+        qilc.Stepper(conv, None, state)
+    with pytest.raises(qilc.InputError, match="no run named `fast`"):
+        qilc.Stepper(conv, "fast", state)
+    stepper = qilc.Stepper(conv, "improved", state)
+    u0 = stepper.first_input()
+    y0 = np.zeros((conv.samples, 4))
+    # A second start would overwrite the state.
+    before = state.read_text()
+    with pytest.raises(qilc.InputError, match="refusing to overwrite") as e:
+        stepper.first_input()
+    assert e.value.kind == "StateExists"
+    assert state.read_text() == before
+    # The state belongs to another run, another scenario, another grid.
+    with pytest.raises(qilc.InputError, match="belongs to run `improved`, not `original`"):
+        qilc.Stepper(conv, "original", state).step(u0, y0)
+    other = qilc.Scenario.from_toml(conv.to_toml().replace("seed = 0", "seed = 1"))
+    with pytest.raises(qilc.InputError, match="fingerprint") as e:
+        qilc.Stepper(other, "improved", state).step(u0, y0)
+    assert str(e.value).startswith(str(state))
+    # A corrupt state, a missing one.
+    bad = tmp_path / "bad.toml"
+    bad.write_text("scenario = 'convergence'\ntrial = 'x'\n")
+    with pytest.raises(qilc.InputError, match="learning state") as e:
+        qilc.Stepper(conv, "improved", bad).step(u0, y0)
+    assert e.value.kind == "DataFile"
+    with pytest.raises(qilc.InputError, match="first_input") as e:
+        qilc.Stepper(conv, "improved", tmp_path / "none.toml").step(u0, y0)
+    assert e.value.kind == "Io"
+    # Data of the wrong shape or dtype: ValueError naming the argument and shape.
+    with pytest.raises(ValueError, match=r"`u`: expected a float64 array of shape \(N, nq\) = \(200, 2\), got shape \(199, 2\)"):
+        stepper.step(u0[:-1], y0)
+    with pytest.raises(ValueError, match=r"`y`: .*\(N, nx\) = \(200, 4\)"):
+        stepper.step(u0, y0[:, :2])
+    with pytest.raises(ValueError, match="`u`: .*got dtype float32"):
+        stepper.step(u0.astype(np.float32), y0)
+    # Non-finite measurements: the library's InputError, the state untouched.
+    y_nan = y0.copy()
+    y_nan[3, 1] = np.nan
+    with pytest.raises(qilc.InputError, match="non-finite value in measured states at sample 3, component 1"):
+        stepper.step(u0, y_nan)
+    assert state.read_text() == before
+    assert stepper.trial == 0
+
+
+def test_atomic_write_keeps_the_old_state(tmp_path, monkeypatch):
+    """A crash between writing and renaming (injected) leaves the old state and no temp file."""
+    conv = qilc.Scenario.preset("convergence")
+    state = tmp_path / "state.toml"
+    stepper = qilc.Stepper(conv, "improved", state)
+    u0 = stepper.first_input()
+    y0 = conv.simulated_plant().run_trial(u0)["measured"]
+    before = state.read_text()
+    monkeypatch.setenv("QILC_FAIL_BEFORE_RENAME", "1")
+    with pytest.raises(qilc.InputError, match="injected failure before rename"):
+        stepper.step(u0, y0)
+    monkeypatch.delenv("QILC_FAIL_BEFORE_RENAME")
+    assert state.read_text() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["state.toml"]
+    u1 = stepper.step(u0, y0)  # repeating the step works and moves on
+    assert stepper.trial == 1 and u1.shape == u0.shape
