@@ -557,8 +557,59 @@ impl Stepper {
     }
 }
 
+/// _bench_step(stepper, u, y, reps) -> list[tuple[float, float]]
+/// --
+///
+/// For `python/bench`: `reps` learning steps run in a loop inside Rust, each exactly what
+/// `Stepper.step(u, y)` does past the Python boundary (read and parse the state file, learn,
+/// write the state atomically), from the same state every time (the file is restored between
+/// steps, untimed, and at the end). Per step: (seconds in all, seconds of which reading,
+/// parsing, rendering and atomically writing the state file). Not part of the API.
+#[pyfunction]
+fn _bench_step(
+    py: Python<'_>,
+    stepper: &Bound<'_, Stepper>,
+    u: &Bound<'_, PyAny>,
+    y: &Bound<'_, PyAny>,
+    reps: usize,
+) -> PyResult<Vec<(f64, f64)>> {
+    let s = stepper.get();
+    let (nq, n) = (s.nq, s.scenario.grid.samples);
+    let u = arrays::read(u, "u", &[Dim(n, "N"), Dim(nq, "nq")])?;
+    let y = arrays::read(y, "y", &[Dim(n, "N"), Dim(2 * nq, "nx")])?;
+    let u: Vec<Vec<f64>> = u.chunks(nq).map(<[f64]>::to_vec).collect();
+    let y: Vec<Vec<f64>> = y.chunks(2 * nq).map(<[f64]>::to_vec).collect();
+    detached(py, || {
+        let io = |e: std::io::Error| qilc::Error::Io {
+            path: s.path.display().to_string(),
+            reason: e.to_string(),
+        };
+        let original = std::fs::read(&s.path).map_err(io)?;
+        let mut times = Vec::with_capacity(reps);
+        for _ in 0..reps {
+            std::fs::write(&s.path, &original).map_err(io)?;
+            let start = std::time::Instant::now();
+            let text = std::fs::read_to_string(&s.path).map_err(io)?;
+            let state = LearningState::from_toml(&text)?;
+            let read = start.elapsed();
+            let (next, new_state) = s.stepper()?.step(&state, &u, &y)?;
+            let learned = start.elapsed();
+            write_atomically(&s.path, &new_state.to_toml())?;
+            let total = start.elapsed();
+            times.push((
+                total.as_secs_f64(),
+                (read + (total - learned)).as_secs_f64(),
+            ));
+            std::hint::black_box(next);
+        }
+        std::fs::write(&s.path, &original).map_err(io)?;
+        Ok(times)
+    })
+}
+
 /// Register the classes of this module.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(_bench_step, m)?)?;
     m.add_class::<Scenario>()?;
     m.add_class::<Plant>()?;
     m.add_class::<Stepper>()?;

@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# CI of the Python bindings, called by .ci/run after the cargo tests: formatting and lints of
+# the extension crate, then `pip install ./python` into a fresh virtual environment (the whole
+# set-up a user does) and the pytest suite, which compares the bindings with the `qilc` binary
+# of the root crate (built by `cargo run --release` if it is not already).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+python=${PYTHON:-python3}
+
+echo "== python: cargo fmt --check -p qilc-python"
+cargo fmt -p qilc-python --check
+
+echo "== python: cargo clippy --release -p qilc-python --all-targets -- -D warnings"
+cargo clippy --release -p qilc-python --all-targets -- -D warnings
+
+echo "== python: the bindings need the maths alone (no clap, plotters, indicatif)"
+if cargo tree -p qilc-python -e normal --prefix none | grep -E '^(clap|plotters|indicatif) v'; then
+  echo "qilc-python depends on a command-line crate: qilc must be used with default-features = false" >&2
+  exit 1
+fi
+
+venv=$(mktemp -d)
+trap 'rm -rf "$venv"' EXIT
+echo "== python: pip install ./python into a fresh venv ($("$python" --version))"
+"$python" -m venv "$venv"
+"$venv/bin/python" -m pip install --quiet --upgrade pip
+start=$(date +%s)
+"$venv/bin/python" -m pip install --quiet ./python
+echo "pip install ./python: $(( $(date +%s) - start )) s"
+"$venv/bin/python" -m pip install --quiet pytest numpy
+
+echo "== python: pytest"
+cd python
+"$venv/bin/python" -m pytest -q tests
