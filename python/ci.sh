@@ -7,6 +7,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 python=${PYTHON:-python3}
+ci_start=$(date +%s)
 
 echo "== python: cargo fmt --check -p qilc-python"
 cargo fmt -p qilc-python --check
@@ -20,7 +21,11 @@ if cargo tree -p qilc-python -e normal --prefix none | grep -E '^(clap|plotters|
   exit 1
 fi
 
-venv=$(mktemp -d)
+# A fresh venv every time, but always at the same path: maturin hands the interpreter's path to
+# PyO3's build script (PYO3_PYTHON), so a new random path would rebuild pyo3, numpy and the
+# extension crate on every run (minutes on 2 cores) for nothing.
+venv="${CARGO_TARGET_DIR:-$PWD/target}/python-ci-venv"
+rm -rf "$venv"
 trap 'rm -rf "$venv"' EXIT
 echo "== python: pip install ./python into a fresh venv ($("$python" --version))"
 "$python" -m venv "$venv"
@@ -32,4 +37,6 @@ echo "pip install ./python: $(( $(date +%s) - start )) s"
 
 echo "== python: pytest"
 cd python
+start=$(date +%s)
 "$venv/bin/python" -m pytest -q tests
+echo "pytest: $(( $(date +%s) - start )) s; python/ci.sh: $(( $(date +%s) - ci_start )) s"

@@ -39,6 +39,12 @@ class SolverError(QilcError):
 class DivergenceError(QilcError):
     """A simulation, trial or filter that went non-finite or past the divergence limit."""
 
+class ResourceError(QilcError):
+    """Valid settings too large for this machine, refused before anything is allocated: a
+    computation needing more memory than the budget (``kind == "OutOfMemory"``; the budget is
+    the environment variable ``QILC_MEMORY_LIMIT`` in bytes, else the available memory), or a
+    dense analysis past its size limit (``"DenseTooLarge"``)."""
+
 # Robots -------------------------------------------------------------------------------------
 
 class Payload(TypedDict, total=False):
@@ -347,7 +353,8 @@ class Scenario:
         """The learner's servo (kp, kd; no saturation)."""
     def reference(self) -> Reference: ...
     def run(self) -> ScenarioResult:
-        """Run every run (GIL released). Raises InputError, SolverError, DivergenceError."""
+        """Run every run (GIL released). Raises InputError, SolverError, DivergenceError,
+        ResourceError (a run that would not fit in memory, refused before it starts)."""
     def simulated_plant(self) -> Plant: ...
 
 class LearningState(TypedDict):

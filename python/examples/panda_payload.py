@@ -14,8 +14,11 @@ from __future__ import annotations
 
 import argparse
 import time
-import tomllib  # Python ≥ 3.11
 
+try:
+    import tomllib  # Python ≥ 3.11: the believed payload, read from the scenario's TOML
+except ModuleNotFoundError:  # Python 3.9, 3.10: the figure goes without that line
+    tomllib = None
 
 import qilc
 
@@ -65,8 +68,9 @@ def main() -> None:
             ax2.plot(run["trial"], run["theta_hat"][:, 0], marker="o", label=name)
     ax1.set(xlabel="trial", ylabel="Σ_j ‖e_θ,j‖₂ (rad)", title="tracking error per trial")
     ax2.axhline(truth["payload_mass"], color="k", linestyle="--", label="truth")
-    believed = tomllib.loads(scenario.to_toml())["nominal"]["payload"]["mass"]
-    ax2.axhline(believed, color="gray", linestyle=":", label="believed (nominal)")
+    if tomllib is not None:
+        believed = tomllib.loads(scenario.to_toml())["nominal"]["payload"]["mass"]
+        ax2.axhline(believed, color="gray", linestyle=":", label="believed (nominal)")
     ax2.set(xlabel="trial", ylabel="payload mass estimate (kg)", title="UKF payload estimate")
     for ax in (ax1, ax2):
         ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))

@@ -4,9 +4,13 @@
 //! | Python class | raised for (the `qilc::Error` variants; `kind` names the variant) |
 //! |---|---|
 //! | `InputError` | a value, file or setting the library rejects: invalid parameters, weights, constraints, lengths, non-finite data, scenario and URDF problems, data and state files, I/O, an unstable servo |
-//! | `SolverError` | a computation that could not finish: a matrix or covariance not positive definite, a QP infeasible or not converged, an eigenvalue iteration that did not converge, non-physical parameters met by a filter, a dense problem too large |
+//! | `SolverError` | a computation that could not finish: a matrix or covariance not positive definite, a QP infeasible or not converged, an eigenvalue iteration that did not converge, non-physical parameters met by a filter |
 //! | `DivergenceError` | a simulation, trial or filter that went non-finite or past the divergence limit |
-//! | `QilcError` | the base class; raised directly only for a variant added to the library after these bindings and for an internal error (a caught panic) |
+//! | `ResourceError` | valid settings too large for the machine, refused before allocating: `OutOfMemory` (the memory budget, `QILC_MEMORY_LIMIT` or the available memory), `DenseTooLarge` (a dense analysis past its size limit) |
+//! | `QilcError` | the base class; raised directly only for an internal error (a caught panic) |
+//!
+//! The match in [`class_of`] is exhaustive on purpose: a variant added to the library does not
+//! compile here until it is given a class.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
@@ -43,6 +47,16 @@ create_exception!(
     QilcError,
     "A simulation, trial or filter that went non-finite or grew past the divergence limit."
 );
+create_exception!(
+    qilc,
+    ResourceError,
+    QilcError,
+    "Valid settings too large for this machine, refused before anything is allocated: the \
+     memory a computation needs exceeds the budget (kind \"OutOfMemory\"; the budget is the \
+     environment variable QILC_MEMORY_LIMIT in bytes, else the available memory), or a dense \
+     analysis is past its size limit (kind \"DenseTooLarge\"). Use fewer samples, a smaller \
+     problem, a structured solver, or raise the budget."
+);
 
 /// _panic_for_tests(message) -> None
 /// --
@@ -62,6 +76,7 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("InputError", py.get_type::<InputError>())?;
     m.add("SolverError", py.get_type::<SolverError>())?;
     m.add("DivergenceError", py.get_type::<DivergenceError>())?;
+    m.add("ResourceError", py.get_type::<ResourceError>())?;
     Ok(())
 }
 
@@ -71,6 +86,7 @@ enum Class {
     Input,
     Solver,
     Divergence,
+    Resource,
 }
 
 fn class_of(e: &qilc::Error) -> Class {
@@ -97,14 +113,11 @@ fn class_of(e: &qilc::Error) -> Class {
         | QpSetup { .. }
         | CovarianceNotPositiveDefinite { .. }
         | NonPhysicalParameters { .. }
-        | EigenNotConverged { .. }
-        | DenseTooLarge { .. } => Class::Solver,
+        | EigenNotConverged { .. } => Class::Solver,
         SimulationDiverged { .. } | TrialDiverged { .. } | FilterDiverged { .. } => {
             Class::Divergence
         }
-        // A variant added to the library after these bindings: still a QilcError.
-        #[allow(unreachable_patterns)]
-        _ => Class::Base,
+        OutOfMemory { .. } | DenseTooLarge { .. } => Class::Resource,
     }
 }
 
@@ -122,6 +135,7 @@ fn raise(py: Python<'_>, class: Class, kind: &str, message: String) -> PyErr {
         Class::Input => InputError::new_err(message),
         Class::Solver => SolverError::new_err(message),
         Class::Divergence => DivergenceError::new_err(message),
+        Class::Resource => ResourceError::new_err(message),
     };
     // Best effort: an exception without `kind` is still the right exception.
     let _ = err.value(py).setattr("kind", kind);

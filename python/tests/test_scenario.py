@@ -108,6 +108,17 @@ def test_divergence_error():
     assert e.value.kind == "SimulationDiverged" and isinstance(e.value, qilc.QilcError)
 
 
+def test_resource_error(monkeypatch):
+    """A run that would need more memory than the budget is refused before it starts."""
+    s = qilc.Scenario.preset("convergence")
+    monkeypatch.setenv("QILC_MEMORY_LIMIT", "1000")
+    with pytest.raises(qilc.ResourceError, match=r"this scenario .* more than the 1000\.0 B available") as e:
+        s.run()
+    assert e.value.kind == "OutOfMemory" and isinstance(e.value, qilc.QilcError)
+    monkeypatch.delenv("QILC_MEMORY_LIMIT")
+    assert len(s.run()["runs"]["improved"]["trial"]) == s.trials + 1
+
+
 def test_panic_becomes_qilc_error():
     with pytest.raises(qilc.QilcError, match="internal error in qilc.*boom") as e:
         qilc._panic_for_tests("boom")
@@ -117,14 +128,14 @@ def test_panic_becomes_qilc_error():
 
 
 def test_exception_hierarchy():
-    for cls in (qilc.InputError, qilc.SolverError, qilc.DivergenceError):
+    for cls in (qilc.InputError, qilc.SolverError, qilc.DivergenceError, qilc.ResourceError):
         assert issubclass(cls, qilc.QilcError) and issubclass(cls, Exception)
     assert not issubclass(qilc.QilcError, ValueError)
 
 
-def test_gil_released_during_run():
-    """Another Python thread keeps running while a scenario runs."""
-    s = qilc.Scenario.preset("ur5-swing")
+def ticks_during(call) -> tuple[int, float]:
+    """How often another Python thread ran (about once per ms) while `call()` ran, and how
+    long it ran. Holding the GIL would leave that thread at most one tick."""
     ticks = []
     done = threading.Event()
 
@@ -137,10 +148,27 @@ def test_gil_released_during_run():
     t.start()
     time.sleep(0.01)
     start = time.perf_counter()
-    s.run()
+    call()
     end = time.perf_counter()
     done.set()
     t.join()
-    during = [x for x in ticks if start < x < end]
-    assert end - start > 0.2
-    assert len(during) > 10, f"{len(during)} ticks in {end - start:.2f} s"
+    return len([x for x in ticks if start < x < end]), end - start
+
+
+def test_gil_released_during_run():
+    """Another Python thread keeps running while a scenario runs."""
+    s = qilc.Scenario.preset("ur5-swing")
+    n, seconds = ticks_during(s.run)
+    assert seconds > 0.2
+    assert n > 10, f"{n} ticks in {seconds:.2f} s"
+
+
+def test_gil_released_during_step(tmp_path):
+    """… and while `Stepper.step` learns (linearization and Riccati sweep, 6 joints)."""
+    s = qilc.Scenario.preset("ur5-swing")
+    stepper = qilc.Stepper(s, "improved", tmp_path / "state.toml")
+    u = stepper.first_input()
+    y = s.simulated_plant().run_trial(u)["measured"]
+    n, seconds = ticks_during(lambda: stepper.step(u, y))
+    assert stepper.trial == 1
+    assert n > 5, f"{n} ticks in {seconds * 1e3:.0f} ms"

@@ -32,12 +32,26 @@ def drive(scenario: qilc.Scenario, run: str, state: Path):
     return trials
 
 
+# URDF robots shortened to keep the suite quick: the UR5 (6 joints) over two learning trials,
+# the Panda (7 joints, payload θ, UKF, QP with the URDF's limits, saturating plant) over one.
+SHORTER = {
+    "ur5-swing": lambda t: t.replace("trials = 10", "trials = 2"),
+    "panda-payload": lambda t: t.replace("trials = 15", "trials = 1"),
+}
+
+
 @pytest.mark.parametrize(
     "preset,run",
-    [("convergence", "original"), ("convergence", "improved"), ("robustness", "ukf"), ("robustness", "raw")],
+    [
+        ("convergence", "original"), ("convergence", "improved"), ("robustness", "ukf"), ("robustness", "raw"),
+        ("ur5-swing", "improved"), ("panda-payload", "ukf-qp"),
+    ],
 )
 def test_stepper_reproduces_run(preset, run, tmp_path):
     scenario = qilc.Scenario.preset(preset)
+    if preset in SHORTER:
+        scenario = qilc.Scenario.from_toml(SHORTER[preset](scenario.to_toml()))
+        assert scenario.trials < qilc.Scenario.preset(preset).trials
     expected = scenario.run()["runs"][run]
     trials = drive(scenario, run, tmp_path / "state.toml")
     assert len(trials) == len(expected["trial"])
