@@ -374,9 +374,11 @@ class Stepper:
     def __init__(self, scenario: Scenario, run: Optional[str], state_path: StrPath) -> None: ...
     def first_input(self) -> F64:
         """Write a fresh state (refuses if the file exists); trial 0's u (N, nq)."""
-    def step(self, u: ArrayLike, y: ArrayLike) -> F64:
+    def step(self, u: ArrayLike, y: ArrayLike, input_applied: bool = False) -> F64:
         """Learn from u (N, nq) and y = [q, q̇](1..N) (N, nx); write the state; the next
-        u (N, nq)."""
+        u (N, nq). u must be the input the last step returned (InputError kind
+        "InputMismatch" otherwise) unless input_applied=True; a state locked by another
+        running step raises InputError kind "StateLocked"."""
     @property
     def state(self) -> Optional[LearningState]: ...
     @property

@@ -3,7 +3,7 @@
 //!
 //! | Python class | raised for (the `qilc::Error` variants; `kind` names the variant) |
 //! |---|---|
-//! | `InputError` | a value, file or setting the library rejects: invalid parameters, weights, constraints, lengths, non-finite data, scenario and URDF problems, data and state files, I/O, an unstable servo |
+//! | `InputError` | a value, file or setting the library rejects: invalid parameters, weights, constraints, lengths, non-finite data, scenario and URDF problems, data and state files, I/O, an unstable servo, an input that is not the one the state emitted (`InputMismatch`), a state locked by a running step (`StateLocked`) |
 //! | `SolverError` | a computation that could not finish: a matrix or covariance not positive definite, a QP infeasible or not converged, an eigenvalue iteration that did not converge, non-physical parameters met by a filter |
 //! | `DivergenceError` | a simulation, trial or filter that went non-finite or past the divergence limit |
 //! | `ResourceError` | valid settings too large for the machine, refused before allocating: `OutOfMemory` (the memory budget, `QILC_MEMORY_LIMIT` or the available memory), `DenseTooLarge` (a dense analysis past its size limit) |
@@ -105,7 +105,9 @@ fn class_of(e: &qilc::Error) -> Class {
         | InvalidNoiseCovariance { .. }
         | Urdf { .. }
         | UnstableServo { .. }
-        | InvalidParameterBox { .. } => Class::Input,
+        | InvalidParameterBox { .. }
+        | InputMismatch { .. }
+        | StateLocked { .. } => Class::Input,
         NotPositiveDefinite { .. }
         | InfeasibleConstraints { .. }
         | QpInfeasible { .. }

@@ -7,7 +7,7 @@ use std::sync::Mutex;
 
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use qilc::hardware::{LearningState, Stepper as RustStepper, write_atomically};
+use qilc::hardware::{LearningState, StateLock, Stepper as RustStepper, write_atomically};
 use qilc::scenario::{RunResult, Scenario as RustScenario, ScenarioPlant, ScenarioResult};
 
 use crate::arrays::{self, Dim};
@@ -462,6 +462,7 @@ impl Stepper {
             ));
         }
         let u = detached(py, || {
+            let _lock = StateLock::acquire(&self.path)?;
             let (u, state) = self.stepper()?.init()?;
             write_atomically(&self.path, &state.to_toml())?;
             Ok(u)
@@ -476,12 +477,18 @@ impl Stepper {
     /// and measurements y(1..N) = [q1..qn, q̇1..q̇n] per sample, (N, nx). Reads the state
     /// file, checks it belongs to this scenario and run, learns, writes the new state
     /// atomically and returns the next trial's feed-forward, (N, nq). The GIL is released
-    /// during the step.
+    /// during the step, which holds the state's lock (a second step on the same state, from
+    /// this or another process, raises InputError kind "StateLocked").
+    ///
+    /// `u` must be the input the last step returned (InputError kind "InputMismatch"
+    /// otherwise); pass `input_applied=True` when the robot really ran another one.
+    #[pyo3(signature = (u, y, input_applied = false))]
     fn step<'py>(
         &self,
         py: Python<'py>,
         u: &Bound<'py, PyAny>,
         y: &Bound<'py, PyAny>,
+        input_applied: bool,
     ) -> PyResult<Bound<'py, PyAny>> {
         let (nq, n) = (self.nq, self.scenario.grid.samples);
         let u = arrays::read(u, "u", &[Dim(n, "N"), Dim(nq, "nq")])?;
@@ -492,8 +499,14 @@ impl Stepper {
         // Errors of the step itself are prefixed with the state file, as `qilc step` prints
         // them (the inner result); writing the state names its file already (the outer one).
         let learned = detached(py, || {
+            let _lock = StateLock::acquire(&self.path)?;
             let stepper = self.stepper()?;
-            let (next, new_state) = match stepper.step(&state, &u, &y) {
+            let stepped = if input_applied {
+                stepper.step_applied(&state, &u, &y)
+            } else {
+                stepper.step(&state, &u, &y)
+            };
+            let (next, new_state) = match stepped {
                 Ok(v) => v,
                 Err(e) => return Ok(Err(e)),
             };

@@ -173,3 +173,42 @@ def test_atomic_write_keeps_the_old_state(tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["state.toml"]
     u1 = stepper.step(u0, y0)  # repeating the step works and moves on
     assert stepper.trial == 1 and u1.shape == u0.shape
+
+
+def test_an_input_the_state_did_not_emit_is_refused_unless_applied(tmp_path):
+    scenario = qilc.Scenario.preset("convergence")
+    stepper = qilc.Stepper(scenario, "improved", tmp_path / "state.toml")
+    plant = scenario.simulated_plant()
+    u0 = stepper.first_input()
+    y0 = plant.run_trial(u0)["measured"]
+    u1 = stepper.step(u0, y0)
+    # Trial 0's input again: refused, the state stays at trial 1.
+    with pytest.raises(qilc.InputError) as e:
+        stepper.step(u0, y0)
+    assert e.value.kind == "InputMismatch"
+    assert "first difference at sample" in str(e.value)
+    assert stepper.trial == 1
+    # Said to be what the robot ran: learned from.
+    edited = u1.copy()
+    edited[37, 1] += 0.5
+    stepper.step(edited, y0, input_applied=True)
+    assert stepper.trial == 2
+
+
+def test_a_locked_state_is_refused(tmp_path):
+    import fcntl
+
+    scenario = qilc.Scenario.preset("convergence")
+    state = tmp_path / "state.toml"
+    stepper = qilc.Stepper(scenario, "improved", state)
+    u0 = stepper.first_input()
+    y0 = scenario.simulated_plant().run_trial(u0)["measured"]
+    # Another process's step holds the lock (an flock on .state.toml.lock).
+    with open(tmp_path / ".state.toml.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(qilc.InputError) as e:
+            stepper.step(u0, y0)
+        assert e.value.kind == "StateLocked"
+    assert stepper.trial == 0
+    stepper.step(u0, y0)
+    assert stepper.trial == 1
