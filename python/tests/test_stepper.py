@@ -186,7 +186,7 @@ def test_an_input_the_state_did_not_emit_is_refused_unless_applied(tmp_path):
     with pytest.raises(qilc.InputError) as e:
         stepper.step(u0, y0)
     assert e.value.kind == "InputMismatch"
-    assert "first difference at sample" in str(e.value)
+    assert "not the one emitted for trial 1" in str(e.value)
     assert stepper.trial == 1
     # Said to be what the robot ran: learned from.
     edited = u1.copy()
