@@ -472,3 +472,100 @@ pub fn torques(path: &Path, title: &str, result: &ScenarioResult) -> Result<()> 
         .collect();
     draw(path, title, &panels, columns(nq))
 }
+
+/// The eigenvalues of each analysed run's input map `I − L V` in the complex plane against
+/// the unit circle (inside it: that direction of the input converges), one panel per run (and
+/// per `R` of an R-switching run): the true model's eigenvalues and, with a box, its worst
+/// point's. On the matrix-free path only the dominant eigenvalue is known, and drawn.
+pub fn spectrum(
+    path: &Path,
+    title: &str,
+    analysis: &crate::scenario::analyze::ScenarioAnalysis,
+) -> Result<()> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| io(path)(e.to_string()))?;
+    }
+    let err = |e: String| io(path)(e);
+    let n = analysis.runs.len().max(1);
+    let columns = n.min(4);
+    let rows = n.div_ceil(columns);
+    let size = (420 * columns as u32, 360 * rows as u32 + 40);
+    let root = SVGBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let root = root
+        .titled(title, ("sans-serif", 20))
+        .map_err(|e| err(e.to_string()))?;
+    let areas = root.split_evenly((rows, columns));
+    let circle: Vec<(f64, f64)> = (0..=200)
+        .map(|i| {
+            let a = i as f64 * std::f64::consts::TAU / 200.0;
+            (a.cos(), a.sin())
+        })
+        .collect();
+    for (run, area) in analysis.runs.iter().zip(areas.iter()) {
+        let models: Vec<(&str, &[crate::analysis::Complex<f64>], RGBAColor)> =
+            std::iter::once(("true model", &run.truth.eigenvalues[..], BLUE.to_rgba()))
+                .chain(
+                    run.worst
+                        .iter()
+                        .map(|w| ("box worst", &w.eigenvalues[..], RED.mix(0.8))),
+                )
+                .collect();
+        let reach = models
+            .iter()
+            .flat_map(|m| m.1.iter())
+            .map(|z| z.norm())
+            .filter(|v| v.is_finite())
+            .fold(1.0f64, f64::max)
+            * 1.1;
+        // The plot area is about 1.3 times wider than high: keep the circle round.
+        let (xr, yr) = (reach * 1.3, reach);
+        let caption = format!(
+            "{} (R {}): ρ = {:.4}, {}",
+            run.run,
+            run.r_label(),
+            run.truth.analysis.spectral_radius,
+            run.verdict()
+        );
+        let mut chart = ChartBuilder::on(area)
+            .caption(caption, ("sans-serif", 14))
+            .margin(8)
+            .x_label_area_size(32)
+            .y_label_area_size(48)
+            .build_cartesian_2d(-xr..xr, -yr..yr)
+            .map_err(|e| err(e.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc("Re λ(I − L V)")
+            .y_desc("Im λ")
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        let style = BLACK.mix(0.6).stroke_width(1);
+        chart
+            .draw_series(DashedLineSeries::new(circle.clone(), 6, 4, style))
+            .map_err(|e| err(e.to_string()))?
+            .label("unit circle")
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], style));
+        for (label, values, color) in models {
+            let size = if values.len() == 1 { 5 } else { 2 };
+            chart
+                .draw_series(
+                    values
+                        .iter()
+                        .filter(|z| z.re.is_finite() && z.im.is_finite())
+                        .map(|z| Circle::new((z.re, z.im), size, color.filled())),
+                )
+                .map_err(|e| err(e.to_string()))?
+                .label(label)
+                .legend(move |(x, y)| Circle::new((x + 9, y), 4, color.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+    }
+    root.present().map_err(|e| err(e.to_string()))
+}

@@ -93,6 +93,28 @@ enum Command {
         #[arg(long)]
         readme: Option<PathBuf>,
     },
+    /// Will it converge? Linearize every run's law along trial 0 and print the spectral
+    /// radius, monotone norm, predicted contraction, learning gain and a verdict (monotone /
+    /// asymptotic / divergent) for the true model and over a parameter box; write
+    /// DIR/<scenario>/analysis.csv and analysis.svg.
+    Analyze {
+        /// A preset name (`qilc scenario` lists them) or a scenario TOML file.
+        scenario: String,
+        /// Analyse only this run.
+        #[arg(long)]
+        run: Option<String>,
+        /// Seeded random points of the box besides its corners (default: the scenario's
+        /// `analysis.samples`, else 8).
+        #[arg(long, value_name = "K")]
+        samples: Option<usize>,
+        /// Also analyse over the box nominal ± X % of every parameter θ (overrides the
+        /// scenario's `[analysis]` box).
+        #[arg(long = "box", value_name = "X", allow_negative_numbers = true)]
+        box_percent: Option<f64>,
+        /// Output directory.
+        #[arg(long, default_value = "results")]
+        out: PathBuf,
+    },
     /// One learning step between trials on a real robot: read the last trial's feed-forward
     /// and measurements and the learning state, write the next feed-forward and the new state.
     Step {
@@ -142,6 +164,13 @@ fn main() -> ExitCode {
             figure,
             readme,
         } => bench_report(&criterion, &figure, readme.as_deref()),
+        Command::Analyze {
+            scenario,
+            run,
+            samples,
+            box_percent,
+            out,
+        } => analyze(&scenario, run, samples, box_percent, &out),
         Command::Step {
             scenario,
             run,
@@ -238,6 +267,7 @@ fn run_scenario(scenario: &Scenario, out: &Path, progress: &Progress) -> Res<Str
     progress.bar.set_prefix(scenario.name.clone());
     let result = scenario.run(|run, row| progress.trial(scenario, run, row))?;
     let mut md = report::write_scenario(out, scenario, &result)?;
+    md.push_str(&convergence_check(scenario, &result));
     println!("{}: Σ_j ‖e_θ,j‖₂ (rad) at trial 0 → last", scenario.name);
     for r in &result.runs {
         let (first, last) = (&r.trials[0], r.last());
@@ -269,6 +299,15 @@ fn run_scenario(scenario: &Scenario, out: &Path, progress: &Progress) -> Res<Str
         print_bands(&bands);
     }
     Ok(md)
+}
+
+/// The report's predicted-vs-measured convergence table (a failed analysis is reported, not
+/// fatal: the runs ran).
+fn convergence_check(scenario: &Scenario, result: &qilc::scenario::ScenarioResult) -> String {
+    match scenario.predict_first_trials(scenario.learning.trials.min(5)) {
+        Ok(p) => report::convergence_section(result, &p),
+        Err(e) => format!("Convergence analysis of trial 0 failed: {e}.\n\n"),
+    }
 }
 
 fn print_bands(bands: &[qilc::scenario::Band]) {
@@ -687,5 +726,34 @@ where
             json(qdd.as_slice())
         );
     }
+    Ok(())
+}
+
+/// `qilc analyze`: a preset or a scenario file, analysed by the library; print, write files.
+fn analyze(
+    name: &str,
+    run: Option<String>,
+    samples: Option<usize>,
+    box_percent: Option<f64>,
+    out: &Path,
+) -> Res<()> {
+    use qilc::scenario::analyze::AnalyzeOptions;
+    let path = Path::new(name);
+    let scenario = match Scenario::preset(name) {
+        Some(s) if !path.exists() => s,
+        _ => Scenario::from_file(path).map_err(|e| format!("{name}: {e}"))?,
+    };
+    let options = AnalyzeOptions {
+        run,
+        samples,
+        box_percent,
+        ..AnalyzeOptions::default()
+    };
+    let analysis = scenario
+        .analyze(&options)
+        .map_err(|e| format!("{}: {e}", scenario.name))?;
+    print!("{}", analysis.text());
+    let [csv, svg] = report::write_analysis(out, &analysis)?;
+    println!("wrote {} and {}", csv.display(), svg.display());
     Ok(())
 }

@@ -464,3 +464,148 @@ pub fn write_monte_carlo(dir: &Path, name: &str, bands: &[Band]) -> Result<Strin
     md.push('\n');
     Ok(md)
 }
+
+#[cfg(feature = "cli")]
+/// Write a scenario's convergence analysis under `dir/<name>/`: `analysis.csv`
+/// ([`ScenarioAnalysis::csv`](crate::scenario::analyze::ScenarioAnalysis::csv)) and
+/// `analysis.svg` (the input map's eigenvalues against the unit circle,
+/// [`crate::figures::spectrum`]). Returns the two paths.
+pub fn write_analysis(
+    dir: &Path,
+    analysis: &crate::scenario::analyze::ScenarioAnalysis,
+) -> Result<[std::path::PathBuf; 2]> {
+    let base = dir.join(&analysis.scenario);
+    let csv = base.join("analysis.csv");
+    write_file(&csv, &analysis.csv()).map_err(io(&csv))?;
+    let svg = base.join("analysis.svg");
+    let title = format!(
+        "{}: eigenvalues of the input map I − L V along trial 0 ({})",
+        analysis.scenario,
+        analysis.method.as_str()
+    );
+    crate::figures::spectrum(&svg, &title, analysis)?;
+    Ok([csv, svg])
+}
+
+/// The report's check of the convergence analysis against the runs: per run, the measured
+/// ratio of successive error norms `Σ‖e_θ‖_k / Σ‖e_θ‖_{k−1}` over the first trials beside the
+/// ratio the linear model predicts from trial 0 (`prediction` of the same scenario,
+/// [`Scenario::predict_first_trials`](crate::scenario::Scenario::predict_first_trials)), with
+/// the spectral radius, monotone norm and verdict where they were computed. A run with an
+/// R-switching schedule is predicted with its `R` before the switch; the row after the switch
+/// gives the verdict of the `R` it switches to.
+pub fn convergence_section(
+    result: &ScenarioResult,
+    prediction: &crate::scenario::analyze::FirstTrialPrediction,
+) -> String {
+    use crate::scenario::analyze::Phase;
+    let trials = prediction
+        .runs
+        .iter()
+        .map(|r| r.predicted_e_theta.len().saturating_sub(1))
+        .max()
+        .unwrap_or(0);
+    let mut md = format!(
+        "**Predicted vs measured convergence.** Per trial k, the measured ratio \
+         Σ‖e_θ‖_k / Σ‖e_θ‖_(k−1) of the run / the ratio the linear model (the law linearized \
+         along trial 0 on the true plant, `qilc analyze {}`) predicts from trial 0's error",
+        prediction.scenario
+    );
+    if prediction.with_verdicts {
+        md.push_str(
+            "; ρ is the spectral radius of the input map I − L V and the verdict compares it and \
+             the monotone norm of the error map with 1",
+        );
+    } else {
+        md.push_str(
+            ". The spectral radius and monotone norm need the matrix-free path here (N·NQ > 2000; \
+             about 30 s per law on the Panda) and are left to `qilc analyze`",
+        );
+    }
+    let _ = writeln!(md, " ({:.2} s).\n", prediction.elapsed.as_secs_f64());
+    md.push_str("| run | R |");
+    if prediction.with_verdicts {
+        md.push_str(" ρ | monotone norm | verdict |");
+    }
+    for k in 1..=trials {
+        let _ = write!(md, " trial {k} |");
+    }
+    md.push_str("\n|---|---:|");
+    if prediction.with_verdicts {
+        md.push_str("---:|---:|---|");
+    }
+    md.push_str(&"---:|".repeat(trials));
+    md.push('\n');
+    let mut notes: Vec<String> = Vec::new();
+    for a in &prediction.runs {
+        let Some(run) = result.runs.iter().find(|r| r.name == a.run) else {
+            continue;
+        };
+        let after = matches!(a.phase, Phase::AfterSwitch { .. });
+        let _ = write!(
+            md,
+            "| {} | {}{} |",
+            a.run,
+            a.r_label(),
+            match a.phase {
+                Phase::Constant => "",
+                Phase::BeforeSwitch { .. } => " (before the switch)",
+                Phase::AfterSwitch { .. } => " (after the switch)",
+            }
+        );
+        if prediction.with_verdicts {
+            let f = |v: Option<f64>| v.map_or("–".into(), |v| format!("{v:.4}"));
+            let _ = write!(
+                md,
+                " {} | {} | {} |",
+                f(a.spectral_radius),
+                f(a.monotone_norm),
+                a.verdict.map_or("–", |v| v.as_str())
+            );
+        }
+        let p = &a.predicted_e_theta;
+        for k in 1..=trials {
+            if after {
+                md.push_str(" – |");
+                continue;
+            }
+            let measured = match (run.trials.get(k), run.trials.get(k - 1)) {
+                (Some(now), Some(before)) if before.e_theta_sum() > 0.0 => {
+                    format!("{:.3}", now.e_theta_sum() / before.e_theta_sum())
+                }
+                _ => "–".into(),
+            };
+            let predicted = match (p.get(k), p.get(k - 1)) {
+                (Some(now), Some(before)) if *before > 0.0 => format!("{:.3}", now / before),
+                _ => "–".into(),
+            };
+            let _ = write!(md, " {measured} / {predicted} |");
+        }
+        md.push('\n');
+        for n in &a.notes {
+            let line = format!("`{}`: {n}.", a.run);
+            if !notes.contains(&line) {
+                notes.push(line);
+            }
+        }
+    }
+    md.push('\n');
+    if prediction
+        .runs
+        .iter()
+        .any(|a| matches!(a.phase, Phase::AfterSwitch { .. }))
+    {
+        md.push_str(
+            "Rows *after the switch* give the verdict of the light R the run switches to, \
+             analysed along trial 0; the trials shown come before the switch (their ratios are in \
+             the row above).\n\n",
+        );
+    }
+    if !notes.is_empty() {
+        for n in notes {
+            let _ = writeln!(md, "- {n}");
+        }
+        md.push('\n');
+    }
+    md
+}

@@ -84,15 +84,22 @@ fn max_iterations(n: usize) -> usize {
     1000 * n.max(10)
 }
 
-/// Eigenvalues of a general square matrix (real Schur form).
+/// Eigenvalues of a general square matrix (real Schur form). Clusters of eigenvalues within
+/// round-off of each other (the original law's, within `10⁻¹²` of 1) can stall the Francis
+/// iteration at a tight `eps`; it is then retried with `eps` loosened tenfold, up to 1000-fold.
 pub(crate) fn eigenvalues(
     m: DMatrix<f64>,
     eps: f64,
     what: &'static str,
 ) -> Result<Vec<Complex<f64>>> {
     let n = m.nrows();
-    let schur = Schur::try_new(m, eps, max_iterations(n)).ok_or(not_converged(what, eps))?;
-    Ok(schur.complex_eigenvalues().iter().copied().collect())
+    for k in 0..4 {
+        let e = eps * 10f64.powi(k);
+        if let Some(schur) = Schur::try_new(m.clone(), e, max_iterations(n)) {
+            return Ok(schur.complex_eigenvalues().iter().copied().collect());
+        }
+    }
+    Err(not_converged(what, eps))
 }
 
 /// The largest singular value (0 for an empty matrix).

@@ -924,3 +924,24 @@ impl<'a, const NQ: usize, const NX: usize> Analyzer<'a, NQ, NX> {
         })
     }
 }
+
+impl<const NQ: usize, const NX: usize> Analyzer<'_, NQ, NX> {
+    /// The eigenvalues of the input map `I − L V_true` (paper eq. 40), for plotting the
+    /// spectrum against the unit circle: all `N·NQ` of them on the dense path; on the
+    /// matrix-free path only the dominant one (the Krylov iteration finds no more).
+    pub fn input_map_eigenvalues(
+        &self,
+        truth: &Linearization<NQ, NX>,
+    ) -> Result<Vec<Complex<f64>>> {
+        self.check_truth(truth)?;
+        const WHAT: &str = "eigenvalues of the input map I − L V";
+        match self.dense_true(truth) {
+            Some((d, vt)) => dense::eigenvalues(
+                dense::input_map(d, &vt),
+                self.settings.dense_tolerance,
+                WHAT,
+            ),
+            None => Ok(vec![self.spectral_radius(truth)?.eigenvalue]),
+        }
+    }
+}

@@ -27,6 +27,7 @@
 //! # Ok::<(), qilc::Error>(())
 //! ```
 
+pub mod analyze;
 mod presets;
 pub mod reference;
 pub mod robot;
@@ -77,6 +78,9 @@ pub struct Scenario {
     /// The learning runs.
     #[serde(rename = "run")]
     pub runs: Vec<RunSpec>,
+    /// The parameter box of the convergence analysis (`qilc analyze`), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub analysis: Option<AnalysisSpec>,
     /// The directory relative paths (`robot.urdf`, a CSV reference) are taken from: the
     /// scenario file's (set by [`from_file`](Self::from_file)), else the current directory.
     #[serde(skip)]
@@ -151,6 +155,9 @@ impl Scenario {
                 field: "monte_carlo.seeds".into(),
                 reason: format!("{} seeds: need at least 2", mc.seeds),
             });
+        }
+        if let Some(a) = &self.analysis {
+            a.validate()?;
         }
         if self.runs.is_empty() {
             return Err(Error::ScenarioInvalid {

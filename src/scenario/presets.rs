@@ -102,6 +102,7 @@ fn paper_setting(name: &str, description: &str, runs: Vec<RunSpec>) -> Scenario 
             keep_diverged: false,
         },
         runs,
+        analysis: None,
         base_dir: None,
     }
 }
@@ -356,6 +357,7 @@ fn panda_payload() -> Scenario {
                 ..law("ukf-qp")
             },
         ],
+        analysis: None,
         base_dir: None,
     }
 }
@@ -411,6 +413,7 @@ fn ur5_swing() -> Scenario {
             law("original", LawSpec::Original),
             law("improved", LawSpec::Improved),
         ],
+        analysis: None,
         base_dir: None,
     }
 }

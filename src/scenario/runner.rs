@@ -624,6 +624,7 @@ where
             .initial_input()?;
     }
     s.plant_in::<M, NQ, NX, NP>(&env)?;
+    s.check_analysis_box::<NP>(&env.models.nominal.parameters())?;
     Ok(())
 }
 

@@ -392,3 +392,33 @@ impl SolverSpec {
         matches!(self, SolverSpec::Qp | SolverSpec::Clarabel)
     }
 }
+
+/// Settings of the convergence analysis (`qilc analyze`, the optional `[analysis]` table): the
+/// parameter box the law is analysed over besides the true model, either `box_percent`
+/// (`nominal·(1 ± box_percent/100)` per parameter θ) or explicit per-parameter `min` and `max`,
+/// and how many seeded random points of the box to visit besides its corners. `qilc analyze
+/// --box X --samples K` override these.
+///
+/// ```toml
+/// [analysis]
+/// box_percent = 50.0
+/// samples = 8
+/// ```
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AnalysisSpec {
+    /// Half-width of the box around the nominal parameters, in percent (`0 ≤ value < 100`, so
+    /// positive parameters such as masses and inertias stay positive).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub box_percent: Option<f64>,
+    /// Lower corner of the box, one value per parameter θ (with `max`, instead of
+    /// `box_percent`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min: Option<Vec<f64>>,
+    /// Upper corner of the box, one value per parameter θ (`min ≤ max`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max: Option<Vec<f64>>,
+    /// Seeded uniform samples of the box visited besides its corners (default 8).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub samples: Option<usize>,
+}
