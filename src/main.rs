@@ -96,7 +96,7 @@ enum Command {
     /// Will it converge? Linearize every run's law along trial 0 and print the spectral
     /// radius, monotone norm, predicted contraction, learning gain and a verdict (monotone /
     /// asymptotic / divergent) for the true model and over a parameter box; write
-    /// DIR/<scenario>/analysis.csv and analysis.svg.
+    /// DIR/analysis.csv and DIR/analysis.svg.
     Analyze {
         /// A preset name (`qilc scenario` lists them) or a scenario TOML file.
         scenario: String,
@@ -111,9 +111,12 @@ enum Command {
         /// scenario's `[analysis]` box).
         #[arg(long = "box", value_name = "X", allow_negative_numbers = true)]
         box_percent: Option<f64>,
-        /// Output directory.
-        #[arg(long, default_value = "results")]
-        out: PathBuf,
+        /// Seed of the box samples (default: the scenario's `analysis.seed`, else 0).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Output directory (default results/<scenario name>, beside `qilc run`'s files).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// One learning step between trials on a real robot: read the last trial's feed-forward
     /// and measurements and the learning state, write the next feed-forward and the new state.
@@ -169,8 +172,9 @@ fn main() -> ExitCode {
             run,
             samples,
             box_percent,
+            seed,
             out,
-        } => analyze(&scenario, run, samples, box_percent, &out),
+        } => analyze(&scenario, run, samples, box_percent, seed, out),
         Command::Step {
             scenario,
             run,
@@ -735,25 +739,35 @@ fn analyze(
     run: Option<String>,
     samples: Option<usize>,
     box_percent: Option<f64>,
-    out: &Path,
+    seed: Option<u64>,
+    out: Option<PathBuf>,
 ) -> Res<()> {
     use qilc::scenario::analyze::AnalyzeOptions;
     let path = Path::new(name);
     let scenario = match Scenario::preset(name) {
         Some(s) if !path.exists() => s,
+        None if !path.exists() => {
+            return Err(format!(
+                "`{name}` is neither a scenario file nor a preset (presets: {})",
+                Scenario::preset_names().join(", ")
+            )
+            .into());
+        }
         _ => Scenario::from_file(path).map_err(|e| format!("{name}: {e}"))?,
     };
     let options = AnalyzeOptions {
         run,
         samples,
         box_percent,
+        seed,
         ..AnalyzeOptions::default()
     };
     let analysis = scenario
         .analyze(&options)
         .map_err(|e| format!("{}: {e}", scenario.name))?;
     print!("{}", analysis.text());
-    let [csv, svg] = report::write_analysis(out, &analysis)?;
+    let out = out.unwrap_or_else(|| Path::new("results").join(&scenario.name));
+    let [csv, svg] = report::write_analysis(&out, &analysis)?;
     println!("wrote {} and {}", csv.display(), svg.display());
     Ok(())
 }

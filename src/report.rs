@@ -466,7 +466,7 @@ pub fn write_monte_carlo(dir: &Path, name: &str, bands: &[Band]) -> Result<Strin
 }
 
 #[cfg(feature = "cli")]
-/// Write a scenario's convergence analysis under `dir/<name>/`: `analysis.csv`
+/// Write a scenario's convergence analysis into `dir`: `analysis.csv`
 /// ([`ScenarioAnalysis::csv`](crate::scenario::analyze::ScenarioAnalysis::csv)) and
 /// `analysis.svg` (the input map's eigenvalues against the unit circle,
 /// [`crate::figures::spectrum`]). Returns the two paths.
@@ -474,10 +474,9 @@ pub fn write_analysis(
     dir: &Path,
     analysis: &crate::scenario::analyze::ScenarioAnalysis,
 ) -> Result<[std::path::PathBuf; 2]> {
-    let base = dir.join(&analysis.scenario);
-    let csv = base.join("analysis.csv");
+    let csv = dir.join("analysis.csv");
     write_file(&csv, &analysis.csv()).map_err(io(&csv))?;
-    let svg = base.join("analysis.svg");
+    let svg = dir.join("analysis.svg");
     let title = format!(
         "{}: eigenvalues of the input map I − L V along trial 0 ({})",
         analysis.scenario,
@@ -508,7 +507,8 @@ pub fn convergence_section(
     let mut md = format!(
         "**Predicted vs measured convergence.** Per trial k, the measured ratio \
          Σ‖e_θ‖_k / Σ‖e_θ‖_(k−1) of the run / the ratio the linear model (the law linearized \
-         along trial 0 on the true plant, `qilc analyze {}`) predicts from trial 0's error",
+         along trial 0 on the true plant, `qilc analyze {}`) predicts from trial 0's error; \
+         *contraction* is the predicted one-step ratio of the Q/W-weighted error norm",
         prediction.scenario
     );
     if prediction.with_verdicts {
@@ -523,14 +523,14 @@ pub fn convergence_section(
         );
     }
     let _ = writeln!(md, " ({:.2} s).\n", prediction.elapsed.as_secs_f64());
-    md.push_str("| run | R |");
+    md.push_str("| run | R | contraction |");
     if prediction.with_verdicts {
         md.push_str(" ρ | monotone norm | verdict |");
     }
     for k in 1..=trials {
         let _ = write!(md, " trial {k} |");
     }
-    md.push_str("\n|---|---:|");
+    md.push_str("\n|---|---:|---:|");
     if prediction.with_verdicts {
         md.push_str("---:|---:|---|");
     }
@@ -553,6 +553,7 @@ pub fn convergence_section(
                 Phase::AfterSwitch { .. } => " (after the switch)",
             }
         );
+        let _ = write!(md, " {:.4} |", a.contraction);
         if prediction.with_verdicts {
             let f = |v: Option<f64>| v.map_or("–".into(), |v| format!("{v:.4}"));
             let _ = write!(

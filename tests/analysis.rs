@@ -915,3 +915,318 @@ fn bad_input_gives_typed_errors() {
         Err(Error::LengthMismatch { .. })
     ));
 }
+
+// ---------------------------------------------------------------------------------------------
+// Whole scenarios (`Scenario::analyze`, what `qilc analyze` prints and writes).
+
+use qilc::scenario::Scenario;
+use qilc::scenario::analyze::{AnalyzeOptions, CSV_HEADER, Phase, ScenarioAnalysis};
+
+/// The `run → (verdict of each phase)` of a scenario analysis, in the scenario's order.
+fn phases(a: &ScenarioAnalysis, run: &str) -> Vec<(Phase, Verdict)> {
+    a.runs
+        .iter()
+        .filter(|r| r.run == run)
+        .map(|r| (r.phase, r.truth.analysis.verdict))
+        .collect()
+}
+
+/// The verdict a whole run gets: the worst over its phases (a latched R switch keeps the
+/// light `R` for good once it fires).
+fn run_verdict(a: &ScenarioAnalysis, run: &str) -> Verdict {
+    phases(a, run)
+        .iter()
+        .map(|p| p.1)
+        .max()
+        .unwrap_or_else(|| panic!("no analysis of {run}"))
+}
+
+/// Paper simulation 2 as a scenario: both runs convergent by the analysis (ρ < 1, not
+/// divergent), `analysis.csv` with the exact header and one `true` row per run, the predicted
+/// trial-1 error the measured one to the linearization's accuracy, and both runs converge.
+#[test]
+fn convergence_preset_is_flagged_convergent() {
+    let s = Scenario::preset("convergence").unwrap();
+    let a = s.analyze(&AnalyzeOptions::default()).unwrap();
+    print!("{}", a.text());
+    assert_eq!(a.method, Method::Dense);
+    assert_eq!((a.samples, a.joints), (200, 2));
+    assert_eq!(a.runs.len(), 2);
+    assert!(a.verdict() != Verdict::Divergent);
+    let csv = a.csv();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next().unwrap(), CSV_HEADER);
+    assert_eq!(
+        CSV_HEADER,
+        "run,model,spectral_radius,monotone_norm,contraction,verdict"
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 2);
+    let result = s.run(|_, _| {}).unwrap();
+    for (row, run) in rows.iter().zip(&a.runs) {
+        assert_eq!(row.len(), 6);
+        assert_eq!((row[0], row[1]), (run.run.as_str(), "true"));
+        let rho: f64 = row[2].parse().unwrap();
+        assert!(rho < 1.0 + 1e-6 && rho > 0.99, "{row:?}");
+        assert_eq!(row[5], "asymptotic");
+        let contraction: f64 = row[4].parse().unwrap();
+        assert!(contraction > 0.0 && contraction < 1.0, "{row:?}");
+        // The run converges, its trial 1 as the linear model predicted (< 1 %).
+        let r = result.runs.iter().find(|r| r.name == run.run).unwrap();
+        let e: Vec<f64> = r.trials.iter().map(|t| t.e_theta_sum()).collect();
+        assert!(r.diverged.is_none() && e[15] < 0.1 * e[0], "{e:?}");
+        let p = &run.truth.predicted_e_theta;
+        assert!((p[0] - e[0]).abs() < 1e-9 * e[0]);
+        assert!(((p[1] - e[1]) / e[1]).abs() < 0.01, "{p:?} vs {e:?}");
+        // The exact learning gain is within the paper's bound eq. 54.
+        assert!(run.gain.norm <= run.gain.bound);
+    }
+    // Improved beats original in the first step, as in the run.
+    assert!(a.runs[1].truth.contraction < a.runs[0].truth.contraction);
+    // Only the eigenvalues of the dense path: all N·NQ of them, for the figure.
+    assert_eq!(a.runs[0].truth.eigenvalues.len(), 400);
+}
+
+/// Paper simulation 3 as a scenario: every run's verdict (the worst over an R-switching run's
+/// two R) matches what the run does over 35 trials — long enough for every latched switch to
+/// fire (q10's comes after trial 16) and for what follows to show. Over the preset's own 15
+/// trials four runs disagree (printed): r1-switched, q100 and q50 switch after trials 11–13 and
+/// end at 0.047–0.18 rad, still falling, and q10 never switches; each of them overflows within
+/// 7–12 trials of its switch.
+#[test]
+fn weights_preset_verdicts_match_the_runs() {
+    let mut s = Scenario::preset("weights").unwrap();
+    let a = s.analyze(&AnalyzeOptions::default()).unwrap();
+    print!("{}", a.text());
+    assert_eq!(a.runs.len(), 16, "11 runs, 5 of them switching R");
+    let preset = s.run(|_, _| {}).unwrap();
+    s.learning.trials = 35;
+    let long = s.run(|_, _| {}).unwrap();
+    for r in &long.runs {
+        let v = run_verdict(&a, &r.name);
+        let e: Vec<f64> = r.trials.iter().map(|t| t.e_theta_sum()).collect();
+        let short: Vec<f64> = preset
+            .runs
+            .iter()
+            .find(|p| p.name == r.name)
+            .unwrap()
+            .trials
+            .iter()
+            .map(|t| t.e_theta_sum())
+            .collect();
+        let min = e.iter().cloned().fold(f64::INFINITY, f64::min);
+        let diverges = r.diverged.is_some() || *e.last().unwrap() > 10.0 * min;
+        println!(
+            "{:<18} {:<10} {:?} | 15 trials: {:.3} → {:.3} | 35 trials: min {:.3}, last {:.3}{}",
+            r.name,
+            v.as_str(),
+            phases(&a, &r.name),
+            short[0],
+            short.last().unwrap(),
+            min,
+            e.last().unwrap(),
+            if r.diverged.is_some() {
+                " (overflow)"
+            } else {
+                ""
+            }
+        );
+        assert_eq!(
+            v == Verdict::Divergent,
+            diverges,
+            "{}: {v} against {e:?}",
+            r.name
+        );
+        if v != Verdict::Divergent {
+            assert!(*e.last().unwrap() < 0.1 * e[0], "{}: {e:?}", r.name);
+        }
+    }
+    // The paper's case: Q = 1000 with R = 0.1, or R switching on, diverge today.
+    assert_eq!(run_verdict(&a, "q1000-r0.1"), Verdict::Divergent);
+    assert_eq!(run_verdict(&a, "q1000-r1-switched"), Verdict::Divergent);
+    // The heavy R before any switch is convergent.
+    for (phase, v) in phases(&a, "q100") {
+        match phase {
+            Phase::BeforeSwitch { .. } => assert_eq!(v, Verdict::Asymptotic),
+            Phase::AfterSwitch { .. } => assert_eq!(v, Verdict::Divergent),
+            Phase::Constant => panic!("q100 switches"),
+        }
+    }
+    // In the CSV a switching run's second R is `NAME/after-switch`.
+    let csv = a.csv();
+    assert!(csv.contains("\nq100,true,"), "{csv}");
+    assert!(csv.contains("\nq100/after-switch,true,"), "{csv}");
+    assert!(csv.lines().all(|l| l.split(',').count() == 6));
+}
+
+/// The Panda preset (N = 4000, NQ = 7: N·NQ = 28 000, matrix-free) gets its verdicts in well
+/// under the time of its runs' trials; the runs converge, as the verdict says (the same law
+/// for all three runs: one analysis).
+#[test]
+fn panda_payload_gets_verdicts_matrix_free() {
+    let s = Scenario::preset("panda-payload").unwrap();
+    let start = std::time::Instant::now();
+    let a = s.analyze(&AnalyzeOptions::default()).unwrap();
+    let elapsed = start.elapsed();
+    print!("{}", a.text());
+    assert_eq!(a.method, Method::MatrixFree);
+    assert_eq!((a.samples, a.joints), (4000, 7));
+    assert_eq!(a.runs.len(), 3);
+    for r in &a.runs {
+        let m = &r.truth.analysis;
+        // Convergent; the monotone norm is 1 + 1.1e-5, at the margin and the Krylov
+        // tolerance: monotone or asymptotic is not decided at this accuracy.
+        assert_ne!(m.verdict, Verdict::Divergent, "{}: {m:?}", r.run);
+        assert!(m.spectral_radius < 1.0 && m.spectral_radius > 0.999);
+        assert!(m.monotone_norm < 1.001, "{m:?}");
+        assert!(r.truth.contraction < 0.5);
+        let p = &r.truth.predicted_e_theta;
+        assert!(p.windows(2).all(|w| w[1] < w[0]), "{p:?}");
+        assert!(r.gain.norm <= r.gain.bound);
+        assert_eq!(r.truth.eigenvalues.len(), 1, "the dominant one");
+    }
+    assert!(a.runs[1].notes.iter().any(|n| n.contains("θ̂")));
+    assert!(elapsed.as_secs() < 300, "{elapsed:?}");
+}
+
+/// An `[analysis]` table in the scenario: the box nominal ± 20 % with 2 seeded samples; the
+/// same seed gives the same sweep, the command line's box and seed override the table's.
+#[test]
+fn analysis_table_sets_the_box_and_its_seed() {
+    let mut s = Scenario::preset("convergence").unwrap();
+    s.grid.samples = 60;
+    s.runs.truncate(1); // the original law
+    let text = s.to_toml() + "\n[analysis]\nbox_percent = 20.0\nsamples = 2\nseed = 3\n";
+    let s = Scenario::from_toml(&text).unwrap();
+    let a = s.analyze(&AnalyzeOptions::default()).unwrap();
+    let b = a.parameter_box.as_ref().unwrap();
+    assert_eq!(b.percent, Some(20.0));
+    assert_eq!((b.samples, b.points), (2, 4 + 2));
+    assert!((b.lo[1] - 0.8).abs() < 1e-12 && (b.hi[1] - 1.2).abs() < 1e-12);
+    let run = &a.runs[0];
+    let worst = run.worst.as_ref().unwrap();
+    assert!(run.box_verdict.unwrap() >= worst.analysis.verdict);
+    assert!(run.box_worst_norm.unwrap() >= worst.analysis.monotone_norm - 1e-12);
+    assert!(a.csv().contains("\noriginal,worst,"));
+    // Deterministic given the seed; the command line's box and seed override the table's.
+    let again = s.analyze(&AnalyzeOptions::default()).unwrap();
+    assert_eq!(again.runs[0].worst, a.runs[0].worst);
+    let other = s
+        .analyze(&AnalyzeOptions::default().seed(4).box_percent(10.0))
+        .unwrap();
+    assert_eq!(other.parameter_box.as_ref().unwrap().percent, Some(10.0));
+    assert_ne!(other.parameter_box, a.parameter_box);
+}
+
+/// Bad input to the scenario analysis: typed errors naming what is wrong, never a panic.
+#[test]
+fn scenario_analysis_bad_input_gives_typed_errors() {
+    let mut s = Scenario::preset("convergence").unwrap();
+    s.grid.samples = 40;
+    let invalid = |r: qilc::Result<ScenarioAnalysis>| match r {
+        Err(Error::ScenarioInvalid { field, reason }) => (field, reason),
+        other => panic!("expected ScenarioInvalid, got {other:?}"),
+    };
+    // An unknown run names the ones there are.
+    let (field, reason) = invalid(s.analyze(&AnalyzeOptions::default().run("nope")));
+    assert_eq!(field, "run");
+    assert!(reason.contains("original, improved"), "{reason}");
+    // A negative or ≥ 100 % box on the command line.
+    for p in [-5.0, 100.0, f64::NAN] {
+        assert!(matches!(
+            s.analyze(&AnalyzeOptions::default().box_percent(p)),
+            Err(Error::InvalidParameter {
+                name: "parameter box percent",
+                ..
+            })
+        ));
+    }
+    // Samples without a box.
+    assert!(matches!(
+        s.analyze(&AnalyzeOptions::default().samples(3)),
+        Err(Error::InvalidParameter {
+            name: "box samples",
+            ..
+        })
+    ));
+    // The scenario's [analysis] table: min > max, a negative percent, bounds of the wrong
+    // length, min without max, an unknown field — at parse time or when analysing.
+    let base = s.to_toml();
+    let with = |table: &str| Scenario::from_toml(&format!("{base}\n[analysis]\n{table}\n"));
+    match with("min = [0.2, 1.0]\nmax = [0.1, 2.0]") {
+        Err(Error::ScenarioInvalid { field, .. }) => assert_eq!(field, "analysis.max[0]"),
+        other => panic!("{other:?}"),
+    }
+    match with("box_percent = -10.0") {
+        Err(Error::ScenarioInvalid { field, .. }) => assert_eq!(field, "analysis.box_percent"),
+        other => panic!("{other:?}"),
+    }
+    match with("min = [0.1]") {
+        Err(Error::ScenarioInvalid { field, .. }) => assert_eq!(field, "analysis.max"),
+        other => panic!("{other:?}"),
+    }
+    assert!(matches!(
+        with("box = 5.0"),
+        Err(Error::ScenarioParse { .. })
+    ));
+    // Bounds of the wrong length need the robot (NP = 2): refused when the file is read, and
+    // by analyze for a scenario built in code.
+    match with("min = [0.1, 0.1, 0.1]\nmax = [0.2, 0.2, 0.2]") {
+        Err(Error::ScenarioInvalid { field, reason }) => {
+            assert_eq!(field, "analysis.min");
+            assert!(reason.contains("(2)"), "{reason}");
+        }
+        other => panic!("{other:?}"),
+    }
+    let mut three = s.clone();
+    three.analysis = Some(qilc::scenario::AnalysisSpec {
+        min: Some(vec![0.1; 3]),
+        max: Some(vec![0.2; 3]),
+        ..Default::default()
+    });
+    let (field, _) = invalid(three.analyze(&AnalyzeOptions::default()));
+    assert_eq!(field, "analysis.min");
+    three.analysis = Some(qilc::scenario::AnalysisSpec {
+        min: Some(vec![0.2, 1.0]),
+        max: Some(vec![0.1, 2.0]),
+        ..Default::default()
+    });
+    let (field, _) = invalid(three.analyze(&AnalyzeOptions::default()));
+    assert_eq!(field, "analysis.max[0]");
+    // A box that is fine analyses.
+    let good = with("min = [0.05, 0.5]\nmax = [0.15, 1.5]\nsamples = 0").unwrap();
+    let a = good.analyze(&AnalyzeOptions::default()).unwrap();
+    assert_eq!(a.parameter_box.as_ref().unwrap().points, 4);
+}
+
+/// Where the analysis is of a simpler law than the run's, the report says so: the R switch
+/// that noise keeps from firing (robustness, raw: the measured Σ‖e_θ‖ cannot fall below
+/// ≈ 0.49 rad, the threshold is 0.1), the estimator's θ̂, the plant's saturation in trial 0
+/// (constrained).
+#[test]
+fn notes_say_where_the_analysis_is_of_a_simpler_law() {
+    let a = Scenario::preset("robustness")
+        .unwrap()
+        .analyze(&AnalyzeOptions::default())
+        .unwrap();
+    let notes = |run: &str| -> Vec<String> {
+        a.runs
+            .iter()
+            .filter(|r| r.run == run)
+            .flat_map(|r| r.notes.clone())
+            .collect()
+    };
+    assert!(notes("raw").iter().any(|n| n.contains("may never fire")));
+    assert!(notes("raw").iter().any(|n| n.contains("0.494 rad")));
+    assert!(!notes("ukf").iter().any(|n| n.contains("may never fire")));
+    assert!(notes("ukf").iter().any(|n| n.contains("θ̂")));
+    let c = Scenario::preset("constrained")
+        .unwrap()
+        .analyze(&AnalyzeOptions::default())
+        .unwrap();
+    for r in &c.runs {
+        assert!(r.notes.iter().any(|n| n.contains("saturates")), "{r:?}");
+        assert_eq!(r.truth.analysis.verdict, Verdict::Monotone);
+    }
+    assert!(c.runs[2].notes.iter().any(|n| n.contains("constrained QP")));
+}

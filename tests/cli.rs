@@ -206,3 +206,110 @@ fn inspect_prints_the_chain_and_the_dynamics_at_given_states() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("tip link `panda_link99`"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `qilc analyze PRESET --out DIR`: the verdicts printed, `DIR/analysis.csv` with exactly the
+/// columns `run,model,spectral_radius,monotone_norm,contraction,verdict` (one `true` row per
+/// run, one `worst` row per run with a box) and the spectrum figure.
+#[test]
+fn analyze_flags_the_convergence_preset_convergent_and_writes_its_files() {
+    let dir = out_dir("analyze");
+    let out = qilc(&["analyze", "convergence", "--out", dir.to_str().unwrap()]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("verdict over every run: asymptotic"),
+        "{stdout}"
+    );
+    let csv = std::fs::read_to_string(dir.join("analysis.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "run,model,spectral_radius,monotone_norm,contraction,verdict"
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 2, "{csv}");
+    for (row, run) in rows.iter().zip(["original", "improved"]) {
+        assert_eq!(row.len(), 6);
+        assert_eq!((row[0], row[1]), (run, "true"));
+        let rho: f64 = row[2].parse().unwrap();
+        let norm: f64 = row[3].parse().unwrap();
+        assert!(rho < 1.0 + 1e-6 && norm >= rho - 1e-9, "{row:?}");
+        assert!(["monotone", "asymptotic"].contains(&row[5]), "{row:?}");
+    }
+    let svg = std::fs::read_to_string(dir.join("analysis.svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("unit circle"));
+    // One run, a box about the nominal inertias: a `worst` row beside the `true` one.
+    let out = qilc(&[
+        "analyze",
+        "convergence",
+        "--run",
+        "improved",
+        "--box",
+        "20",
+        "--samples",
+        "1",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    let csv = std::fs::read_to_string(dir.join("analysis.csv")).unwrap();
+    let models: Vec<(&str, &str)> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            (c[0], c[1])
+        })
+        .collect();
+    assert_eq!(models, [("improved", "true"), ("improved", "worst")]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("over the box"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Bad input to `qilc analyze`: a message naming the problem and a failing exit status,
+/// never a panic, and no files written.
+#[test]
+fn analyze_refuses_bad_input_with_typed_errors() {
+    let dir = out_dir("analyze-bad");
+    std::fs::create_dir_all(&dir).unwrap();
+    let d = dir.to_str().unwrap();
+    let bad_box = dir.join("bad_box.toml");
+    let preset = qilc(&["scenario", "convergence"]);
+    let text = String::from_utf8(preset.stdout).unwrap()
+        + "\n[analysis]\nmin = [0.2, 1.0]\nmax = [0.1, 2.0]\n";
+    std::fs::write(&bad_box, text).unwrap();
+    for (args, expected) in [
+        (
+            vec!["analyze", "convergence", "--box", "-5", "--out", d],
+            "parameter box percent",
+        ),
+        (
+            vec!["analyze", "convergence", "--run", "nope", "--out", d],
+            "no run named `nope`",
+        ),
+        (
+            vec!["analyze", "convergence", "--samples", "3", "--out", d],
+            "need a parameter box",
+        ),
+        (
+            vec!["analyze", "no-such-preset", "--out", d],
+            "neither a scenario file nor a preset",
+        ),
+        (
+            vec!["analyze", bad_box.to_str().unwrap(), "--out", d],
+            "analysis.max[0]",
+        ),
+    ] {
+        let out = qilc(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        assert!(err.contains(expected), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+    assert!(!dir.join("analysis.csv").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -58,12 +58,48 @@ fn without_timing(csv: &str) -> String {
         .join("\n")
 }
 
+/// `qilc reproduce`'s report gives, for every trial-loop study, the predicted contraction
+/// beside the measured ratio of successive error norms of the first trials; on the noise-free
+/// convergence study the two agree to the linearization's accuracy.
+fn predicted_beside_measured(report: &str) {
+    for study in [
+        "convergence",
+        "weights",
+        "constrained",
+        "robustness",
+        "robustness-mc",
+        "panda-payload",
+        "ur5-swing",
+    ] {
+        assert!(
+            report.contains(&format!("`qilc analyze {study}`) predicts")),
+            "{study}: no predicted-vs-measured table"
+        );
+    }
+    let section = &report[report.find("`qilc analyze convergence`").unwrap()..];
+    let row = section
+        .lines()
+        .find(|l| l.starts_with("| improved |"))
+        .unwrap();
+    let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+    // | improved | R | contraction | ρ | monotone norm | verdict | trial 1 | … |
+    assert_eq!(cells[6], "asymptotic", "{row}");
+    let contraction: f64 = cells[3].parse().unwrap();
+    assert!(contraction > 0.0 && contraction < 1.0, "{row}");
+    for trial in &cells[7..12] {
+        let (measured, predicted) = trial.split_once(" / ").unwrap();
+        let (m, p): (f64, f64) = (measured.parse().unwrap(), predicted.parse().unwrap());
+        assert!((m - p).abs() < 0.05 * m, "{row}");
+    }
+}
+
 #[test]
 fn every_preset_round_trips_through_toml_and_qilc_run() {
     let dir = tmp("roundtrip");
     let (a, b) = (dir.join("reproduce"), dir.join("run"));
     ok(&qilc(&["reproduce", "--out", s(&a)]));
     assert!(a.join("report.md").exists());
+    predicted_beside_measured(&std::fs::read_to_string(a.join("report.md")).unwrap());
     panda_preset_claims(&a.join("panda-payload/trials.csv"));
     let names = ok(&qilc(&["scenario"]));
     let names: Vec<&str> = names.trim().split(", ").collect();

@@ -939,7 +939,7 @@ impl<const NQ: usize, const NX: usize> Analyzer<'_, NQ, NX> {
     ) -> Result<Vec<Complex<f64>>> {
         self.check_truth(truth)?;
         const WHAT: &str = "eigenvalues of the input map I − L V";
-        match self.dense_true(truth) {
+        match self.dense_true(truth)? {
             Some((d, vt)) => dense::eigenvalues(
                 dense::input_map(d, &vt),
                 self.settings.dense_tolerance,

@@ -7,7 +7,8 @@
 //! along it the nominal model (what the learner's step uses), the true model, and every visited
 //! point of the parameter box (the nominal model with θ replaced). Per run (and per distinct
 //! law and weights: runs that share them share the work) it reports, against the true model
-//! and the box's worst point ([`crate::analysis::SweepReport::worst_radius`]):
+//! and the box's worst point (its worst verdict, then its largest spectral radius; see
+//! [`RunAnalysis::worst`]):
 //!
 //! * the spectral radius `ρ(I − L V)` of the input map (asymptotic convergence below 1),
 //! * the monotone norm of the error map (monotone convergence of the weighted error below 1),
@@ -65,6 +66,8 @@ pub struct AnalyzeOptions {
     pub box_percent: Option<f64>,
     /// Seeded box samples besides the corners, overriding `analysis.samples`.
     pub samples: Option<usize>,
+    /// Seed of the box samples, overriding `analysis.seed` and `settings`' seed.
+    pub seed: Option<u64>,
     /// Ignore any box (analyse the true model only; what `qilc reproduce` needs).
     pub no_box: bool,
     /// Trials the linear model predicts from trial 0's error (default 5).
@@ -82,6 +85,7 @@ impl Default for AnalyzeOptions {
             run: None,
             box_percent: None,
             samples: None,
+            seed: None,
             no_box: false,
             predicted_trials: 5,
             spectra: true,
@@ -107,6 +111,21 @@ impl AnalyzeOptions {
     pub fn samples(mut self, k: usize) -> Self {
         self.samples = Some(k);
         self
+    }
+
+    /// The seed of the box samples.
+    pub fn seed(mut self, seed: u64) -> Self {
+        self.seed = Some(seed);
+        self
+    }
+
+    /// The analysis settings with the seed of the options or, failing that, of the
+    /// scenario's `[analysis]` table.
+    fn settings_for(&self, s: &Scenario) -> Settings {
+        match self.seed.or(s.analysis.as_ref().and_then(|a| a.seed)) {
+            Some(seed) => self.settings.seed(seed),
+            None => self.settings,
+        }
     }
 }
 
@@ -175,7 +194,9 @@ pub struct RunAnalysis {
     pub gain: LearningGain,
     /// Against the scenario's true model.
     pub truth: ModelResult,
-    /// Against the box's point of largest spectral radius, with a box.
+    /// Against the box's worst point, with a box: the worst verdict and, among the points
+    /// with it, the largest spectral radius (the largest monotone norm when every point is
+    /// monotone).
     pub worst: Option<ModelResult>,
     /// The worst verdict over the box, with a box.
     pub box_verdict: Option<Verdict>,
@@ -190,13 +211,23 @@ pub struct RunAnalysis {
 impl RunAnalysis {
     /// The worst verdict over the true model and the box.
     pub fn verdict(&self) -> Verdict {
-        self.box_verdict
-            .map_or(self.truth.analysis.verdict, |b| b.max(self.truth.analysis.verdict))
+        self.box_verdict.map_or(self.truth.analysis.verdict, |b| {
+            b.max(self.truth.analysis.verdict)
+        })
     }
 
     /// `R` as written in result files: one value when every joint has it, else `a;b;…`.
     pub fn r_label(&self) -> String {
         label(&self.r)
+    }
+
+    /// The `run` column of `analysis.csv`: the run's name, with `/after-switch` for the
+    /// second phase of an R-switching run (the light `R` it switches to).
+    pub fn csv_name(&self) -> String {
+        match self.phase {
+            Phase::AfterSwitch { .. } => format!("{}/after-switch", self.run),
+            _ => self.run.clone(),
+        }
     }
 }
 
@@ -259,7 +290,7 @@ pub struct ScenarioAnalysis {
 pub const CSV_HEADER: &str = "run,model,spectral_radius,monotone_norm,contraction,verdict";
 
 impl ScenarioAnalysis {
-    /// Whether some run switches `R` (the CSV then has a seventh column `r`).
+    /// Whether some run switches `R` (analysed once per `R`).
     pub fn has_phases(&self) -> bool {
         self.runs.iter().any(|r| r.phase != Phase::Constant)
     }
@@ -273,34 +304,27 @@ impl ScenarioAnalysis {
             .unwrap_or(Verdict::Monotone)
     }
 
-    /// The analysis as CSV: `run,model,spectral_radius,monotone_norm,contraction,verdict`, one
-    /// `true` row per run (model `true`: the scenario's true model) and with a box one `worst`
-    /// row (the box's point of largest spectral radius). When some run switches `R`, a
-    /// seventh column `r` holds the `R` analysed, and such a run has one row of each model per
-    /// `R` (before and after the switch).
+    /// The analysis as CSV, [`CSV_HEADER`] `run,model,spectral_radius,monotone_norm,
+    /// contraction,verdict`: one `true` row per run (model `true`: the scenario's true model)
+    /// and with a box one `worst` row (the box's worst point, see [`RunAnalysis::worst`]). An
+    /// R-switching run is analysed once per `R`: its rows before the switch carry the run's
+    /// name, those of the `R` it switches to `NAME/after-switch` ([`RunAnalysis::csv_name`]).
     pub fn csv(&self) -> String {
-        let phases = self.has_phases();
         let mut out = String::from(CSV_HEADER);
-        if phases {
-            out.push_str(",r");
-        }
         out.push('\n');
         for r in &self.runs {
-            let rows = std::iter::once(("true", &r.truth)).chain(r.worst.iter().map(|w| ("worst", w)));
+            let rows =
+                std::iter::once(("true", &r.truth)).chain(r.worst.iter().map(|w| ("worst", w)));
             for (model, m) in rows {
-                let _ = write!(
+                let _ = writeln!(
                     out,
                     "{},{model},{:.9e},{:.9e},{:.9e},{}",
-                    r.run,
+                    r.csv_name(),
                     m.analysis.spectral_radius,
                     m.analysis.monotone_norm,
                     m.contraction,
                     m.analysis.verdict
                 );
-                if phases {
-                    let _ = write!(out, ",{}", r.r_label());
-                }
-                out.push('\n');
             }
         }
         out
@@ -349,7 +373,15 @@ impl ScenarioAnalysis {
         let _ = writeln!(
             out,
             "\n{:<20} {:>8} {:<6} {:>10} {:>10} {:>11}  {:<10} {:>10} {:>9}",
-            "run", "R", "model", "ρ(I−LV)", "monotone", "contraction", "verdict", "‖H^Q*‖₂", "eq. 54"
+            "run",
+            "R",
+            "model",
+            "ρ(I−LV)",
+            "monotone",
+            "contraction",
+            "verdict",
+            "‖H^Q*‖₂",
+            "eq. 54"
         );
         for r in &self.runs {
             let rows =
@@ -507,7 +539,10 @@ impl Scenario {
 
     /// Check the `[analysis]` box against the robot's parameters (part of
     /// [`check`](Self::check)).
-    pub(crate) fn check_analysis_box<const NP: usize>(&self, nominal: &SVector<f64, NP>) -> Result<()> {
+    pub(crate) fn check_analysis_box<const NP: usize>(
+        &self,
+        nominal: &SVector<f64, NP>,
+    ) -> Result<()> {
         resolve_box::<NP>(self, &AnalyzeOptions::default(), nominal).map(|_| ())
     }
 }
@@ -542,10 +577,7 @@ fn resolve_box<const NP: usize>(
     nominal: &SVector<f64, NP>,
 ) -> Result<Option<(ParameterBox<NP>, BoxSummary)>> {
     let spec = s.analysis.clone().unwrap_or_default();
-    let samples = options
-        .samples
-        .or(spec.samples)
-        .unwrap_or(DEFAULT_SAMPLES);
+    let samples = options.samples.or(spec.samples).unwrap_or(DEFAULT_SAMPLES);
     if options.no_box {
         return Ok(None);
     }
@@ -566,7 +598,10 @@ fn resolve_box<const NP: usize>(
         let bound = |field: &str, v: &[f64]| -> Result<[f64; NP]> {
             v.try_into().map_err(|_| Error::ScenarioInvalid {
                 field: field.into(),
-                reason: format!("has {} values; it needs one per parameter θ ({NP})", v.len()),
+                reason: format!(
+                    "has {} values; it needs one per parameter θ ({NP})",
+                    v.len()
+                ),
             })
         };
         let (lo, hi) = (bound("analysis.min", lo)?, bound("analysis.max", hi)?);
@@ -585,7 +620,7 @@ fn resolve_box<const NP: usize>(
         return Ok(None);
     };
     let bx = bx.samples(samples);
-    let points = bx.points(options.settings.get_seed())?.len();
+    let points = bx.points(options.settings_for(s).get_seed())?.len();
     let summary = BoxSummary {
         percent,
         lo: bx.lo().iter().copied().collect(),
@@ -596,14 +631,20 @@ fn resolve_box<const NP: usize>(
     Ok(Some((bx, summary)))
 }
 
+/// The law against one model; `known` is its analysis when already computed by `analyzer`'s
+/// method (a sweep point on the matrix-free path), else it is computed here.
 fn model_result<const NQ: usize, const NX: usize>(
     analyzer: &Analyzer<'_, NQ, NX>,
     lin: &Linearization<NQ, NX>,
     theta: Vec<f64>,
     e0: &[SVector<f64, NX>],
     options: &AnalyzeOptions,
+    known: Option<Analysis>,
 ) -> Result<ModelResult> {
-    let analysis = analyzer.analyze(lin)?;
+    let analysis = match known {
+        Some(a) => a,
+        None => analyzer.analyze(lin)?,
+    };
     let prediction = analyzer.predict(lin, e0, options.predicted_trials)?;
     let eigenvalues = if options.spectra && analyzer.method() == Method::Dense {
         analyzer.input_map_eigenvalues(lin)?
@@ -617,6 +658,26 @@ fn model_result<const NQ: usize, const NX: usize>(
         predicted_e_theta: prediction.e_theta_sums,
         eigenvalues,
     })
+}
+
+/// The box's worst point: the worst verdict, and among the points with it the largest
+/// spectral radius (divergent or asymptotic: the slowest, or fastest-growing, input) or the
+/// largest monotone norm (monotone: the slowest guaranteed contraction).
+fn worst_point<const NP: usize>(points: &[crate::analysis::SweepPoint<NP>]) -> usize {
+    let key = |p: &crate::analysis::SweepPoint<NP>| {
+        let a = &p.analysis;
+        let value = match a.verdict {
+            Verdict::Monotone => a.monotone_norm,
+            _ => a.spectral_radius,
+        };
+        (a.verdict, value)
+    };
+    (0..points.len())
+        .max_by(|&i, &j| {
+            let (a, b) = (key(&points[i]), key(&points[j]));
+            a.0.cmp(&b.0).then(a.1.total_cmp(&b.1))
+        })
+        .unwrap_or(0)
 }
 
 /// What one (law, weights) pair gives; shared by the runs and phases that use it.
@@ -760,7 +821,9 @@ where
             );
         }
         if spec.clip_feedforward.is_some() {
-            notes.push("the run clips its feed-forward; this is the law without the clipping".into());
+            notes.push(
+                "the run clips its feed-forward; this is the law without the clipping".into(),
+            );
         }
         if spec.estimator.is_some() {
             notes.push(
@@ -783,6 +846,20 @@ where
                 self.saturation
             ));
         }
+        // The switch fires on the error the learner sees: with raw noisy measurements that
+        // error cannot fall below the noise's own Σ_j σ_j √N (expected 2-norm per joint).
+        if let (ScheduleSpec::SwitchR { threshold, .. }, Some(sigma), None) =
+            (spec.schedule, &s.plant.noise_sigma, &spec.estimator)
+        {
+            let floor: f64 = sigma.iter().take(NQ).sum::<f64>() * (s.grid.samples as f64).sqrt();
+            if floor >= threshold {
+                notes.push(format!(
+                    "the switch fires on the measured error, whose noise alone gives Σ‖e_θ‖ ≈ \
+                     {floor:.3} rad (Σ σ_j √N) ≥ the threshold {threshold} rad: the switch may \
+                     never fire, and the run keeps its R"
+                ));
+            }
+        }
         notes
     }
 }
@@ -800,10 +877,11 @@ where
     let env = s.env::<M, NQ, NX, NP>(models)?;
     let nominal = env.models.nominal.clone();
     let parameter_box = resolve_box::<NP>(s, options, &nominal.parameters())?;
+    let settings = options.settings_for(s);
     let first = FirstTrial::new::<NA>(s, &env, &selected)?;
     let box_lins: Vec<(SVector<f64, NP>, Linearization<NQ, NX>)> = match &parameter_box {
         Some((bx, _)) => bx
-            .points(options.settings.get_seed())?
+            .points(settings.get_seed())?
             .into_par_iter()
             .map(|theta| Ok((theta, first.setup.linearize(&nominal, &theta)?)))
             .collect::<Result<_>>()?,
@@ -817,7 +895,6 @@ where
         }
     };
     let true_theta: Vec<f64> = env.models.truth.parameters().iter().copied().collect();
-    let settings = options.settings;
     let cores: Vec<Core> = first
         .distinct
         .par_iter()
@@ -831,6 +908,7 @@ where
                 true_theta.clone(),
                 &first.e0,
                 options,
+                None,
             )?;
             let (worst, box_verdict, box_worst_norm) = match &parameter_box {
                 Some((bx, _)) => {
@@ -845,20 +923,32 @@ where
                         )?),
                         _ => None,
                     };
-                    let sweep = fast.as_ref().unwrap_or(&analyzer).sweep(bx, &lookup)?;
-                    let w = sweep.worst_radius();
+                    let sweep = fast.as_ref().unwrap_or(&analyzer).sweep(bx, lookup)?;
+                    let k = worst_point(&sweep.points);
+                    let w = &sweep.points[k];
                     let worst = model_result(
                         &analyzer,
                         &lookup(&w.theta)?,
                         w.theta.iter().copied().collect(),
                         &first.e0,
                         options,
+                        fast.is_none().then_some(w.analysis),
                     )?;
-                    (
-                        Some(worst),
-                        Some(sweep.verdict),
-                        Some(sweep.worst_norm().analysis.monotone_norm),
-                    )
+                    // The box's verdict: the worst over its points, the worst one as
+                    // re-analysed with the true model's method.
+                    let verdict = sweep
+                        .points
+                        .iter()
+                        .enumerate()
+                        .filter(|&(i, _)| i != k)
+                        .map(|(_, p)| p.analysis.verdict)
+                        .fold(worst.analysis.verdict, Verdict::max);
+                    let norm = sweep
+                        .worst_norm()
+                        .analysis
+                        .monotone_norm
+                        .max(worst.analysis.monotone_norm);
+                    (Some(worst), Some(verdict), Some(norm))
                 }
                 None => (None, None, None),
             };

@@ -397,13 +397,14 @@ impl SolverSpec {
 /// Settings of the convergence analysis (`qilc analyze`, the optional `[analysis]` table): the
 /// parameter box the law is analysed over besides the true model, either `box_percent`
 /// (`nominal·(1 ± box_percent/100)` per parameter θ) or explicit per-parameter `min` and `max`,
-/// and how many seeded random points of the box to visit besides its corners. `qilc analyze
-/// --box X --samples K` override these.
+/// how many seeded random points of the box to visit besides its corners, and their seed.
+/// `qilc analyze --box X --samples K --seed S` override these.
 ///
 /// ```toml
 /// [analysis]
 /// box_percent = 50.0
 /// samples = 8
+/// seed = 1
 /// ```
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -422,4 +423,7 @@ pub struct AnalysisSpec {
     /// Seeded uniform samples of the box visited besides its corners (default 8).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub samples: Option<usize>,
+    /// Seed of those samples (default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
 }
