@@ -53,11 +53,12 @@ fn run_writes_the_convergence_csv_with_the_papers_claim() {
         sum_e_theta("improved", 15),
         sum_e_theta("original", 15),
     );
+    // Regression values (measured 0.643 % and 0.085; margins ≈ 10 %).
     assert!(
-        i15 <= 0.02 * i0,
+        i15 <= 0.0070 * i0,
         "improved trial 15 = {i15}, trial 0 = {i0}"
     );
-    assert!(i15 <= 0.5 * o15, "improved {i15} vs original {o15}");
+    assert!(i15 <= 0.094 * o15, "improved {i15} vs original {o15}");
     // Trial 0 has no update.
     let first = rows.iter().find(|r| r[1] == "0").unwrap();
     assert_eq!(first[6].parse::<f64>().unwrap(), 0.0);
@@ -311,5 +312,52 @@ fn analyze_refuses_bad_input_with_typed_errors() {
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
     assert!(!dir.join("analysis.csv").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn runs_too_big_for_memory_are_refused_at_once_with_the_estimate() {
+    let dir = out_dir("too-big");
+    std::fs::create_dir_all(&dir).unwrap();
+    let conv = String::from_utf8(qilc(&["scenario", "convergence"]).stdout).unwrap();
+    let mc = String::from_utf8(qilc(&["scenario", "robustness-mc"]).stdout).unwrap();
+    let set = |text: &str, key: &str, value: &str| {
+        text.lines()
+            .map(|l| {
+                if l.starts_with(&format!("{key} = ")) {
+                    format!("{key} = {value}")
+                } else {
+                    l.to_string()
+                }
+            })
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    let cases = [
+        ("samples", set(&conv, "samples", "100000000000"), vec![]),
+        ("trials", set(&conv, "trials", "100000000000"), vec![]),
+        ("seeds", set(&mc, "seeds", "100000000000"), vec![]),
+        ("seed-range", mc.clone(), vec!["--seeds", "0..100000000000"]),
+    ];
+    for (name, text, extra) in cases {
+        let file = dir.join(format!("{name}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let mut args = vec!["--quiet", "run", file.to_str().unwrap()];
+        args.extend(extra);
+        args.extend(["--out", dir.to_str().unwrap()]);
+        let start = std::time::Instant::now();
+        let out = qilc(&args);
+        let took = start.elapsed();
+        assert!(!out.status.success(), "{name} must be refused");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("would need") && err.contains("QILC_MEMORY_LIMIT"),
+            "{name}: {err}"
+        );
+        assert!(
+            took.as_secs_f64() < 5.0,
+            "{name}: refused only after {took:?}"
+        );
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
