@@ -1220,13 +1220,54 @@ fn notes_say_where_the_analysis_is_of_a_simpler_law() {
     assert!(notes("raw").iter().any(|n| n.contains("0.494 rad")));
     assert!(!notes("ukf").iter().any(|n| n.contains("may never fire")));
     assert!(notes("ukf").iter().any(|n| n.contains("θ̂")));
+    // The README's disagreement, measured: the R after the switch is divergent along trial 0,
+    // yet over 40 noisy trials neither run diverges (raw never switches; ukf switches with
+    // θ̂ near the truth) — while without the noise the raw run switches and overflows.
+    let after = a
+        .runs
+        .iter()
+        .find(|r| r.run == "raw" && matches!(r.phase, Phase::AfterSwitch { .. }))
+        .unwrap();
+    assert_eq!(after.truth.analysis.verdict, Verdict::Divergent);
+    let mut s = Scenario::preset("robustness").unwrap();
+    s.learning.trials = 40;
+    s.learning.keep_diverged = true;
+    let noisy = s.run(|_, _| {}).unwrap();
+    for r in &noisy.runs {
+        let e: Vec<f64> = r.trials.iter().map(|t| t.e_theta_sum()).collect();
+        let late = e[8..].iter().cloned().fold(0.0, f64::max);
+        println!(
+            "robustness {} over 40 trials: max after trial 8 {late:.3}",
+            r.name
+        );
+        assert!(r.diverged.is_none() && late < 0.25, "{}: {e:?}", r.name);
+    }
+    s.runs.truncate(1);
+    s.plant.noise_sigma = None;
+    let clean = s.run(|_, _| {}).unwrap();
+    assert!(clean.runs[0].diverged.is_some(), "noise-free raw overflows");
     let c = Scenario::preset("constrained")
         .unwrap()
         .analyze(&AnalyzeOptions::default())
         .unwrap();
-    for r in &c.runs {
+    // Monotone, and the runs converge, but saturation keeps them far from the predicted rate.
+    let runs = Scenario::preset("constrained")
+        .unwrap()
+        .run(|_, _| {})
+        .unwrap();
+    for (r, run) in c.runs.iter().zip(&runs.runs) {
         assert!(r.notes.iter().any(|n| n.contains("saturates")), "{r:?}");
         assert_eq!(r.truth.analysis.verdict, Verdict::Monotone);
+        let e: Vec<f64> = run.trials.iter().map(|t| t.e_theta_sum()).collect();
+        let p = &r.truth.predicted_e_theta;
+        println!(
+            "constrained {}: trial 5 predicted {:.4}, measured {:.4}",
+            r.run, p[5], e[5]
+        );
+        assert!(
+            p[5] < 0.01 && e[5] > 0.2 && e[15] < 0.1 * e[0],
+            "{p:?} {e:?}"
+        );
     }
     assert!(c.runs[2].notes.iter().any(|n| n.contains("constrained QP")));
 }
