@@ -397,3 +397,37 @@ impl SolverSpec {
         matches!(self, SolverSpec::Qp | SolverSpec::Clarabel)
     }
 }
+
+/// Settings of the convergence analysis (`qilc analyze`, the optional `[analysis]` table): the
+/// parameter box the law is analysed over besides the true model, either `box_percent`
+/// (`nominal·(1 ± box_percent/100)` per parameter θ) or explicit per-parameter `min` and `max`,
+/// how many seeded random points of the box to visit besides its corners, and their seed.
+/// `qilc analyze --box X --samples K --seed S` override these.
+///
+/// ```toml
+/// [analysis]
+/// box_percent = 50.0
+/// samples = 8
+/// seed = 1
+/// ```
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AnalysisSpec {
+    /// Half-width of the box around the nominal parameters, in percent (`0 ≤ value < 100`, so
+    /// positive parameters such as masses and inertias stay positive).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub box_percent: Option<f64>,
+    /// Lower corner of the box, one value per parameter θ (with `max`, instead of
+    /// `box_percent`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min: Option<Vec<f64>>,
+    /// Upper corner of the box, one value per parameter θ (`min ≤ max`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max: Option<Vec<f64>>,
+    /// Seeded uniform samples of the box visited besides its corners (default 8).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub samples: Option<usize>,
+    /// Seed of those samples (default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+}
