@@ -22,13 +22,46 @@ impl Grid {
     /// assert!(matches!(Grid::new(0.0, 200), Err(Error::InvalidParameter { name: "dt", .. })));
     /// # Ok::<(), qilc::Error>(())
     /// ```
+    ///
+    /// A grid with `dt < 1e-9` s or whose duration `N·dt` overflows is refused, and so is one
+    /// whose reference could not fit in memory even for a single joint (`3 (N + 1)` numbers:
+    /// [`Error::OutOfMemory`], before anything is allocated; grids of up to 2²⁰ samples are
+    /// never refused for memory).
     pub fn new(dt: f64, n: usize) -> Result<Self> {
+        let grid = Self::unguarded(dt, n)?;
+        if n > 1 << 20 {
+            crate::memory::check(
+                "a grid of N samples (its reference holds 3 (N + 1) numbers per joint)",
+                crate::memory::bytes(3 * (n as u128 + 1), 8),
+            )?;
+        }
+        Ok(grid)
+    }
+
+    /// [`new`](Self::new) without its memory guard, for callers that guard the whole
+    /// computation the grid is for (a scenario checks its own estimate before allocating).
+    pub(crate) fn unguarded(dt: f64, n: usize) -> Result<Self> {
         positive("dt", dt)?;
         if n == 0 {
             return Err(Error::InvalidParameter {
                 name: "N",
                 value: 0.0,
                 reason: "a trial needs at least one sample",
+            });
+        }
+        if dt < 1e-9 {
+            // The references' derivatives divide by T² and dt²: at dt = 1e-300 they are ±∞.
+            return Err(Error::InvalidParameter {
+                name: "dt",
+                value: dt,
+                reason: "must be ≥ 1e-9 s (a nanosecond; derivatives of the reference overflow below)",
+            });
+        }
+        if !(n as f64 * dt).is_finite() {
+            return Err(Error::InvalidParameter {
+                name: "dt",
+                value: dt,
+                reason: "the trial duration N·dt overflows",
             });
         }
         Ok(Self { dt, n })

@@ -413,11 +413,24 @@ impl Ukf {
         let c = self.alpha * self.alpha * (n + self.kappa);
         let lambda = c - n;
         let wm0 = lambda / c;
-        Ok((
+        let weights = (
             wm0,
             wm0 + 1.0 - self.alpha * self.alpha + self.beta,
             0.5 / c,
-        ))
+        );
+        // α²(n + κ) can underflow to 0 (α = 1e-300) or overflow (α = 1e300, a huge β): the
+        // weights would be ±∞ and every sigma-point mean NaN.
+        if ![weights.0, weights.1, weights.2]
+            .iter()
+            .all(|w| w.is_finite())
+        {
+            return Err(Error::InvalidParameter {
+                name: "UKF alpha",
+                value: self.alpha,
+                reason: "the weights overflow: α²(n + κ) and β must be moderate (α near 1)",
+            });
+        }
+        Ok(weights)
     }
 
     /// The unscented transform of `belief` through `g` (eq. 60–68): the mean and covariance

@@ -35,7 +35,10 @@ impl<const NQ: usize, const NX: usize> StepSolver<NQ, NX> for Dense {
         let e_v = DVector::from_fn(m, |i, _| e[i / NQ][NQ + i % NQ]);
         let qg = scale_rows(&lifted.g, &qd);
         let wh = scale_rows(&lifted.h, &wd);
-        let mut normal = lifted.g.tr_mul(&qg) + lifted.h.tr_mul(&wh);
+        // GᵀQG, then HᵀWH added in place: five (N·NQ)² blocks at the peak, as guarded above
+        // (the sum of two products held a sixth).
+        let mut normal = lifted.g.tr_mul(&qg);
+        normal.gemm_tr(1.0, &lifted.h, &wh, 1.0);
         for i in 0..m {
             normal[(i, i)] += w.r[i % NQ];
         }

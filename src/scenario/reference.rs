@@ -12,9 +12,10 @@ use crate::model::serial::JointLimits;
 use crate::reference::{Grid, Reference};
 
 impl Scenario {
-    /// The grid.
+    /// The grid (its memory is in the scenario's estimate, which [`run`](Self::run) and
+    /// [`check`](Self::check) compare with the budget before anything is allocated).
     pub fn grid(&self) -> Result<Grid> {
-        Grid::new(self.grid.dt, self.grid.samples)
+        Grid::unguarded(self.grid.dt, self.grid.samples)
     }
 
     /// The reference for `NQ` joints (see [`ReferenceSpec`]). Errors name the field, or the

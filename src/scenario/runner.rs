@@ -200,6 +200,10 @@ macro_rules! with_robot {
 }
 pub(crate) use with_robot;
 
+/// What the scenario's memory guard names.
+const SCENARIO_MEMORY: &str =
+    "this scenario (grid.samples, learning.trials, the runs' solvers and Monte-Carlo seeds)";
+
 fn invalid(field: impl Into<String>) -> impl FnOnce(Error) -> Error {
     let field = field.into();
     move |e| Error::ScenarioInvalid {
@@ -254,10 +258,7 @@ impl Scenario {
     where
         M: Manipulator<NQ, NX, NP>,
     {
-        crate::memory::check(
-            "this scenario (grid.samples, learning.trials and the runs' solvers)",
-            self.memory_estimate::<NQ, NX, NP>(),
-        )?;
+        crate::memory::check(SCENARIO_MEMORY, self.memory_estimate::<NQ, NX, NP>())?;
         let reference = self.reference_for::<NQ>()?;
         if let Some(l) = &models.limits {
             self.check_reference_limits(&reference, l, &models.joint_names)?;
@@ -320,7 +321,8 @@ impl Scenario {
     /// the trial data the loop keeps, the per-trial records, the linearization and the step
     /// solver's storage (dense: `5 (N·NQ)²` numbers; Clarabel: a bound on its sparse KKT
     /// factor), the estimator's filtered, predicted and smoothed beliefs; times the threads a
-    /// Monte-Carlo sweep runs at once.
+    /// Monte-Carlo sweep runs at once, plus the result the runs leave and the values the
+    /// sweep keeps per seed.
     pub fn memory_estimate<const NQ: usize, const NX: usize, const NP: usize>(&self) -> u128 {
         let n = self.grid.samples as u128 + 1;
         let (nq, nx, na) = (NQ as u128, NX as u128, (NX + NP) as u128);
@@ -335,7 +337,8 @@ impl Scenario {
         for r in &self.runs {
             let m = n * nq;
             let solver = match r.solver {
-                SolverSpec::Dense => 5 * m * m,
+                // Saturating: (N·NQ)² overflows u128 for N near usize::MAX.
+                SolverSpec::Dense => m.saturating_mul(m).saturating_mul(5),
                 SolverSpec::Riccati => 0,
                 SolverSpec::Qp => 12 * n * (nx + nq) * (nx + nq) + 60 * n * (nx + nq) * (nx + nq),
                 SolverSpec::Clarabel => 60 * n * (nx + nq) * (nx + nq),
@@ -350,7 +353,29 @@ impl Scenario {
             Some(mc) => (mc.seeds as u128).min(rayon::current_num_threads() as u128),
             None => 1,
         };
-        crate::memory::bytes(per_run.saturating_mul(parallel), 8)
+        let sweep = self
+            .monte_carlo
+            .map_or(0, |mc| self.monte_carlo_bytes(mc.seeds as u128));
+        // What the runs leave (bytes): the result's rows of any width (a 24-byte vector each)
+        // for the reference and every run's last trial, and its trial rows.
+        let row = |w: u128| 24 + 8 * w;
+        let runs = self.runs.len() as u128;
+        let results = n * row(nq)
+            + runs
+                * (3 * n * row(nq) + n * row(nx) + trials * (256 + 4 * row(nq) + row(NP as u128)));
+        crate::memory::bytes(per_run, 8)
+            .saturating_add(results)
+            .saturating_mul(parallel)
+            .saturating_add(sweep)
+    }
+
+    /// Bytes of the values a Monte-Carlo sweep over `seeds` seeds keeps (per seed, per run,
+    /// per trial one number, with the vectors that hold them) and of the bands' sort buffer.
+    fn monte_carlo_bytes(&self, seeds: u128) -> u128 {
+        let runs = self.runs.len() as u128;
+        let rows = self.learning.trials as u128 + 1;
+        let per_seed = 32 + runs.saturating_mul(24 + rows.saturating_mul(8)) + 8;
+        seeds.saturating_mul(per_seed)
     }
 
     /// The constraint set of a QP run.
@@ -632,6 +657,16 @@ impl Scenario {
         self.validate()?;
         with_robot!(self, check_typed)
     }
+
+    /// The memory estimate of a run of this scenario in bytes
+    /// ([`memory_estimate`](Self::memory_estimate) at the robot's sizes): what the guard of
+    /// [`run`](Self::run) and [`check`](Self::check) compares with the budget
+    /// ([`crate::memory`]). Resolves the robot (reads its URDF) but allocates nothing that
+    /// grows with the grid.
+    pub fn memory_needed(&self) -> Result<u128> {
+        self.validate()?;
+        with_robot!(self, memory_typed)
+    }
 }
 
 fn solver_name(s: SolverSpec) -> &'static str {
@@ -690,6 +725,16 @@ where
     }
     s.plant_in::<M, NQ, NX, NP>(&env)?;
     Ok(())
+}
+
+fn memory_typed<M, const NQ: usize, const NX: usize, const NP: usize, const NA: usize>(
+    s: &Scenario,
+    _models: Models<M, NQ>,
+) -> Result<u128>
+where
+    M: Manipulator<NQ, NX, NP> + 'static,
+{
+    Ok(s.memory_estimate::<NQ, NX, NP>())
 }
 
 /// The largest excess (N·m, ≥ 0) of a trial's servo command over the actuator limit, or of a
@@ -837,6 +882,14 @@ impl Scenario {
     ) -> Result<SeedValues> {
         use rayon::prelude::*;
         self.validate()?;
+        // The whole sweep over these seeds, before any seed runs (each run checks it again).
+        let mut sweep = self.clone();
+        sweep.monte_carlo = Some(super::MonteCarloSpec {
+            seeds: usize::try_from(seeds.end.saturating_sub(seeds.start))
+                .unwrap_or(usize::MAX)
+                .max(2),
+        });
+        crate::memory::check(SCENARIO_MEMORY, sweep.memory_needed()?)?;
         let per_seed: Vec<(u64, Vec<Vec<f64>>)> = seeds
             .clone()
             .into_par_iter()

@@ -236,7 +236,12 @@ fn link_inertia(link: &urdf_rs::Link, file: &str) -> Result<SpatialInertia<f64>>
     if !m.is_finite() || m < 0.0 {
         return Err(err(UrdfProblem::NonPositiveMass { mass: m }));
     }
-    if tensor.iter().chain(com.iter()).any(|v| !v.is_finite()) {
+    if tensor
+        .iter()
+        .chain(com.iter())
+        .chain(&inertial.origin.rpy.0)
+        .any(|v| !v.is_finite())
+    {
         return Err(err(UrdfProblem::NonFinite {
             what: "inertial origin or inertia tensor",
         }));
@@ -295,6 +300,24 @@ pub(crate) fn build<const NQ: usize>(
     };
     check_well_formed(text).map_err(|(line, column, message)| xml_error(line, column, message))?;
     let robot = urdf_rs::read_from_string(text).map_err(|e| xml_error(0, 0, e.to_string()))?;
+    // Every joint's pose enters the chain (off-path joints hold lumped bodies): a NaN or an
+    // infinity there would reach M(q) and the bias as NaN.
+    for j in &robot.joints {
+        if j.origin
+            .xyz
+            .0
+            .iter()
+            .chain(&j.origin.rpy.0)
+            .any(|v| !v.is_finite())
+        {
+            return Err(err(
+                format!("joint `{}`", j.name),
+                UrdfProblem::NonFinite {
+                    what: "joint origin (xyz or rpy)",
+                },
+            ));
+        }
+    }
     let mut link_index = HashMap::new();
     for (i, l) in robot.links.iter().enumerate() {
         if link_index.insert(l.name.as_str(), i).is_some() {
