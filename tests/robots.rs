@@ -241,3 +241,36 @@ fn ur5_improved_law_beats_the_original() {
     assert!(ei < 0.01 * e0, "improved {ei} from {e0}");
     assert!(ei < 0.5 * eo, "improved {ei} vs original {eo}");
 }
+
+/// The README's "Your own arm" scenario, as printed there, with the SO-101's URDF copied
+/// beside it: it loads, runs, and learns what the README says.
+#[test]
+fn the_readmes_own_arm_scenario_runs_as_described() {
+    let readme =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
+    let start = readme
+        .find("```toml\nname = \"my-arm\"")
+        .expect("the block")
+        + 8;
+    let block = &readme[start..start + readme[start..].find("```").unwrap()];
+    let dir = std::env::temp_dir().join(format!("qilc-own-arm-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(
+        concat!(env!("CARGO_MANIFEST_DIR"), "/robots/so101.urdf"),
+        dir.join("my_arm.urdf"),
+    )
+    .unwrap();
+    std::fs::write(dir.join("my_arm.toml"), block).unwrap();
+    let scenario = qilc::scenario::Scenario::from_file(&dir.join("my_arm.toml")).unwrap();
+    assert_eq!(scenario.joint_count().unwrap(), 5);
+    let result = scenario.run(|_, _| {}).unwrap();
+    let trials = &result.runs[0].trials;
+    let (first, last) = (
+        trials[0].e_theta_sum(),
+        trials.last().unwrap().e_theta_sum(),
+    );
+    // The README's numbers (1.436 → 0.0012), as regression values with a 10 % margin.
+    assert!((first - 1.436).abs() < 0.01, "{first}");
+    assert!(last < 0.0013, "{last}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
