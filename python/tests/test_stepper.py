@@ -104,7 +104,12 @@ def test_state_file_is_the_cli_s(tmp_path):
     rows = list(csv.reader(io.StringIO((tmp_path / "u2.csv").read_text())))
     u2_cli = np.array([[float(v) for v in r[1:]] for r in rows[1:]])
     assert np.array_equal(u2, u2_cli)
-    assert state.read_text() == state_cli.read_text()
+    # The same state, but for where the emitted input was written (the CLI records its
+    # --output file; the Python Stepper returns the input and writes no file).
+    def without_input_file(text):
+        return [line for line in text.splitlines() if not line.startswith("input_file")]
+
+    assert without_input_file(state.read_text()) == without_input_file(state_cli.read_text())
     assert n == len(u2)
 
 
@@ -165,7 +170,8 @@ def test_atomic_write_keeps_the_old_state(tmp_path, monkeypatch):
     u0 = stepper.first_input()
     y0 = conv.simulated_plant().run_trial(u0)["measured"]
     before = state.read_text()
-    monkeypatch.setenv("QILC_FAIL_BEFORE_RENAME", "1")
+    # Not a number: every atomic write of the process fails (a number K fails only the K-th).
+    monkeypatch.setenv("QILC_FAIL_BEFORE_RENAME", "every")
     with pytest.raises(qilc.InputError, match="injected failure before rename"):
         stepper.step(u0, y0)
     monkeypatch.delenv("QILC_FAIL_BEFORE_RENAME")
