@@ -46,13 +46,11 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> Error {
 /// ```
 pub fn trials_csv(result: &ScenarioResult) -> String {
     let nq = result.joint_names.len();
-    let mut out = String::from("law,trial");
+    let mut header: Vec<String> = vec!["law".into(), "trial".into()];
     for name in ["e_theta", "e_v"] {
-        for j in 1..=nq {
-            let _ = write!(out, ",{name}_j{j}");
-        }
+        header.extend((1..=nq).map(|j| format!("{name}_j{j}")));
     }
-    out.push_str(",du_norm,peak_torque,update_ms");
+    header.extend(["du_norm", "peak_torque", "update_ms"].map(String::from));
     let violations = result
         .runs
         .iter()
@@ -63,55 +61,62 @@ pub fn trials_csv(result: &ScenarioResult) -> String {
         .any(|r| r.trials.iter().any(|t| t.step_solver.is_some()));
     let estimates = result.runs.iter().any(|r| r.estimator.is_some());
     if violations {
-        out.push_str(",max_violation");
+        header.push("max_violation".into());
     }
     if solvers {
-        out.push_str(",step_solver");
+        header.push("step_solver".into());
     }
     if estimates {
-        out.push_str(",estimator");
-        for p in &result.parameter_names {
-            let _ = write!(out, ",{p}_hat");
-        }
+        header.push("estimator".into());
+        header.extend(result.parameter_names.iter().map(|p| format!("{p}_hat")));
     }
-    out.push('\n');
+    let mut rows = vec![header];
     for run in &result.runs {
         for rec in &run.trials {
-            let _ = write!(out, "{},{}", run.name, rec.index);
-            for v in rec.e_theta.iter().chain(&rec.e_v) {
-                let _ = write!(out, ",{v:.9e}");
-            }
-            let _ = write!(
-                out,
-                ",{:.9e},{:.9e},{:.3}",
-                rec.du_norm,
-                rec.peak_torque,
-                rec.update_time.as_secs_f64() * 1e3
+            let mut row = vec![run.name.clone(), rec.index.to_string()];
+            row.extend(
+                rec.e_theta
+                    .iter()
+                    .chain(&rec.e_v)
+                    .map(|v| format!("{v:.9e}")),
             );
+            row.push(format!("{:.9e}", rec.du_norm));
+            row.push(format!("{:.9e}", rec.peak_torque));
+            row.push(format!("{:.3}", rec.update_time.as_secs_f64() * 1e3));
             if violations {
-                out.push(',');
-                if let Some(v) = rec.max_violation {
-                    let _ = write!(out, "{v:.9e}");
-                }
+                row.push(
+                    rec.max_violation
+                        .map_or(String::new(), |v| format!("{v:.9e}")),
+                );
             }
             if solvers {
-                let _ = write!(out, ",{}", rec.step_solver.unwrap_or(""));
+                row.push(rec.step_solver.unwrap_or("").to_string());
             }
             if estimates {
-                let _ = write!(out, ",{}", run.estimator.unwrap_or("raw"));
+                row.push(run.estimator.unwrap_or("raw").to_string());
                 match &rec.theta_hat {
-                    Some(th) => {
-                        for t in th {
-                            let _ = write!(out, ",{t:.9e}");
-                        }
-                    }
-                    None => out.push_str(&",".repeat(result.parameter_names.len())),
+                    Some(th) => row.extend(th.iter().map(|t| format!("{t:.9e}"))),
+                    None => row.extend(result.parameter_names.iter().map(|_| String::new())),
                 }
             }
-            out.push('\n');
+            rows.push(row);
         }
     }
-    out
+    csv_text(rows)
+}
+
+/// Rows of fields as CSV text (the `csv` crate: `\n` line ends, fields quoted only where a
+/// comma, quote or line break needs it — a run named `a,b` stays one field).
+fn csv_text(rows: impl IntoIterator<Item = Vec<String>>) -> String {
+    let mut w = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .flexible(true)
+        .from_writer(Vec::new());
+    for row in rows {
+        w.write_record(&row).expect("writing to memory cannot fail");
+    }
+    String::from_utf8(w.into_inner().expect("writing to memory cannot fail"))
+        .expect("the fields are UTF-8")
 }
 
 /// A feed-forward input as CSV, `t,u1,u2,...`, one row per sample `t = 0..N−1`, values in
@@ -328,18 +333,25 @@ pub fn write_scenario(dir: &Path, scenario: &Scenario, result: &ScenarioResult) 
 /// The raw Monte-Carlo values of a slice of seeds as CSV (`seed,law,trial,e_theta_sum`,
 /// shortest exact floats; `inf` after a divergence), for `qilc merge`.
 pub fn seeds_csv(values: &crate::scenario::SeedValues) -> String {
-    let mut out = format!(
-        "# trials = {}\nseed,law,group,trial,e_theta_sum\n",
-        values.trials
-    );
+    let mut rows = vec![
+        ["seed", "law", "group", "trial", "e_theta_sum"]
+            .map(String::from)
+            .to_vec(),
+    ];
     for (seed, runs) in &values.per_seed {
         for (k, (name, group)) in values.runs.iter().enumerate() {
             for (t, v) in runs[k].iter().enumerate() {
-                let _ = writeln!(out, "{seed},{name},{group},{t},{v}");
+                rows.push(vec![
+                    seed.to_string(),
+                    name.clone(),
+                    group.clone(),
+                    t.to_string(),
+                    v.to_string(),
+                ]);
             }
         }
     }
-    out
+    format!("# trials = {}\n{}", values.trials, csv_text(rows))
 }
 
 /// Parse a [`seeds_csv`] file back (errors name the file and line).
@@ -371,11 +383,22 @@ pub fn parse_seeds_csv(file: &str, text: &str) -> Result<crate::scenario::SeedVa
     }
     let mut runs: Vec<(String, String)> = Vec::new();
     let mut per_seed: Vec<(u64, Vec<Vec<f64>>)> = Vec::new();
-    for (i, line) in lines {
-        if line.trim().is_empty() {
+    // The records after the two header lines, by the `csv` crate (quoted run names, CRLF).
+    let body = text.splitn(3, '\n').nth(2).unwrap_or("");
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .from_reader(body.as_bytes());
+    for record in reader.records() {
+        let record = record.map_err(|e| {
+            let line = e.position().map_or(0, |p| p.line() as usize + 2);
+            bad(line, e.to_string())
+        })?;
+        let i = record.position().map_or(0, |p| p.line() as usize + 1);
+        if record.iter().all(|f| f.trim().is_empty()) {
             continue;
         }
-        let f: Vec<&str> = line.split(',').collect();
+        let f: Vec<&str> = record.iter().map(str::trim).collect();
         if f.len() != 5 {
             return Err(bad(i + 1, format!("{} fields, expected 5", f.len())));
         }
@@ -609,4 +632,31 @@ pub fn convergence_section(
         md.push('\n');
     }
     md
+}
+
+#[cfg(test)]
+mod csv_files {
+    use super::*;
+
+    #[test]
+    fn seed_values_round_trip_with_a_run_name_that_needs_quoting() {
+        let values = crate::scenario::SeedValues {
+            runs: vec![("a,b".into(), "g".into()), ("plain".into(), "g".into())],
+            trials: 1,
+            per_seed: vec![(3, vec![vec![1.5, 0.25], vec![f64::INFINITY, 2.0]])],
+        };
+        let text = seeds_csv(&values);
+        assert!(text.contains("\"a,b\""), "{text}");
+        assert_eq!(parse_seeds_csv("s.csv", &text).unwrap(), values);
+        // CRLF line ends parse the same.
+        let crlf = text.replace('\n', "\r\n");
+        assert_eq!(parse_seeds_csv("s.csv", &crlf).unwrap(), values);
+        // A bad value names its line.
+        let bad = text.replacen("1.5", "x", 1);
+        let err = parse_seeds_csv("s.csv", &bad).unwrap_err().to_string();
+        assert!(
+            err.contains("s.csv, line 3") && err.contains("value `x`"),
+            "{err}"
+        );
+    }
 }
