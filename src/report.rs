@@ -123,41 +123,29 @@ fn csv_text(rows: impl IntoIterator<Item = Vec<String>>) -> String {
 /// their shortest exact decimal form (parsing gives back the same bits).
 pub fn input_csv(u: &[Vec<f64>], dt: f64) -> String {
     let nq = u.first().map_or(0, Vec::len);
-    let mut out = String::from("t");
-    for j in 1..=nq {
-        let _ = write!(out, ",u{j}");
-    }
-    out.push('\n');
-    for (t, ut) in u.iter().enumerate() {
-        let _ = write!(out, "{}", t as f64 * dt);
-        for v in ut {
-            let _ = write!(out, ",{v}");
-        }
-        out.push('\n');
-    }
-    out
+    samples_csv(&["u"], nq, u, dt, 0)
 }
 
 /// Measured states as CSV, `t,q1..qn,qd1..qdn`, one row per output sample `t = 1..N`, values
 /// in their shortest exact form.
 pub fn measured_csv(y: &[Vec<f64>], dt: f64) -> String {
     let nq = y.first().map_or(0, Vec::len) / 2;
-    let mut out = String::from("t");
-    for j in 1..=nq {
-        let _ = write!(out, ",q{j}");
+    samples_csv(&["q", "qd"], nq, y, dt, 1)
+}
+
+/// `t` and the columns `<prefix>1..<prefix>n` per prefix, one row per sample from index
+/// `first`, values in their shortest exact form.
+fn samples_csv(prefixes: &[&str], nq: usize, rows: &[Vec<f64>], dt: f64, first: usize) -> String {
+    let mut header = vec!["t".to_string()];
+    for p in prefixes {
+        header.extend((1..=nq).map(|j| format!("{p}{j}")));
     }
-    for j in 1..=nq {
-        let _ = write!(out, ",qd{j}");
-    }
-    out.push('\n');
-    for (t, yt) in y.iter().enumerate() {
-        let _ = write!(out, "{}", (t + 1) as f64 * dt);
-        for v in yt {
-            let _ = write!(out, ",{v}");
-        }
-        out.push('\n');
-    }
-    out
+    let body = rows.iter().enumerate().map(|(t, r)| {
+        std::iter::once(((t + first) as f64 * dt).to_string())
+            .chain(r.iter().map(f64::to_string))
+            .collect()
+    });
+    csv_text(std::iter::once(header).chain(body))
 }
 
 /// The last trial's torques per run against the actuator limit: `sample,time`, per joint
@@ -165,32 +153,28 @@ pub fn measured_csv(y: &[Vec<f64>], dt: f64) -> String {
 /// `<run>_cmd_jK` (the servo's command before saturation).
 pub fn torques_csv(result: &ScenarioResult, max: &[f64]) -> String {
     let nq = max.len();
-    let mut out = String::from("sample,time");
-    for j in 1..=nq {
-        let _ = write!(out, ",tau_max_j{j}");
-    }
+    let mut header = vec!["sample".to_string(), "time".to_string()];
+    header.extend((1..=nq).map(|j| format!("tau_max_j{j}")));
     for r in &result.runs {
         for kind in ["tau", "cmd"] {
-            for j in 1..=nq {
-                let _ = write!(out, ",{}_{kind}_j{j}", r.name);
-            }
+            header.extend((1..=nq).map(|j| format!("{}_{kind}_j{j}", r.name)));
         }
     }
-    out.push('\n');
     let samples = result.runs.first().map_or(0, |r| r.last_command.len());
-    for t in 0..samples {
-        let _ = write!(out, "{t},{}", t as f64 * result.dt);
-        for m in max {
-            let _ = write!(out, ",{m}");
-        }
+    let body = (0..samples).map(|t| {
+        let mut row = vec![t.to_string(), (t as f64 * result.dt).to_string()];
+        row.extend(max.iter().map(f64::to_string));
         for r in &result.runs {
-            for v in r.last_torques[t].iter().chain(&r.last_command[t]) {
-                let _ = write!(out, ",{v:.9e}");
-            }
+            row.extend(
+                r.last_torques[t]
+                    .iter()
+                    .chain(&r.last_command[t])
+                    .map(|v| format!("{v:.9e}")),
+            );
         }
-        out.push('\n');
-    }
-    out
+        row
+    });
+    csv_text(std::iter::once(header).chain(body))
 }
 
 #[cfg(feature = "cli")]
