@@ -16,72 +16,23 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use nalgebra::SVector;
 use qilc::ilc::{CondensedQp, Constraints, Ipm, Qp, QpSettings};
 use qilc::prelude::*;
 
+#[path = "../tests/common/step.rs"]
+mod step_case;
+use step_case::{StepCase, arm_step_case};
+
 /// The step data after trial 0 of the constrained study's motion with `n` samples over 2 s.
-struct Step {
-    lin: Linearization<2, 4>,
-    e: Vec<SVector<f64, 4>>,
-    u: Vec<SVector<f64, 2>>,
-    tau: Vec<SVector<f64, 2>>,
-    x: Vec<SVector<f64, 4>>,
-    servo: Pd<2>,
-    dt: f64,
+fn step(n: usize) -> StepCase<2, 4> {
+    arm_step_case([0.1, 0.1], &Grid::new(2.0 / n as f64, n).unwrap())
 }
 
-fn step(n: usize) -> Step {
-    let truth = TwoLinkArm::paper();
-    let nominal = truth.with_inertias([0.1, 0.1]);
-    let grid = Grid::new(2.0 / n as f64, n).unwrap();
-    let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
-    let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
-    let theta = nominal.parameters();
-    let u: Vec<_> = (0..n)
-        .map(|t| nominal.gravity(&reference.q(t), &theta))
-        .collect();
-    let traj = StepMap::new(&truth, &servo, grid.dt())
-        .simulate(&reference, &u, &truth.parameters())
-        .unwrap();
-    let lin = StepMap::new(&nominal, &servo, grid.dt())
-        .linearize(&reference, &traj.states, &u, &theta)
-        .unwrap();
-    let x: Vec<_> = traj.states[1..].to_vec();
-    let e = x
-        .iter()
-        .enumerate()
-        .map(|(t, x)| reference.state::<4>(t + 1) - x)
-        .collect();
-    Step {
-        lin,
-        e,
-        u,
-        tau: traj.torques,
-        x,
-        servo,
-        dt: grid.dt(),
-    }
-}
-
-impl Step {
-    fn problem(&self) -> StepProblem<'_, 2, 4> {
-        StepProblem::new(&self.lin, &self.e, Weights::diagonal(1000.0, 200.0, 0.1))
-            .unwrap()
-            .with_context(TrialContext {
-                input: &self.u,
-                torques: &self.tau,
-                states: &self.x,
-                servo: &self.servo,
-            })
-            .unwrap()
-    }
-
-    fn constraints(&self) -> Constraints<2> {
-        Constraints::new()
-            .applied_torque(TorqueLimit::symmetric([32.95, 9.45]))
-            .torque_rate([100.0, 100.0], self.dt)
-    }
+/// The constrained study's limits on this grid.
+fn constraints(s: &StepCase<2, 4>) -> Constraints<2> {
+    Constraints::new()
+        .applied_torque(TorqueLimit::symmetric([32.95, 9.45]))
+        .torque_rate([100.0, 100.0], s.dt)
 }
 
 /// Clarabel as before the IPM: a fresh solver per solve, refinement 1e-10.
@@ -96,13 +47,13 @@ fn update(c: &mut Criterion) {
     let mut group = c.benchmark_group("update");
     for n in [100usize, 200, 500, 1000, 2000, 10_000, 100_000] {
         let s = step(n);
-        let problem = s.problem();
+        let problem = s.problem(Weights::diagonal(1000.0, 200.0, 0.1));
         group.bench_with_input(BenchmarkId::new("riccati", n), &n, |b, _| {
             b.iter(|| Riccati.solve(black_box(&problem)).unwrap())
         });
         // At N = 100 (dt = 20 ms) these limits admit no input change: the QP is infeasible.
         if (200..=10_000).contains(&n) {
-            let ipm = Ipm::new(s.constraints()).unwrap();
+            let ipm = Ipm::new(constraints(&s)).unwrap();
             // Every timed solve must be the IPM's own (no fallback).
             StepSolver::<2, 4>::solve(&ipm, &problem).unwrap();
             assert_eq!(StepSolver::<2, 4>::last_solver(&ipm), Some("ipm"));
@@ -111,12 +62,12 @@ fn update(c: &mut Criterion) {
             });
             if [1000, 10_000].contains(&n) {
                 // The kept solver is built on the first (warm-up) solve and reloaded after.
-                let warm = Qp::new(s.constraints()).unwrap();
+                let warm = Qp::new(constraints(&s)).unwrap();
                 group.bench_with_input(BenchmarkId::new("clarabel_warm", n), &n, |b, _| {
                     b.iter(|| StepSolver::<2, 4>::solve(&warm, black_box(&problem)).unwrap())
                 });
             }
-            let qp = cold(s.constraints());
+            let qp = cold(constraints(&s));
             group.bench_with_input(BenchmarkId::new("sparse_qp", n), &n, |b, _| {
                 b.iter(|| StepSolver::<2, 4>::solve(&qp, black_box(&problem)).unwrap())
             });
@@ -135,7 +86,7 @@ fn update(c: &mut Criterion) {
             });
         }
         if n == 200 {
-            let condensed = CondensedQp::new(s.constraints())
+            let condensed = CondensedQp::new(constraints(&s))
                 .unwrap()
                 .settings(QpSettings::default().refinement(Some(1e-10)));
             group.bench_with_input(BenchmarkId::new("condensed_qp", n), &n, |b, _| {

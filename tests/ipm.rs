@@ -10,6 +10,11 @@ use qilc::prelude::*;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
+mod common;
+
+/// One step's data for any NQ (linearization, error and trial context).
+type Case<const NQ: usize, const NX: usize> = common::step::StepCase<NQ, NX>;
+
 /// A tight Clarabel solve, the oracle.
 fn oracle<const NQ: usize>(c: Constraints<NQ>) -> Qp<NQ> {
     Qp::new(c).unwrap().settings(
@@ -18,17 +23,6 @@ fn oracle<const NQ: usize>(c: Constraints<NQ>) -> Qp<NQ> {
             .refinement(Some(1e-12))
             .max_iterations(400),
     )
-}
-
-/// One step's data for any NQ: a random stable LTV system, error and trial context.
-struct Case<const NQ: usize, const NX: usize> {
-    lin: Linearization<NQ, NX>,
-    e: Vec<SVector<f64, NX>>,
-    u: Vec<SVector<f64, NQ>>,
-    tau: Vec<SVector<f64, NQ>>,
-    xbar: Vec<SVector<f64, NX>>,
-    servo: Pd<NQ>,
-    dt: f64,
 }
 
 fn random_case<const NQ: usize, const NX: usize>(seed: u64, n: usize) -> Case<NQ, NX> {
@@ -60,61 +54,10 @@ fn random_case<const NQ: usize, const NX: usize>(seed: u64, n: usize) -> Case<NQ
 
 /// The 2-link arm of the benches (the `constrained` study's motion), `n` samples over 2 s.
 fn arm_case(n: usize) -> Case<2, 4> {
-    let truth = TwoLinkArm::paper();
-    let nominal = truth.with_inertias([0.1, 0.1]);
-    let grid = Grid::new(2.0 / n as f64, n).unwrap();
-    let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
-    let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
-    let theta = nominal.parameters();
-    let u: Vec<_> = (0..n)
-        .map(|t| nominal.gravity(&reference.q(t), &theta))
-        .collect();
-    let traj = StepMap::new(&truth, &servo, grid.dt())
-        .simulate(&reference, &u, &truth.parameters())
-        .unwrap();
-    let lin = StepMap::new(&nominal, &servo, grid.dt())
-        .linearize(&reference, &traj.states, &u, &theta)
-        .unwrap();
-    let xbar: Vec<_> = traj.states[1..].to_vec();
-    let e = xbar
-        .iter()
-        .enumerate()
-        .map(|(t, x)| reference.state::<4>(t + 1) - x)
-        .collect();
-    Case {
-        lin,
-        e,
-        u,
-        tau: traj.torques,
-        xbar,
-        servo,
-        dt: grid.dt(),
-    }
+    common::step::arm_step_case([0.1, 0.1], &Grid::new(2.0 / n as f64, n).unwrap())
 }
 
 impl<const NQ: usize, const NX: usize> Case<NQ, NX> {
-    fn problem(&self, weights: Weights<NQ>) -> StepProblem<'_, NQ, NX> {
-        StepProblem::new(&self.lin, &self.e, weights)
-            .unwrap()
-            .with_context(TrialContext {
-                input: &self.u,
-                torques: &self.tau,
-                states: &self.xbar,
-                servo: &self.servo,
-            })
-            .unwrap()
-    }
-
-    fn command(&self, t: usize) -> SVector<f64, NQ> {
-        if t == 0 {
-            return self.u[0];
-        }
-        let e = self.e[t - 1];
-        SVector::from_fn(|j, _| {
-            self.u[t][j] + self.servo.kp[j] * e[j] + self.servo.kd[j] * e[NQ + j]
-        })
-    }
-
     fn predict(&self, du: &[SVector<f64, NQ>]) -> Vec<SVector<f64, NX>> {
         let mut dx = SVector::zeros();
         du.iter()

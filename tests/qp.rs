@@ -9,44 +9,15 @@ use qilc::prelude::*;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
+mod common;
+
 type V2 = SVector<f64, 2>;
 type V4 = SVector<f64, 4>;
 
 const TIGHT: f64 = 1e-12;
 
 /// One step's data: linearization, error and the trial context.
-struct Case {
-    lin: Linearization<2, 4>,
-    e: Vec<V4>,
-    u: Vec<V2>,
-    tau: Vec<V2>,
-    xbar: Vec<V4>,
-    servo: Pd<2>,
-    dt: f64,
-}
-
-impl Case {
-    fn problem(&self, weights: Weights<2>) -> StepProblem<'_, 2, 4> {
-        StepProblem::new(&self.lin, &self.e, weights)
-            .unwrap()
-            .with_context(TrialContext {
-                input: &self.u,
-                torques: &self.tau,
-                states: &self.xbar,
-                servo: &self.servo,
-            })
-            .unwrap()
-    }
-
-    /// The servo command `τ̃(t) = u(t) + Kp e_θ(t) + Kd e_v(t)` (`e(0) = 0`).
-    fn command(&self, t: usize) -> V2 {
-        if t == 0 {
-            return self.u[0];
-        }
-        let e = self.e[t - 1];
-        V2::from_fn(|j, _| self.u[t][j] + self.servo.kp[j] * e[j] + self.servo.kd[j] * e[2 + j])
-    }
-}
+type Case = common::step::StepCase<2, 4>;
 
 /// A random stable linear time-varying system of a 2-joint, 4-state shape.
 fn random_case(seed: u64, n: usize) -> Case {
@@ -75,36 +46,7 @@ fn random_case(seed: u64, n: usize) -> Case {
 
 /// The arm of the convergence preset linearized along one simulated trial (short).
 fn arm_case(n: usize) -> Case {
-    let truth = TwoLinkArm::paper();
-    let nominal = truth.with_inertias([0.1, 1.0]);
-    let grid = Grid::new(0.01, n).unwrap();
-    let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
-    let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
-    let theta = nominal.parameters();
-    let u: Vec<V2> = (0..n)
-        .map(|t| nominal.gravity(&reference.q(t), &theta))
-        .collect();
-    let map = StepMap::new(&truth, &servo, grid.dt());
-    let traj = map.simulate(&reference, &u, &truth.parameters()).unwrap();
-    let nominal_map = StepMap::new(&nominal, &servo, grid.dt());
-    let lin = nominal_map
-        .linearize(&reference, &traj.states, &u, &theta)
-        .unwrap();
-    let xbar: Vec<V4> = traj.states[1..].to_vec();
-    let e = xbar
-        .iter()
-        .enumerate()
-        .map(|(t, x)| reference.state::<4>(t + 1) - x)
-        .collect();
-    Case {
-        lin,
-        e,
-        u,
-        tau: traj.torques,
-        xbar,
-        servo,
-        dt: grid.dt(),
-    }
+    common::step::arm_step_case([0.1, 1.0], &Grid::new(0.01, n).unwrap())
 }
 
 fn rel(a: &[V2], b: &[V2]) -> f64 {

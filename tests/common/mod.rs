@@ -82,3 +82,4 @@ pub fn arm_setup(n: usize) -> (TwoLinkArm, Pd<2>, Reference<2>) {
         Reference::cosine_swing(&grid, [1.0, 0.8]),
     )
 }
+pub mod step;
