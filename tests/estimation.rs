@@ -1115,3 +1115,37 @@ fn an_estimation_study_whose_startup_covers_the_trial_is_refused_not_nan() {
         "one sample after start-up gives a finite RMS"
     );
 }
+
+/// The parallel transform (used by the UKF's predict from 12 states on) gives the sequential
+/// one's result to the bit, on a nonlinear map — and the sequential path below 12 states.
+#[test]
+fn parallel_unscented_transform_equals_the_sequential_one_bitwise() {
+    fn check<const N: usize>(seed: u64) {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let l = SMatrix::<f64, N, N>::from_fn(|i, j| {
+            if j <= i {
+                0.3 * gauss::<1>(&mut rng)[0] + if i == j { 1.0 } else { 0.0 }
+            } else {
+                0.0
+            }
+        });
+        let belief = Gaussian::new(gauss::<N>(&mut rng), l * l.transpose()).unwrap();
+        let g = |x: &SVector<f64, N>| -> qilc::Result<SVector<f64, 3>> {
+            Ok(SVector::from([
+                x.iter().map(|v| v.sin()).sum::<f64>(),
+                x[0] * x[N - 1],
+                x.norm_squared().sqrt(),
+            ]))
+        };
+        let ukf = Ukf::new();
+        let (a, ax) = ukf.transform(&belief, g, "P", 0).unwrap();
+        let (b, bx) = ukf.transform_sync(&belief, g, "P", 0).unwrap();
+        let bits = |m: &[f64]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(a.mean.as_slice()), bits(b.mean.as_slice()), "N = {N}");
+        assert_eq!(bits(a.cov.as_slice()), bits(b.cov.as_slice()), "N = {N}");
+        assert_eq!(bits(ax.as_slice()), bits(bx.as_slice()), "N = {N}");
+    }
+    check::<6>(1);
+    check::<13>(2);
+    check::<18>(3);
+}

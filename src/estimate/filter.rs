@@ -443,9 +443,7 @@ impl Ukf {
         which: &'static str,
         sample: usize,
     ) -> Result<(Gaussian<M>, SMatrix<f64, N, M>)> {
-        let (wm0, wc0, wi) = self.weights(N)?;
-        let gamma = (0.5 / wi).sqrt(); // √(n + λ)
-        let l = cholesky(&belief.cov, which, sample, self.jitter)?.l();
+        let (weights, gamma, l) = self.sigma_basis(belief, which, sample)?;
         let center = g(&belief.mean)?;
         let mut plus = [SVector::<f64, M>::zeros(); N];
         let mut minus = [SVector::<f64, M>::zeros(); N];
@@ -454,16 +452,21 @@ impl Ukf {
             plus[i] = g(&(belief.mean + d))?;
             minus[i] = g(&(belief.mean - d))?;
         }
-        Self::combine(
-            belief,
-            &l,
-            gamma,
-            (wm0, wc0, wi),
-            center,
-            &plus,
-            &minus,
-            sample,
-        )
+        Self::combine(&l, gamma, weights, center, &plus, &minus, sample)
+    }
+
+    /// The weights `(W0m, W0c, Wi)`, the spread `γ = √(n + λ)` and the Cholesky factor `L` of
+    /// the belief's covariance: sigma points `x̂ ± γ L e_i`.
+    fn sigma_basis<const N: usize>(
+        &self,
+        belief: &Gaussian<N>,
+        which: &'static str,
+        sample: usize,
+    ) -> Result<SigmaBasis<N>> {
+        let weights = self.weights(N)?;
+        let gamma = (0.5 / weights.2).sqrt();
+        let l = cholesky(&belief.cov, which, sample, self.jitter)?.l();
+        Ok((weights, gamma, l))
     }
 
     /// [`transform`](Self::transform) with the sigma points evaluated on two threads (rayon)
@@ -479,9 +482,7 @@ impl Ukf {
         if N < 12 {
             return self.transform(belief, g, which, sample);
         }
-        let (wm0, wc0, wi) = self.weights(N)?;
-        let gamma = (0.5 / wi).sqrt();
-        let l = cholesky(&belief.cov, which, sample, self.jitter)?.l();
+        let (weights, gamma, l) = self.sigma_basis(belief, which, sample)?;
         let side = |sign: f64| -> Result<[SVector<f64, M>; N]> {
             let mut out = [SVector::<f64, M>::zeros(); N];
             for (i, o) in out.iter_mut().enumerate() {
@@ -494,23 +495,12 @@ impl Ukf {
             || side(-1.0),
         );
         let ((center, plus), minus) = (first?, minus?);
-        Self::combine(
-            belief,
-            &l,
-            gamma,
-            (wm0, wc0, wi),
-            center,
-            &plus,
-            &minus,
-            sample,
-        )
+        Self::combine(&l, gamma, weights, center, &plus, &minus, sample)
     }
 
     /// Eq. 67–68: the weighted mean and covariance of the propagated points and the
     /// cross-covariance with the input points.
-    #[allow(clippy::too_many_arguments)]
     fn combine<const N: usize, const M: usize>(
-        belief: &Gaussian<N>,
         l: &SMatrix<f64, N, N>,
         gamma: f64,
         (wm0, wc0, wi): (f64, f64, f64),
@@ -519,7 +509,6 @@ impl Ukf {
         minus: &[SVector<f64, M>; N],
         sample: usize,
     ) -> Result<(Gaussian<M>, SMatrix<f64, N, M>)> {
-        let _ = belief;
         let mut mean = center * wm0;
         for i in 0..N {
             mean += (plus[i] + minus[i]) * wi;
@@ -543,6 +532,9 @@ impl Ukf {
         ))
     }
 }
+
+/// `((W0m, W0c, Wi), γ, L)` of [`Ukf::sigma_basis`].
+type SigmaBasis<const N: usize> = ((f64, f64, f64), f64, SMatrix<f64, N, N>);
 
 impl GaussianFilter for Ukf {
     fn name(&self) -> &'static str {
