@@ -248,6 +248,11 @@ pub(crate) struct Env<M, const NQ: usize, const NX: usize> {
     pub(crate) noise: Option<[f64; NX]>,
 }
 
+/// Bytes allowed per thread, whatever N and the trial count, for what a run holds that does
+/// not grow with it: the parsed URDF (the shipped robots' parse peaks below 0.2 MiB, measured
+/// by tests/limits.rs), the models built from it and the solvers' fixed set-up.
+pub const MODEL_ALLOWANCE: u128 = 1 << 20;
+
 impl Scenario {
     /// The typed setting: reference (checked against the URDF's position limits), servo
     /// (checked for sampled stability along the reference), limits and noise.
@@ -322,7 +327,8 @@ impl Scenario {
     /// solver's storage (dense: `5 (N·NQ)²` numbers; Clarabel: a bound on its sparse KKT
     /// factor), the estimator's filtered, predicted and smoothed beliefs; times the threads a
     /// Monte-Carlo sweep runs at once, plus the result the runs leave and the values the
-    /// sweep keeps per seed.
+    /// sweep keeps per seed. A fixed [`MODEL_ALLOWANCE`] per thread covers what does not grow
+    /// with the run: the parsed URDF, the models and the solvers' fixed set-up.
     pub fn memory_estimate<const NQ: usize, const NX: usize, const NP: usize>(&self) -> u128 {
         let n = self.grid.samples as u128 + 1;
         let (nq, nx, na) = (NQ as u128, NX as u128, (NX + NP) as u128);
@@ -365,6 +371,7 @@ impl Scenario {
                 * (3 * n * row(nq) + n * row(nx) + trials * (256 + 4 * row(nq) + row(NP as u128)));
         crate::memory::bytes(per_run, 8)
             .saturating_add(results)
+            .saturating_add(MODEL_ALLOWANCE)
             .saturating_mul(parallel)
             .saturating_add(sweep)
     }
@@ -894,15 +901,6 @@ impl Scenario {
     ) -> Result<SeedValues> {
         use rayon::prelude::*;
         self.validate()?;
-        // What the slice keeps: per seed, per run, per trial one value (plus the vectors'
-        // headers) — refused before the first seed runs if it cannot fit.
-        let count = u128::from(seeds.end.saturating_sub(seeds.start));
-        let per = (self.runs.len() as u128) * (self.learning.trials as u128 + 1) * 8
-            + (self.runs.len() as u128 + 2) * 24;
-        crate::memory::check(
-            "the Monte-Carlo values of every seed",
-            count.saturating_mul(per),
-        )?;
         // The whole sweep over these seeds, before any seed runs (each run checks it again).
         let mut sweep = self.clone();
         sweep.monte_carlo = Some(super::MonteCarloSpec {
