@@ -62,15 +62,7 @@ fn without_timing(csv: &str) -> String {
 /// beside the measured ratio of successive error norms of the first trials; on the noise-free
 /// convergence study the two agree to the linearization's accuracy.
 fn predicted_beside_measured(report: &str) {
-    for study in [
-        "convergence",
-        "weights",
-        "constrained",
-        "robustness",
-        "robustness-mc",
-        "panda-payload",
-        "ur5-swing",
-    ] {
+    for study in Scenario::preset_names() {
         assert!(
             report.contains(&format!("`qilc analyze {study}`) predicts")),
             "{study}: no predicted-vs-measured table"
@@ -240,7 +232,7 @@ fn step_round_trip(
     ok(&qilc(&["run", s(&file), "--out", s(&dir.join("run"))]));
     let want =
         std::fs::read_to_string(dir.join(format!("run/{}/input_{run}.csv", only.name))).unwrap();
-    let (state, _u0) = init_step(&dir, &file);
+    let (state, _u0) = init_step(&dir, &file, None);
     let mut plant = only.simulated_plant().unwrap();
     let (nq, n, dt) = (only.joint_count().unwrap(), only.grid.samples, only.grid.dt);
     let mut states = Vec::new();
@@ -263,9 +255,7 @@ fn step_round_trip(
             s(&yk),
             s(&next),
         )));
-        let st =
-            qilc::hardware::LearningState::from_toml(&std::fs::read_to_string(&state).unwrap())
-                .unwrap();
+        let st = read_state(&state);
         assert_eq!(st.trial, k + 1);
         states.push(st);
     }
@@ -301,11 +291,11 @@ fn qilc_step_with_the_ukf_carries_its_belief_and_reproduces_qilc_run() {
     );
 }
 
-/// `qilc step --init` into `dir`: the state file and the first input.
-fn init_step(dir: &Path, scenario_file: &Path) -> (PathBuf, PathBuf) {
+/// `qilc step --init` (of `run`, if given) into `dir`: the state file and the first input.
+fn init_step(dir: &Path, scenario_file: &Path, run: Option<&str>) -> (PathBuf, PathBuf) {
     let state = dir.join("state.toml");
     let u0 = dir.join("u0.csv");
-    ok(&qilc(&[
+    let mut args = vec![
         "step",
         "--init",
         "--scenario",
@@ -314,8 +304,15 @@ fn init_step(dir: &Path, scenario_file: &Path) -> (PathBuf, PathBuf) {
         s(&state),
         "--output",
         s(&u0),
-    ]));
+    ];
+    args.extend(run.map(|r| ["--run", r]).into_iter().flatten());
+    ok(&qilc(&args));
     (state, u0)
+}
+
+/// The learning state in `path`.
+fn read_state(path: &Path) -> qilc::hardware::LearningState {
+    qilc::hardware::LearningState::from_toml(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
 /// The arguments of one `qilc step` (the `s(..)` strings of its five files).
@@ -371,7 +368,7 @@ fn qilc_step_refuses_bad_input_and_leaves_every_file_untouched() {
     let scenario = noisy_scenario();
     let file = dir.join("noisy.toml");
     std::fs::write(&file, scenario.to_toml()).unwrap();
-    let (state, u0) = init_step(&dir, &file);
+    let (state, u0) = init_step(&dir, &file, None);
     let mut plant = scenario.simulated_plant().unwrap();
     let (n, dt) = (scenario.grid.samples, scenario.grid.dt);
     let u =
@@ -662,12 +659,17 @@ fn qilc_step_on_the_panda_with_noise_and_the_ukf_reproduces_qilc_run() {
     );
 }
 
-/// `scenario` written to `dir`, a fresh learning state, and trial 0 on the simulated plant:
+/// `scenario` written to `dir`, a fresh learning state (of `run`), and trial 0 on the simulated
+/// plant:
 /// (scenario file, state, u0, y0).
-fn first_trial(dir: &Path, scenario: &Scenario) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
+fn first_trial(
+    dir: &Path,
+    scenario: &Scenario,
+    run: Option<&str>,
+) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
     let file = dir.join("scenario.toml");
     std::fs::write(&file, scenario.to_toml()).unwrap();
-    let (state, u0) = init_step(dir, &file);
+    let (state, u0) = init_step(dir, &file, run);
     let (nq, n, dt) = (
         scenario.joint_count().unwrap(),
         scenario.grid.samples,
@@ -700,7 +702,7 @@ fn stderr(out: &Output) -> String {
 fn qilc_step_refuses_an_input_it_did_not_emit_unless_told_it_was_applied() {
     let dir = tmp("digest");
     let scenario = noisy_scenario();
-    let (file, state, u0, y0) = first_trial(&dir, &scenario);
+    let (file, state, u0, y0) = first_trial(&dir, &scenario, None);
     let u1 = dir.join("u1.csv");
     ok(&qilc(&step_args(
         s(&file),
@@ -783,8 +785,7 @@ fn qilc_step_refuses_an_input_it_did_not_emit_unless_told_it_was_applied() {
     let mut args = step_args(s(&file), s(&state), s(&edited), s(&y0), s(&u2)).to_vec();
     args.push("--input-applied");
     ok(&qilc(&args));
-    let st = qilc::hardware::LearningState::from_toml(&std::fs::read_to_string(&state).unwrap())
-        .unwrap();
+    let st = read_state(&state);
     assert_eq!(st.trial, 2);
     assert_eq!(st.input_digest, qilc::hardware::input_digest(&read_u(&u2)));
     let _ = std::fs::remove_dir_all(&dir);
@@ -793,7 +794,7 @@ fn qilc_step_refuses_an_input_it_did_not_emit_unless_told_it_was_applied() {
 #[test]
 fn a_second_step_on_a_locked_state_refuses_and_nothing_is_lost() {
     let dir = tmp("lock");
-    let (file, state, u0, y0) = first_trial(&dir, &noisy_scenario());
+    let (file, state, u0, y0) = first_trial(&dir, &noisy_scenario(), None);
     let u1 = dir.join("u1.csv");
     {
         let lock = qilc::hardware::StateLock::acquire(&state).unwrap();
@@ -816,7 +817,7 @@ fn a_second_step_on_a_locked_state_refuses_and_nothing_is_lost() {
     // lock while the other runs, or by the digest once the other has moved the state on), and
     // the state ends exactly one trial further.
     let dir2 = tmp("lock2");
-    let (file, state, u0, y0) = first_trial(&dir2, &slow_step_scenario());
+    let (file, state, u0, y0) = first_trial(&dir2, &slow_step_scenario(), None);
     let u1 = dir2.join("u1.csv");
     let spawn = || {
         Command::new(env!("CARGO_BIN_EXE_qilc"))
@@ -837,8 +838,7 @@ fn a_second_step_on_a_locked_state_refuses_and_nothing_is_lost() {
             || err.contains("not the one emitted for trial 0"),
         "{err}"
     );
-    let st = qilc::hardware::LearningState::from_toml(&std::fs::read_to_string(&state).unwrap())
-        .unwrap();
+    let st = read_state(&state);
     assert_eq!(st.trial, 1);
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&dir2);
@@ -847,7 +847,7 @@ fn a_second_step_on_a_locked_state_refuses_and_nothing_is_lost() {
 #[test]
 fn a_failure_replacing_the_state_leaves_the_old_state_and_the_step_repeats() {
     let dir = tmp("faultstate");
-    let (file, state, u0, y0) = first_trial(&dir, &noisy_scenario());
+    let (file, state, u0, y0) = first_trial(&dir, &noisy_scenario(), None);
     let u1 = dir.join("u1.csv");
     let old_state = std::fs::read(&state).unwrap();
     // Write 1 is the next input, write 2 the state.
@@ -887,8 +887,7 @@ fn a_failure_replacing_the_state_leaves_the_old_state_and_the_step_repeats() {
         s(&u1),
     )));
     assert_eq!(std::fs::read(&u1).unwrap(), first_u1);
-    let st = qilc::hardware::LearningState::from_toml(&std::fs::read_to_string(&state).unwrap())
-        .unwrap();
+    let st = read_state(&state);
     assert_eq!(st.trial, 1);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -900,7 +899,7 @@ const KILL_ITERATIONS: usize = 30;
 fn kill_9_at_random_points_of_a_step_leaves_the_old_or_the_new_state() {
     use rand::{RngExt, SeedableRng};
     let dir = tmp("kill");
-    let (file, state, u0, y0) = first_trial(&dir, &slow_step_scenario());
+    let (file, state, u0, y0) = first_trial(&dir, &slow_step_scenario(), None);
     let u1 = dir.join("u1.csv");
     let args = step_args(s(&file), s(&state), s(&u0), s(&y0), s(&u1));
     let old_state = std::fs::read(&state).unwrap();
@@ -959,7 +958,7 @@ fn kill_9_at_random_points_of_a_step_leaves_the_old_or_the_new_state() {
 fn numerical_faults_leave_the_state_at_the_last_good_trial_and_say_how_to_resume() {
     let dir = tmp("numfault");
     let scenario = noisy_scenario();
-    let (file, state, u0, y0) = first_trial(&dir, &scenario);
+    let (file, state, u0, y0) = first_trial(&dir, &scenario, None);
     let u1 = dir.join("u1.csv");
     let y_text = std::fs::read_to_string(&y0).unwrap();
     let with_line = |line: usize, f: &dyn Fn(&str) -> String| {
@@ -1032,7 +1031,7 @@ fn numerical_faults_leave_the_state_at_the_last_good_trial_and_say_how_to_resume
         max_iterations: Some(2),
         ..Default::default()
     });
-    let (file, state, u0, y0) = first_trial(&qp_dir, &qp);
+    let (file, state, u0, y0) = first_trial(&qp_dir, &qp, None);
     let before = snapshot(&qp_dir);
     let out = qilc(&step_args(
         s(&file),
@@ -1058,30 +1057,8 @@ fn corrupted_or_foreign_state_contents_are_refused() {
     scenario.learning.trials = 2;
     scenario.runs.retain(|r| r.name == "ukf" || r.name == "raw");
     let dir = tmp("corrupt");
-    let file = dir.join("scenario.toml");
-    std::fs::write(&file, scenario.to_toml()).unwrap();
-    let state = dir.join("state.toml");
-    let u0 = dir.join("u0.csv");
-    ok(&qilc(&[
-        "step",
-        "--init",
-        "--scenario",
-        s(&file),
-        "--run",
-        "ukf",
-        "--state",
-        s(&state),
-        "--output",
-        s(&u0),
-    ]));
-    let (nq, n, dt) = (2, scenario.grid.samples, scenario.grid.dt);
-    let u = qilc::hardware::read_input("u0", &std::fs::read_to_string(&u0).unwrap(), nq, dt, n)
-        .unwrap();
-    let data = scenario.simulated_plant().unwrap().run_trial(&u).unwrap();
-    let y0 = dir.join("y0.csv");
-    std::fs::write(&y0, qilc::report::measured_csv(&data.measured, dt)).unwrap();
-    let good = qilc::hardware::LearningState::from_toml(&std::fs::read_to_string(&state).unwrap())
-        .unwrap();
+    let (file, state, u0, y0) = first_trial(&dir, &scenario, Some("ukf"));
+    let good = read_state(&state);
     let mut cases: Vec<(&str, qilc::hardware::LearningState, &str)> = Vec::new();
     let mut c = good.clone();
     c.run = "raw".into();
