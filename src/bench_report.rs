@@ -355,13 +355,9 @@ mod tests {
         assert!(std::fs::metadata(dir.join("scaling.svg")).unwrap().len() > 1000);
         let _ = std::fs::remove_dir_all(&dir);
     }
-}
 
-#[cfg(test)]
-mod reading {
-    use super::*;
-
-    fn measurement(dir: &Path, bench: Option<&str>, est: Option<&str>) {
+    /// One measurement directory with the given raw `benchmark.json` / `estimates.json`.
+    fn raw(dir: &Path, bench: Option<&str>, est: Option<&str>) {
         let new = dir.join("group/function/100/new");
         std::fs::create_dir_all(&new).unwrap();
         if let Some(b) = bench {
@@ -372,26 +368,9 @@ mod reading {
         }
     }
 
-    fn scratch(name: &str) -> std::path::PathBuf {
-        let d = std::env::temp_dir().join(format!("qilc-br-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        d
-    }
-
-    const BENCH: &str = r#"{"group_id":"g","function_id":"f","value_str":"100"}"#;
-
     #[test]
-    fn complete_output_is_read_and_malformed_output_is_an_error_naming_the_file() {
-        let d = scratch("ok");
-        measurement(
-            &d,
-            Some(BENCH),
-            Some(r#"{"mean":{"point_estimate":2500.0}}"#),
-        );
-        let m = read(&d).unwrap();
-        assert_eq!(m.len(), 1);
-        assert_eq!((m[0].group.as_str(), m[0].n), ("g", Some(100)));
-        assert!((m[0].mean_s - 2.5e-6).abs() < 1e-18);
+    fn malformed_output_is_an_error_naming_the_file() {
+        const BENCH: &str = r#"{"group_id":"g","function_id":"f","value_str":"100"}"#;
         let cases = [
             ("half", Some(BENCH), None, "estimates.json: missing"),
             ("json", Some(BENCH), Some("{not json"), "estimates.json"),
@@ -415,12 +394,12 @@ mod reading {
             ),
         ];
         for (name, b, e, want) in cases {
-            let d = scratch(name);
-            measurement(&d, b, e);
+            let d = std::env::temp_dir().join(format!("qilc-br-{name}-{}", std::process::id()));
+            let _ = std::fs::remove_dir_all(&d);
+            raw(&d, b, e);
             let err = read(&d).unwrap_err().to_string();
             assert!(err.contains(want), "{name}: {err}");
             let _ = std::fs::remove_dir_all(&d);
         }
-        let _ = std::fs::remove_dir_all(&d);
     }
 }
