@@ -577,13 +577,16 @@ fn step(scenario_file: &Path, run: Option<&str>, state_file: &Path, files: StepF
     let stepped = if files.input_applied {
         stepper.step_applied(&state, &u, &y)
     } else {
-        // The emitted input, read back to locate the first difference if `u` is another one.
-        let emitted = std::fs::read_to_string(&state.input_file)
-            .ok()
-            .and_then(|text| read_input(&state.input_file, &text, nq, dt, n).ok());
-        stepper
-            .check_input(&state, &u, emitted.as_deref())
-            .map_err(|e| unchanged(format!("{}: {e}", input.display())))?;
+        // Another input than the one emitted: read the emitted one back (only then) to name
+        // the first difference.
+        if stepper.check_input(&state, &u, None).is_err() {
+            let emitted = std::fs::read_to_string(&state.input_file)
+                .ok()
+                .and_then(|text| read_input(&state.input_file, &text, nq, dt, n).ok());
+            stepper
+                .check_input(&state, &u, emitted.as_deref())
+                .map_err(|e| unchanged(format!("{}: {e}", input.display())))?;
+        }
         stepper.step(&state, &u, &y)
     };
     // A state that does not fit is the state file's fault; anything else happened while
