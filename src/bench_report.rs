@@ -127,90 +127,232 @@ pub fn machine() -> String {
     format!("{cpu}, {cores} logical cores")
 }
 
-/// The Markdown report: headline ratios (where their rows exist) and every row.
+/// A DESIGN.md §4 target on one measured time: group, function, N, what it is, the bound (s)
+/// and the bound as written in the design.
+type TimeTarget = (
+    &'static str,
+    &'static str,
+    Option<u64>,
+    &'static str,
+    f64,
+    &'static str,
+);
+
+/// The time targets of DESIGN.md §4, in the order the report lists them.
+const TIME_TARGETS: [TimeTarget; 9] = [
+    (
+        "update",
+        "ipm",
+        Some(1000),
+        "constrained step at N = 1000, structured IPM",
+        8e-3,
+        "8 ms",
+    ),
+    (
+        "update",
+        "clarabel_warm",
+        Some(1000),
+        "constrained step at N = 1000, Clarabel kept warm (the fallback)",
+        35e-3,
+        "35 ms",
+    ),
+    (
+        "panda",
+        "qdd_f64",
+        None,
+        "Panda joint accelerations q̈(q, q̇, τ)",
+        2e-6,
+        "2 µs",
+    ),
+    (
+        "panda",
+        "step_jacobian_ad",
+        None,
+        "Panda per-step Jacobians A_t, B_t by AD",
+        60e-6,
+        "60 µs",
+    ),
+    (
+        "panda_linearize",
+        "threads_2",
+        Some(4000),
+        "Panda linearization of the whole trial (N = 4000, 2 threads)",
+        0.25,
+        "0.25 s",
+    ),
+    (
+        "panda_step",
+        "riccati",
+        Some(4000),
+        "Panda Riccati step (N = 4000)",
+        20e-3,
+        "20 ms",
+    ),
+    (
+        "panda_step",
+        "ipm",
+        Some(4000),
+        "Panda constrained step (URDF effort box + rate), structured IPM (N = 4000)",
+        0.5,
+        "0.5 s",
+    ),
+    (
+        "panda_filter",
+        "ekf",
+        Some(4000),
+        "Panda EKF + RTS over the trial, states and payload (N = 4000)",
+        1.0,
+        "1 s",
+    ),
+    (
+        "panda_filter",
+        "ukf",
+        Some(4000),
+        "Panda UKF + RTS over the trial, states and payload (N = 4000)",
+        1.0,
+        "1 s",
+    ),
+];
+
+/// A measured ratio `numerator / denominator` of two rows: its label, how many decimals, and
+/// the target (`Some((at_least, bound))`: `≥ bound` if `at_least`, else `≤ bound`) if it has one.
+type RatioRow = (
+    (&'static str, &'static str, Option<u64>),
+    (&'static str, &'static str, Option<u64>),
+    &'static str,
+    usize,
+    Option<(bool, f64)>,
+);
+
+/// The ratios of DESIGN.md §4 (with their targets) and the comparisons worth reading beside
+/// them.
+const RATIOS: [RatioRow; 13] = [
+    (
+        ("step_jacobian", "central_fd", None),
+        ("step_jacobian", "ad", None),
+        "per-step Jacobian: central FD / AD",
+        2,
+        Some((true, 1.0)),
+    ),
+    (
+        ("lifted", "fd", Some(200)),
+        ("lifted", "ad", Some(200)),
+        "lifted G, H at N = 200: FD re-simulation / AD",
+        1,
+        None,
+    ),
+    (
+        ("lifted", "fd", Some(500)),
+        ("lifted", "ad", Some(500)),
+        "lifted G, H at N = 500: FD re-simulation / AD",
+        1,
+        Some((true, 10.0)),
+    ),
+    (
+        ("update", "dense", Some(500)),
+        ("update", "riccati", Some(500)),
+        "learning step at N = 500: dense / Riccati",
+        0,
+        None,
+    ),
+    (
+        ("update", "dense", Some(1000)),
+        ("update", "riccati", Some(1000)),
+        "learning step at N = 1000: dense / Riccati",
+        0,
+        Some((true, 1000.0)),
+    ),
+    (
+        ("update", "riccati", Some(100_000)),
+        ("update", "riccati", Some(1000)),
+        "Riccati N = 100 000 / N = 1000 (linear: 100×)",
+        0,
+        None,
+    ),
+    (
+        ("update", "ipm", Some(10_000)),
+        ("update", "ipm", Some(1000)),
+        "IPM N = 10 000 / N = 1000 (10× the samples)",
+        1,
+        Some((false, 13.0)),
+    ),
+    (
+        ("update", "clarabel_warm", Some(1000)),
+        ("update", "ipm", Some(1000)),
+        "constrained step at N = 1000: Clarabel warm / IPM",
+        1,
+        None,
+    ),
+    (
+        ("update", "sparse_qp", Some(1000)),
+        ("update", "ipm", Some(1000)),
+        "constrained step at N = 1000: cold Clarabel / IPM",
+        1,
+        None,
+    ),
+    (
+        ("update", "clarabel_warm", Some(10_000)),
+        ("update", "ipm", Some(10_000)),
+        "constrained step at N = 10 000: Clarabel warm / IPM",
+        1,
+        None,
+    ),
+    (
+        ("panda", "step_jacobian_central_fd", None),
+        ("panda", "step_jacobian_ad", None),
+        "Panda per-step Jacobians: central FD / AD",
+        2,
+        Some((true, 3.0)),
+    ),
+    (
+        ("panda_linearize", "threads_1", Some(4000)),
+        ("panda_linearize", "threads_2", Some(4000)),
+        "Panda linearization: 1 thread / 2 threads",
+        2,
+        None,
+    ),
+    (
+        ("panda_step", "clarabel", Some(4000)),
+        ("panda_step", "ipm", Some(4000)),
+        "Panda constrained step: Clarabel / IPM",
+        1,
+        None,
+    ),
+];
+
+/// The Markdown report: every DESIGN.md §4 target whose rows exist, with its measured value and
+/// `met` or `missed`; the comparisons beside them; then every row.
 pub fn markdown(m: &[Measurement]) -> String {
     let mut md = format!("Measured with `cargo bench` on {}.\n\n", machine());
-    let ratio = |a: Option<&Measurement>, b: Option<&Measurement>| match (a, b) {
-        (Some(a), Some(b)) => Some(a.mean_s / b.mean_s),
-        _ => None,
-    };
+    let verdict = |ok: bool| if ok { "met" } else { "missed" };
     let mut head = Vec::new();
-    if let Some(r) = ratio(
-        find(m, "step_jacobian", "central_fd", None),
-        find(m, "step_jacobian", "ad", None),
-    ) {
-        head.push(format!("per-step Jacobian: central FD / AD = {r:.2}×"));
-    }
-    for n in [200, 500] {
-        if let Some(r) = ratio(
-            find(m, "lifted", "fd", Some(n)),
-            find(m, "lifted", "ad", Some(n)),
-        ) {
-            head.push(format!(
-                "lifted G, H at N = {n}: FD re-simulation / AD = {r:.1}×"
-            ));
-        }
-    }
-    for n in [500, 1000] {
-        if let Some(r) = ratio(
-            find(m, "update", "dense", Some(n)),
-            find(m, "update", "riccati", Some(n)),
-        ) {
-            head.push(format!(
-                "learning step at N = {n}: dense / Riccati = {r:.0}×"
-            ));
-        }
-    }
-    if let Some(r) = ratio(
-        find(m, "update", "riccati", Some(100_000)),
-        find(m, "update", "riccati", Some(1000)),
-    ) {
-        head.push(format!(
-            "Riccati N = 100 000 / N = 1000 = {r:.0}× for 100× the samples (linear: 100×)"
-        ));
+    for ((ga, fa, na), (gb, fb, nb), label, decimals, target) in RATIOS {
+        let (Some(a), Some(b)) = (find(m, ga, fa, na), find(m, gb, fb, nb)) else {
+            continue;
+        };
+        let r = a.mean_s / b.mean_s;
+        let target = match target {
+            Some((true, bound)) => format!(" (target ≥ {bound}×: {})", verdict(r >= bound)),
+            Some((false, bound)) => format!(" (target ≤ {bound}×: {})", verdict(r <= bound)),
+            None => String::new(),
+        };
+        head.push(format!("{label} = {r:.decimals$}×{target}"));
     }
     for f in ["sparse_qp", "qp"] {
         if let Some(x) = find(m, "update", f, Some(1000)) {
-            head.push(format!("sparse QP at N = 1000: {}", human(x.mean_s)));
+            head.push(format!(
+                "cold sparse QP (Clarabel) at N = 1000: {}",
+                human(x.mean_s)
+            ));
         }
     }
-    let verdict = |ok: bool| if ok { "met" } else { "missed" };
-    if let Some(x) = find(m, "update", "ipm", Some(1000)) {
-        head.push(format!(
-            "constrained step at N = 1000, structured IPM: {} (target ≤ 8 ms: {})",
-            human(x.mean_s),
-            verdict(x.mean_s <= 8e-3)
-        ));
-    }
-    if let Some(r) = ratio(
-        find(m, "update", "ipm", Some(10_000)),
-        find(m, "update", "ipm", Some(1000)),
-    ) {
-        head.push(format!(
-            "IPM N = 10 000 / N = 1000 = {r:.1}× for 10× the samples (target ≤ 13×: {})",
-            verdict(r <= 13.0)
-        ));
-    }
-    if let Some(x) = find(m, "update", "clarabel_warm", Some(1000)) {
-        head.push(format!(
-            "constrained step at N = 1000, Clarabel kept warm (the fallback): {} (target ≤ 35 ms: {})",
-            human(x.mean_s),
-            verdict(x.mean_s <= 35e-3)
-        ));
-    }
-    for (n, label) in [(1000, "1000"), (10_000, "10 000")] {
-        for (f, what) in [
-            ("clarabel_warm", "Clarabel warm"),
-            ("sparse_qp", "cold Clarabel"),
-        ] {
-            if let Some(r) = ratio(
-                find(m, "update", f, Some(n)),
-                find(m, "update", "ipm", Some(n)),
-            ) {
-                head.push(format!(
-                    "constrained step at N = {label}: {what} / IPM = {r:.1}×"
-                ));
-            }
+    for (group, function, n, label, bound, written) in TIME_TARGETS {
+        if let Some(x) = find(m, group, function, n) {
+            head.push(format!(
+                "{label}: {} (target ≤ {written}: {})",
+                human(x.mean_s),
+                verdict(x.mean_s <= bound)
+            ));
         }
     }
     for h in &head {
@@ -320,20 +462,29 @@ mod tests {
         fake(&dir, "update", "ipm", Some(1000), 5.0e6);
         fake(&dir, "update", "ipm", Some(10_000), 7.0e7);
         fake(&dir, "update", "clarabel_warm", Some(1000), 4.0e7);
+        fake(&dir, "panda_step", "riccati", Some(4000), 2.5e7);
+        fake(&dir, "panda_linearize", "threads_1", Some(4000), 1.8e8);
+        fake(&dir, "panda_linearize", "threads_2", Some(4000), 1.0e8);
         let m = read(&dir).unwrap();
-        assert_eq!(m.len(), 8);
-        assert_eq!(m[0].group, "step_jacobian");
+        assert_eq!(m.len(), 11);
+        assert_eq!(m[0].group, "panda_linearize");
         let md = markdown(&m);
-        assert!(md.contains("central FD / AD = 2.50×"), "{md}");
-        assert!(md.contains("dense / Riccati = 20000×"), "{md}");
-        assert!(md.contains("= 120× for 100× the samples"), "{md}");
+        assert!(
+            md.contains("central FD / AD = 2.50× (target ≥ 1×: met)"),
+            "{md}"
+        );
+        assert!(
+            md.contains("dense / Riccati = 20000× (target ≥ 1000×: met)"),
+            "{md}"
+        );
+        assert!(md.contains("(linear: 100×) = 120×"), "{md}");
         assert!(md.contains("| update | dense | 1000 | 4.00 s |"), "{md}");
         assert!(
             md.contains("structured IPM: 5.00 ms (target ≤ 8 ms: met)"),
             "{md}"
         );
         assert!(
-            md.contains("= 14.0× for 10× the samples (target ≤ 13×: missed)"),
+            md.contains("(10× the samples) = 14.0× (target ≤ 13×: missed)"),
             "{md}"
         );
         assert!(
@@ -341,6 +492,15 @@ mod tests {
             "{md}"
         );
         assert!(md.contains("N = 1000: Clarabel warm / IPM = 8.0×"), "{md}");
+        assert!(
+            md.contains("Panda Riccati step (N = 4000): 25.00 ms (target ≤ 20 ms: missed)"),
+            "{md}"
+        );
+        assert!(
+            md.contains("Panda linearization: 1 thread / 2 threads = 1.80×"),
+            "{md}"
+        );
+        assert!(!md.contains("Panda per-step"), "rows absent, no line: {md}");
         let spliced = splice(
             "a\n<!-- bench:start -->\nold\n<!-- bench:end -->\nb",
             "new\n",
