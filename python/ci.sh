@@ -12,8 +12,8 @@ ci_start=$(date +%s)
 echo "== python: cargo fmt --check -p qilc-python"
 cargo fmt -p qilc-python --check
 
-echo "== python: cargo clippy --release -p qilc-python --all-targets -- -D warnings"
-cargo clippy --release -p qilc-python --all-targets -- -D warnings
+echo "== python: cargo clippy -p qilc-python --all-targets -- -D warnings"
+cargo clippy -p qilc-python --all-targets -- -D warnings
 
 echo "== python: the bindings need the maths alone (no clap, plotters, indicatif)"
 if cargo tree -p qilc-python -e normal --prefix none | grep -E '^(clap|plotters|indicatif) v'; then

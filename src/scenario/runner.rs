@@ -666,8 +666,15 @@ impl Scenario {
 
     /// Run every run of the scenario, calling `progress(run_index, row)` after each trial.
     pub fn run(&self, mut progress: impl FnMut(usize, &TrialRow)) -> Result<ScenarioResult> {
+        self.run_dyn(&mut progress)
+    }
+
+    /// [`run`](Self::run) without a type parameter: the fifteen robot instantiations of the
+    /// trial loop are compiled once, in this crate, not again in every crate that calls `run`
+    /// with its own closure (≈ 90 s of release build per caller on 2 cores).
+    fn run_dyn(&self, progress: &mut dyn FnMut(usize, &TrialRow)) -> Result<ScenarioResult> {
         self.validate()?;
-        with_robot!(self, run_typed, &mut progress)
+        with_robot!(self, run_typed, progress)
     }
 
     /// Check everything a run needs, building every run's experiment once (no trial runs).
