@@ -176,7 +176,8 @@ def test_atomic_write_keeps_the_old_state(tmp_path, monkeypatch):
         stepper.step(u0, y0)
     monkeypatch.delenv("QILC_FAIL_BEFORE_RENAME")
     assert state.read_text() == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["state.toml"]
+    # No temporary file; the lock file stays on purpose (it is not held: the repeat works).
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".state.toml.lock", "state.toml"]
     u1 = stepper.step(u0, y0)  # repeating the step works and moves on
     assert stepper.trial == 1 and u1.shape == u0.shape
 
