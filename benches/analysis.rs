@@ -4,15 +4,16 @@
 //!   W = 200, R = 1, nominal inertias [0.1, 1.0] against the truth) over a 2 s swing sampled
 //!   at N = 500 and N = 1000 (N·NQ = 1000 and 2000): `radius_dense`, `radius_matrix_free`,
 //!   `monotone_dense`, `monotone_matrix_free` (parameter: N·NQ). The dense rows at N·NQ = 2000
-//!   take tens of seconds per sample; filter them out with `-- 1000` for a quick run.
+//!   take 15–17 s per sample and run only with `QILC_BENCH_DENSE_2000=1` (they would be half
+//!   of a `cargo bench`).
 //! * group `analysis_ltv7`: a 7-joint servo'd LTV system at 1 kHz with N = 4000 (a 4 s Panda
 //!   trial: N·NQ = 28 000, where a dense `V` alone would need 12.5 GB), the model's `M⁻¹` 25 %
 //!   too large: `analyze` (spectral radius + both norms) and `learning_gain` matrix-free.
 //!
 //! `cargo bench --bench analysis`. The values computed are printed once per row. Measured on
-//! the project machine (2 cores, shared with other builds): N·NQ = 1000 radius dense 3.7 s /
-//! matrix-free 0.13 s, monotone 2.5 s / 0.054 s; N·NQ = 2000 radius 26 s / 0.15 s, monotone
-//! 29 s / 0.082 s; ltv7 `analyze` 9.6 s, `learning_gain` 9.0 s.
+//! the project machine (2 cores, quiet, 2026-12-18): N·NQ = 1000 radius dense 1.96 s /
+//! matrix-free 91 ms, monotone 1.38 s / 31 ms; N·NQ = 2000 radius 17.1 s / 109 ms, monotone
+//! 15.3 s / 59 ms; ltv7 `analyze` 4.6 s, `learning_gain` 5.3 s.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -83,6 +84,9 @@ fn analysis_arm(c: &mut Criterion) {
     let mut g = c.benchmark_group("analysis_arm");
     g.sample_size(10).measurement_time(Duration::from_secs(5));
     let weights = Weights::diagonal(1000.0, 200.0, 1.0);
+    // The dense rows at N·NQ = 2000 take 15–17 s per sample (≈ 5 min of `cargo bench` for
+    // two rows): only when QILC_BENCH_DENSE_2000 is set.
+    let dense_2000 = std::env::var_os("QILC_BENCH_DENSE_2000").is_some();
     for n in [500usize, 1000] {
         let (nominal, truth) = arm(n);
         let size = 2 * n;
@@ -90,6 +94,9 @@ fn analysis_arm(c: &mut Criterion) {
             ("dense", Method::Dense),
             ("matrix_free", Method::MatrixFree),
         ] {
+            if method == Method::Dense && size == 2000 && !dense_2000 {
+                continue;
+            }
             let settings = Settings::default().method(method);
             let an = Analyzer::new(&nominal, Law::Improved, weights, settings).unwrap();
             let (r, m) = (

@@ -57,6 +57,11 @@ fn update(c: &mut Criterion) {
             // Every timed solve must be the IPM's own (no fallback).
             StepSolver::<2, 4>::solve(&ipm, &problem).unwrap();
             assert_eq!(StepSolver::<2, 4>::last_solver(&ipm), Some("ipm"));
+            let report = ipm.last_report().expect("the IPM solved it");
+            println!(
+                "ipm N = {n}: {} iterations, {} refinement sweeps, {} inequality rows",
+                report.iterations, report.refinements, report.rows
+            );
             group.bench_with_input(BenchmarkId::new("ipm", n), &n, |b, _| {
                 b.iter(|| StepSolver::<2, 4>::solve(&ipm, black_box(&problem)).unwrap())
             });
