@@ -217,6 +217,11 @@ impl<const NQ: usize> Pd<NQ> {
     /// The torques the servo applied in a trial, reconstructed from the feed-forward `u(0..N−1)`
     /// and the measured states `y(1..N)`: `τ(0)` from the exact `x0 = r(0)`, `τ(t)` from `y(t)`.
     /// This is what a [`SimulatedPlant`](crate::plant::SimulatedPlant) reports, to the bit.
+    ///
+    /// Errors: `u` or the measurements of the wrong length or non-finite
+    /// ([`Error::LengthMismatch`], [`Error::NonFiniteInput`]), and a torque that overflows
+    /// (finite gains times a huge error) as [`Error::NonFiniteInput`] naming its sample and
+    /// joint.
     pub fn torques_from_measurements<const NX: usize>(
         &self,
         reference: &Reference<NQ>,
@@ -233,7 +238,8 @@ impl<const NQ: usize> Pd<NQ> {
             });
         }
         check_finite("measured states", measured.iter())?;
-        Ok(u.iter()
+        let torques: Vec<_> = u
+            .iter()
             .enumerate()
             .map(|(t, ut)| {
                 let y = if t == 0 {
@@ -243,7 +249,13 @@ impl<const NQ: usize> Pd<NQ> {
                 };
                 self.applied(ut, &y, &reference.state::<NX>(t))
             })
-            .collect())
+            .collect();
+        // Finite gains times finite errors can still overflow (Kd = 1e35, q̇ = 1e299).
+        check_finite(
+            "servo torques reconstructed from the measurements (gain × error overflowed)",
+            torques.iter(),
+        )?;
+        Ok(torques)
     }
 }
 
