@@ -1185,7 +1185,10 @@ fn mutate_urdf(text: &str, m: &UrdfMutation) -> String {
             }
             let eq = at[i.index(at.len())];
             let start = text[..eq].rfind(char::is_whitespace).unwrap_or(eq);
-            let end = eq + 2 + text[eq + 2..].find('"').unwrap_or(0) + 1;
+            // To the closing quote, or to the end of a truncated text that has none.
+            let end = text[eq + 2..]
+                .find('"')
+                .map_or(text.len(), |k| eq + 2 + k + 1);
             format!("{}{}", &text[..start], &text[end..])
         }
         UrdfMutation::DeleteElement(i) => {
