@@ -2,7 +2,7 @@
 # CI of the Python bindings, called by .ci/run after the cargo tests: formatting and lints of
 # the extension crate, then `pip install ./python` into a fresh virtual environment (the whole
 # set-up a user does) and the pytest suite, which compares the bindings with the `qilc` binary
-# of the root crate (built by `cargo run --release` if it is not already).
+# of the root crate (QILC_BIN, built below).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -21,6 +21,14 @@ if cargo tree -p qilc-python -e normal --prefix none | grep -E '^(clap|plotters|
   exit 1
 fi
 
+# The CLI comparisons call the root crate's binary directly (QILC_BIN) rather than through
+# `cargo run` per call: built here, before maturin builds the bindings into the same target
+# directory (a no-op after `cargo test --release`).
+start=$(date +%s)
+cargo build --release --quiet --bin qilc
+export QILC_BIN="${CARGO_TARGET_DIR:-$PWD/target}/release/qilc"
+echo "cargo build --release --bin qilc: $(( $(date +%s) - start )) s"
+
 # A fresh venv every time, but always at the same path: maturin hands the interpreter's path to
 # PyO3's build script (PYO3_PYTHON), so a new random path would rebuild pyo3, numpy and the
 # extension crate on every run (minutes on 2 cores) for nothing.
@@ -38,5 +46,5 @@ echo "pip install ./python: $(( $(date +%s) - start )) s"
 echo "== python: pytest"
 cd python
 start=$(date +%s)
-"$venv/bin/python" -m pytest -q tests
+"$venv/bin/python" -m pytest -q --durations=5 tests
 echo "pytest: $(( $(date +%s) - start )) s; python/ci.sh: $(( $(date +%s) - ci_start )) s"
