@@ -127,16 +127,8 @@ pub fn machine() -> String {
     format!("{cpu}, {cores} logical cores")
 }
 
-/// A DESIGN.md §4 target on one measured time: group, function, N, what it is, the bound (s)
-/// and the bound as written in the design.
-type TimeTarget = (
-    &'static str,
-    &'static str,
-    Option<u64>,
-    &'static str,
-    f64,
-    &'static str,
-);
+/// A DESIGN.md §4 target on one measured time: group, function, N, what it is, the bound (s).
+type TimeTarget = (&'static str, &'static str, Option<u64>, &'static str, f64);
 
 /// The time targets of DESIGN.md §4, in the order the report lists them.
 const TIME_TARGETS: [TimeTarget; 9] = [
@@ -146,7 +138,6 @@ const TIME_TARGETS: [TimeTarget; 9] = [
         Some(1000),
         "constrained step at N = 1000, structured IPM",
         8e-3,
-        "8 ms",
     ),
     (
         "update",
@@ -154,7 +145,6 @@ const TIME_TARGETS: [TimeTarget; 9] = [
         Some(1000),
         "constrained step at N = 1000, Clarabel kept warm (the fallback)",
         35e-3,
-        "35 ms",
     ),
     (
         "panda",
@@ -162,7 +152,6 @@ const TIME_TARGETS: [TimeTarget; 9] = [
         None,
         "Panda joint accelerations q̈(q, q̇, τ)",
         2e-6,
-        "2 µs",
     ),
     (
         "panda",
@@ -170,7 +159,6 @@ const TIME_TARGETS: [TimeTarget; 9] = [
         None,
         "Panda per-step Jacobians A_t, B_t by AD",
         60e-6,
-        "60 µs",
     ),
     (
         "panda_linearize",
@@ -178,7 +166,6 @@ const TIME_TARGETS: [TimeTarget; 9] = [
         Some(4000),
         "Panda linearization of the whole trial (N = 4000, 2 threads)",
         0.25,
-        "0.25 s",
     ),
     (
         "panda_step",
@@ -186,7 +173,6 @@ const TIME_TARGETS: [TimeTarget; 9] = [
         Some(4000),
         "Panda Riccati step (N = 4000)",
         20e-3,
-        "20 ms",
     ),
     (
         "panda_step",
@@ -194,7 +180,6 @@ const TIME_TARGETS: [TimeTarget; 9] = [
         Some(4000),
         "Panda constrained step (URDF effort box + rate), structured IPM (N = 4000)",
         0.5,
-        "0.5 s",
     ),
     (
         "panda_filter",
@@ -202,7 +187,6 @@ const TIME_TARGETS: [TimeTarget; 9] = [
         Some(4000),
         "Panda EKF + RTS over the trial, states and payload (N = 4000)",
         1.0,
-        "1 s",
     ),
     (
         "panda_filter",
@@ -210,7 +194,6 @@ const TIME_TARGETS: [TimeTarget; 9] = [
         Some(4000),
         "Panda UKF + RTS over the trial, states and payload (N = 4000)",
         1.0,
-        "1 s",
     ),
 ];
 
@@ -338,19 +321,18 @@ pub fn markdown(m: &[Measurement]) -> String {
         };
         head.push(format!("{label} = {r:.decimals$}×{target}"));
     }
-    for f in ["sparse_qp", "qp"] {
-        if let Some(x) = find(m, "update", f, Some(1000)) {
-            head.push(format!(
-                "cold sparse QP (Clarabel) at N = 1000: {}",
-                human(x.mean_s)
-            ));
-        }
+    if let Some(x) = find(m, "update", "sparse_qp", Some(1000)) {
+        head.push(format!(
+            "cold sparse QP (Clarabel) at N = 1000: {}",
+            human(x.mean_s)
+        ));
     }
-    for (group, function, n, label, bound, written) in TIME_TARGETS {
+    for (group, function, n, label, bound) in TIME_TARGETS {
         if let Some(x) = find(m, group, function, n) {
             head.push(format!(
-                "{label}: {} (target ≤ {written}: {})",
+                "{label}: {} (target ≤ {}: {})",
                 human(x.mean_s),
+                human(bound),
                 verdict(x.mean_s <= bound)
             ));
         }
@@ -480,7 +462,7 @@ mod tests {
         assert!(md.contains("(linear: 100×) = 120×"), "{md}");
         assert!(md.contains("| update | dense | 1000 | 4.00 s |"), "{md}");
         assert!(
-            md.contains("structured IPM: 5.00 ms (target ≤ 8 ms: met)"),
+            md.contains("structured IPM: 5.00 ms (target ≤ 8.00 ms: met)"),
             "{md}"
         );
         assert!(
@@ -488,12 +470,12 @@ mod tests {
             "{md}"
         );
         assert!(
-            md.contains("(the fallback): 40.00 ms (target ≤ 35 ms: missed)"),
+            md.contains("(the fallback): 40.00 ms (target ≤ 35.00 ms: missed)"),
             "{md}"
         );
         assert!(md.contains("N = 1000: Clarabel warm / IPM = 8.0×"), "{md}");
         assert!(
-            md.contains("Panda Riccati step (N = 4000): 25.00 ms (target ≤ 20 ms: missed)"),
+            md.contains("Panda Riccati step (N = 4000): 25.00 ms (target ≤ 20.00 ms: missed)"),
             "{md}"
         );
         assert!(
