@@ -22,8 +22,8 @@ if cargo tree -p qilc-python -e normal --prefix none | grep -E '^(clap|plotters|
 fi
 
 # The CLI comparisons call the root crate's binary directly (QILC_BIN) rather than through
-# `cargo run` per call: built here, before maturin builds the bindings into the same target
-# directory (a no-op after `cargo test --release`).
+# `cargo run` per call. Built here, once: not a no-op after `cargo test --release`, whose build
+# of the binary compiles its dependencies with the dev-dependencies' features (94 s here).
 start=$(date +%s)
 cargo build --release --quiet --bin qilc
 export QILC_BIN="${CARGO_TARGET_DIR:-$PWD/target}/release/qilc"

@@ -44,7 +44,8 @@ def _cli_command() -> list[str]:
     cargo = shutil.which("cargo")
     if cargo is None:
         pytest.fail("the CLI comparisons need `cargo` (or QILC_BIN pointing at a qilc binary)")
-    # Builds the root crate's binary if needed (a no-op after `cargo test --release`).
+    # Builds the root crate's binary if needed (python/ci.sh sets QILC_BIN instead: after
+    # `cargo test --release` this still rebuilds, the test build's features differ).
     return [cargo, "run", "--release", "--quiet", "--manifest-path", str(REPO / "Cargo.toml"), "--"]
 
 
