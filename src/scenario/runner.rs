@@ -249,8 +249,9 @@ pub(crate) struct Env<M, const NQ: usize, const NX: usize> {
 }
 
 /// Bytes allowed per thread, whatever N and the trial count, for what a run holds that does
-/// not grow with it: the parsed URDF (the shipped robots' parse peaks below 0.2 MiB, measured
-/// by tests/limits.rs), the models built from it and the solvers' fixed set-up.
+/// not grow with it: the parsed URDF, the models built from it and the solvers' fixed set-up
+/// (tests/limits.rs prints each accepted run's heap with `--nocapture`; a UR5 run at N = 20
+/// needed 165 kB, twice the estimate without this allowance).
 pub const MODEL_ALLOWANCE: u128 = 1 << 20;
 
 impl Scenario {
