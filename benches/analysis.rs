@@ -39,7 +39,7 @@ fn arm(n: usize) -> (Linearization<2, 4>, Linearization<2, 4>) {
     let setup = Setup::first_trial(nominal, &truth, servo, reference, u).unwrap();
     (
         setup.linearize(&nominal, &theta).unwrap(),
-        setup.linearize(&truth, &truth.parameters()).unwrap(),
+        setup.linearize(&truth, truth.parameters()).unwrap(),
     )
 }
 

@@ -33,7 +33,7 @@ fn trial(
     let grid = Grid::new(2.0 / n as f64, n).expect("grid");
     let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
     let u: Vec<_> = (0..n)
-        .map(|t| truth.gravity(&reference.q(t), &truth.parameters()))
+        .map(|t| truth.gravity(&reference.q(t), truth.parameters()))
         .collect();
     let data = SimulatedPlant::new(truth, servo)
         .measurement_noise(SIGMA)
@@ -46,7 +46,7 @@ fn trial(
 
 fn step<F: GaussianFilter>(
     filter: &F,
-    process: &JointProcess<'_, TwoLinkArm, 2, 4, 2, 6>,
+    process: &JointProcess<'_, TwoLinkArm, 2, 4>,
     belief: &Gaussian<6>,
     q: &SMatrix<f64, 6, 6>,
     h: &SMatrix<f64, 4, 6>,
@@ -64,7 +64,7 @@ fn bench(c: &mut Criterion) {
     let (truth, servo, reference, u, data) = trial(1000);
     let nominal = truth.with_inertias([0.1, 1.0]);
     let map = StepMap::new(&nominal, &servo, reference.grid().dt());
-    let process: JointProcess<'_, _, 2, 4, 2, 6> =
+    let process: JointProcess<'_, _, 2, 4> =
         JointProcess::applied_torque(map, Parameterisation::Log, &data.torques);
     let mut mean = SVector::<f64, 6>::zeros();
     mean.fixed_rows_mut::<4>(0).copy_from(&data.measured[9]);
@@ -100,9 +100,9 @@ fn bench(c: &mut Criterion) {
     g.finish();
 
     let settings = JointSettings::new(SIGMA).state_process_std([1e-3; 4]);
-    let ekf: JointEstimator<Ekf, 2, 4, 2, 6> =
+    let ekf: JointEstimator<Ekf, 2, 4> =
         JointEstimator::new(Ekf::new(), [0.1, 1.0], [1.0, 1.0], settings).expect("ekf");
-    let ukf: JointEstimator<Ukf, 2, 4, 2, 6> =
+    let ukf: JointEstimator<Ukf, 2, 4> =
         JointEstimator::new(Ukf::new(), [0.1, 1.0], [1.0, 1.0], settings).expect("ukf");
     let mut g = c.benchmark_group("whole trial N=1000 (filter + RTS smoother)");
     g.bench_function("ekf", |b| {

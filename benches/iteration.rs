@@ -16,7 +16,7 @@ use std::time::Duration;
 const N: usize = 1000;
 const SIGMA: [f64; 4] = [0.0175, 0.0175, 0.07, 0.07];
 
-type Exp = Experiment<'static, TwoLinkArm, 2, 4, 2>;
+type Exp = Experiment<'static, TwoLinkArm, 2, 4>;
 
 fn setup(law: QIlc<2, 4>, ukf: bool) -> (Exp, Vec<SVector<f64, 2>>, TrialData<2, 4>) {
     let truth = TwoLinkArm::paper();

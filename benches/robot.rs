@@ -29,7 +29,7 @@ const HOME: [f64; 7] = [
     PI / 4.0,
 ];
 
-fn panda() -> SerialChain<7, 4> {
+fn panda() -> SerialChain<7> {
     let urdf = concat!(env!("CARGO_MANIFEST_DIR"), "/robots/panda.urdf");
     SerialChain::<7>::from_urdf(urdf, "panda_link0", "panda_link8")
         .unwrap()
@@ -121,8 +121,8 @@ fn linearize(c: &mut Criterion) {
 /// The trial-0 data of the Panda preset's motion on a 4 s grid, with noise, and its
 /// linearization.
 struct Trial {
-    chain: SerialChain<7, 4>,
-    truth: SerialChain<7, 4>,
+    chain: SerialChain<7>,
+    truth: SerialChain<7>,
     servo: Pd<7>,
     reference: Reference<7>,
     u: Vec<SVector<f64, 7>>,
@@ -224,7 +224,7 @@ fn filters(c: &mut Criterion) {
     let t = trial(n);
     let deg = PI / 180.0;
     let sigma: [f64; 14] = std::array::from_fn(|i| if i < 7 { 0.01 * deg } else { 0.1 * deg });
-    let settings = JointSettings::<14, 4>::new(sigma)
+    let settings = JointSettings::<14>::new(sigma)
         .state_process_std([1e-5; 14])
         .parameter_process_std([1e-5; 4])
         .positive_parameters(t.chain.positive_parameters());
@@ -237,7 +237,7 @@ fn filters(c: &mut Criterion) {
         .sample_size(10);
     g.bench_with_input(BenchmarkId::new("ukf", n), &n, |bch, _| {
         bch.iter(|| {
-            let mut est: JointEstimator<Ukf, 7, 14, 4, 18> =
+            let mut est: JointEstimator<Ukf, 7, 14> =
                 JointEstimator::new(Ukf::default(), theta0, prior, settings).unwrap();
             est.estimate(&t.chain, &t.servo, &t.reference, &t.u, &t.data)
                 .unwrap()
@@ -245,7 +245,7 @@ fn filters(c: &mut Criterion) {
     });
     g.bench_with_input(BenchmarkId::new("ekf", n), &n, |bch, _| {
         bch.iter(|| {
-            let mut est: JointEstimator<Ekf, 7, 14, 4, 18> =
+            let mut est: JointEstimator<Ekf, 7, 14> =
                 JointEstimator::new(Ekf::new(), theta0, prior, settings).unwrap();
             est.estimate(&t.chain, &t.servo, &t.reference, &t.u, &t.data)
                 .unwrap()

@@ -32,7 +32,7 @@ fn main() -> qilc::Result<()> {
 
 fn report<F: GaussianFilter>(
     filter: F,
-    settings: JointSettings<4, 2>,
+    settings: JointSettings<4>,
     guess: &TwoLinkArm,
     reference: &Reference<2>,
     u: &[SVector<f64, 2>],
@@ -41,7 +41,7 @@ fn report<F: GaussianFilter>(
 ) -> qilc::Result<()> {
     let name = filter.name();
     // X = [q1, q2, q̇1, q̇2, ln I1, ln I2]: 4 states + 2 parameters = 6.
-    let mut est: JointEstimator<F, 2, 4, 2, 6> =
+    let mut est: JointEstimator<F, 2, 4> =
         JointEstimator::new(filter, guess.inertia, [1.5, 1.5], settings)?;
     let trial = est.filter_trial(guess, &Pd::none(), reference, u, data)?;
     let rms = |pick: &dyn Fn(usize) -> SVector<f64, 4>| {
@@ -50,8 +50,8 @@ fn report<F: GaussianFilter>(
             .sum();
         (s / (2.0 * states.len() as f64)).sqrt().to_degrees()
     };
-    let filtered = rms(&|t| JointEstimator::<F, 2, 4, 2, 6>::states_of(&trial.run.filtered[t + 1]));
-    let smoothed = rms(&|t| JointEstimator::<F, 2, 4, 2, 6>::states_of(&trial.smoothed[t + 1]));
+    let filtered = rms(&|t| JointEstimator::<F, 2, 4>::states_of(&trial.run.filtered[t + 1]));
+    let smoothed = rms(&|t| JointEstimator::<F, 2, 4>::states_of(&trial.smoothed[t + 1]));
     let raw = rms(&|t| data.measured[t]);
     let theta = est.theta();
     // Checked (measured: filtered 0.18–0.26°, smoothed 0.13–0.17°, raw 0.97°; inertias within

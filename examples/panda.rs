@@ -47,7 +47,7 @@ fn main() -> qilc::Result<()> {
     );
     let grid = Grid::new(0.001, samples)?;
     let reference = Reference::cosine_swing_about(&grid, home, [0.4, 0.3, 0.4, 0.4, 0.5, 0.5, 0.6]);
-    servo.check_sampled(&nominal, &reference, &nominal.parameters())?;
+    servo.check_sampled(&nominal, &reference, nominal.parameters())?;
 
     let law = QIlc::improved(Weights::diagonal(1e6, 1e3, 1.0)).solver(Riccati);
     let mut plant = SimulatedPlant::new(truth, servo);

@@ -30,7 +30,7 @@ fn main() -> qilc::Result<()> {
     };
 
     let raw = experiment().run(&mut plant()?)?;
-    let ukf: JointEstimator<Ukf, 2, 4, 2, 6> = JointEstimator::new(
+    let ukf: JointEstimator<Ukf, 2, 4> = JointEstimator::new(
         Ukf::new(),
         nominal.inertia,
         [1.0, 1.0],

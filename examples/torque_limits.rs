@@ -23,7 +23,7 @@ fn main() -> Result<()> {
     let limits = Constraints::new()
         .applied_torque(TorqueLimit::symmetric([32.95, 9.45]))
         .torque_rate([100.0, 100.0], grid.dt());
-    limits.check_hold(&nominal.gravity(&reference.q(0), &nominal.parameters()))?;
+    limits.check_hold(&nominal.gravity(&reference.q(0), nominal.parameters()))?;
 
     let law = QIlc::improved(Weights::diagonal(1000.0, 200.0, 0.1)).solver(Ipm::new(limits)?);
     // The simulated robot saturates at its motors' limit; the learning model does not.

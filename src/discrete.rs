@@ -162,22 +162,17 @@ impl<const NQ: usize> Pd<NQ> {
     /// use qilc::prelude::*;
     /// let arm = TwoLinkArm::paper();
     /// let reference = Reference::cosine_swing(&Grid::new(0.01, 100)?, [1.0, 0.8]);
-    /// Pd::diagonal([50.0; 2], [10.0; 2]).check_sampled(&arm, &reference, &arm.parameters())?;
+    /// Pd::diagonal([50.0; 2], [10.0; 2]).check_sampled(&arm, &reference, arm.parameters())?;
     /// let stiff = Pd::diagonal([50.0; 2], [80.0; 2]);
     /// assert!(matches!(
-    ///     stiff.check_sampled(&arm, &reference, &arm.parameters()),
+    ///     stiff.check_sampled(&arm, &reference, arm.parameters()),
     ///     Err(Error::UnstableServo { joint: 1, .. })
     /// ));
     /// # Ok::<(), qilc::Error>(())
     /// ```
-    pub fn check_sampled<M, const NX: usize, const NP: usize>(
-        &self,
-        model: &M,
-        reference: &Reference<NQ>,
-        theta: &SVector<f64, NP>,
-    ) -> Result<()>
+    pub fn check_sampled<M>(&self, model: &M, reference: &Reference<NQ>, theta: &[f64]) -> Result<()>
     where
-        M: Manipulator<NQ, NX, NP>,
+        M: Manipulator<NQ>,
     {
         let dt = reference.grid().dt();
         let sqrt_kd = nalgebra::SMatrix::<f64, NQ, NQ>::from_diagonal(&self.kd.map(f64::sqrt));
@@ -270,15 +265,15 @@ pub struct Trajectory<const NQ: usize, const NX: usize> {
 
 /// The discrete step map `F` of a model, a servo loop and a sampling period.
 #[derive(Debug, Clone, Copy)]
-pub struct StepMap<'a, M, const NQ: usize, const NX: usize, const NP: usize> {
+pub struct StepMap<'a, M, const NQ: usize, const NX: usize> {
     model: &'a M,
     servo: &'a Pd<NQ>,
     dt: f64,
 }
 
-impl<'a, M, const NQ: usize, const NX: usize, const NP: usize> StepMap<'a, M, NQ, NX, NP>
+impl<'a, M, const NQ: usize, const NX: usize> StepMap<'a, M, NQ, NX>
 where
-    M: Manipulator<NQ, NX, NP>,
+    M: Manipulator<NQ>,
 {
     /// The step map of `model` under `servo`, sampled at `dt`.
     pub fn new(model: &'a M, servo: &'a Pd<NQ>, dt: f64) -> Self {
@@ -306,7 +301,7 @@ where
         &self,
         x: &SVector<D, NX>,
         tau: &SVector<D, NQ>,
-        theta: &SVector<D, NP>,
+        theta: &[D],
     ) -> SVector<D, NX> {
         let (q, qd) = split::<D, NQ, NX>(x);
         let qdd = self.model.forward_dynamics(&q, &qd, tau, theta);
@@ -320,7 +315,7 @@ where
         x: &SVector<D, NX>,
         u: &SVector<D, NQ>,
         r: &SVector<f64, NX>,
-        theta: &SVector<D, NP>,
+        theta: &[D],
     ) -> SVector<D, NX> {
         let tau = self.servo.applied(u, x, r);
         self.rk4(x, &tau, theta)
@@ -331,7 +326,7 @@ where
         &self,
         x: &SVector<D, NX>,
         tau: &SVector<D, NQ>,
-        theta: &SVector<D, NP>,
+        theta: &[D],
     ) -> SVector<D, NX> {
         let h = self.dt;
         let k1 = self.derivative(x, tau, theta);
@@ -351,7 +346,7 @@ where
         &self,
         reference: &Reference<NQ>,
         u: &[SVector<f64, NQ>],
-        theta: &SVector<f64, NP>,
+        theta: &[f64],
     ) -> Result<Trajectory<NQ, NX>> {
         let n = reference.grid().len();
         check_input(u, n)?;

@@ -345,6 +345,18 @@ pub enum Error {
         /// Its upper bound.
         max: f64,
     },
+
+    /// A robot with more actuated joints than the run-time dispatch supports
+    /// ([`crate::robot::MAX_JOINTS`]; the library's generic code takes any size).
+    #[error(
+        "the robot has {joints} actuated joints; the run-time dispatch (scenarios, the command line, Python) handles 1 to {max} (use the library's SerialChain<{joints}> directly)"
+    )]
+    UnsupportedJointCount {
+        /// The robot's joint count.
+        joints: usize,
+        /// The largest supported.
+        max: usize,
+    },
 }
 
 /// Formatting of byte counts in messages (`1.5 GiB`).
@@ -520,5 +532,17 @@ pub(crate) fn no_state(name: &'static str, state: &[f64]) -> Result<()> {
             value: state.len() as f64,
             reason: "this keeps no state: the saved state must be empty",
         })
+    }
+}
+
+/// Check that every entry of one vector (sample `sample` of `what`) is finite.
+pub(crate) fn check_finite_slice(what: &'static str, sample: usize, v: &[f64]) -> Result<()> {
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(component) => Err(Error::NonFiniteInput {
+            what,
+            sample,
+            component,
+        }),
+        None => Ok(()),
     }
 }

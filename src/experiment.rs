@@ -8,7 +8,7 @@ use nalgebra::SVector;
 use crate::discrete::{Pd, StepMap, check_input};
 use crate::error::{Error, Result};
 use crate::estimate::{Estimate, Estimator};
-use crate::ilc::{Law, QIlc, StepStatus, TrialContext, Weights};
+use crate::ilc::{LawUpdate, LearningLaw, Needs, StepStatus, TrialContext, TrialInput, Weights};
 use crate::model::Manipulator;
 use crate::plant::{Plant, TrialData};
 use crate::reference::{Reference, split};
@@ -79,8 +79,8 @@ impl<const NQ: usize> TrialRecord<NQ> {
 /// What an experiment returns.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Run<const NQ: usize, const NX: usize> {
-    /// The law that ran.
-    pub law: Law,
+    /// The name of the law that ran ([`LearningLaw::name`]).
+    pub law: &'static str,
     /// The estimator's name, if one ran.
     pub estimator: Option<&'static str>,
     /// One record per trial, trial 0 first.
@@ -97,13 +97,13 @@ pub struct Run<const NQ: usize, const NX: usize> {
 
 /// One learning update's result.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Learned<const NQ: usize, const NX: usize, const NP: usize> {
+pub struct Learned<const NQ: usize, const NX: usize> {
     /// The input of the next trial, `u_{k+1} = u_k + Δu`.
     pub next_input: Vec<SVector<f64, NQ>>,
-    /// The weights the step used.
-    pub weights: Weights<NQ>,
+    /// The law's update (`Δu`, weights, solver status).
+    pub update: LawUpdate<NQ>,
     /// The estimate the step used, when an estimator runs.
-    pub estimate: Option<Estimate<NX, NP>>,
+    pub estimate: Option<Estimate<NX>>,
 }
 
 /// Per-joint 2-norms, RMS and maxima of angle and velocity errors.
@@ -154,29 +154,45 @@ pub type Observer<'o, const NQ: usize> = Box<dyn FnMut(&TrialRecord<NQ>) + 'o>;
 /// assert!(run.trials[5].e_theta_sum() < 0.2 * run.trials[0].e_theta_sum());
 /// # Ok::<(), qilc::Error>(())
 /// ```
-pub struct Experiment<'o, M, const NQ: usize, const NX: usize, const NP: usize> {
+pub struct Experiment<'o, M, const NQ: usize, const NX: usize> {
     model: M,
     servo: Pd<NQ>,
     reference: Reference<NQ>,
-    law: QIlc<NQ, NX>,
+    law: Box<dyn LearningLaw<NQ, NX> + 'o>,
     first_input: FirstInput<NQ>,
     trials: usize,
     along: LinearizeAlong,
     divergence_factor: f64,
     keep_diverged: bool,
     observers: Vec<Observer<'o, NQ>>,
-    estimator: Option<Box<dyn Estimator<M, NQ, NX, NP> + 'o>>,
-    theta: SVector<f64, NP>,
+    estimator: Option<Box<dyn Estimator<M, NQ, NX> + 'o>>,
+    theta: Vec<f64>,
 }
 
-impl<'o, M, const NQ: usize, const NX: usize, const NP: usize> Experiment<'o, M, NQ, NX, NP>
+impl<'o, M, const NQ: usize, const NX: usize> Experiment<'o, M, NQ, NX>
 where
-    M: Manipulator<NQ, NX, NP>,
+    M: Manipulator<NQ>,
 {
     /// An experiment with 10 trials, a zero first input, linearization along the measurements
     /// and a divergence limit of 100× the first trial's error.
-    pub fn new(model: M, servo: Pd<NQ>, reference: Reference<NQ>, law: QIlc<NQ, NX>) -> Self {
-        let theta = model.parameters();
+    pub fn new(
+        model: M,
+        servo: Pd<NQ>,
+        reference: Reference<NQ>,
+        law: impl LearningLaw<NQ, NX> + 'o,
+    ) -> Self {
+        Self::with_law(model, servo, reference, Box::new(law))
+    }
+
+    /// [`new`](Self::new) with a boxed law (e.g. chosen at run time).
+    pub fn with_law(
+        model: M,
+        servo: Pd<NQ>,
+        reference: Reference<NQ>,
+        law: Box<dyn LearningLaw<NQ, NX> + 'o>,
+    ) -> Self {
+        const { assert!(NX == 2 * NQ, "the state is [q; q̇]: NX must be 2·NQ") };
+        let theta = model.parameters().to_vec();
         Self {
             model,
             servo,
@@ -195,20 +211,27 @@ where
 
     /// Feed the law from an estimator (observer-based Q-ILC, paper eq. 28): the error is
     /// `r − x̂`, the linearization runs along `x̂` with the parameters `θ̂`.
-    pub fn estimator(mut self, estimator: impl Estimator<M, NQ, NX, NP> + 'o) -> Self {
+    pub fn estimator(mut self, estimator: impl Estimator<M, NQ, NX> + 'o) -> Self {
         self.estimator = Some(Box::new(estimator));
         self
     }
 
     /// The parameters the next linearization uses (the nominal model's, or the latest `θ̂`).
-    pub fn theta(&self) -> &SVector<f64, NP> {
+    pub fn theta(&self) -> &[f64] {
         &self.theta
     }
 
     /// Set the parameters the next linearization uses (e.g. restored between processes).
-    pub fn set_theta(&mut self, theta: SVector<f64, NP>) -> Result<()> {
-        crate::error::check_finite("parameters θ", std::iter::once(&theta))?;
-        self.theta = theta;
+    pub fn set_theta(&mut self, theta: &[f64]) -> Result<()> {
+        if theta.len() != self.theta.len() {
+            return Err(Error::LengthMismatch {
+                what: "parameters θ",
+                expected: self.theta.len(),
+                found: theta.len(),
+            });
+        }
+        crate::error::check_finite_slice("parameters θ", 0, theta)?;
+        self.theta = theta.to_vec();
         Ok(())
     }
 
@@ -226,13 +249,13 @@ where
     }
 
     /// The learning law.
-    pub fn law(&self) -> &QIlc<NQ, NX> {
-        &self.law
+    pub fn law(&self) -> &dyn LearningLaw<NQ, NX> {
+        self.law.as_ref()
     }
 
-    /// The learning law, mutably (e.g. to restore its schedule's state).
-    pub fn law_mut(&mut self) -> &mut QIlc<NQ, NX> {
-        &mut self.law
+    /// The learning law, mutably (e.g. to restore its state).
+    pub fn law_mut(&mut self) -> &mut (dyn LearningLaw<NQ, NX> + 'o) {
+        self.law.as_mut()
     }
 
     /// The servo loop.
@@ -296,12 +319,12 @@ where
         let u: Vec<_> = match &self.first_input {
             FirstInput::Zero => vec![SVector::zeros(); n],
             FirstInput::GravityCompensation => (0..n)
-                .map(|t| self.model.gravity(&r.q(t), &theta))
+                .map(|t| self.model.gravity(&r.q(t), theta))
                 .collect(),
             FirstInput::ComputedTorque => (0..n)
                 .map(|t| {
                     self.model
-                        .inverse_dynamics(&r.q(t), &r.qd(t), &r.qdd(t), &theta)
+                        .inverse_dynamics(&r.q(t), &r.qd(t), &r.qdd(t), theta)
                 })
                 .collect(),
             FirstInput::Given(u) => u.clone(),
@@ -316,13 +339,13 @@ where
         &mut self,
         u: &[SVector<f64, NQ>],
         data: &TrialData<NQ, NX>,
-    ) -> Result<Option<Estimate<NX, NP>>> {
+    ) -> Result<Option<Estimate<NX>>> {
         self.check_data(u, data)?;
         let Some(estimator) = self.estimator.as_mut() else {
             return Ok(None);
         };
         let est = estimator.estimate(&self.model, &self.servo, &self.reference, u, data)?;
-        self.theta = est.theta;
+        self.theta.clone_from(&est.theta);
         Ok(Some(est))
     }
 
@@ -346,14 +369,15 @@ where
     }
 
     /// The learning step after a trial (and its estimate, if any): error `ê = r − x̂` (or
-    /// `r − y` without an estimator), linearization along the chosen trajectory with the
-    /// current `θ`, the law's step. Returns the next input and the weights used.
+    /// `r − y` without an estimator), the linearization along the chosen trajectory with the
+    /// current `θ` when the law needs one, the law's update. Returns the next input
+    /// `u + Δu` and the update.
     pub fn update(
         &mut self,
         u: &[SVector<f64, NQ>],
         data: &TrialData<NQ, NX>,
-        estimate: Option<&Estimate<NX, NP>>,
-    ) -> Result<(Vec<SVector<f64, NQ>>, Weights<NQ>)> {
+        estimate: Option<&Estimate<NX>>,
+    ) -> Result<(Vec<SVector<f64, NQ>>, LawUpdate<NQ>)> {
         self.check_data(u, data)?;
         let n = self.reference.grid().len();
         let states = estimate.map_or(&data.measured, |e| &e.states);
@@ -372,22 +396,37 @@ where
         let error_norm: f64 = (0..NQ)
             .map(|j| error.iter().map(|e| e[j] * e[j]).sum::<f64>().sqrt())
             .sum();
-        let map = StepMap::new(&self.model, &self.servo, self.reference.grid().dt());
-        let along: Vec<SVector<f64, NX>> = match self.along {
-            LinearizeAlong::Measured => std::iter::once(self.reference.state::<NX>(0))
-                .chain(states[..n - 1].iter().copied())
-                .collect(),
-            LinearizeAlong::Model => map.simulate(&self.reference, u, &self.theta)?.states,
+        let lin = match self.law.needs() {
+            Needs::Nothing => None,
+            Needs::Linearization => {
+                let map = StepMap::new(&self.model, &self.servo, self.reference.grid().dt());
+                let along: Vec<SVector<f64, NX>> = match self.along {
+                    LinearizeAlong::Measured => std::iter::once(self.reference.state::<NX>(0))
+                        .chain(states[..n - 1].iter().copied())
+                        .collect(),
+                    LinearizeAlong::Model => {
+                        map.simulate(&self.reference, u, &self.theta)?.states
+                    }
+                };
+                Some(map.linearize(&self.reference, &along, u, &self.theta)?)
+            }
         };
-        let lin = map.linearize(&self.reference, &along, u, &self.theta)?;
         let context = TrialContext {
             input: u,
             torques: &data.torques,
             states,
             servo: &self.servo,
         };
-        let (du, weights) = self.law.step(&lin, &error, error_norm, Some(context))?;
-        Ok((u.iter().zip(&du).map(|(a, b)| a + b).collect(), weights))
+        let update = self.law.update(&TrialInput {
+            error: &error,
+            error_norm,
+            linearization: lin.as_ref(),
+            context,
+            dt: self.reference.grid().dt(),
+        })?;
+        crate::discrete::check_input(&update.du, n)?;
+        let next = u.iter().zip(&update.du).map(|(a, b)| a + b).collect();
+        Ok((next, update))
     }
 
     /// One whole learning update between trials, as a robot would run it: estimate (if an
@@ -396,12 +435,12 @@ where
         &mut self,
         u: &[SVector<f64, NQ>],
         data: &TrialData<NQ, NX>,
-    ) -> Result<Learned<NQ, NX, NP>> {
+    ) -> Result<Learned<NQ, NX>> {
         let estimate = self.estimate(u, data)?;
-        let (next_input, weights) = self.update(u, data, estimate.as_ref())?;
+        let (next_input, update) = self.update(u, data, estimate.as_ref())?;
         Ok(Learned {
             next_input,
-            weights,
+            update,
             estimate,
         })
     }
@@ -415,7 +454,7 @@ where
         diverged: Option<Error>,
     ) -> Run<NQ, NX> {
         Run {
-            law: self.law.law(),
+            law: self.law.name(),
             estimator: self.estimator.as_ref().map(|e| e.name()),
             trials,
             last_input,
@@ -471,7 +510,7 @@ where
                 weights,
                 step_status,
                 step_solver,
-                theta_hat: estimate.as_ref().map(|e| e.theta.iter().copied().collect()),
+                theta_hat: estimate.as_ref().map(|e| e.theta.clone()),
             };
             let norm = record.e_theta_sum();
             for obs in &mut self.observers {
@@ -499,9 +538,9 @@ where
                 .update(&u, &data, estimate.as_ref())
                 .map_err(|e| with_trial(e, k))?;
             update_time = estimate_time + start.elapsed();
-            weights = Some(used);
-            step_status = self.law.last_status();
-            step_solver = self.law.last_solver();
+            weights = used.weights;
+            step_status = used.status;
+            step_solver = used.solver;
             du_norm = next
                 .iter()
                 .zip(&u)

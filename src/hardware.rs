@@ -28,8 +28,8 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::model::Manipulator;
 use crate::plant::TrialData;
-use crate::scenario::runner::with_robot;
-use crate::scenario::{Models, RobotKind, Scenario, spec::ParameterKind};
+use crate::scenario::runner::on_robot;
+use crate::scenario::{Models, Scenario};
 
 /// What persists between learning steps.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -46,7 +46,8 @@ pub struct LearningState {
     pub trial: usize,
     /// Samples per trial.
     pub samples: usize,
-    /// The weight schedule's state.
+    /// The learning law's state ([`LearningLaw::state`](crate::ilc::LearningLaw::state); for
+    /// Q-ILC its weight schedule's).
     pub schedule: Vec<f64>,
     /// The current parameter estimate θ used for linearization.
     pub theta: Vec<f64>,
@@ -238,7 +239,7 @@ impl<'s> Stepper<'s> {
 
     /// The first trial's input `u(0..N−1)` (per sample, per joint) and the initial state.
     pub fn init(&self) -> Result<(Vec<Vec<f64>>, LearningState)> {
-        with_robot!(self.scenario, init_typed, self.run)
+        on_robot!(self.scenario, init_typed -> (Vec<Vec<f64>>, LearningState), run: usize = self.run)
     }
 
     /// Check a state belongs to this scenario and run.
@@ -314,7 +315,14 @@ impl<'s> Stepper<'s> {
     ) -> Result<(Vec<Vec<f64>>, LearningState)> {
         self.check_state(state)?;
         self.check_input(state, u, None)?;
-        with_robot!(self.scenario, step_typed, self.run, state, u, measured)
+        on_robot!(
+            self.scenario,
+            step_typed -> (Vec<Vec<f64>>, LearningState),
+            run: usize = self.run,
+            state: &'t LearningState = state,
+            u: &'t [Vec<f64>] = u,
+            measured: &'t [Vec<f64>] = measured
+        )
     }
 
     /// [`Stepper::step`] for an input `u` the robot really applied although it is not the one
@@ -326,7 +334,14 @@ impl<'s> Stepper<'s> {
         measured: &[Vec<f64>],
     ) -> Result<(Vec<Vec<f64>>, LearningState)> {
         self.check_state(state)?;
-        with_robot!(self.scenario, step_typed, self.run, state, u, measured)
+        on_robot!(
+            self.scenario,
+            step_typed -> (Vec<Vec<f64>>, LearningState),
+            run: usize = self.run,
+            state: &'t LearningState = state,
+            u: &'t [Vec<f64>] = u,
+            measured: &'t [Vec<f64>] = measured
+        )
     }
 }
 
@@ -357,16 +372,16 @@ fn vectors<const N: usize>(what: &'static str, rows: &[Vec<f64>]) -> Result<Vec<
         .collect()
 }
 
-fn init_typed<M, const NQ: usize, const NX: usize, const NP: usize, const NA: usize>(
+fn init_typed<M, const NQ: usize, const NX: usize> (
     s: &Scenario,
     models: Models<M, NQ>,
     run: usize,
 ) -> Result<(Vec<Vec<f64>>, LearningState)>
 where
-    M: Manipulator<NQ, NX, NP> + 'static,
+    M: Manipulator<NQ> + 'static,
 {
-    let env = s.env::<M, NQ, NX, NP>(models)?;
-    let exp = s.experiment_in::<M, NQ, NX, NP, NA>(&env, run)?;
+    let env = s.env::<M, NQ, NX>(models)?;
+    let exp = s.experiment_in::<M, NQ, NX>(&env, run)?;
     let u: Vec<Vec<f64>> = exp
         .initial_input()?
         .iter()
@@ -378,8 +393,8 @@ where
         run: s.runs[run].name.clone(),
         trial: 0,
         samples: s.grid.samples,
-        schedule: exp.law().schedule_state(),
-        theta: exp.theta().iter().copied().collect(),
+        schedule: exp.law().state(),
+        theta: exp.theta().to_vec(),
         estimator: exp.estimator_state(),
         input_digest: input_digest(&u),
         input_file: String::new(),
@@ -387,7 +402,7 @@ where
     Ok((u, state))
 }
 
-fn step_typed<M, const NQ: usize, const NX: usize, const NP: usize, const NA: usize>(
+fn step_typed<M, const NQ: usize, const NX: usize> (
     s: &Scenario,
     models: Models<M, NQ>,
     run: usize,
@@ -396,20 +411,21 @@ fn step_typed<M, const NQ: usize, const NX: usize, const NP: usize, const NA: us
     measured: &[Vec<f64>],
 ) -> Result<(Vec<Vec<f64>>, LearningState)>
 where
-    M: Manipulator<NQ, NX, NP> + 'static,
+    M: Manipulator<NQ> + 'static,
 {
-    let env = s.env::<M, NQ, NX, NP>(models)?;
-    let mut exp = s.experiment_in::<M, NQ, NX, NP, NA>(&env, run)?;
+    let env = s.env::<M, NQ, NX>(models)?;
+    let mut exp = s.experiment_in::<M, NQ, NX>(&env, run)?;
     let bad = |reason: String| Error::DataFile {
         file: "learning state".into(),
         line: 0,
         reason,
     };
-    if state.theta.len() != NP || state.theta.iter().any(|v| !v.is_finite()) {
-        return Err(bad(format!("theta must hold {NP} finite values")));
+    let np = env.models.nominal.parameter_count();
+    if state.theta.len() != np || state.theta.iter().any(|v| !v.is_finite()) {
+        return Err(bad(format!("theta must hold {np} finite values")));
     }
     let positive = env.models.nominal.positive_parameters();
-    if let Some(k) = (0..NP).find(|&k| positive[k] && state.theta[k] <= 0.0) {
+    if let Some(k) = (0..np).find(|&k| positive[k] && state.theta[k] <= 0.0) {
         return Err(bad(format!(
             "theta[{k}] = {} must be > 0 (a mass or inertia)",
             state.theta[k]
@@ -417,12 +433,9 @@ where
     }
     // Contents that do not fit are the state file's fault: say so.
     let contents = |e: Error| bad(e.to_string());
-    exp.law_mut()
-        .restore_schedule(&state.schedule)
-        .map_err(contents)?;
+    exp.law_mut().restore(&state.schedule).map_err(contents)?;
     exp.restore_estimator(&state.estimator).map_err(contents)?;
-    exp.set_theta(SVector::from_iterator(state.theta.iter().copied()))
-        .map_err(contents)?;
+    exp.set_theta(&state.theta).map_err(contents)?;
     let u = vectors::<NQ>("feed-forward input u", u)?;
     let measured = vectors::<NX>("measured states", measured)?;
     // The robot's servo, saturating at its actuator limit: the torques the motors applied
@@ -443,8 +456,8 @@ where
         .collect();
     let next = LearningState {
         trial: state.trial + 1,
-        schedule: exp.law().schedule_state(),
-        theta: exp.theta().iter().copied().collect(),
+        schedule: exp.law().state(),
+        theta: exp.theta().to_vec(),
         estimator: exp.estimator_state(),
         input_digest: input_digest(&next_input),
         input_file: String::new(),

@@ -63,6 +63,7 @@ pub mod model;
 pub mod plant;
 pub mod reference;
 pub mod report;
+pub mod robot;
 pub mod scenario;
 pub mod studies;
 pub mod table;

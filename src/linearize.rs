@@ -35,6 +35,42 @@ pub struct Lifted {
     pub h: DMatrix<f64>,
 }
 
+/// One RK4 stage of the structured step Jacobian: the stage state `X_i`, its state
+/// derivative `k_i`, the acceleration Jacobian there, and `(dk_i/dx, dk_i/dτ)`.
+struct Stage<const NQ: usize, const NX: usize> {
+    x: SVector<f64, NX>,
+    k: SVector<f64, NX>,
+    jacobian: crate::model::AccelerationJacobian<NQ, NX>,
+    kx: SMatrix<f64, NX, NX>,
+    ku: SMatrix<f64, NX, NQ>,
+}
+
+/// Call `f` with `n` zeroed columns, on the stack for up to 32 (no allocation per sample for
+/// the parameter counts of real robots).
+pub(crate) fn with_columns<const N: usize, R>(
+    n: usize,
+    f: impl FnOnce(&mut [SVector<f64, N>]) -> R,
+) -> R {
+    crate::model::with_buffer(n, SVector::<f64, N>::zeros(), f)
+}
+
+/// `(A, B)` from the RK4 step's `(∂x⁺/∂x, ∂x⁺/∂τ)` through the servo `τ = sat(u + Kp(q_d − q)
+/// + Kd(q̇_d − q̇))`: `∂τ/∂x = −diag(s)[Kp Kd]`, `∂τ/∂u = diag(s)`, `s` the saturation's slope.
+pub(crate) fn through_servo<const NQ: usize, const NX: usize>(
+    servo: &crate::discrete::Pd<NQ>,
+    slope: &SVector<f64, NQ>,
+    ax: &SMatrix<f64, NX, NX>,
+    au: &SMatrix<f64, NX, NQ>,
+) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NQ>) {
+    let a = SMatrix::<f64, NX, NX>::from_fn(|i, c| {
+        let j = c % NQ;
+        let gain = if c < NQ { servo.kp[j] } else { servo.kd[j] };
+        ax[(i, c)] - au[(i, j)] * slope[j] * gain
+    });
+    let b = SMatrix::<f64, NX, NQ>::from_fn(|i, c| au[(i, c)] * slope[c]);
+    (a, b)
+}
+
 /// Finite-difference scheme for the reference Jacobians.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Difference {
@@ -44,12 +80,12 @@ pub enum Difference {
     Central,
 }
 
-impl<'a, M, const NQ: usize, const NX: usize, const NP: usize> StepMap<'a, M, NQ, NX, NP>
+impl<'a, M, const NQ: usize, const NX: usize> StepMap<'a, M, NQ, NX>
 where
-    M: Manipulator<NQ, NX, NP>,
+    M: Manipulator<NQ>,
 {
     /// `(A, B)` at one sample: forward-mode AD of the model's inverse dynamics only, chained
-    /// through the four RK4 stages and the servo in `f64` (DESIGN.md §8).
+    /// through the four RK4 stages and the servo in `f64` (docs/design.md, "Derivatives").
     ///
     /// With `f(x, τ) = [q̇; q̈(q, q̇, τ)]`, `J_x f = [[0, I], ∂q̈/∂[q; q̇]]` and
     /// `J_τ f = [0; M⁻¹]` from [`Manipulator::acceleration_jacobian`] at each stage state
@@ -70,82 +106,164 @@ where
         x: &SVector<f64, NX>,
         u: &SVector<f64, NQ>,
         r: &SVector<f64, NX>,
-        theta: &SVector<f64, NP>,
+        theta: &[f64],
     ) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NQ>) {
-        let nan = || {
-            (
-                SMatrix::from_element(f64::NAN),
-                SMatrix::from_element(f64::NAN),
-            )
-        };
-        let h = self.dt();
         let servo = self.servo();
         let (cmd, slope) = servo.command_and_slope(u, x, r);
         let tau = match &servo.limit {
             Some(l) => l.clip(&cmd),
             None => cmd,
         };
+        let Some(stages) = self.rk4_stages(x, &tau, theta) else {
+            return (
+                SMatrix::from_element(f64::NAN),
+                SMatrix::from_element(f64::NAN),
+            );
+        };
+        let (ax, au) = self.combine_stages(&stages);
+        through_servo(servo, &slope, &ax, &au)
+    }
+
+    /// The derivatives of one RK4 step under a torque held constant over the sample,
+    /// `x⁺ = RK4(x, τ; θ)`: `(∂x⁺/∂x, ∂x⁺/∂τ)` as in [`jacobians`](Self::jacobians) (before the
+    /// servo), and, when `d_theta` is given (one column per parameter), `∂x⁺/∂θ` by the same
+    /// chain through the stages:
+    ///
+    /// ```text
+    /// dk_i/dθ = J_x f(X_i) dX_i/dθ + [0; ∂q̈/∂θ(X_i)],   ∂q̈/∂θ = −M⁻¹ ∂ID(q, q̇, q̈*)/∂θ
+    /// dX_1/dθ = 0,  dX_2/dθ = h/2 dk_1/dθ, …,   ∂x⁺/∂θ = h/6 (dk_1 + 2 dk_2 + 2 dk_3 + dk_4)/dθ
+    /// ```
+    ///
+    /// (the joint estimators' process Jacobian). `None` if a stage's mass matrix is not positive
+    /// definite.
+    pub fn rk4_jacobians(
+        &self,
+        x: &SVector<f64, NX>,
+        tau: &SVector<f64, NQ>,
+        theta: &[f64],
+        d_theta: Option<&mut [SVector<f64, NX>]>,
+    ) -> Option<(SMatrix<f64, NX, NX>, SMatrix<f64, NX, NQ>)> {
+        let stages = self.rk4_stages(x, tau, theta)?;
+        if let Some(out) = d_theta {
+            self.parameter_chain(&stages, theta, out)?;
+        }
+        Some(self.combine_stages(&stages))
+    }
+
+    /// The four RK4 stages of [`jacobians`](Self::jacobians): each stage's state, its
+    /// acceleration Jacobian, and `(dk/dx, dk/dτ)`.
+    fn rk4_stages(
+        &self,
+        x: &SVector<f64, NX>,
+        tau: &SVector<f64, NQ>,
+        theta: &[f64],
+    ) -> Option<[Stage<NQ, NX>; 4]> {
+        let h = self.dt();
         let model = self.model();
         // One stage: its state derivative k and (dk/dx, dk/dτ) given (dX/dx, dX/dτ).
-        let stage =
-            |xs: &SVector<f64, NX>,
-             dx: &SMatrix<f64, NX, NX>,
-             du: &SMatrix<f64, NX, NQ>|
-             -> Option<(SVector<f64, NX>, SMatrix<f64, NX, NX>, SMatrix<f64, NX, NQ>)> {
-                let (q, qd) = split::<f64, NQ, NX>(xs);
-                let j = model.acceleration_jacobian(&q, &qd, &tau, theta)?;
-                let ax = j.d_state * dx;
-                let au = j.d_state * du + j.d_torque;
-                let kx = SMatrix::<f64, NX, NX>::from_fn(|i, c| {
-                    if i < NQ {
-                        dx[(i + NQ, c)]
-                    } else {
-                        ax[(i - NQ, c)]
-                    }
-                });
-                let ku = SMatrix::<f64, NX, NQ>::from_fn(|i, c| {
-                    if i < NQ {
-                        du[(i + NQ, c)]
-                    } else {
-                        au[(i - NQ, c)]
-                    }
-                });
-                Some((join(&qd, &j.qdd), kx, ku))
-            };
+        let stage = |xs: SVector<f64, NX>,
+                     dx: &SMatrix<f64, NX, NX>,
+                     du: &SMatrix<f64, NX, NQ>|
+         -> Option<Stage<NQ, NX>> {
+            let (q, qd) = split::<f64, NQ, NX>(&xs);
+            let j = model.acceleration_jacobian::<NX>(&q, &qd, tau, theta)?;
+            let ax = j.d_state * dx;
+            let au = j.d_state * du + j.d_torque;
+            let kx = SMatrix::<f64, NX, NX>::from_fn(|i, c| {
+                if i < NQ {
+                    dx[(i + NQ, c)]
+                } else {
+                    ax[(i - NQ, c)]
+                }
+            });
+            let ku = SMatrix::<f64, NX, NQ>::from_fn(|i, c| {
+                if i < NQ {
+                    du[(i + NQ, c)]
+                } else {
+                    au[(i - NQ, c)]
+                }
+            });
+            Some(Stage {
+                k: join(&qd, &j.qdd),
+                x: xs,
+                jacobian: j,
+                kx,
+                ku,
+            })
+        };
         let eye = SMatrix::<f64, NX, NX>::identity();
         let zero = SMatrix::<f64, NX, NQ>::zeros();
-        let Some((k1, k1x, k1u)) = stage(x, &eye, &zero) else {
-            return nan();
-        };
-        let Some((k2, k2x, k2u)) = stage(
-            &(x + k1 * (0.5 * h)),
-            &(eye + k1x * (0.5 * h)),
-            &(k1u * (0.5 * h)),
-        ) else {
-            return nan();
-        };
-        let Some((k3, k3x, k3u)) = stage(
-            &(x + k2 * (0.5 * h)),
-            &(eye + k2x * (0.5 * h)),
-            &(k2u * (0.5 * h)),
-        ) else {
-            return nan();
-        };
-        let Some((_, k4x, k4u)) = stage(&(x + k3 * h), &(eye + k3x * h), &(k3u * h)) else {
-            return nan();
-        };
-        let _ = k3;
-        let w = h / 6.0;
-        let ax = eye + (k1x + (k2x + k3x) * 2.0 + k4x) * w;
-        let au = (k1u + (k2u + k3u) * 2.0 + k4u) * w;
-        // Through the servo: ∂τ/∂x = −diag(s)[Kp Kd], ∂τ/∂u = diag(s).
-        let a = SMatrix::<f64, NX, NX>::from_fn(|i, c| {
-            let j = c % NQ;
-            let gain = if c < NQ { servo.kp[j] } else { servo.kd[j] };
-            ax[(i, c)] - au[(i, j)] * slope[j] * gain
+        let s1 = stage(*x, &eye, &zero)?;
+        let s2 = stage(
+            x + s1.k * (0.5 * h),
+            &(eye + s1.kx * (0.5 * h)),
+            &(s1.ku * (0.5 * h)),
+        )?;
+        let s3 = stage(
+            x + s2.k * (0.5 * h),
+            &(eye + s2.kx * (0.5 * h)),
+            &(s2.ku * (0.5 * h)),
+        )?;
+        let s4 = stage(x + s3.k * h, &(eye + s3.kx * h), &(s3.ku * h))?;
+        Some([s1, s2, s3, s4])
+    }
+
+    /// `dx⁺ = dX_1 + h/6 (dk_1 + 2 dk_2 + 2 dk_3 + dk_4)` for `x` and `τ`.
+    fn combine_stages(
+        &self,
+        [s1, s2, s3, s4]: &[Stage<NQ, NX>; 4],
+    ) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NQ>) {
+        let w = self.dt() / 6.0;
+        let eye = SMatrix::<f64, NX, NX>::identity();
+        let ax = eye + (s1.kx + (s2.kx + s3.kx) * 2.0 + s4.kx) * w;
+        let au = (s1.ku + (s2.ku + s3.ku) * 2.0 + s4.ku) * w;
+        (ax, au)
+    }
+
+    /// `∂x⁺/∂θ` into `out` (see [`rk4_jacobians`](Self::rk4_jacobians)).
+    fn parameter_chain(
+        &self,
+        stages: &[Stage<NQ, NX>; 4],
+        theta: &[f64],
+        out: &mut [SVector<f64, NX>],
+    ) -> Option<()> {
+        let h = self.dt();
+        let model = self.model();
+        let np = theta.len();
+        if out.len() != np {
+            return None;
+        }
+        out.iter_mut().for_each(|c| *c = SVector::zeros());
+        let spread = [0.0, 0.5 * h, 0.5 * h, h];
+        let weight = [1.0, 2.0, 2.0, 1.0].map(|c| c * h / 6.0);
+        with_columns::<NX, _>(np, |dk| {
+            with_columns::<NQ, _>(np, |did| {
+                for (i, s) in stages.iter().enumerate() {
+                    let (q, qd) = split::<f64, NQ, NX>(&s.x);
+                    model.inverse_dynamics_parameter_jacobian(
+                        &q,
+                        &qd,
+                        &s.jacobian.qdd,
+                        theta,
+                        did,
+                    );
+                    for k in 0..np {
+                        // dX_i/dθ_k from the previous stage's dk (zero at the first stage).
+                        let dx = if i == 0 {
+                            SVector::<f64, NX>::zeros()
+                        } else {
+                            dk[k] * spread[i]
+                        };
+                        let dqdd = s.jacobian.d_state * dx - s.jacobian.d_torque * did[k];
+                        dk[k] = SVector::from_fn(|r, _| if r < NQ { dx[r + NQ] } else { dqdd[r - NQ] });
+                        out[k] += dk[k] * weight[i];
+                    }
+                }
+            })
         });
-        let b = SMatrix::<f64, NX, NQ>::from_fn(|i, c| au[(i, c)] * slope[c]);
-        (a, b)
+        out.iter()
+            .all(|c| c.iter().all(|v| v.is_finite()))
+            .then_some(())
     }
 
     /// `(A, B)` at one sample by forward-mode AD straight through the whole RK4 step with
@@ -156,27 +274,21 @@ where
         x: &SVector<f64, NX>,
         u: &SVector<f64, NQ>,
         r: &SVector<f64, NX>,
-        theta: &SVector<f64, NP>,
+        theta: &[f64],
     ) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NQ>) {
         let (_, a) = jacobian(
             |xd: SVector<DualSVec64<NX>, NX>| {
-                self.step(
-                    &xd,
-                    &u.map(DualSVec64::from),
-                    r,
-                    &theta.map(DualSVec64::from),
-                )
+                crate::model::with_scalar_theta(theta, |th| {
+                    self.step(&xd, &u.map(DualSVec64::from), r, th)
+                })
             },
             x,
         );
         let (_, b) = jacobian(
             |ud: SVector<DualSVec64<NQ>, NQ>| {
-                self.step(
-                    &x.map(DualSVec64::from),
-                    &ud,
-                    r,
-                    &theta.map(DualSVec64::from),
-                )
+                crate::model::with_scalar_theta(theta, |th| {
+                    self.step(&x.map(DualSVec64::from), &ud, r, th)
+                })
             },
             u,
         );
@@ -189,7 +301,7 @@ where
         x: &SVector<f64, NX>,
         u: &SVector<f64, NQ>,
         r: &SVector<f64, NX>,
-        theta: &SVector<f64, NP>,
+        theta: &[f64],
         h: f64,
         scheme: Difference,
     ) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NQ>) {
@@ -233,7 +345,7 @@ where
         reference: &Reference<NQ>,
         states: &[SVector<f64, NX>],
         u: &[SVector<f64, NQ>],
-        theta: &SVector<f64, NP>,
+        theta: &[f64],
     ) -> Result<Linearization<NQ, NX>> {
         let n = reference.grid().len();
         check_input(u, n)?;
@@ -268,7 +380,7 @@ where
         &self,
         reference: &Reference<NQ>,
         u: &[SVector<f64, NQ>],
-        theta: &SVector<f64, NP>,
+        theta: &[f64],
         h: f64,
     ) -> Result<Lifted> {
         let nominal = self.simulate(reference, u, theta)?;

@@ -696,15 +696,12 @@ fn inspect_chain<const NQ: usize, const NX: usize>(
     tip: &str,
     gravity: [f64; 3],
     states: Option<&(String, String)>,
-) -> Res<()>
-where
-    qilc::model::SerialChain<NQ>: qilc::model::Manipulator<NQ, NX, 0>,
-{
+) -> Res<()> {
     use nalgebra::SVector;
     use qilc::model::Manipulator;
     use qilc::model::serial::{LinkRole, SerialChain};
     let chain = SerialChain::<NQ>::from_urdf_named(text, file, root, tip)?.with_gravity(gravity)?;
-    let th = SVector::<f64, 0>::zeros();
+    let th: [f64; 0] = [];
     let Some((states_file, states_text)) = states else {
         let info = chain.info();
         let l = chain.limits();

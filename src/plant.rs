@@ -55,16 +55,16 @@ pub trait Plant<const NQ: usize, const NX: usize> {
 /// # Ok::<(), qilc::Error>(())
 /// ```
 #[derive(Debug)]
-pub struct SimulatedPlant<M, const NQ: usize, const NX: usize, const NP: usize> {
+pub struct SimulatedPlant<M, const NQ: usize, const NX: usize> {
     model: M,
     servo: Pd<NQ>,
     noise: Option<SVector<f64, NX>>,
     rng: StdRng,
 }
 
-impl<M, const NQ: usize, const NX: usize, const NP: usize> SimulatedPlant<M, NQ, NX, NP>
+impl<M, const NQ: usize, const NX: usize> SimulatedPlant<M, NQ, NX>
 where
-    M: Manipulator<NQ, NX, NP>,
+    M: Manipulator<NQ>,
 {
     /// A noise-free plant (seed 0).
     pub fn new(model: M, servo: Pd<NQ>) -> Self {
@@ -97,10 +97,9 @@ where
     }
 }
 
-impl<M, const NQ: usize, const NX: usize, const NP: usize> Plant<NQ, NX>
-    for SimulatedPlant<M, NQ, NX, NP>
+impl<M, const NQ: usize, const NX: usize> Plant<NQ, NX> for SimulatedPlant<M, NQ, NX>
 where
-    M: Manipulator<NQ, NX, NP>,
+    M: Manipulator<NQ>,
 {
     fn run_trial(
         &mut self,
@@ -120,7 +119,7 @@ where
         let mut torques = Vec::with_capacity(n);
         for (t, ut) in u.iter().enumerate() {
             let tau = self.servo.applied(ut, &y, &reference.state::<NX>(t));
-            x = map.rk4(&x, &tau, &theta);
+            x = map.rk4(&x, &tau, theta);
             if x.iter().any(|v| !v.is_finite()) {
                 return Err(Error::SimulationDiverged {
                     trial: usize::MAX,

@@ -608,7 +608,7 @@ fn two_link_forward_dynamics_jacobian_matches_num_dual() {
         let (fa, ja) = ad::jacobian(|z: SVector<ArrayDual<6>, 6>| arm_fd(&arm, &z), &z);
         let (fnd, jn) = num_dual::jacobian(|z: SVector<DualSVec64<6>, 6>| arm_fd(&arm, &z), &z);
         // The value is the f64 evaluation bit for bit.
-        let f64_value = arm.forward_dynamics(&q, &qd, &tau, &arm.parameters());
+        let f64_value = arm.forward_dynamics(&q, &qd, &tau, arm.parameters());
         assert_eq!(fa, f64_value);
         assert!((fa - fnd).abs().max() <= 1e-14 * fnd.abs().max());
         // Cholesky's sqrt and divisions use other (equally exact) formulas in the two types.
@@ -621,7 +621,7 @@ fn two_link_forward_dynamics_jacobian_matches_num_dual() {
         assert_eq!(ad::partials::<6, 2, 2>(&y, 2), ja.fixed_columns::<2>(2));
         // ∂q̈/∂τ = M⁻¹.
         let dtau: SMatrix<f64, 2, 2> = ad::partials(&y, 4);
-        let m = arm.mass_matrix(&q, &arm.parameters());
+        let m = arm.mass_matrix(&q, arm.parameters());
         assert!((dtau * m - SMatrix::<f64, 2, 2>::identity()).abs().max() < 1e-13);
     }
     println!("forward dynamics: worst relative Jacobian difference to num-dual {w:.1e}");
@@ -709,7 +709,7 @@ fn a_generic_user_model_runs_unchanged() {
         k: f64,
         m: f64,
     }
-    impl Manipulator<1, 2, 1> for Spring {
+    impl Manipulator<1> for Spring {
         fn parameters(&self) -> SVector<f64, 1> {
             SVector::from([self.m])
         }

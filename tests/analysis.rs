@@ -194,7 +194,7 @@ fn dense_and_matrix_free_agree_on_a_mismatched_lti_manipulator() {
     let servo = Pd::diagonal([5.0, 2.0], [1.0, 0.5]);
     let u = vec![SVector::<f64, 2>::zeros(); n];
     let setup = Setup::first_trial(truth, &truth, servo, reference, u).unwrap();
-    let lin_true = setup.linearize(&truth, &truth.parameters()).unwrap();
+    let lin_true = setup.linearize(&truth, truth.parameters()).unwrap();
     let lin_nom = setup.linearize(&truth, &SVector::from([1.3, 1.6])).unwrap();
     for (law, weights) in [
         (
@@ -296,7 +296,7 @@ fn paper(n: usize) -> Paper {
 
 impl Paper {
     /// The trial of the true arm under `u`, as the learner sees it after the trial.
-    fn setup(&self, u: Vec<SVector<f64, 2>>) -> Setup<TwoLinkArm, 2, 4, 2> {
+    fn setup(&self, u: Vec<SVector<f64, 2>>) -> Setup<TwoLinkArm, 2, 4> {
         Setup::first_trial(
             self.nominal,
             &self.truth,
@@ -319,15 +319,15 @@ impl Paper {
 }
 
 fn linearizations(
-    setup: &Setup<TwoLinkArm, 2, 4, 2>,
+    setup: &Setup<TwoLinkArm, 2, 4>,
     truth: &TwoLinkArm,
 ) -> [Linearization<2, 4>; 2] {
     let nominal = setup
-        .linearize(setup.nominal(), &setup.nominal().parameters())
+        .linearize(setup.nominal(), setup.nominal().parameters())
         .unwrap();
     [
         nominal,
-        setup.linearize(truth, &truth.parameters()).unwrap(),
+        setup.linearize(truth, truth.parameters()).unwrap(),
     ]
 }
 
@@ -465,7 +465,7 @@ fn trial_one_matches_the_one_step_prediction() {
                 .map(|(u, d)| u + d * s)
                 .collect();
         let x = map
-            .simulate(&p.reference, &u, &p.truth.parameters())
+            .simulate(&p.reference, &u, p.truth.parameters())
             .unwrap();
         let e: Vec<SVector<f64, 4>> = (1..=n)
             .map(|t| p.reference.state::<4>(t) - x.states[t])
@@ -494,7 +494,7 @@ fn trial_one_matches_the_one_step_prediction() {
 /// weight is used, and what the run does.
 fn verdict_for(
     p: &Paper,
-    setup: &Setup<TwoLinkArm, 2, 4, 2>,
+    setup: &Setup<TwoLinkArm, 2, 4>,
     law: Law,
     weights: Weights<2>,
 ) -> Analysis {
@@ -658,7 +658,7 @@ fn sweep_finds_the_worst_model_in_the_box() {
     let weights = Weights::diagonal(1000.0, 200.0, 0.1);
     let an = Analyzer::new(&nom, Law::Improved, weights, Settings::default().seed(3)).unwrap();
     // I2 from the truth (1/12) to the model's belief (1.0); I1 ± 10 % about the model's.
-    let bx = ParameterBox::new([0.09, 1.0 / 12.0], [0.11, 1.0])
+    let bx = ParameterBox::new(&[0.09, 1.0 / 12.0], &[0.11, 1.0])
         .unwrap()
         .samples(4);
     let truth_at = |theta: &SVector<f64, 2>| setup.linearize(&p.truth, theta);
@@ -699,7 +699,7 @@ fn analyze_models_reports_each_model_and_the_worst_verdict() {
     let p = paper(100);
     let setup = p.setup(p.u0.clone());
     let truths = [p.truth, p.nominal];
-    let bx = ParameterBox::around(&p.truth.parameters(), 0.2).unwrap();
+    let bx = ParameterBox::around(p.truth.parameters(), 0.2).unwrap();
     let weights = Weights::diagonal(1000.0, 200.0, 0.1);
     let settings = Settings::default().predicted_trials(3);
     let report =
@@ -858,11 +858,11 @@ fn bad_input_gives_typed_errors() {
     ));
     // Boxes: min > max, a NaN bound, a negative fraction.
     assert!(matches!(
-        ParameterBox::new([0.0, 2.0], [1.0, 1.0]),
+        ParameterBox::new(&[0.0, 2.0], &[1.0, 1.0]),
         Err(Error::InvalidParameterBox { component: 1, .. })
     ));
     assert!(matches!(
-        ParameterBox::new([f64::NAN], [1.0]),
+        ParameterBox::new(&[f64::NAN], &[1.0]),
         Err(Error::InvalidParameterBox { component: 0, .. })
     ));
     assert!(ParameterBox::around(&SVector::from([1.0]), -0.1).is_err());

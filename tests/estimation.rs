@@ -242,8 +242,8 @@ fn ekf_ad_jacobian_equals_central_differences_on_the_augmented_arm() {
     let map = StepMap::new(&arm, &servo, 0.01);
     let mut rng = StdRng::seed_from_u64(5);
     for param in [Parameterisation::Log, Parameterisation::Direct] {
-        let torque: JointProcess<'_, _, 2, 4, 2, 6> = JointProcess::applied_torque(map, param, &u);
-        let servo_loop: JointProcess<'_, _, 2, 4, 2, 6> =
+        let torque: JointProcess<'_, _, 2, 4> = JointProcess::applied_torque(map, param, &u);
+        let servo_loop: JointProcess<'_, _, 2, 4> =
             JointProcess::servo_loop(map, param, &u, &reference);
         for t in [0, 7, 19] {
             let mut x: SVector<f64, 6> = gauss::<6>(&mut rng) * 0.5;
@@ -334,7 +334,7 @@ fn average_nees_and_nis_fall_inside_their_95_percent_bands() {
     let grid = Grid::new(0.01, n).unwrap();
     let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
     let u: Vec<_> = (0..n)
-        .map(|t| arm.gravity(&reference.q(t), &arm.parameters()))
+        .map(|t| arm.gravity(&reference.q(t), arm.parameters()))
         .collect();
     let map = StepMap::new(&arm, &servo, 0.01);
     let process = KnownArm {
@@ -447,7 +447,7 @@ fn noisy_swing_trial(
     let grid = Grid::new(0.01, 150).unwrap();
     let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
     let u: Vec<_> = (0..150)
-        .map(|t| truth.gravity(&reference.q(t), &truth.parameters()))
+        .map(|t| truth.gravity(&reference.q(t), truth.parameters()))
         .collect();
     let mut plant = SimulatedPlant::new(truth, servo)
         .measurement_noise([DEG, DEG, 4.0 * DEG, 4.0 * DEG])
@@ -469,7 +469,7 @@ fn rms_error(est: &[SVector<f64, 4>], truth: &[SVector<f64, 4>]) -> f64 {
 /// One trial of a fresh joint estimator: its filtered and smoothed states.
 fn filtered_and_smoothed<F: GaussianFilter>(
     filter: F,
-    settings: JointSettings<4, 2>,
+    settings: JointSettings<4>,
     data: &TrialData<2, 4>,
     u: &[SVector<f64, 2>],
     seed: u64,
@@ -477,14 +477,14 @@ fn filtered_and_smoothed<F: GaussianFilter>(
     let (truth, servo, reference, _, _) = noisy_swing_trial(seed);
     let nominal = truth.with_inertias([0.1, 1.0]);
     let mut e =
-        JointEstimator::<F, 2, 4, 2, 6>::new(filter, [0.1, 1.0], [1.0, 1.0], settings).unwrap();
+        JointEstimator::<F, 2, 4>::new(filter, [0.1, 1.0], [1.0, 1.0], settings).unwrap();
     let tr = e
         .filter_trial(&nominal, &servo, &reference, u, data)
         .unwrap();
     let states = |xs: &[Gaussian<6>]| -> Vec<SVector<f64, 4>> {
         xs[1..]
             .iter()
-            .map(JointEstimator::<F, 2, 4, 2, 6>::states_of)
+            .map(JointEstimator::<F, 2, 4>::states_of)
             .collect()
     };
     (states(&tr.run.filtered), states(&tr.smoothed))
@@ -498,9 +498,9 @@ fn smoother_beats_filter_and_estimates_carry_over_between_trials() {
         let (truth, servo, reference, u, data) = noisy_swing_trial(seed);
         let nominal = truth.with_inertias([0.1, 1.0]);
         let states = data.truth.clone().unwrap();
-        let mut ekf: JointEstimator<Ekf, 2, 4, 2, 6> =
+        let mut ekf: JointEstimator<Ekf, 2, 4> =
             JointEstimator::new(Ekf::new(), [0.1, 1.0], [1.0, 1.0], settings).unwrap();
-        let mut ukf: JointEstimator<Ukf, 2, 4, 2, 6> = JointEstimator::new(
+        let mut ukf: JointEstimator<Ukf, 2, 4> = JointEstimator::new(
             Ukf::new(),
             [0.1, 1.0],
             [1.0, 1.0],
@@ -570,7 +570,7 @@ fn repeatable_output_removes_only_the_servo_noise_response() {
     let settings =
         JointSettings::new([DEG, DEG, 4.0 * DEG, 4.0 * DEG]).state_process_std([1e-3; 4]);
     let est = |output, servo: &Pd<2>, data: &TrialData<2, 4>| {
-        JointEstimator::<Ukf, 2, 4, 2, 6>::new(
+        JointEstimator::<Ukf, 2, 4>::new(
             Ukf::new(),
             [0.1, 1.0],
             [1.0, 1.0],
@@ -618,7 +618,7 @@ fn input_models_applied_reconstructed_and_servo_on_estimate() {
         let settings = JointSettings::new([DEG, DEG, 4.0 * DEG, 4.0 * DEG])
             .state_process_std([1e-3; 4])
             .inputs(inputs);
-        let mut ukf: JointEstimator<Ukf, 2, 4, 2, 6> =
+        let mut ukf: JointEstimator<Ukf, 2, 4> =
             JointEstimator::new(Ukf::new(), [0.1, 1.0], [1.0, 1.0], settings).unwrap();
         let est = ukf
             .estimate(&nominal, &servo, &reference, &u, &data)
@@ -876,16 +876,16 @@ fn bad_noise_covariances_and_settings_are_rejected() {
     // Q = 0 is a valid (semidefinite) process noise.
     assert!(StateSpace::new(Linear { a, b }, SMatrix::zeros(), model.h, model.r).is_ok());
     // Estimator settings.
-    let mut s = JointSettings::<4, 2>::new([DEG; 4]);
+    let mut s = JointSettings::<4>::new([DEG; 4]);
     s.measurement_std[2] = 0.0;
     assert!(matches!(
-        JointEstimator::<Ukf, 2, 4, 2, 6>::new(Ukf::new(), [1.0, 1.0], [1.0, 1.0], s),
+        JointEstimator::<Ukf, 2, 4>::new(Ukf::new(), [1.0, 1.0], [1.0, 1.0], s),
         Err(Error::InvalidParameter { .. })
     ));
-    let s = JointSettings::<4, 2>::new([DEG; 4]);
+    let s = JointSettings::<4>::new([DEG; 4]);
     assert!(
         matches!(
-            JointEstimator::<Ukf, 2, 4, 2, 6>::new(Ukf::new(), [-1.0, 1.0], [1.0, 1.0], s),
+            JointEstimator::<Ukf, 2, 4>::new(Ukf::new(), [-1.0, 1.0], [1.0, 1.0], s),
             Err(Error::InvalidParameter { .. })
         ),
         "log of a negative inertia"
@@ -903,7 +903,7 @@ fn bad_noise_covariances_and_settings_are_rejected() {
 fn non_finite_measurements_are_rejected() {
     let (truth, servo, reference, u, mut data) = noisy_swing_trial(1);
     data.measured[17][2] = f64::NAN;
-    let mut ukf: JointEstimator<Ukf, 2, 4, 2, 6> = JointEstimator::new(
+    let mut ukf: JointEstimator<Ukf, 2, 4> = JointEstimator::new(
         Ukf::new(),
         [0.1, 1.0],
         [1.0, 1.0],
@@ -934,7 +934,7 @@ fn non_finite_measurements_are_rejected() {
     // A process whose input sequence is shorter than the measurements is refused, not indexed
     // out of bounds.
     let map = StepMap::new(&truth, &servo, 0.01);
-    let short: JointProcess<'_, _, 2, 4, 2, 6> =
+    let short: JointProcess<'_, _, 2, 4> =
         JointProcess::applied_torque(map, Parameterisation::Log, &data.torques[..10]);
     let ss = StateSpace::new(
         short,
@@ -970,7 +970,7 @@ fn non_physical_inertias_are_a_typed_error() {
     let settings = JointSettings::new([DEG, DEG, 4.0 * DEG, 4.0 * DEG])
         .parameterisation(Parameterisation::Direct);
     for err in [
-        JointEstimator::<Ekf, 2, 4, 2, 6>::new(
+        JointEstimator::<Ekf, 2, 4>::new(
             Ekf::new(),
             [1.0 / 12.0, -0.3],
             [0.01, 0.01],
@@ -979,7 +979,7 @@ fn non_physical_inertias_are_a_typed_error() {
         .unwrap()
         .estimate(&truth, &servo, &reference, &u, &data)
         .unwrap_err(),
-        JointEstimator::<Ukf, 2, 4, 2, 6>::new(
+        JointEstimator::<Ukf, 2, 4>::new(
             Ukf::new(),
             [1.0 / 12.0, -0.3],
             [0.01, 0.01],
@@ -1015,7 +1015,7 @@ fn non_physical_inertias_are_a_typed_error() {
             .unwrap();
         let s = JointSettings::new(preset.noise_std).parameterisation(Parameterisation::Direct);
         let mut ukf =
-            JointEstimator::<Ukf, 2, 4, 2, 6>::new(Ukf::new(), [1.0, 1.0], [1.0, 1.0], s).unwrap();
+            JointEstimator::<Ukf, 2, 4>::new(Ukf::new(), [1.0, 1.0], [1.0, 1.0], s).unwrap();
         match ukf.estimate(&truth, &Pd::none(), &reference, &u1, &data) {
             Ok(e) => assert!(e.states.iter().all(|x| x.iter().all(|v| v.is_finite()))),
             Err(
@@ -1024,7 +1024,7 @@ fn non_physical_inertias_are_a_typed_error() {
             Err(other) => panic!("{other:?}"),
         }
         let mut ekf =
-            JointEstimator::<Ekf, 2, 4, 2, 6>::new(Ekf::new(), [1.0, 1.0], [1.0, 1.0], s).unwrap();
+            JointEstimator::<Ekf, 2, 4>::new(Ekf::new(), [1.0, 1.0], [1.0, 1.0], s).unwrap();
         match ekf.estimate(&truth, &Pd::none(), &reference, &u1, &data) {
             Ok(e) => assert!(e.states.iter().all(|x| x.iter().all(|v| v.is_finite()))),
             // A non-physical inertia can also make the estimate blow up: still a typed error.
@@ -1063,7 +1063,7 @@ fn observer_based_experiment_records_theta_hat() {
         .measurement_noise(sigma)
         .unwrap()
         .seed(5);
-    let est: JointEstimator<Ekf, 2, 4, 2, 6> = JointEstimator::new(
+    let est: JointEstimator<Ekf, 2, 4> = JointEstimator::new(
         Ekf::new(),
         [0.1, 1.0],
         [1.0, 1.0],

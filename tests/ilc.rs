@@ -50,7 +50,7 @@ fn dense_and_riccati_agree_on_the_arm() {
         .collect();
     // The "measurement" is the true arm's trial.
     let truth = StepMap::new(&arm, &servo, 0.01)
-        .simulate(&reference, &u, &arm.parameters())
+        .simulate(&reference, &u, arm.parameters())
         .unwrap();
     let e: Vec<SVector<f64, 4>> = (1..=120)
         .map(|t| reference.state::<4>(t) - traj_state(&truth, t))
@@ -228,7 +228,7 @@ fn bad_input_is_an_error_not_a_panic() {
     // Input length disagreeing with the reference.
     let map = StepMap::new(&arm, &servo, 0.01);
     assert!(matches!(
-        map.simulate(&reference, &[SVector::zeros(); 19], &arm.parameters()),
+        map.simulate(&reference, &[SVector::zeros(); 19], arm.parameters()),
         Err(Error::LengthMismatch {
             expected: 20,
             found: 19,
@@ -308,7 +308,7 @@ fn bad_input_is_an_error_not_a_panic() {
     let mut u = vec![SVector::<f64, 2>::zeros(); 20];
     u[3][0] = f64::INFINITY;
     assert!(matches!(
-        map.simulate(&reference, &u, &arm.parameters()),
+        map.simulate(&reference, &u, arm.parameters()),
         Err(Error::NonFiniteInput {
             sample: 3,
             component: 0,

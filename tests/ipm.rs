@@ -647,7 +647,7 @@ fn records_say_which_solver_answered() {
         truth,
         servo.with_limit(TorqueLimit::symmetric([60.0, 30.0])),
     );
-    let run = |solver: Box<dyn StepSolver<2, 4>>, plant: &mut SimulatedPlant<_, 2, 4, 2>| {
+    let run = |solver: Box<dyn StepSolver<2, 4>>, plant: &mut SimulatedPlant<_, 2, 4>| {
         let law = QIlc::improved(Weights::diagonal(1000.0, 200.0, 1.0)).solver_boxed(solver);
         Experiment::new(nominal, servo, reference.clone(), law)
             .first_input(FirstInput::GravityCompensation)

@@ -1262,7 +1262,7 @@ fn load_chain<const NQ: usize, const NX: usize>(
     input: &dyn Debug,
 ) -> Result<(), TestCaseError>
 where
-    SerialChain<NQ, 4>: Manipulator<NQ, NX, 4>,
+    SerialChain<NQ>: Manipulator<NQ>,
 {
     let chain = no_panic("SerialChain::from_urdf_named", input, || {
         SerialChain::<NQ>::from_urdf_named(text, "mutated.urdf", root, tip)
@@ -1294,7 +1294,7 @@ where
         );
     }
     let chain = no_panic("with_parameters", input, || {
-        chain.with_parameters::<4>(qilc::model::serial::Parameters::payload(
+        chain.with_parameters(qilc::model::serial::Parameters::payload(
             qilc::model::serial::Payload::point(1.0, [0.0, 0.0, 0.05]),
         ))
     })?;
@@ -1599,8 +1599,8 @@ proptest! {
         let grid = Grid::new(0.02, 20).unwrap();
         let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
         let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
-        let settings = JointSettings::<4, 2>::new(meas).state_process_std(proc_).parameter_process_std(par);
-        let run = |exp: Experiment<'_, TwoLinkArm, 2, 4, 2>| -> qilc::Result<Run<2, 4>> {
+        let settings = JointSettings::<4>::new(meas).state_process_std(proc_).parameter_process_std(par);
+        let run = |exp: Experiment<'_, TwoLinkArm, 2, 4>| -> qilc::Result<Run<2, 4>> {
             let mut plant = SimulatedPlant::new(truth, servo);
             exp.trials(1).run(&mut plant)
         };
@@ -1609,12 +1609,12 @@ proptest! {
         let theta0: [f64; 2] = nominal.parameters().into();
         let out = if ekf {
             no_panic("EKF estimator", &input, || {
-                JointEstimator::<Ekf, 2, 4, 2, 6>::new(Ekf::new(), theta0, prior, settings)
+                JointEstimator::<Ekf, 2, 4>::new(Ekf::new(), theta0, prior, settings)
                     .and_then(|est| run(exp.estimator(est)))
             })?
         } else {
             no_panic("UKF estimator", &input, || {
-                JointEstimator::<Ukf, 2, 4, 2, 6>::new(ukf, theta0, prior, settings)
+                JointEstimator::<Ukf, 2, 4>::new(ukf, theta0, prior, settings)
                     .and_then(|est| run(exp.estimator(est)))
             })?
         };

@@ -380,7 +380,7 @@ fn malformed_constraints_are_rejected_before_solving() {
     ));
     // A box excluding the hold (gravity) torque at the start.
     let arm = TwoLinkArm::paper();
-    let hold = arm.gravity(&V2::zeros(), &arm.parameters());
+    let hold = arm.gravity(&V2::zeros(), arm.parameters());
     let c = Constraints::new().applied_torque(TorqueLimit::symmetric([30.0, 4.0]));
     assert!(matches!(
         c.check_hold(&hold),

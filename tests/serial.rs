@@ -65,7 +65,7 @@ fn two_link_urdf_reproduces_the_paper_arm() {
 /// M symmetric positive definite, RNEA inverts forward dynamics, ∂KE/∂q̇ = M q̇ by AD.
 fn physical_checks<const NQ: usize, const NX: usize>(chain: &SerialChain<NQ>, seed: u64)
 where
-    SerialChain<NQ>: Manipulator<NQ, NX, 0>,
+    SerialChain<NQ>: Manipulator<NQ>,
 {
     let mut r = rng(seed);
     let th = SVector::<f64, 0>::zeros();
@@ -119,7 +119,7 @@ fn energy_drift<const NQ: usize, const NX: usize>(
     seconds: f64,
 ) -> f64
 where
-    SerialChain<NQ>: Manipulator<NQ, NX, 0>,
+    SerialChain<NQ>: Manipulator<NQ>,
 {
     let servo = Pd::<NQ>::none();
     let map = StepMap::new(chain, &servo, dt);
@@ -144,7 +144,7 @@ where
 fn rk4_conserves_energy_to_fourth_order() {
     fn check<const NQ: usize, const NX: usize>(chain: SerialChain<NQ>, seed: u64) -> (f64, f64)
     where
-        SerialChain<NQ>: Manipulator<NQ, NX, 0>,
+        SerialChain<NQ>: Manipulator<NQ>,
     {
         let chain = chain.without_friction();
         let mut r = rng(seed);
@@ -431,7 +431,7 @@ fn link_masses_and_standard_parameters() {
     // Literal standard parameters: the nominal θ gives the nominal chain, and M is affine in θ.
     let std = rigid
         .clone()
-        .with_parameters::<3>(Parameters::standard(&[
+        .with_parameters(Parameters::standard(&[
             ("forearm_link", StandardParameter::Mass),
             ("forearm_link", StandardParameter::Mcz),
             ("wrist_3_link", StandardParameter::Izz),
@@ -446,7 +446,7 @@ fn link_masses_and_standard_parameters() {
     let mb = Manipulator::mass_matrix(&std, &q, &(t0 + d * 2.0));
     assert!(rel_diff((mb - ma).iter(), (ma - m_nominal).iter()) < 1e-12);
     // A link that does not move, or a selection of the wrong size, is refused.
-    let e = rigid.clone().with_parameters::<1>(Parameters::standard(&[(
+    let e = rigid.clone().with_parameters(Parameters::standard(&[(
         "base_link",
         StandardParameter::Mass,
     )]));
@@ -457,7 +457,7 @@ fn link_masses_and_standard_parameters() {
             ..
         })
     ));
-    let e = rigid.with_parameters::<3>(Parameters::link_masses());
+    let e = rigid.with_parameters(Parameters::link_masses());
     assert!(matches!(
         e,
         Err(Error::Urdf {
@@ -610,12 +610,12 @@ fn panda_example_learns_tenfold_in_ten_trials() {
     let grid = Grid::new(0.001, 1000).unwrap();
     let reference = Reference::cosine_swing_about(&grid, home, [0.4, 0.3, 0.4, 0.4, 0.5, 0.5, 0.6]);
     servo
-        .check_sampled(&nominal, &reference, &nominal.parameters())
+        .check_sampled(&nominal, &reference, nominal.parameters())
         .unwrap();
     // The vendor's Kd₇ = 15 without armature is refused: dt·Kd/M₇₇ > 2.
     let mut vendor = servo;
     vendor.kd[6] = 15.0;
-    let e = vendor.check_sampled(&nominal, &reference, &nominal.parameters());
+    let e = vendor.check_sampled(&nominal, &reference, nominal.parameters());
     assert!(
         matches!(e, Err(Error::UnstableServo { joint: 6, .. })),
         "{e:?}"

@@ -243,7 +243,7 @@ fn run_dict<'py>(
     let k = run.trials.len();
     d.set_item("name", &run.name)?;
     d.set_item("group", &run.group)?;
-    d.set_item("law", run.law.name())?;
+    d.set_item("law", run.law)?;
     d.set_item("estimator", run.estimator)?;
     d.set_item("diverged", run.diverged.as_ref().map(|e| e.to_string()))?;
     let trial: Vec<i64> = run.trials.iter().map(|t| t.index as i64).collect();

@@ -118,11 +118,10 @@
 //! let grid = Grid::new(0.01, 60)?;
 //! let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
 //! let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
-//! let theta = nominal.parameters();
-//! let u = (0..60).map(|t| nominal.gravity(&reference.q(t), &theta)).collect();
+//! let u = (0..60).map(|t| nominal.gravity(&reference.q(t), nominal.parameters())).collect();
 //! let setup = Setup::first_trial(nominal, &truth, servo, reference, u)?;
-//! let v_nominal = setup.linearize(&nominal, &nominal.parameters())?;
-//! let v_true = setup.linearize(&truth, &truth.parameters())?;
+//! let v_nominal = setup.linearize(&nominal, nominal.parameters())?;
+//! let v_true = setup.linearize(&truth, truth.parameters())?;
 //!
 //! let heavy_r = Analyzer::new(&v_nominal, Law::Improved, Weights::diagonal(1000.0, 200.0, 1.0),
 //!                             Settings::default())?;

@@ -19,7 +19,7 @@ use crate::reference::Reference;
 
 /// The trial to linearize along, on the nominal model.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Setup<M, const NQ: usize, const NX: usize, const NP: usize> {
+pub struct Setup<M, const NQ: usize, const NX: usize> {
     nominal: M,
     servo: Pd<NQ>,
     reference: Reference<NQ>,
@@ -28,9 +28,9 @@ pub struct Setup<M, const NQ: usize, const NX: usize, const NP: usize> {
     error: Option<Vec<SVector<f64, NX>>>,
 }
 
-impl<M, const NQ: usize, const NX: usize, const NP: usize> Setup<M, NQ, NX, NP>
+impl<M, const NQ: usize, const NX: usize> Setup<M, NQ, NX>
 where
-    M: Manipulator<NQ, NX, NP>,
+    M: Manipulator<NQ>,
 {
     /// A trial with feed-forward `input` (`u(0..N−1)`) and states `states` (`x̄(0..N−1)`;
     /// trailing samples are ignored), as the trial loop linearizes along (measured or
@@ -76,7 +76,7 @@ where
         let trial = StepMap::new(truth, &servo, reference.grid().dt()).simulate(
             &reference,
             &input,
-            &truth.parameters(),
+            truth.parameters(),
         )?;
         let error = (1..=reference.grid().len())
             .map(|t| reference.state::<NX>(t) - trial.states[t])
@@ -130,8 +130,15 @@ where
     }
 
     /// Linearize `model` with parameters `theta` along the trial.
-    pub fn linearize(&self, model: &M, theta: &SVector<f64, NP>) -> Result<Linearization<NQ, NX>> {
-        check_finite("parameters θ", std::iter::once(theta))?;
+    pub fn linearize(&self, model: &M, theta: &[f64]) -> Result<Linearization<NQ, NX>> {
+        if theta.len() != model.parameter_count() {
+            return Err(Error::LengthMismatch {
+                what: "parameters θ",
+                expected: model.parameter_count(),
+                found: theta.len(),
+            });
+        }
+        crate::error::check_finite_slice("parameters θ", 0, theta)?;
         StepMap::new(model, &self.servo, self.reference.grid().dt()).linearize(
             &self.reference,
             &self.states,
@@ -143,9 +150,9 @@ where
 
 /// The law against one true model.
 #[derive(Debug, Clone, PartialEq)]
-pub struct ModelAnalysis<const NQ: usize, const NX: usize, const NP: usize> {
+pub struct ModelAnalysis<const NQ: usize, const NX: usize> {
     /// The model's parameters `θ`.
-    pub theta: SVector<f64, NP>,
+    pub theta: Vec<f64>,
     /// Spectral radius, norms, verdict.
     pub analysis: Analysis,
     /// The linear prediction from the setup's error ([`Settings::predicted_trials`] trials),
@@ -155,7 +162,7 @@ pub struct ModelAnalysis<const NQ: usize, const NX: usize, const NP: usize> {
 
 /// Everything [`analyze_models`] found.
 #[derive(Debug, Clone, PartialEq)]
-pub struct ModelReport<const NQ: usize, const NX: usize, const NP: usize> {
+pub struct ModelReport<const NQ: usize, const NX: usize> {
     /// The law.
     pub law: Law,
     /// The weights in force (`W = 0` for the original law).
@@ -165,12 +172,12 @@ pub struct ModelReport<const NQ: usize, const NX: usize, const NP: usize> {
     /// `‖H^{Q*}‖₂` and the paper's bounds.
     pub gain: LearningGain,
     /// One entry per true model, in order.
-    pub models: Vec<ModelAnalysis<NQ, NX, NP>>,
+    pub models: Vec<ModelAnalysis<NQ, NX>>,
     /// The box sweep, if a box was given.
-    pub sweep: Option<SweepReport<NP>>,
+    pub sweep: Option<SweepReport>,
     /// The box's point with the largest spectral radius, with its prediction (the `worst`
     /// model of a report), if a box was given.
-    pub worst: Option<ModelAnalysis<NQ, NX, NP>>,
+    pub worst: Option<ModelAnalysis<NQ, NX>>,
     /// The worst verdict over the models and the sweep.
     pub verdict: Verdict,
 }
@@ -188,11 +195,10 @@ pub struct ModelReport<const NQ: usize, const NX: usize, const NP: usize> {
 /// let grid = Grid::new(0.01, 40)?;
 /// let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
 /// let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
-/// let theta = nominal.parameters();
-/// let u = (0..40).map(|t| nominal.gravity(&reference.q(t), &theta)).collect();
+/// let u = (0..40).map(|t| nominal.gravity(&reference.q(t), nominal.parameters())).collect();
 /// let setup = Setup::first_trial(nominal, &truth, servo, reference, u)?;
 /// // The true inertias ± 50 %: down to I2 = 1/24, 24 times lighter than the model believes.
-/// let bx = ParameterBox::around(&truth.parameters(), 0.5)?;
+/// let bx = ParameterBox::around(truth.parameters(), 0.5)?;
 /// let report = analyze_models(&setup, &[truth], Some(&bx), Law::Improved,
 ///                             Weights::diagonal(1000.0, 200.0, 1.0), Settings::default())?;
 /// let at_truth = &report.models[0];
@@ -204,16 +210,16 @@ pub struct ModelReport<const NQ: usize, const NX: usize, const NP: usize> {
 /// assert_eq!(report.verdict, Verdict::Divergent);
 /// # Ok::<(), qilc::Error>(())
 /// ```
-pub fn analyze_models<M, const NQ: usize, const NX: usize, const NP: usize>(
-    setup: &Setup<M, NQ, NX, NP>,
+pub fn analyze_models<M, const NQ: usize, const NX: usize>(
+    setup: &Setup<M, NQ, NX>,
     truths: &[M],
-    parameter_box: Option<&ParameterBox<NP>>,
+    parameter_box: Option<&ParameterBox>,
     law: Law,
     weights: Weights<NQ>,
     settings: Settings,
-) -> Result<ModelReport<NQ, NX, NP>>
+) -> Result<ModelReport<NQ, NX>>
 where
-    M: Manipulator<NQ, NX, NP>,
+    M: Manipulator<NQ>,
 {
     if truths.is_empty() && parameter_box.is_none() {
         return Err(Error::InvalidParameter {
@@ -222,17 +228,17 @@ where
             reason: "give at least one true model or a parameter box",
         });
     }
-    let nominal = setup.linearize(setup.nominal(), &setup.nominal().parameters())?;
+    let nominal = setup.linearize(setup.nominal(), setup.nominal().parameters())?;
     let analyzer = Analyzer::new(&nominal, law, weights, settings)?;
     let gain = analyzer.learning_gain()?;
-    let analyse = |model: &M, theta: SVector<f64, NP>| -> Result<ModelAnalysis<NQ, NX, NP>> {
-        let lin = setup.linearize(model, &theta)?;
+    let analyse = |model: &M, theta: &[f64]| -> Result<ModelAnalysis<NQ, NX>> {
+        let lin = setup.linearize(model, theta)?;
         let prediction = match setup.error() {
             Some(e) => Some(analyzer.predict(&lin, e, settings.predicted_trials)?),
             None => None,
         };
         Ok(ModelAnalysis {
-            theta,
+            theta: theta.to_vec(),
             analysis: analyzer.analyze(&lin)?,
             prediction,
         })
@@ -246,7 +252,7 @@ where
         None => None,
     };
     let worst = match &sweep {
-        Some(s) => Some(analyse(setup.nominal(), s.worst_radius().theta)?),
+        Some(s) => Some(analyse(setup.nominal(), &s.worst_radius().theta)?),
         None => None,
     };
     let verdict = models

@@ -2,7 +2,6 @@
 //! `θ ∈ [lo, hi]` that a sweep visits (the box's corners and seeded uniform samples), in
 //! parallel; the worst spectral radius and monotone norm and the `θ` that attain them.
 
-use nalgebra::SVector;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use rayon::prelude::*;
@@ -17,26 +16,32 @@ const MAX_CORNERS: usize = 4096;
 /// A box `lo ≤ θ ≤ hi` of uncertain parameters and how to sample it.
 ///
 /// ```
-/// use nalgebra::SVector;
 /// use qilc::analysis::ParameterBox;
-/// let b = ParameterBox::around(&SVector::from([0.1, 1.0]), 0.2)?.samples(3);
+/// let b = ParameterBox::around(&[0.1, 1.0], 0.2)?.samples(3);
 /// assert_eq!(b.points(7)?.len(), 4 + 3);
-/// assert!(ParameterBox::new([1.0, 0.0], [0.5, 1.0]).is_err()); // min > max
+/// assert!(ParameterBox::new(&[1.0, 0.0], &[0.5, 1.0]).is_err()); // min > max
 /// # Ok::<(), qilc::Error>(())
 /// ```
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ParameterBox<const NP: usize> {
-    lo: SVector<f64, NP>,
-    hi: SVector<f64, NP>,
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParameterBox {
+    lo: Vec<f64>,
+    hi: Vec<f64>,
     samples: usize,
     corners: bool,
 }
 
-impl<const NP: usize> ParameterBox<NP> {
-    /// The box `[lo, hi]`; every bound finite and `lo ≤ hi`
+impl ParameterBox {
+    /// The box `[lo, hi]`; as many bounds below as above, every bound finite and `lo ≤ hi`
     /// ([`Error::InvalidParameterBox`] naming the component otherwise). Corners on, no samples.
-    pub fn new(lo: [f64; NP], hi: [f64; NP]) -> Result<Self> {
-        for j in 0..NP {
+    pub fn new(lo: &[f64], hi: &[f64]) -> Result<Self> {
+        if lo.len() != hi.len() {
+            return Err(Error::LengthMismatch {
+                what: "parameter box (upper vs lower corner)",
+                expected: lo.len(),
+                found: hi.len(),
+            });
+        }
+        for j in 0..lo.len() {
             if !(lo[j].is_finite() && hi[j].is_finite() && lo[j] <= hi[j]) {
                 return Err(Error::InvalidParameterBox {
                     component: j,
@@ -46,21 +51,21 @@ impl<const NP: usize> ParameterBox<NP> {
             }
         }
         Ok(Self {
-            lo: SVector::from(lo),
-            hi: SVector::from(hi),
+            lo: lo.to_vec(),
+            hi: hi.to_vec(),
             samples: 0,
             corners: true,
         })
     }
 
     /// `center · (1 ± fraction)` per component (e.g. `fraction = 0.2` for "nominal ± 20 %").
-    pub fn around(center: &SVector<f64, NP>, fraction: f64) -> Result<Self> {
+    pub fn around(center: &[f64], fraction: f64) -> Result<Self> {
         crate::error::non_negative("parameter box fraction", fraction)?;
-        let a = center * (1.0 - fraction);
-        let b = center * (1.0 + fraction);
+        let a: Vec<f64> = center.iter().map(|c| c * (1.0 - fraction)).collect();
+        let b: Vec<f64> = center.iter().map(|c| c * (1.0 + fraction)).collect();
         Self::new(
-            std::array::from_fn(|j| a[j].min(b[j])),
-            std::array::from_fn(|j| a[j].max(b[j])),
+            &a.iter().zip(&b).map(|(a, b)| a.min(*b)).collect::<Vec<_>>(),
+            &a.iter().zip(&b).map(|(a, b)| a.max(*b)).collect::<Vec<_>>(),
         )
     }
 
@@ -77,22 +82,34 @@ impl<const NP: usize> ParameterBox<NP> {
     }
 
     /// The lower corner.
-    pub fn lo(&self) -> &SVector<f64, NP> {
+    pub fn lo(&self) -> &[f64] {
         &self.lo
     }
 
     /// The upper corner.
-    pub fn hi(&self) -> &SVector<f64, NP> {
+    pub fn hi(&self) -> &[f64] {
         &self.hi
+    }
+
+    /// The number of parameters.
+    pub fn len(&self) -> usize {
+        self.lo.len()
+    }
+
+    /// Whether the box has no parameters.
+    pub fn is_empty(&self) -> bool {
+        self.lo.is_empty()
     }
 
     /// The points a sweep visits: the distinct corners (components with `lo = hi` add none),
     /// then the seeded samples; the centre alone if neither is asked for. More than 4096
     /// corners is [`Error::InvalidParameter`] (turn corners off and use samples).
-    pub fn points(&self, seed: u64) -> Result<Vec<SVector<f64, NP>>> {
+    pub fn points(&self, seed: u64) -> Result<Vec<Vec<f64>>> {
         let mut points = Vec::new();
         if self.corners {
-            let free: Vec<usize> = (0..NP).filter(|&j| self.lo[j] < self.hi[j]).collect();
+            let free: Vec<usize> = (0..self.len())
+                .filter(|&j| self.lo[j] < self.hi[j])
+                .collect();
             if free.len() >= usize::BITS as usize || (1usize << free.len()) > MAX_CORNERS {
                 return Err(Error::InvalidParameter {
                     name: "parameter box corners",
@@ -101,7 +118,7 @@ impl<const NP: usize> ParameterBox<NP> {
                 });
             }
             for mask in 0..(1usize << free.len()) {
-                let mut p = self.lo;
+                let mut p = self.lo.clone();
                 for (bit, &j) in free.iter().enumerate() {
                     if mask >> bit & 1 == 1 {
                         p[j] = self.hi[j];
@@ -112,45 +129,53 @@ impl<const NP: usize> ParameterBox<NP> {
         }
         let mut rng = StdRng::seed_from_u64(seed);
         for _ in 0..self.samples {
-            points.push(SVector::from_fn(|j, _| {
-                self.lo[j] + (self.hi[j] - self.lo[j]) * rng.random::<f64>()
-            }));
+            points.push(
+                (0..self.len())
+                    .map(|j| self.lo[j] + (self.hi[j] - self.lo[j]) * rng.random::<f64>())
+                    .collect(),
+            );
         }
         if points.is_empty() {
-            points.push((self.lo + self.hi) * 0.5);
+            points.push(
+                self.lo
+                    .iter()
+                    .zip(&self.hi)
+                    .map(|(a, b)| (a + b) * 0.5)
+                    .collect(),
+            );
         }
         Ok(points)
     }
 }
 
 /// One visited model.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SweepPoint<const NP: usize> {
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepPoint {
     /// Its parameters.
-    pub theta: SVector<f64, NP>,
+    pub theta: Vec<f64>,
     /// The law analysed against it.
     pub analysis: Analysis,
 }
 
 /// The sweep's result.
 #[derive(Debug, Clone, PartialEq)]
-pub struct SweepReport<const NP: usize> {
+pub struct SweepReport {
     /// Every visited model, in [`ParameterBox::points`] order.
-    pub points: Vec<SweepPoint<NP>>,
+    pub points: Vec<SweepPoint>,
     /// The worst verdict over the points.
     pub verdict: Verdict,
     worst_radius: usize,
     worst_norm: usize,
 }
 
-impl<const NP: usize> SweepReport<NP> {
+impl SweepReport {
     /// The point with the largest spectral radius.
-    pub fn worst_radius(&self) -> &SweepPoint<NP> {
+    pub fn worst_radius(&self) -> &SweepPoint {
         &self.points[self.worst_radius]
     }
 
     /// The point with the largest monotone norm.
-    pub fn worst_norm(&self) -> &SweepPoint<NP> {
+    pub fn worst_norm(&self) -> &SweepPoint {
         &self.points[self.worst_norm]
     }
 }
@@ -159,13 +184,9 @@ impl<const NQ: usize, const NX: usize> Analyzer<'_, NQ, NX> {
     /// Analyse the law against the true model of every point of `bx` (in parallel), where
     /// `truth(θ)` linearizes the true model with parameters `θ` along the analysed trial.
     /// The first error (in point order) is returned.
-    pub fn sweep<const NP: usize, F>(
-        &self,
-        bx: &ParameterBox<NP>,
-        truth: F,
-    ) -> Result<SweepReport<NP>>
+    pub fn sweep<F>(&self, bx: &ParameterBox, truth: F) -> Result<SweepReport>
     where
-        F: Fn(&SVector<f64, NP>) -> Result<Linearization<NQ, NX>> + Sync,
+        F: Fn(&[f64]) -> Result<Linearization<NQ, NX>> + Sync,
     {
         let thetas = bx.points(self.settings.seed)?;
         let points = thetas
@@ -173,12 +194,12 @@ impl<const NQ: usize, const NX: usize> Analyzer<'_, NQ, NX> {
             .map(|theta| {
                 let lin = truth(theta)?;
                 Ok(SweepPoint {
-                    theta: *theta,
+                    theta: theta.clone(),
                     analysis: self.analyze(&lin)?,
                 })
             })
             .collect::<Result<Vec<_>>>()?;
-        let argmax = |key: fn(&SweepPoint<NP>) -> f64| {
+        let argmax = |key: fn(&SweepPoint) -> f64| {
             (0..points.len())
                 .max_by(|&a, &b| key(&points[a]).total_cmp(&key(&points[b])))
                 .unwrap_or(0)

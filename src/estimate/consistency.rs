@@ -6,14 +6,21 @@
 //! statistics is `χ²_{K·n} / K`, so its two-sided band is
 //! `[χ²_{Kn}((1−c)/2), χ²_{Kn}((1+c)/2)] / K` (Bar-Shalom, Li, Kirubarajan, §5.4).
 
-use nalgebra::{SMatrix, SVector};
+use nalgebra::{DMatrix, DVector};
 
 use super::gaussian::cholesky;
 use crate::error::{Error, Result};
 
 /// `eᵀ P⁻¹ e` for an error `e` and covariance `P` (by Cholesky;
 /// [`Error::CovarianceNotPositiveDefinite`] if `P` is not positive definite).
-pub fn nees<const N: usize>(error: &SVector<f64, N>, cov: &SMatrix<f64, N, N>) -> Result<f64> {
+pub fn nees(error: &DVector<f64>, cov: &DMatrix<f64>) -> Result<f64> {
+    if cov.nrows() != error.len() || cov.ncols() != error.len() {
+        return Err(Error::LengthMismatch {
+            what: "NEES covariance vs error",
+            expected: error.len(),
+            found: cov.nrows(),
+        });
+    }
     let c = cholesky(cov, "covariance (NEES)", 0, None)?;
     Ok(error.dot(&c.solve(error)))
 }

@@ -1,30 +1,41 @@
-//! Gaussian filters over a generic discrete process: the EKF (paper Algorithm 1) with
-//! Jacobians by forward-mode AD, the UKF (paper eq. 60–68, Algorithm 2), and the
-//! Rauch–Tung–Striebel smoother shared by both.
+//! Gaussian filters over a generic discrete process: the EKF (paper Algorithm 1) with exact
+//! Jacobians, the UKF (paper eq. 60–68, Algorithm 2), and the Rauch–Tung–Striebel smoother
+//! shared by both.
 //!
 //! The model is a [`StateSpace`]: a process `X(t+1) = f(X(t), t) + w`, `w ~ N(0, Q)`, written
 //! once generically over the scalar ([`Process`]), and a linear measurement
-//! `y(t) = H X(t) + v`, `v ~ N(0, R)` (the paper measures `[q; q̇]`, eq. 59). Sizes are const
-//! parameters; nothing is allocated per sample except the per-trial result vectors.
+//! `y(t) = H X(t) + v`, `v ~ N(0, R)` (the paper measures `[q; q̇]`, eq. 59). The belief's size
+//! is a run-time number (a joint estimator's `[q; q̇; θ]` grows with the chosen parameters); the
+//! process evaluates on static sizes inside. Per sample the filters allocate only their small
+//! belief-sized matrices, never inside the process.
 
-use nalgebra::{SMatrix, SVector};
-use num_dual::{DualSVec64, jacobian};
+use nalgebra::{DMatrix, DVector};
 
 use super::gaussian::{
-    Gaussian, check_positive_definite, check_positive_semidefinite, cholesky, symmetrize,
+    Gaussian, check_positive_definite, check_positive_semidefinite, check_square, cholesky,
+    symmetrize,
 };
+use crate::ad::ArrayDual;
 use crate::error::{Error, Result, positive};
 use crate::model::Scalar;
 
-/// A discrete process `X(t+1) = f(X(t), t)`, generic over the scalar so the EKF can
-/// differentiate it with dual numbers and the UKF can evaluate it on sigma points.
-pub trait Process<const N: usize>: Sync {
-    /// `f(X, t)`: the state at `t + 1` from the state at `t` (`t = 0..N−1`).
-    fn propagate<D: Scalar>(&self, x: &SVector<D, N>, t: usize) -> SVector<D, N>;
+/// Derivative lanes per pass of [`Process::jacobian`]'s default.
+const LANES: usize = 8;
+
+/// A discrete process `X(t+1) = f(X(t), t)` of dimension [`dim`](Process::dim), generic over
+/// the scalar so the EKF can differentiate it with dual numbers and the UKF can evaluate it on
+/// sigma points.
+pub trait Process: Sync {
+    /// The state's dimension `n`.
+    fn dim(&self) -> usize;
+
+    /// `f(X, t)` into `out` (both of length `n`): the state at `t + 1` from the state at `t`
+    /// (`t = 0..N−1`).
+    fn propagate<D: Scalar>(&self, x: &[D], t: usize, out: &mut [D]);
 
     /// Whether `f` may be evaluated at `x` (e.g. physical parameters); called by the filters on
     /// the mean (EKF) or on every sigma point (UKF) before propagation. Default: always.
-    fn admissible(&self, _x: &SVector<f64, N>, _t: usize) -> Result<()> {
+    fn admissible(&self, _x: &[f64], _t: usize) -> Result<()> {
         Ok(())
     }
 
@@ -35,13 +46,39 @@ pub trait Process<const N: usize>: Sync {
         None
     }
 
-    /// `(f(X, t), ∂f/∂X)`: by default forward-mode AD of [`propagate`](Self::propagate), one
-    /// lane per state (with [`ArrayDual`](crate::ad::ArrayDual), the hot path's lean dual).
-    fn jacobian(&self, x: &SVector<f64, N>, t: usize) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
-        crate::ad::jacobian(
-            |xd: SVector<crate::ad::ArrayDual<N>, N>| self.propagate(&xd, t),
-            x,
-        )
+    /// `f(X, t)` into `fx` and `F = ∂f/∂X` into `jac` (`n × n`). By default forward-mode AD
+    /// of [`propagate`](Self::propagate) in chunks of eight directions
+    /// ([`ArrayDual`](crate::ad::ArrayDual)); `fx` is then the plain `f64` evaluation. A
+    /// process with structure to exploit overrides it (the joint estimator does).
+    fn jacobian(&self, x: &[f64], t: usize, fx: &mut DVector<f64>, jac: &mut DMatrix<f64>) {
+        propagate_ad(self, x, t, fx, jac);
+    }
+}
+
+/// [`Process::jacobian`]'s default: chunked forward-mode AD of `propagate`, and `f(X)` in `f64`.
+pub fn propagate_ad<P: Process + ?Sized>(
+    process: &P,
+    x: &[f64],
+    t: usize,
+    fx: &mut DVector<f64>,
+    jac: &mut DMatrix<f64>,
+) {
+    let n = x.len();
+    process.propagate(x, t, fx.as_mut_slice());
+    let mut input: Vec<ArrayDual<LANES>> = x.iter().map(|&v| ArrayDual::constant(v)).collect();
+    let mut output = vec![ArrayDual::<LANES>::constant(0.0); n];
+    for start in (0..n).step_by(LANES) {
+        let end = (start + LANES).min(n);
+        for (lane, k) in (start..end).enumerate() {
+            input[k] = ArrayDual::variable(x[k], lane);
+        }
+        process.propagate(&input, t, &mut output);
+        for (lane, k) in (start..end).enumerate() {
+            for (i, o) in output.iter().enumerate() {
+                jac[(i, k)] = o.derivative(lane);
+            }
+            input[k] = ArrayDual::constant(x[k]);
+        }
     }
 }
 
@@ -50,73 +87,89 @@ pub trait Process<const N: usize>: Sync {
 /// ```text
 /// X(t+1) = f(X(t), t) + w(t),  w ~ N(0, Q);     y(t) = H X(t) + v(t),  v ~ N(0, R)
 /// ```
-#[derive(Debug, Clone, Copy)]
-pub struct StateSpace<P, const N: usize, const NY: usize> {
+#[derive(Debug, Clone)]
+pub struct StateSpace<P> {
     /// The process `f`.
     pub process: P,
-    /// Process-noise covariance `Q` (positive semidefinite).
-    pub q: SMatrix<f64, N, N>,
-    /// Measurement matrix `H`.
-    pub h: SMatrix<f64, NY, N>,
-    /// Measurement-noise covariance `R` (positive definite).
-    pub r: SMatrix<f64, NY, NY>,
+    /// Process-noise covariance `Q` (`n × n`, positive semidefinite).
+    pub q: DMatrix<f64>,
+    /// Measurement matrix `H` (`ny × n`).
+    pub h: DMatrix<f64>,
+    /// Measurement-noise covariance `R` (`ny × ny`, positive definite).
+    pub r: DMatrix<f64>,
 }
 
-impl<P: Process<N>, const N: usize, const NY: usize> StateSpace<P, N, NY> {
-    /// A checked model: `Q` symmetric positive semidefinite, `R` symmetric positive definite,
-    /// `H` finite ([`Error::InvalidNoiseCovariance`] otherwise).
-    pub fn new(
-        process: P,
-        q: SMatrix<f64, N, N>,
-        h: SMatrix<f64, NY, N>,
-        r: SMatrix<f64, NY, NY>,
-    ) -> Result<Self> {
+impl<P: Process> StateSpace<P> {
+    /// A checked model: sizes consistent with the process, `Q` symmetric positive
+    /// semidefinite, `R` symmetric positive definite, `H` finite
+    /// ([`Error::InvalidNoiseCovariance`] otherwise).
+    pub fn new(process: P, q: DMatrix<f64>, h: DMatrix<f64>, r: DMatrix<f64>) -> Result<Self> {
+        let n = process.dim();
+        check_square("process noise Q", &q, n)?;
         check_positive_semidefinite("process noise Q", &q)?;
+        check_square("measurement noise R", &r, h.nrows())?;
         check_positive_definite("measurement noise R", &r)?;
-        if h.iter().any(|v| !v.is_finite()) {
+        if h.ncols() != n {
+            return Err(Error::LengthMismatch {
+                what: "measurement matrix H columns vs the state",
+                expected: n,
+                found: h.ncols(),
+            });
+        }
+        if let Some(component) = h.iter().position(|v| !v.is_finite()) {
             return Err(Error::NonFiniteInput {
                 what: "measurement matrix H",
                 sample: 0,
-                component: h.iter().position(|v| !v.is_finite()).unwrap_or(0),
+                component,
             });
         }
         Ok(Self { process, q, h, r })
     }
+
+    /// The state's dimension.
+    pub fn dim(&self) -> usize {
+        self.q.nrows()
+    }
+
+    /// The measurement's dimension.
+    pub fn measurement_dim(&self) -> usize {
+        self.h.nrows()
+    }
 }
 
 /// The result of one time update.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Prediction<const N: usize> {
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prediction {
     /// The predicted belief `N(m(t+1|t), P(t+1|t))`.
-    pub prior: Gaussian<N>,
+    pub prior: Gaussian,
     /// The cross-covariance `C(t) = Cov(X(t), X(t+1) | y(1..t))` the RTS smoother needs:
     /// `P(t|t) Fᵀ` for the EKF, `Σ wc_i (χ_i − m)(f(χ_i) − m⁻)ᵀ` for the UKF.
-    pub cross: SMatrix<f64, N, N>,
+    pub cross: DMatrix<f64>,
 }
 
 /// The result of one measurement update.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Update<const N: usize, const NY: usize> {
+#[derive(Debug, Clone, PartialEq)]
+pub struct Update {
     /// The posterior `N(m(t|t), P(t|t))`.
-    pub posterior: Gaussian<N>,
+    pub posterior: Gaussian,
     /// The innovation `ỹ = y − ŷ`.
-    pub innovation: SVector<f64, NY>,
+    pub innovation: DVector<f64>,
     /// Its covariance `S`.
-    pub innovation_cov: SMatrix<f64, NY, NY>,
-    /// The normalised innovation squared `ỹᵀ S⁻¹ ỹ` (χ² with `NY` degrees of freedom for a
+    pub innovation_cov: DMatrix<f64>,
+    /// The normalised innovation squared `ỹᵀ S⁻¹ ỹ` (χ² with `ny` degrees of freedom for a
     /// consistent filter).
     pub nis: f64,
 }
 
 /// A whole filtered sequence, kept for smoothing and consistency checks.
 #[derive(Debug, Clone, PartialEq)]
-pub struct FilterRun<const N: usize> {
+pub struct FilterRun {
     /// `N(m(t|t), P(t|t))`, `t = 0..=N` (index 0 is the initial belief).
-    pub filtered: Vec<Gaussian<N>>,
+    pub filtered: Vec<Gaussian>,
     /// `N(m(t|t−1), P(t|t−1))`, `t = 1..=N` (index `t − 1`).
-    pub predicted: Vec<Gaussian<N>>,
+    pub predicted: Vec<Gaussian>,
     /// `C(t) = Cov(X(t), X(t+1))` of each prediction, `t = 0..N−1`.
-    pub cross: Vec<SMatrix<f64, N, N>>,
+    pub cross: Vec<DMatrix<f64>>,
     /// NIS per measurement, `t = 1..=N` (index `t − 1`).
     pub nis: Vec<f64>,
 }
@@ -128,37 +181,60 @@ pub trait GaussianFilter: Clone {
     fn name(&self) -> &'static str;
 
     /// Time update from `belief` at `t` to `t + 1` (`sample = t + 1` names it in errors).
-    fn predict<P: Process<N>, const N: usize>(
+    fn predict<P: Process>(
         &self,
         process: &P,
         t: usize,
-        belief: &Gaussian<N>,
-        q: &SMatrix<f64, N, N>,
-    ) -> Result<Prediction<N>>;
+        belief: &Gaussian,
+        q: &DMatrix<f64>,
+    ) -> Result<Prediction>;
 
     /// Measurement update of `prior` with `y = H X + v`, `v ~ N(0, R)` at `sample`.
-    fn update<const N: usize, const NY: usize>(
+    fn update(
         &self,
-        prior: &Gaussian<N>,
-        y: &SVector<f64, NY>,
-        h: &SMatrix<f64, NY, N>,
-        r: &SMatrix<f64, NY, NY>,
+        prior: &Gaussian,
+        y: &DVector<f64>,
+        h: &DMatrix<f64>,
+        r: &DMatrix<f64>,
         sample: usize,
-    ) -> Result<Update<N, NY>>;
+    ) -> Result<Update>;
 
-    /// Filter a whole sequence `y(1..N)` from `initial` at `t = 0`: predict, update, for each
-    /// sample. Errors: non-finite measurements ([`Error::NonFiniteInput`]), a covariance that
-    /// loses positive definiteness ([`Error::CovarianceNotPositiveDefinite`] with its sample),
-    /// inadmissible points ([`Error::NonPhysicalParameters`]), non-finite estimates
-    /// ([`Error::FilterDiverged`]).
-    fn run<P: Process<N>, const N: usize, const NY: usize>(
+    /// Filter a whole sequence from `initial` at `t = 0`: column `t − 1` of `measurements`
+    /// is `y(t)`, `t = 1..N`; predict, update, for each sample. Errors: a measurement of the
+    /// wrong size ([`Error::LengthMismatch`]), non-finite measurements
+    /// ([`Error::NonFiniteInput`]), a covariance that loses positive definiteness
+    /// ([`Error::CovarianceNotPositiveDefinite`] with its sample), inadmissible points
+    /// ([`Error::NonPhysicalParameters`]), non-finite estimates ([`Error::FilterDiverged`]).
+    fn run<P: Process>(
         &self,
-        model: &StateSpace<P, N, NY>,
-        initial: &Gaussian<N>,
-        measurements: &[SVector<f64, NY>],
-    ) -> Result<FilterRun<N>> {
-        crate::error::check_finite("measurements y", measurements.iter())?;
-        let n = measurements.len();
+        model: &StateSpace<P>,
+        initial: &Gaussian,
+        measurements: &DMatrix<f64>,
+    ) -> Result<FilterRun> {
+        if measurements.nrows() != model.measurement_dim() {
+            return Err(Error::LengthMismatch {
+                what: "measurement size (rows of y)",
+                expected: model.measurement_dim(),
+                found: measurements.nrows(),
+            });
+        }
+        if initial.dim() != model.dim() {
+            return Err(Error::LengthMismatch {
+                what: "initial belief vs the state",
+                expected: model.dim(),
+                found: initial.dim(),
+            });
+        }
+        for (t, y) in measurements.column_iter().enumerate() {
+            if let Some(component) = y.iter().position(|v| !v.is_finite()) {
+                return Err(Error::NonFiniteInput {
+                    what: "measurements y",
+                    sample: t,
+                    component,
+                });
+            }
+        }
+        let n = measurements.ncols();
         if let Some(h) = model.process.horizon().filter(|&h| h < n) {
             return Err(Error::LengthMismatch {
                 what: "measurements y (longer than the process's input sequence)",
@@ -172,13 +248,12 @@ pub trait GaussianFilter: Clone {
             cross: Vec::with_capacity(n),
             nis: Vec::with_capacity(n),
         };
-        let mut belief = *initial;
-        out.filtered.push(belief);
-        for (t, y) in measurements.iter().enumerate() {
-            let pred = self.predict(&model.process, t, &belief, &model.q)?;
-            let upd = self.update(&pred.prior, y, &model.h, &model.r, t + 1)?;
-            belief = upd.posterior;
-            out.filtered.push(belief);
+        out.filtered.push(initial.clone());
+        for t in 0..n {
+            let y = measurements.column(t).clone_owned();
+            let pred = self.predict(&model.process, t, &out.filtered[t], &model.q)?;
+            let upd = self.update(&pred.prior, &y, &model.h, &model.r, t + 1)?;
+            out.filtered.push(upd.posterior);
             out.predicted.push(pred.prior);
             out.cross.push(pred.cross);
             out.nis.push(upd.nis);
@@ -187,7 +262,7 @@ pub trait GaussianFilter: Clone {
     }
 }
 
-fn check_mean<const N: usize>(m: &SVector<f64, N>, sample: usize) -> Result<()> {
+fn check_mean(m: &[f64], sample: usize) -> Result<()> {
     if m.iter().all(|v| v.is_finite()) {
         Ok(())
     } else {
@@ -198,12 +273,13 @@ fn check_mean<const N: usize>(m: &SVector<f64, N>, sample: usize) -> Result<()> 
 /// How the EKF obtains `F = ∂f/∂X`.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum Jacobians {
-    /// Forward-mode automatic differentiation through [`Process::jacobian`] (the lean
-    /// array dual by default), exact; the default.
+    /// The process's own [`Process::jacobian`] (forward-mode AD by default, structured where
+    /// a process overrides it), exact; the default.
     #[default]
     Ad,
-    /// Forward-mode AD with num-dual's `DualSVec64` (a reference for tests and benchmarks).
-    NumDual,
+    /// Forward-mode AD straight through [`Process::propagate`] ([`propagate_ad`]), whatever the
+    /// process overrides: the reference a structured Jacobian is tested against.
+    Propagate,
     /// Central differences with step `h`: a reference for tests and benchmarks only.
     CentralDifference(f64),
 }
@@ -218,23 +294,24 @@ pub enum Jacobians {
 /// ```
 ///
 /// ```
-/// use nalgebra::{SMatrix, SVector};
+/// use nalgebra::{DMatrix, DVector};
 /// use qilc::estimate::{Ekf, Gaussian, GaussianFilter, Process, StateSpace};
 /// use qilc::model::Scalar;
 ///
 /// /// x(t+1) = x(t) + 0.1·sin x(t)
 /// struct Sine;
-/// impl Process<1> for Sine {
-///     fn propagate<D: Scalar>(&self, x: &SVector<D, 1>, _t: usize) -> SVector<D, 1> {
-///         SVector::from([x[0] + x[0].sin() * 0.1])
+/// impl Process for Sine {
+///     fn dim(&self) -> usize { 1 }
+///     fn propagate<D: Scalar>(&self, x: &[D], _t: usize, out: &mut [D]) {
+///         out[0] = x[0] + x[0].sin() * 0.1;
 ///     }
 /// }
-/// let model = StateSpace::new(Sine, SMatrix::identity() * 1e-4,
-///                             SMatrix::identity(), SMatrix::identity() * 0.01)?;
+/// let eye = DMatrix::identity(1, 1);
+/// let model = StateSpace::new(Sine, &eye * 1e-4, eye.clone(), &eye * 0.01)?;
 /// // The truth from x(0) = 1, measured without noise.
-/// let mut x = SVector::from([1.0]);
-/// let ys: Vec<_> = (0..20).map(|t| { x = Sine.propagate(&x, t); x }).collect();
-/// let prior = Gaussian::diagonal(SVector::from([0.5]), SVector::from([1.0]))?;
+/// let mut x = [1.0];
+/// let ys = DMatrix::from_fn(1, 20, |_, t| { let mut n = [0.0]; Sine.propagate(&x, t, &mut n); x = n; x[0] });
+/// let prior = Gaussian::diagonal(DVector::from_element(1, 0.5), DVector::from_element(1, 1.0))?;
 /// let run = Ekf::default().run(&model, &prior, &ys)?;
 /// assert!((run.filtered[20].mean[0] - x[0]).abs() < 0.02);
 /// # Ok::<(), qilc::Error>(())
@@ -260,29 +337,34 @@ impl Ekf {
     }
 
     /// `(f(x, t), ∂f/∂X (x, t))` by the configured method.
-    pub fn linearize<P: Process<N>, const N: usize>(
+    pub fn linearize<P: Process>(
         &self,
         process: &P,
-        x: &SVector<f64, N>,
+        x: &DVector<f64>,
         t: usize,
-    ) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+    ) -> (DVector<f64>, DMatrix<f64>) {
+        let n = x.len();
+        let mut fx = DVector::zeros(n);
+        let mut jac = DMatrix::zeros(n, n);
         match self.jacobians {
-            Jacobians::Ad => process.jacobian(x, t),
-            Jacobians::NumDual => {
-                jacobian(|xd: SVector<DualSVec64<N>, N>| process.propagate(&xd, t), x)
-            }
+            Jacobians::Ad => process.jacobian(x.as_slice(), t, &mut fx, &mut jac),
+            Jacobians::Propagate => propagate_ad(process, x.as_slice(), t, &mut fx, &mut jac),
             Jacobians::CentralDifference(h) => {
-                let f0 = process.propagate(x, t);
-                let f = SMatrix::<f64, N, N>::from_columns(&std::array::from_fn::<_, N, _>(|i| {
-                    let mut xp = *x;
+                process.propagate(x.as_slice(), t, fx.as_mut_slice());
+                let (mut xp, mut xm) = (x.clone(), x.clone());
+                let (mut fp, mut fm) = (DVector::zeros(n), DVector::zeros(n));
+                for i in 0..n {
                     xp[i] += h;
-                    let mut xm = *x;
                     xm[i] -= h;
-                    (process.propagate(&xp, t) - process.propagate(&xm, t)) / (2.0 * h)
-                }));
-                (f0, f)
+                    process.propagate(xp.as_slice(), t, fp.as_mut_slice());
+                    process.propagate(xm.as_slice(), t, fm.as_mut_slice());
+                    jac.set_column(i, &((&fp - &fm) / (2.0 * h)));
+                    xp[i] = x[i];
+                    xm[i] = x[i];
+                }
             }
         }
+        (fx, jac)
     }
 }
 
@@ -291,45 +373,46 @@ impl GaussianFilter for Ekf {
         "ekf"
     }
 
-    fn predict<P: Process<N>, const N: usize>(
+    fn predict<P: Process>(
         &self,
         process: &P,
         t: usize,
-        belief: &Gaussian<N>,
-        q: &SMatrix<f64, N, N>,
-    ) -> Result<Prediction<N>> {
-        process.admissible(&belief.mean, t)?;
+        belief: &Gaussian,
+        q: &DMatrix<f64>,
+    ) -> Result<Prediction> {
+        process.admissible(belief.mean.as_slice(), t)?;
         let (mean, f) = self.linearize(process, &belief.mean, t);
-        check_mean(&mean, t + 1)?;
+        check_mean(mean.as_slice(), t + 1)?;
         if f.iter().any(|v| !v.is_finite()) {
             return Err(Error::FilterDiverged { sample: t + 1 });
         }
-        let cross = belief.cov * f.transpose();
-        let cov = symmetrize(&(f * cross + q));
+        let cross = &belief.cov * f.transpose();
+        let cov = symmetrize(&(f * &cross + q));
         Ok(Prediction {
             prior: Gaussian { mean, cov },
             cross,
         })
     }
 
-    fn update<const N: usize, const NY: usize>(
+    fn update(
         &self,
-        prior: &Gaussian<N>,
-        y: &SVector<f64, NY>,
-        h: &SMatrix<f64, NY, N>,
-        r: &SMatrix<f64, NY, NY>,
+        prior: &Gaussian,
+        y: &DVector<f64>,
+        h: &DMatrix<f64>,
+        r: &DMatrix<f64>,
         sample: usize,
-    ) -> Result<Update<N, NY>> {
-        let innovation = y - h * prior.mean;
-        let pht = prior.cov * h.transpose();
-        let s = symmetrize(&(h * pht + r));
+    ) -> Result<Update> {
+        let innovation = y - h * &prior.mean;
+        let pht = &prior.cov * h.transpose();
+        let s = symmetrize(&(h * &pht + r));
         let chol = cholesky(&s, "innovation covariance S", sample, None)?;
         // K = P Hᵀ S⁻¹  ⇔  Kᵀ = S⁻¹ H P
         let k = chol.solve(&pht.transpose()).transpose();
-        let mean = prior.mean + k * innovation;
-        let ikh = SMatrix::<f64, N, N>::identity() - k * h;
-        let cov = symmetrize(&(ikh * prior.cov * ikh.transpose() + k * r * k.transpose()));
-        check_mean(&mean, sample)?;
+        let mean = &prior.mean + &k * &innovation;
+        let n = prior.dim();
+        let ikh = DMatrix::<f64>::identity(n, n) - &k * h;
+        let cov = symmetrize(&(&ikh * &prior.cov * ikh.transpose() + &k * r * k.transpose()));
+        check_mean(mean.as_slice(), sample)?;
         cholesky(&cov, "posterior covariance", sample, None)?;
         let nis = innovation.dot(&chol.solve(&innovation));
         Ok(Update {
@@ -391,6 +474,10 @@ impl Default for Ukf {
     }
 }
 
+/// `((W0m, W0c, Wi), γ, L)`: the weights, the spread `γ = √(n + λ)` and the Cholesky factor
+/// `L` of a belief's covariance; sigma points `x̂ ± γ L e_i`.
+type SigmaBasis = ((f64, f64, f64), f64, DMatrix<f64>);
+
 impl Ukf {
     /// The UKF with the default `α = 1, β = 2, κ = 0`.
     pub fn new() -> Self {
@@ -434,94 +521,117 @@ impl Ukf {
     }
 
     /// The unscented transform of `belief` through `g` (eq. 60–68): the mean and covariance
-    /// of `g(X)` and the cross-covariance `Cov(X, g(X))`. For a linear (affine) `g` they are
-    /// exact. `which`/`sample` name the belief in a Cholesky error.
-    pub fn transform<const N: usize, const M: usize>(
+    /// of `g(X)` (of dimension `m`; `g` writes its value into the slice it is given) and the
+    /// cross-covariance `Cov(X, g(X))` (`n × m`). For a linear (affine) `g` they are exact.
+    /// `which`/`sample` name the belief in a Cholesky error.
+    pub fn transform(
         &self,
-        belief: &Gaussian<N>,
-        mut g: impl FnMut(&SVector<f64, N>) -> Result<SVector<f64, M>>,
+        belief: &Gaussian,
+        m: usize,
+        mut g: impl FnMut(&[f64], &mut [f64]) -> Result<()>,
         which: &'static str,
         sample: usize,
-    ) -> Result<(Gaussian<M>, SMatrix<f64, N, M>)> {
+    ) -> Result<(Gaussian, DMatrix<f64>)> {
+        let n = belief.dim();
         let (weights, gamma, l) = self.sigma_basis(belief, which, sample)?;
-        let center = g(&belief.mean)?;
-        let mut plus = [SVector::<f64, M>::zeros(); N];
-        let mut minus = [SVector::<f64, M>::zeros(); N];
-        for i in 0..N {
-            let d = l.column(i) * gamma;
-            plus[i] = g(&(belief.mean + d))?;
-            minus[i] = g(&(belief.mean - d))?;
+        let mut center = DVector::zeros(m);
+        g(belief.mean.as_slice(), center.as_mut_slice())?;
+        let mut plus = DMatrix::zeros(m, n);
+        let mut minus = DMatrix::zeros(m, n);
+        let mut point = belief.mean.clone();
+        for i in 0..n {
+            point.copy_from(&belief.mean);
+            point.axpy(gamma, &l.column(i), 1.0);
+            g(point.as_slice(), plus.column_mut(i).as_mut_slice())?;
+            point.copy_from(&belief.mean);
+            point.axpy(-gamma, &l.column(i), 1.0);
+            g(point.as_slice(), minus.column_mut(i).as_mut_slice())?;
         }
-        Self::combine(&l, gamma, weights, center, &plus, &minus, sample)
+        Self::combine(&l, gamma, weights, &center, &plus, &minus, sample)
     }
 
-    /// The weights `(W0m, W0c, Wi)`, the spread `γ = √(n + λ)` and the Cholesky factor `L` of
-    /// the belief's covariance: sigma points `x̂ ± γ L e_i`.
-    fn sigma_basis<const N: usize>(
+    /// The weights, spread and Cholesky factor of `belief` ([`SigmaBasis`]).
+    fn sigma_basis(
         &self,
-        belief: &Gaussian<N>,
+        belief: &Gaussian,
         which: &'static str,
         sample: usize,
-    ) -> Result<SigmaBasis<N>> {
-        let weights = self.weights(N)?;
+    ) -> Result<SigmaBasis> {
+        let weights = self.weights(belief.dim())?;
         let gamma = (0.5 / weights.2).sqrt();
         let l = cholesky(&belief.cov, which, sample, self.jitter)?.l();
         Ok((weights, gamma, l))
     }
 
     /// [`transform`](Self::transform) with the sigma points evaluated on two threads (rayon)
-    /// for `N ≥ 12` (a 7-joint arm's joint filter has 37 points of a full RK4 step each), in
+    /// for `n ≥ 12` (a 7-joint arm's joint filter has 37 points of a full RK4 step each), in
     /// the same order and arithmetic: the result is identical to the sequential one.
-    pub fn transform_sync<const N: usize, const M: usize>(
+    pub fn transform_sync(
         &self,
-        belief: &Gaussian<N>,
-        g: impl Fn(&SVector<f64, N>) -> Result<SVector<f64, M>> + Sync,
+        belief: &Gaussian,
+        m: usize,
+        g: impl Fn(&[f64], &mut [f64]) -> Result<()> + Sync,
         which: &'static str,
         sample: usize,
-    ) -> Result<(Gaussian<M>, SMatrix<f64, N, M>)> {
-        if N < 12 {
-            return self.transform(belief, g, which, sample);
+    ) -> Result<(Gaussian, DMatrix<f64>)> {
+        let n = belief.dim();
+        if n < 12 {
+            return self.transform(belief, m, g, which, sample);
         }
         let (weights, gamma, l) = self.sigma_basis(belief, which, sample)?;
-        let side = |sign: f64| -> Result<[SVector<f64, M>; N]> {
-            let mut out = [SVector::<f64, M>::zeros(); N];
-            for (i, o) in out.iter_mut().enumerate() {
-                *o = g(&(belief.mean + l.column(i) * (sign * gamma)))?;
+        let side = |sign: f64| -> Result<DMatrix<f64>> {
+            let mut out = DMatrix::zeros(m, n);
+            let mut point = belief.mean.clone();
+            for i in 0..n {
+                point.copy_from(&belief.mean);
+                point.axpy(sign * gamma, &l.column(i), 1.0);
+                g(point.as_slice(), out.column_mut(i).as_mut_slice())?;
             }
             Ok(out)
         };
         let (first, minus) = rayon::join(
-            || -> Result<_> { Ok((g(&belief.mean)?, side(1.0)?)) },
+            || -> Result<_> {
+                let mut center = DVector::zeros(m);
+                g(belief.mean.as_slice(), center.as_mut_slice())?;
+                Ok((center, side(1.0)?))
+            },
             || side(-1.0),
         );
         let ((center, plus), minus) = (first?, minus?);
-        Self::combine(&l, gamma, weights, center, &plus, &minus, sample)
+        Self::combine(&l, gamma, weights, &center, &plus, &minus, sample)
     }
 
-    /// Eq. 67–68: the weighted mean and covariance of the propagated points and the
-    /// cross-covariance with the input points.
-    fn combine<const N: usize, const M: usize>(
-        l: &SMatrix<f64, N, N>,
+    /// Eq. 67–68: the weighted mean and covariance of the propagated points (columns of
+    /// `plus` and `minus`) and the cross-covariance with the input points.
+    fn combine(
+        l: &DMatrix<f64>,
         gamma: f64,
         (wm0, wc0, wi): (f64, f64, f64),
-        center: SVector<f64, M>,
-        plus: &[SVector<f64, M>; N],
-        minus: &[SVector<f64, M>; N],
+        center: &DVector<f64>,
+        plus: &DMatrix<f64>,
+        minus: &DMatrix<f64>,
         sample: usize,
-    ) -> Result<(Gaussian<M>, SMatrix<f64, N, M>)> {
+    ) -> Result<(Gaussian, DMatrix<f64>)> {
+        let (m, n) = plus.shape();
         let mut mean = center * wm0;
-        for i in 0..N {
-            mean += (plus[i] + minus[i]) * wi;
+        for i in 0..n {
+            mean += (plus.column(i) + minus.column(i)) * wi;
         }
-        check_mean(&mean, sample)?;
-        let dc = center - mean;
-        let mut cov = dc * dc.transpose() * wc0;
-        let mut cross = SMatrix::<f64, N, M>::zeros();
-        for i in 0..N {
+        check_mean(mean.as_slice(), sample)?;
+        let dc = center - &mean;
+        let mut cov = &dc * dc.transpose() * wc0;
+        let mut cross = DMatrix::<f64>::zeros(n, m);
+        let mut dp = DVector::zeros(m);
+        let mut dm = DVector::zeros(m);
+        for i in 0..n {
+            dp.copy_from(&plus.column(i));
+            dp -= &mean;
+            dm.copy_from(&minus.column(i));
+            dm -= &mean;
+            cov.ger(wi, &dp, &dp, 1.0);
+            cov.ger(wi, &dm, &dm, 1.0);
             let d = l.column(i) * gamma;
-            let (dp, dm) = (plus[i] - mean, minus[i] - mean);
-            cov += (dp * dp.transpose() + dm * dm.transpose()) * wi;
-            cross += (d * (dp - dm).transpose()) * wi;
+            cross.ger(wi, &d, &(&dp - &dm), 1.0);
         }
         Ok((
             Gaussian {
@@ -533,57 +643,61 @@ impl Ukf {
     }
 }
 
-/// `((W0m, W0c, Wi), γ, L)` of [`Ukf::sigma_basis`].
-type SigmaBasis<const N: usize> = ((f64, f64, f64), f64, SMatrix<f64, N, N>);
-
 impl GaussianFilter for Ukf {
     fn name(&self) -> &'static str {
         "ukf"
     }
 
-    fn predict<P: Process<N>, const N: usize>(
+    fn predict<P: Process>(
         &self,
         process: &P,
         t: usize,
-        belief: &Gaussian<N>,
-        q: &SMatrix<f64, N, N>,
-    ) -> Result<Prediction<N>> {
+        belief: &Gaussian,
+        q: &DMatrix<f64>,
+    ) -> Result<Prediction> {
+        let n = belief.dim();
         let (mut prior, cross) = self.transform_sync(
             belief,
-            |x| {
+            n,
+            |x, out| {
                 process.admissible(x, t)?;
-                let fx = process.propagate(x, t);
-                check_mean(&fx, t + 1)?;
-                Ok(fx)
+                process.propagate(x, t, out);
+                check_mean(out, t + 1)
             },
             "filtered covariance (sigma points)",
             t + 1,
         )?;
-        prior.cov = symmetrize(&(prior.cov + q));
+        prior.cov = symmetrize(&(&prior.cov + q));
         Ok(Prediction { prior, cross })
     }
 
-    fn update<const N: usize, const NY: usize>(
+    fn update(
         &self,
-        prior: &Gaussian<N>,
-        y: &SVector<f64, NY>,
-        h: &SMatrix<f64, NY, N>,
-        r: &SMatrix<f64, NY, NY>,
+        prior: &Gaussian,
+        y: &DVector<f64>,
+        h: &DMatrix<f64>,
+        r: &DMatrix<f64>,
         sample: usize,
-    ) -> Result<Update<N, NY>> {
+    ) -> Result<Update> {
         let (z, cross) = self.transform(
             prior,
-            |x| Ok(h * x),
+            h.nrows(),
+            |x, out| {
+                for (i, o) in out.iter_mut().enumerate() {
+                    *o = h.row(i).iter().zip(x).map(|(a, b)| a * b).sum();
+                }
+                Ok(())
+            },
             "predicted covariance (sigma points)",
             sample,
         )?;
-        let s = symmetrize(&(z.cov + r));
+        let s = symmetrize(&(&z.cov + r));
         let chol = cholesky(&s, "innovation covariance S", sample, self.jitter)?;
         let k = chol.solve(&cross.transpose()).transpose();
-        let innovation = y - z.mean;
-        let mean = prior.mean + k * innovation;
-        let cov = symmetrize(&(prior.cov - k * s * k.transpose()));
-        check_mean(&mean, sample)?;
+        let innovation = y - &z.mean;
+        let mean = &prior.mean + &k * &innovation;
+        let cov = symmetrize(&(&prior.cov - &k * &s * k.transpose()));
+        check_mean(mean.as_slice(), sample)?;
         cholesky(&cov, "posterior covariance", sample, self.jitter)?;
         let nis = innovation.dot(&chol.solve(&innovation));
         Ok(Update {
@@ -608,18 +722,19 @@ impl GaussianFilter for Ukf {
 /// the unscented RTS smoother (Särkkä 2008). Returns `N(m(t|N), P(t|N))`, `t = 0..=N`.
 ///
 /// ```
-/// use nalgebra::{SMatrix, SVector};
+/// use nalgebra::{DMatrix, DVector};
 /// use qilc::estimate::{Gaussian, GaussianFilter, Process, StateSpace, Ukf, rts_smooth};
 /// use qilc::model::Scalar;
 ///
 /// struct Walk; // x(t+1) = x(t) + w
-/// impl Process<1> for Walk {
-///     fn propagate<D: Scalar>(&self, x: &SVector<D, 1>, _t: usize) -> SVector<D, 1> { *x }
+/// impl Process for Walk {
+///     fn dim(&self) -> usize { 1 }
+///     fn propagate<D: Scalar>(&self, x: &[D], _t: usize, out: &mut [D]) { out[0] = x[0]; }
 /// }
-/// let model = StateSpace::new(Walk, SMatrix::identity() * 0.01,
-///                             SMatrix::identity(), SMatrix::identity())?;
-/// let ys: Vec<_> = (0..30).map(|t| SVector::from([(t % 3) as f64 - 1.0])).collect();
-/// let prior = Gaussian::diagonal(SVector::from([0.0]), SVector::from([1.0]))?;
+/// let eye = DMatrix::identity(1, 1);
+/// let model = StateSpace::new(Walk, &eye * 0.01, eye.clone(), eye.clone())?;
+/// let ys = DMatrix::from_fn(1, 30, |_, t| (t % 3) as f64 - 1.0);
+/// let prior = Gaussian::diagonal(DVector::zeros(1), DVector::from_element(1, 1.0))?;
 /// let run = Ukf::new().run(&model, &prior, &ys)?;
 /// let smoothed = rts_smooth(&run)?;
 /// // Using the later data too, the smoother is more certain than the filter mid-trial.
@@ -627,7 +742,7 @@ impl GaussianFilter for Ukf {
 /// assert_eq!(smoothed[30], run.filtered[30]); // and equal at the end
 /// # Ok::<(), qilc::Error>(())
 /// ```
-pub fn rts_smooth<const N: usize>(run: &FilterRun<N>) -> Result<Vec<Gaussian<N>>> {
+pub fn rts_smooth(run: &FilterRun) -> Result<Vec<Gaussian>> {
     let n = run.predicted.len();
     if run.filtered.len() != n + 1 || run.cross.len() != n {
         return Err(Error::LengthMismatch {
@@ -642,11 +757,10 @@ pub fn rts_smooth<const N: usize>(run: &FilterRun<N>) -> Result<Vec<Gaussian<N>>
         let chol = cholesky(&pred.cov, "predicted covariance (smoother)", t + 1, None)?;
         // G = C P⁻¹ ⇔ Gᵀ = P⁻¹ Cᵀ (P symmetric)
         let g = chol.solve(&run.cross[t].transpose()).transpose();
-        let next = out[t + 1];
         let f = &run.filtered[t];
-        let mean = f.mean + g * (next.mean - pred.mean);
-        let cov = symmetrize(&(f.cov + g * (next.cov - pred.cov) * g.transpose()));
-        check_mean(&mean, t)?;
+        let mean = &f.mean + &g * (&out[t + 1].mean - &pred.mean);
+        let cov = symmetrize(&(&f.cov + &g * (&out[t + 1].cov - &pred.cov) * g.transpose()));
+        check_mean(mean.as_slice(), t)?;
         out[t] = Gaussian { mean, cov };
     }
     Ok(out)

@@ -24,7 +24,7 @@ mod joint;
 pub use consistency::{chi2_average_band, chi2_quantile, nees, normal_quantile};
 pub use filter::{
     Ekf, FilterRun, GaussianFilter, Jacobians, Prediction, Process, StateSpace, Ukf, Update,
-    rts_smooth,
+    propagate_ad, rts_smooth,
 };
 pub use gaussian::{Gaussian, symmetrize};
 pub use joint::{
@@ -32,7 +32,7 @@ pub use joint::{
     TwoLinkEstimator,
 };
 
-use nalgebra::{SMatrix, SVector};
+use nalgebra::{DMatrix, SVector};
 
 use crate::discrete::Pd;
 use crate::error::Result;
@@ -42,28 +42,25 @@ use crate::reference::Reference;
 
 /// What an estimator returns for one trial.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Estimate<const NX: usize, const NP: usize> {
+pub struct Estimate<const NX: usize> {
     /// Estimated states `x̂(t)`, `t = 1..N` (filtered, smoothed, or with the non-repeating
     /// disturbance response removed, as the estimator is set up).
     pub states: Vec<SVector<f64, NX>>,
     /// Parameter estimate `θ̂` at the end of the trial (carried to the next trial).
-    pub theta: SVector<f64, NP>,
+    pub theta: Vec<f64>,
     /// Its covariance.
-    pub theta_covariance: SMatrix<f64, NP, NP>,
+    pub theta_covariance: DMatrix<f64>,
 }
 
 /// Estimates states and parameters from a finished trial. Keeps its own belief about `θ` from
 /// trial to trial.
-pub trait Estimator<M, const NQ: usize, const NX: usize, const NP: usize>
+pub trait Estimator<M, const NQ: usize, const NX: usize>
 where
-    M: Manipulator<NQ, NX, NP>,
+    M: Manipulator<NQ>,
 {
     /// A short name for records (`"ekf"`, `"ukf"`, ...).
     fn name(&self) -> &'static str;
 
-    /// Estimate trial data recorded under feed-forward `u(0..N−1)` with the servo loop `servo`
-    /// tracking `reference`, using `model` for the dynamics (its parameters are replaced by the
-    /// estimator's own belief).
     /// The estimator's belief carried between trials, as numbers, to save between processes
     /// (`qilc step`). Default: none.
     fn state(&self) -> Vec<f64> {
@@ -75,6 +72,9 @@ where
         crate::error::no_state("estimator state", state)
     }
 
+    /// Estimate trial data recorded under feed-forward `u(0..N−1)` with the servo loop `servo`
+    /// tracking `reference`, using `model` for the dynamics (its parameters are replaced by the
+    /// estimator's own belief).
     fn estimate(
         &mut self,
         model: &M,
@@ -82,5 +82,5 @@ where
         reference: &Reference<NQ>,
         u: &[SVector<f64, NQ>],
         data: &TrialData<NQ, NX>,
-    ) -> Result<Estimate<NX, NP>>;
+    ) -> Result<Estimate<NX>>;
 }

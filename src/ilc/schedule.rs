@@ -3,6 +3,7 @@
 use nalgebra::SVector;
 
 use super::Weights;
+use super::law::Phase;
 use crate::error::{Error, Result};
 
 /// A weight schedule. Called once per learning step with the base weights and the error norm of
@@ -20,6 +21,11 @@ pub trait Schedule<const NQ: usize>: Send + Sync {
     /// Restore a state saved by [`state`](Schedule::state). Default: accepts only an empty one.
     fn restore(&mut self, state: &[f64]) -> Result<()> {
         crate::error::no_state("schedule state", state)
+    }
+    /// The distinct weights the schedule can use over a run, each with the phase it holds in
+    /// (for the convergence analysis). Default: the base weights throughout.
+    fn phases(&self, base: &Weights<NQ>) -> Vec<(Phase, Weights<NQ>)> {
+        vec![(Phase::Constant, *base)]
     }
 }
 
@@ -84,6 +90,17 @@ impl<const NQ: usize> Schedule<NQ> for SwitchR {
     }
     fn state(&self) -> Vec<f64> {
         vec![if self.switched { 1.0 } else { 0.0 }]
+    }
+    fn phases(&self, base: &Weights<NQ>) -> Vec<(Phase, Weights<NQ>)> {
+        let threshold = self.threshold;
+        let after = Weights {
+            r: SVector::from_element(self.r_after),
+            ..*base
+        };
+        vec![
+            (Phase::BeforeSwitch { threshold }, *base),
+            (Phase::AfterSwitch { threshold }, after),
+        ]
     }
     fn restore(&mut self, state: &[f64]) -> Result<()> {
         match state {

@@ -58,16 +58,16 @@ impl TwoLinkArm {
     }
 }
 
-impl Manipulator<2, 4, 2> for TwoLinkArm {
-    fn parameters(&self) -> SVector<f64, 2> {
-        SVector::from(self.inertia)
+impl Manipulator<2> for TwoLinkArm {
+    fn parameters(&self) -> &[f64] {
+        &self.inertia
     }
 
-    fn parameter_names(&self) -> [String; 2] {
-        ["I1".into(), "I2".into()]
+    fn parameter_names(&self) -> Vec<String> {
+        vec!["I1".into(), "I2".into()]
     }
 
-    fn mass_matrix<D: Scalar>(&self, q: &SVector<D, 2>, theta: &SVector<D, 2>) -> SMatrix<D, 2, 2> {
+    fn mass_matrix<D: Scalar>(&self, q: &SVector<D, 2>, theta: &[D]) -> SMatrix<D, 2, 2> {
         let [m1, m2] = self.m;
         let [lc1, lc2] = self.lc;
         let l1 = self.l1;
@@ -85,7 +85,7 @@ impl Manipulator<2, 4, 2> for TwoLinkArm {
         &self,
         q: &SVector<D, 2>,
         qd: &SVector<D, 2>,
-        _theta: &SVector<D, 2>,
+        _theta: &[D],
     ) -> SVector<D, 2> {
         let [m1, m2] = self.m;
         let [lc1, lc2] = self.lc;

@@ -43,9 +43,9 @@ use nalgebra::SVector;
 use rayon::prelude::*;
 
 use super::Scenario;
-use super::robot::{Models, RobotKind, per_joint};
-use super::runner::{Env, with_robot};
-use super::spec::{AlongSpec, AnalysisSpec, LawSpec, ParameterKind, ScheduleSpec};
+use super::robot::{Models, per_joint};
+use super::runner::{Env, on_robot};
+use super::spec::{AlongSpec, AnalysisSpec, LawSpec, ScheduleSpec};
 use crate::analysis::{
     Analysis, Analyzer, Complex, LearningGain, Method, ParameterBox, Settings, Setup, Verdict,
 };
@@ -534,16 +534,13 @@ impl Scenario {
     /// scenario or analysing it raises.
     pub fn analyze(&self, options: &AnalyzeOptions) -> Result<ScenarioAnalysis> {
         self.validate()?;
-        with_robot!(self, analyze_typed, options)
+        on_robot!(self, analyze_typed -> ScenarioAnalysis, options: &'t AnalyzeOptions = options)
     }
 
     /// Check the `[analysis]` box against the robot's parameters (part of
     /// [`check`](Self::check)).
-    pub(crate) fn check_analysis_box<const NP: usize>(
-        &self,
-        nominal: &SVector<f64, NP>,
-    ) -> Result<()> {
-        resolve_box::<NP>(self, &AnalyzeOptions::default(), nominal).map(|_| ())
+    pub(crate) fn check_analysis_box(&self, nominal: &[f64]) -> Result<()> {
+        resolve_box(self, &AnalyzeOptions::default(), nominal).map(|_| ())
     }
 }
 
@@ -571,11 +568,11 @@ fn selected_runs(s: &Scenario, options: &AnalyzeOptions) -> Result<Vec<usize>> {
 }
 
 /// The box of the options (a percent on the command line) or of the scenario's `[analysis]`.
-fn resolve_box<const NP: usize>(
+fn resolve_box(
     s: &Scenario,
     options: &AnalyzeOptions,
-    nominal: &SVector<f64, NP>,
-) -> Result<Option<(ParameterBox<NP>, BoxSummary)>> {
+    nominal: &[f64],
+) -> Result<Option<(ParameterBox, BoxSummary)>> {
     let spec = s.analysis.clone().unwrap_or_default();
     let samples = options.samples.or(spec.samples).unwrap_or(DEFAULT_SAMPLES);
     if options.no_box {
@@ -595,16 +592,22 @@ fn resolve_box<const NP: usize>(
         let p = check_percent(p).map_err(invalid("analysis.box_percent"))?;
         (ParameterBox::around(nominal, p / 100.0)?, Some(p))
     } else if let (Some(lo), Some(hi)) = (&spec.min, &spec.max) {
-        let bound = |field: &str, v: &[f64]| -> Result<[f64; NP]> {
-            v.try_into().map_err(|_| Error::ScenarioInvalid {
-                field: field.into(),
-                reason: format!(
-                    "has {} values; it needs one per parameter θ ({NP})",
-                    v.len()
-                ),
-            })
+        let np = nominal.len();
+        let bound = |field: &str, v: &[f64]| -> Result<()> {
+            if v.len() == np {
+                Ok(())
+            } else {
+                Err(Error::ScenarioInvalid {
+                    field: field.into(),
+                    reason: format!(
+                        "has {} values; it needs one per parameter θ ({np})",
+                        v.len()
+                    ),
+                })
+            }
         };
-        let (lo, hi) = (bound("analysis.min", lo)?, bound("analysis.max", hi)?);
+        bound("analysis.min", lo)?;
+        bound("analysis.max", hi)?;
         (
             ParameterBox::new(lo, hi).map_err(invalid("analysis.max"))?,
             None,
@@ -663,8 +666,8 @@ fn model_result<const NQ: usize, const NX: usize>(
 /// The box's worst point: the worst verdict, and among the points with it the largest
 /// spectral radius (divergent or asymptotic: the slowest, or fastest-growing, input) or the
 /// largest monotone norm (monotone: the slowest guaranteed contraction).
-fn worst_point<const NP: usize>(points: &[crate::analysis::SweepPoint<NP>]) -> usize {
-    let key = |p: &crate::analysis::SweepPoint<NP>| {
+fn worst_point(points: &[crate::analysis::SweepPoint]) -> usize {
+    let key = |p: &crate::analysis::SweepPoint| {
         let a = &p.analysis;
         let value = match a.verdict {
             Verdict::Monotone => a.monotone_norm,
@@ -691,8 +694,8 @@ struct Core {
 }
 
 /// Trial 0 of a scenario, linearized: what every analysis of its runs shares.
-struct FirstTrial<M, const NQ: usize, const NX: usize, const NP: usize> {
-    setup: Setup<M, NQ, NX, NP>,
+struct FirstTrial<M, const NQ: usize, const NX: usize> {
+    setup: Setup<M, NQ, NX>,
     lin_nominal: Linearization<NQ, NX>,
     lin_truth: Linearization<NQ, NX>,
     e0: Vec<SVector<f64, NX>>,
@@ -705,12 +708,12 @@ struct FirstTrial<M, const NQ: usize, const NX: usize, const NP: usize> {
     saturation: f64,
 }
 
-impl<M, const NQ: usize, const NX: usize, const NP: usize> FirstTrial<M, NQ, NX, NP>
+impl<M, const NQ: usize, const NX: usize> FirstTrial<M, NQ, NX>
 where
-    M: Manipulator<NQ, NX, NP> + 'static,
+    M: Manipulator<NQ> + 'static,
 {
     /// Simulate trial 0 of the selected runs on the true plant and linearize along it.
-    fn new<const NA: usize>(
+    fn new(
         s: &Scenario,
         env: &Env<M, NQ, NX>,
         selected: &[usize],
@@ -720,7 +723,7 @@ where
         let mut u0 = Vec::new();
         for &i in selected {
             u0 = s
-                .experiment_in::<M, NQ, NX, NP, NA>(env, i)?
+                .experiment_in::<M, NQ, NX>(env, i)?
                 .initial_input()?;
         }
         // Trial 0 as the plant runs it (saturating at its limit), linearized with the learner's
@@ -755,8 +758,8 @@ where
         let first_error: f64 = (0..NQ)
             .map(|j| e0.iter().map(|e| e[j] * e[j]).sum::<f64>().sqrt())
             .sum();
-        let lin_nominal = setup.linearize(nominal, &nominal.parameters())?;
-        let lin_truth = setup.linearize(truth, &truth.parameters())?;
+        let lin_nominal = setup.linearize(nominal, nominal.parameters())?;
+        let lin_truth = setup.linearize(truth, truth.parameters())?;
         let mut entries = Vec::new();
         for &i in selected {
             let spec = &s.runs[i];
@@ -864,37 +867,40 @@ where
     }
 }
 
-fn analyze_typed<M, const NQ: usize, const NX: usize, const NP: usize, const NA: usize>(
+fn analyze_typed<M, const NQ: usize, const NX: usize> (
     s: &Scenario,
     models: Models<M, NQ>,
     options: &AnalyzeOptions,
 ) -> Result<ScenarioAnalysis>
 where
-    M: Manipulator<NQ, NX, NP> + 'static,
+    M: Manipulator<NQ> + 'static,
 {
     let start = Instant::now();
     let selected = selected_runs(s, options)?;
-    let env = s.env::<M, NQ, NX, NP>(models)?;
+    let env = s.env::<M, NQ, NX>(models)?;
     let nominal = env.models.nominal.clone();
-    let parameter_box = resolve_box::<NP>(s, options, &nominal.parameters())?;
+    let parameter_box = resolve_box(s, options, nominal.parameters())?;
     let settings = options.settings_for(s);
-    let first = FirstTrial::new::<NA>(s, &env, &selected)?;
-    let box_lins: Vec<(SVector<f64, NP>, Linearization<NQ, NX>)> = match &parameter_box {
+    let first = FirstTrial::new(s, &env, &selected)?;
+    let box_lins: Vec<(Vec<f64>, Linearization<NQ, NX>)> = match &parameter_box {
         Some((bx, _)) => bx
             .points(settings.get_seed())?
             .into_par_iter()
-            .map(|theta| Ok((theta, first.setup.linearize(&nominal, &theta)?)))
+            .map(|theta| {
+                let lin = first.setup.linearize(&nominal, &theta)?;
+                Ok((theta, lin))
+            })
             .collect::<Result<_>>()?,
         None => Vec::new(),
     };
     let linearize_time = start.elapsed();
-    let lookup = |theta: &SVector<f64, NP>| -> Result<Linearization<NQ, NX>> {
-        match box_lins.iter().find(|(t, _)| t == theta) {
+    let lookup = |theta: &[f64]| -> Result<Linearization<NQ, NX>> {
+        match box_lins.iter().find(|(t, _)| t.as_slice() == theta) {
             Some((_, lin)) => Ok(lin.clone()),
             None => first.setup.linearize(&nominal, theta),
         }
     };
-    let true_theta: Vec<f64> = env.models.truth.parameters().iter().copied().collect();
+    let true_theta: Vec<f64> = env.models.truth.parameters().to_vec();
     let cores: Vec<Core> = first
         .distinct
         .par_iter()
@@ -1057,22 +1063,22 @@ impl Scenario {
     /// left to `qilc analyze`.
     pub fn predict_first_trials(&self, trials: usize) -> Result<FirstTrialPrediction> {
         self.validate()?;
-        with_robot!(self, predict_typed, trials)
+        on_robot!(self, predict_typed -> FirstTrialPrediction, trials: usize = trials)
     }
 }
 
-fn predict_typed<M, const NQ: usize, const NX: usize, const NP: usize, const NA: usize>(
+fn predict_typed<M, const NQ: usize, const NX: usize> (
     s: &Scenario,
     models: Models<M, NQ>,
     trials: usize,
 ) -> Result<FirstTrialPrediction>
 where
-    M: Manipulator<NQ, NX, NP> + 'static,
+    M: Manipulator<NQ> + 'static,
 {
     let start = Instant::now();
-    let env = s.env::<M, NQ, NX, NP>(models)?;
+    let env = s.env::<M, NQ, NX>(models)?;
     let selected: Vec<usize> = (0..s.runs.len()).collect();
-    let first = FirstTrial::new::<NA>(s, &env, &selected)?;
+    let first = FirstTrial::new(s, &env, &selected)?;
     let settings = Settings::default();
     let dense = first.lin_nominal.len() * NQ <= settings.get_dense_limit();
     type Core = (f64, Vec<f64>, Option<(f64, f64, Verdict)>);

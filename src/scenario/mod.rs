@@ -40,7 +40,7 @@ use serde::{Deserialize, Serialize};
 
 pub use presets::PANDA_HOME;
 pub use reference::reference_from_csv;
-pub use robot::{BUILTIN_ROBOTS, Builtin, Models, ResolvedRobot, RobotKind};
+pub use robot::{BUILTIN_ROBOTS, Builtin, Models, ResolvedRobot, RobotCache, RobotKind};
 pub use runner::{
     Band, RunResult, ScenarioPlant, ScenarioResult, SeedValues, TrialRow, TrialRows, quantile,
 };
@@ -85,6 +85,9 @@ pub struct Scenario {
     /// scenario file's (set by [`from_file`](Self::from_file)), else the current directory.
     #[serde(skip)]
     pub base_dir: Option<PathBuf>,
+    /// The resolved robot, kept between calls (not part of the scenario's value).
+    #[serde(skip)]
+    pub robot_cache: robot::RobotCache,
 }
 
 /// 1-based line and column of a byte offset.

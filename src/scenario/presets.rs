@@ -104,6 +104,7 @@ fn paper_setting(name: &str, description: &str, runs: Vec<RunSpec>) -> Scenario 
         runs,
         analysis: None,
         base_dir: None,
+        robot_cache: Default::default(),
     }
 }
 
@@ -359,6 +360,7 @@ fn panda_payload() -> Scenario {
         ],
         analysis: None,
         base_dir: None,
+        robot_cache: Default::default(),
     }
 }
 
@@ -416,5 +418,6 @@ fn ur5_swing() -> Scenario {
         ],
         analysis: None,
         base_dir: None,
+        robot_cache: Default::default(),
     }
 }

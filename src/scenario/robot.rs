@@ -3,13 +3,16 @@
 //! from it with the scenario's θ.
 
 use std::borrow::Cow;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 use super::Scenario;
-use super::spec::{ParameterKind, PayloadSpec};
+use super::spec::{ParameterKind, PayloadSpec, RobotSpec};
 use crate::error::{Error, Result};
 use crate::model::TwoLinkArm;
-use crate::model::serial::{JointLimits, Payload, SerialChain, actuated_joint_count};
+use crate::model::serial::{ParsedUrdf, Payload, SerialChain};
+pub use crate::robot::Models;
+use crate::robot::{Family, ModelSource};
 
 /// A robot shipped with qilc: name, URDF text, default root and tip.
 pub struct Builtin {
@@ -60,7 +63,8 @@ pub enum RobotKind {
     Urdf(ParameterKind),
 }
 
-/// The robot of a scenario, resolved: its kind, joint count, and for URDF robots the text.
+/// The robot of a scenario, resolved: its kind, joint count, and for URDF robots the text and
+/// its parse.
 #[derive(Debug, Clone)]
 pub struct ResolvedRobot {
     /// Model family.
@@ -69,6 +73,8 @@ pub struct ResolvedRobot {
     pub nq: usize,
     /// URDF text (empty for the paper arm).
     pub text: Cow<'static, str>,
+    /// The parsed URDF (none for the paper arm).
+    pub parsed: Option<Arc<ParsedUrdf>>,
     /// The file (or `robot:<name>`) the text came from.
     pub file: String,
     /// Root link.
@@ -77,18 +83,30 @@ pub struct ResolvedRobot {
     pub tip: String,
 }
 
-/// The typed models of a scenario: the true robot (the simulated plant), what the learner
-/// believes, and for URDF robots their limits and joint names.
-#[derive(Debug, Clone)]
-pub struct Models<M, const NQ: usize> {
-    /// The plant's model.
-    pub truth: M,
-    /// The learner's model.
-    pub nominal: M,
-    /// The URDF's limits (none for the paper arm).
-    pub limits: Option<JointLimits<NQ>>,
-    /// Joint names (`joint1`, … for the paper arm).
-    pub joint_names: Vec<String>,
+/// The scenario's resolved robot, kept so that its URDF is read and parsed once however many
+/// times the scenario is checked, run, analysed or stepped. Keyed on what resolving reads (the
+/// `[robot]` table and the base directory): a changed `[robot]` resolves again. Never part of
+/// a scenario's equality, text or fingerprint.
+#[derive(Default)]
+pub struct RobotCache(Mutex<Option<(RobotSpec, Option<PathBuf>, Arc<ResolvedRobot>)>>);
+
+impl Clone for RobotCache {
+    fn clone(&self) -> Self {
+        let inner = self.0.lock().map(|g| g.clone()).unwrap_or(None);
+        Self(Mutex::new(inner))
+    }
+}
+
+impl PartialEq for RobotCache {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl std::fmt::Debug for RobotCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("RobotCache")
+    }
 }
 
 fn invalid(field: &str, reason: impl Into<String>) -> Error {
@@ -109,8 +127,26 @@ pub(crate) fn per_joint<const N: usize>(field: &str, v: &[f64]) -> Result<[f64; 
 }
 
 impl Scenario {
-    /// Resolve the robot: which kind, how many joints, the URDF text. Errors name the field.
-    pub fn resolve_robot(&self) -> Result<ResolvedRobot> {
+    /// Resolve the robot: which kind, how many joints, the URDF text and its parse (read once
+    /// per scenario value and kept, see [`RobotCache`]). Errors name the field.
+    pub fn resolve_robot(&self) -> Result<Arc<ResolvedRobot>> {
+        let mut cache = self
+            .robot_cache
+            .0
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        if let Some((spec, dir, robot)) = cache.as_ref()
+            && *spec == self.robot
+            && *dir == self.base_dir
+        {
+            return Ok(robot.clone());
+        }
+        let robot = Arc::new(self.resolve_robot_uncached()?);
+        *cache = Some((self.robot.clone(), self.base_dir.clone(), robot.clone()));
+        Ok(robot)
+    }
+
+    fn resolve_robot_uncached(&self) -> Result<ResolvedRobot> {
         let r = &self.robot;
         let paper = [
             ("robot.m", r.m.is_some()),
@@ -143,6 +179,7 @@ impl Scenario {
                     kind: RobotKind::PaperArm,
                     nq: 2,
                     text: Cow::Borrowed(""),
+                    parsed: None,
                     file: String::new(),
                     root: String::new(),
                     tip: String::new(),
@@ -202,11 +239,13 @@ impl Scenario {
                 "missing: choose the uncertain parameters θ (\"payload\" or \"link_masses\")",
             )
         })?;
-        let nq = actuated_joint_count(&text, &file, &root, &tip)?;
+        let parsed = ParsedUrdf::parse(&text, &file)?;
+        let nq = parsed.joint_count(&root, &tip)?;
         Ok(ResolvedRobot {
             kind: RobotKind::Urdf(parameters),
             nq,
             text,
+            parsed: Some(Arc::new(parsed)),
             file,
             root,
             tip,
@@ -269,13 +308,16 @@ impl Scenario {
     }
 
     /// A URDF robot's true and nominal chains with `NP` parameters.
-    pub(crate) fn urdf_models<const NQ: usize, const NP: usize>(
+    pub(crate) fn urdf_models<const NQ: usize>(
         &self,
         robot: &ResolvedRobot,
-    ) -> Result<Models<SerialChain<NQ, NP>, NQ>> {
+    ) -> Result<Models<SerialChain<NQ>, NQ>> {
         let r = &self.robot;
-        let mut chain =
-            SerialChain::<NQ>::from_urdf_named(&robot.text, &robot.file, &robot.root, &robot.tip)?;
+        let parsed = robot
+            .parsed
+            .as_ref()
+            .ok_or_else(|| invalid("robot", "not a URDF robot"))?;
+        let mut chain = SerialChain::<NQ>::from_parsed(parsed, &robot.root, &robot.tip)?;
         if let Some(g) = r.gravity {
             chain = chain
                 .with_gravity(g)
@@ -312,14 +354,14 @@ impl Scenario {
                         "only with parameters = \"link_masses\"",
                     ));
                 }
-                let truth = chain.clone().with_parameters::<NP>(
+                let truth = chain.clone().with_parameters(
                     crate::model::serial::Parameters::payload(payload(
                         "robot.payload",
                         &r.payload,
                     )?),
                 )?;
                 let nominal =
-                    chain.with_parameters::<NP>(crate::model::serial::Parameters::payload(
+                    chain.with_parameters(crate::model::serial::Parameters::payload(
                         payload("nominal.payload", &self.nominal.payload)?,
                     ))?;
                 (truth, nominal)
@@ -331,14 +373,13 @@ impl Scenario {
                         "only with parameters = \"payload\"",
                     ));
                 }
-                let base =
-                    chain.with_parameters::<NP>(crate::model::serial::Parameters::link_masses())?;
-                let with = |field: &str, m: &Option<Vec<f64>>| -> Result<SerialChain<NQ, NP>> {
+                let base = chain.with_parameters(crate::model::serial::Parameters::link_masses())?;
+                let with = |field: &str, m: &Option<Vec<f64>>| -> Result<SerialChain<NQ>> {
                     match m {
                         None => Ok(base.clone()),
                         Some(m) => base
                             .clone()
-                            .with_theta(per_joint::<NP>(field, m)?)
+                            .with_theta(&per_joint::<NQ>(field, m)?)
                             .map_err(|e| invalid(field, e.to_string())),
                     }
                 };
@@ -360,3 +401,22 @@ impl Scenario {
         })
     }
 }
+
+impl ModelSource for Scenario {
+    fn family(&self) -> Result<Family> {
+        let robot = self.resolve_robot()?;
+        Ok(match robot.kind {
+            RobotKind::PaperArm => Family::PaperArm,
+            RobotKind::Urdf(_) => Family::Chain { joints: robot.nq },
+        })
+    }
+
+    fn paper_models(&self) -> Result<Models<TwoLinkArm, 2>> {
+        Scenario::paper_models(self)
+    }
+
+    fn chain_models<const NQ: usize>(&self) -> Result<Models<SerialChain<NQ>, NQ>> {
+        self.urdf_models::<NQ>(&*self.resolve_robot()?)
+    }
+}
+

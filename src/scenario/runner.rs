@@ -7,9 +7,9 @@ use std::time::Duration;
 use nalgebra::SVector;
 
 use super::Scenario;
-use super::robot::{Models, RobotKind, per_joint};
+use super::robot::{Models, per_joint};
 use super::spec::{
-    AlongSpec, ConstraintSpec, FilterSpec, FirstInputSpec, LawSpec, OutputSpec, ParameterKind,
+    AlongSpec, ConstraintSpec, FilterSpec, FirstInputSpec, LawSpec, OutputSpec,
     ScheduleSpec, SolverSpec,
 };
 use crate::discrete::{Pd, TorqueLimit};
@@ -17,7 +17,7 @@ use crate::error::{Error, Result};
 use crate::estimate::{Ekf, JointEstimator, JointSettings, Output, Ukf};
 use crate::experiment::{Experiment, FirstInput, LinearizeAlong, Run, TrialRecord};
 use crate::ilc::{
-    Clipped, Constant, Constraints, Dense, Interval, Ipm, Law, QIlc, Qp, Riccati, StepSolver,
+    Clipped, Constant, Constraints, Dense, Interval, Ipm, QIlc, Qp, Riccati, StepSolver,
     StepStatus, SwitchR, Weights,
 };
 use crate::model::Manipulator;
@@ -85,8 +85,8 @@ pub struct RunResult {
     pub name: String,
     /// Its figure group.
     pub group: String,
-    /// The law.
-    pub law: Law,
+    /// The law's name ([`LearningLaw::name`](crate::ilc::LearningLaw::name)).
+    pub law: &'static str,
     /// The estimator's name, if one ran.
     pub estimator: Option<&'static str>,
     /// One row per trial, trial 0 first.
@@ -157,48 +157,31 @@ pub fn quantile(sorted: &[f64], p: f64) -> f64 {
     sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo])
 }
 
-/// Call `$f::<M, NQ, NX, NP, NA>($scenario, models, $args…)` with the scenario's robot built
-/// at its concrete size: the paper arm, or a URDF chain of 1 to 7 joints with a payload
-/// (NP = 4) or its link masses (NP = NQ) as θ.
-macro_rules! with_robot {
-    ($scenario:expr, $f:ident $(, $arg:expr)*) => {{
-        let s: &Scenario = $scenario;
-        let robot = s.resolve_robot()?;
-        macro_rules! urdf {
-            ($nq:literal, $nx:literal, $np:literal, $na:literal) => {{
-                let models = s.urdf_models::<$nq, $np>(&robot)?;
-                $f::<crate::model::SerialChain<$nq, $np>, $nq, $nx, $np, $na>(s, models $(, $arg)*)
-            }};
+/// Run the generic function `$f::<M, NQ, NX>(scenario, models, args…)` on the scenario's
+/// robot at its size, through the robot boundary ([`crate::robot::dispatch`]): the paper arm or
+/// a URDF chain, whatever θ it holds. Arguments are `name: Type = value` (types may borrow for
+/// `'t`).
+macro_rules! on_robot {
+    ($scenario:expr, $f:ident -> $out:ty $(, $name:ident : $ty:ty = $val:expr)*) => {{
+        struct Task<'t> {
+            scenario: &'t Scenario,
+            $($name: $ty,)*
         }
-        match (robot.kind, robot.nq) {
-            (RobotKind::PaperArm, _) => {
-                let models = s.paper_models()?;
-                $f::<crate::model::TwoLinkArm, 2, 4, 2, 6>(s, models $(, $arg)*)
+        impl crate::robot::ModelTask for Task<'_> {
+            type Output = $out;
+            fn run<M: crate::model::Manipulator<NQ> + 'static, const NQ: usize, const NX: usize>(
+                self,
+                models: crate::robot::Models<M, NQ>,
+            ) -> Result<$out> {
+                $f::<M, NQ, NX>(self.scenario, models $(, self.$name)*)
             }
-            (RobotKind::Urdf(ParameterKind::Payload), 1) => urdf!(1, 2, 4, 6),
-            (RobotKind::Urdf(ParameterKind::Payload), 2) => urdf!(2, 4, 4, 8),
-            (RobotKind::Urdf(ParameterKind::Payload), 3) => urdf!(3, 6, 4, 10),
-            (RobotKind::Urdf(ParameterKind::Payload), 4) => urdf!(4, 8, 4, 12),
-            (RobotKind::Urdf(ParameterKind::Payload), 5) => urdf!(5, 10, 4, 14),
-            (RobotKind::Urdf(ParameterKind::Payload), 6) => urdf!(6, 12, 4, 16),
-            (RobotKind::Urdf(ParameterKind::Payload), 7) => urdf!(7, 14, 4, 18),
-            (RobotKind::Urdf(ParameterKind::LinkMasses), 1) => urdf!(1, 2, 1, 3),
-            (RobotKind::Urdf(ParameterKind::LinkMasses), 2) => urdf!(2, 4, 2, 6),
-            (RobotKind::Urdf(ParameterKind::LinkMasses), 3) => urdf!(3, 6, 3, 9),
-            (RobotKind::Urdf(ParameterKind::LinkMasses), 4) => urdf!(4, 8, 4, 12),
-            (RobotKind::Urdf(ParameterKind::LinkMasses), 5) => urdf!(5, 10, 5, 15),
-            (RobotKind::Urdf(ParameterKind::LinkMasses), 6) => urdf!(6, 12, 6, 18),
-            (RobotKind::Urdf(ParameterKind::LinkMasses), 7) => urdf!(7, 14, 7, 21),
-            (_, nq) => Err(Error::ScenarioInvalid {
-                field: "robot".into(),
-                reason: format!(
-                    "the chain has {nq} actuated joints; scenarios handle 1 to 7 (use the library's SerialChain<{nq}> directly)"
-                ),
-            }),
         }
+        let scenario: &Scenario = $scenario;
+        crate::robot::dispatch(scenario, Task { scenario, $($name: $val,)* })
     }};
 }
-pub(crate) use with_robot;
+pub(crate) use on_robot;
+
 
 /// What the scenario's memory guard names.
 const SCENARIO_MEMORY: &str =
@@ -223,16 +206,20 @@ fn per_state<const NX: usize>(field: &str, v: &[f64]) -> Result<[f64; NX]> {
     })
 }
 
-/// A per-parameter list (`NP` values).
-fn per_parameter<const NP: usize>(field: &str, v: &[f64], names: &[String]) -> Result<[f64; NP]> {
-    v.try_into().map_err(|_| Error::ScenarioInvalid {
-        field: field.into(),
-        reason: format!(
-            "has {} values; it needs one per parameter ({NP}: {})",
-            v.len(),
-            names.join(", ")
-        ),
-    })
+/// A per-parameter list (one value per name of `names`).
+fn per_parameter<'v>(field: &str, v: &'v [f64], names: &[String]) -> Result<&'v [f64]> {
+    if v.len() != names.len() {
+        return Err(Error::ScenarioInvalid {
+            field: field.into(),
+            reason: format!(
+                "has {} values; it needs one per parameter ({}: {})",
+                v.len(),
+                names.len(),
+                names.join(", ")
+            ),
+        });
+    }
+    Ok(v)
 }
 
 /// The typed setting of a scenario shared by its runs.
@@ -257,14 +244,17 @@ pub const MODEL_ALLOWANCE: u128 = 1 << 20;
 impl Scenario {
     /// The typed setting: reference (checked against the URDF's position limits), servo
     /// (checked for sampled stability along the reference), limits and noise.
-    pub(crate) fn env<M, const NQ: usize, const NX: usize, const NP: usize>(
+    pub(crate) fn env<M, const NQ: usize, const NX: usize>(
         &self,
         models: Models<M, NQ>,
     ) -> Result<Env<M, NQ, NX>>
     where
-        M: Manipulator<NQ, NX, NP>,
+        M: Manipulator<NQ>,
     {
-        crate::memory::check(SCENARIO_MEMORY, self.memory_estimate::<NQ, NX, NP>())?;
+        crate::memory::check(
+            SCENARIO_MEMORY,
+            self.memory_estimate(NQ, models.nominal.parameter_count()),
+        )?;
         let reference = self.reference_for::<NQ>()?;
         if let Some(l) = &models.limits {
             self.check_reference_limits(&reference, l, &models.joint_names)?;
@@ -330,13 +320,14 @@ impl Scenario {
     /// Monte-Carlo sweep runs at once, plus the result the runs leave and the values the
     /// sweep keeps per seed. A fixed [`MODEL_ALLOWANCE`] per thread covers what does not grow
     /// with the run: the parsed URDF, the models and the solvers' fixed set-up.
-    pub fn memory_estimate<const NQ: usize, const NX: usize, const NP: usize>(&self) -> u128 {
+    pub fn memory_estimate(&self, joints: usize, parameters: usize) -> u128 {
         let n = self.grid.samples as u128 + 1;
-        let (nq, nx, na) = (NQ as u128, NX as u128, (NX + NP) as u128);
+        let (nq, nx, np) = (joints as u128, 2 * joints as u128, parameters as u128);
+        let na = nx + np;
         let trials = self.learning.trials as u128 + 1;
         let mut per_run = n * 3 * nq // reference
             + 3 * n * (2 * nq + 2 * nx) // this trial, the last, and the recorder's copies
-            + trials * (4 * nq + NP as u128 + 32) // records
+            + trials * (4 * nq + np + 32) // records
             + n * (nx * nx + nx * nq + nx) // linearization and the trajectory along it
             + n * (nq * nx + 2 * nq); // Riccati gains and the step
         let mut worst_solver = 0u128;
@@ -369,7 +360,7 @@ impl Scenario {
         let runs = self.runs.len() as u128;
         let results = n * row(nq)
             + runs
-                * (3 * n * row(nq) + n * row(nx) + trials * (256 + 4 * row(nq) + row(NP as u128)));
+                * (3 * n * row(nq) + n * row(nx) + trials * (256 + 4 * row(nq) + row(np)));
         crate::memory::bytes(per_run, 8)
             .saturating_add(results)
             .saturating_add(MODEL_ALLOWANCE)
@@ -466,15 +457,13 @@ impl Scenario {
         M,
         const NQ: usize,
         const NX: usize,
-        const NP: usize,
-        const NA: usize,
     >(
         &self,
         env: &Env<M, NQ, NX>,
         index: usize,
-    ) -> Result<Experiment<'o, M, NQ, NX, NP>>
+    ) -> Result<Experiment<'o, M, NQ, NX>>
     where
-        M: Manipulator<NQ, NX, NP> + 'o,
+        M: Manipulator<NQ> + 'o,
     {
         let spec = self.runs.get(index).ok_or(Error::ScenarioInvalid {
             field: format!("run[{index}]"),
@@ -622,40 +611,40 @@ impl Scenario {
             OutputSpec::Smoothed => Output::Smoothed,
             OutputSpec::Repeatable => Output::Repeatable,
         };
-        let settings = JointSettings::<NX, NP>::new(sigma)
+        let settings = JointSettings::<NX>::new(sigma)
             .state_process_std(per_state::<NX>(
                 &field("estimator.state_process_std"),
                 &e.state_process_std,
             )?)
-            .parameter_process_std(per_parameter::<NP>(
+            .parameter_process_std(per_parameter(
                 &field("estimator.parameter_process_std"),
                 &e.parameter_process_std,
                 &names,
             )?)
             .output(output)
             .positive_parameters(env.models.nominal.positive_parameters());
-        let prior = per_parameter::<NP>(&field("estimator.prior_std"), &e.prior_std, &names)?;
-        let theta0: [f64; NP] = env.models.nominal.parameters().into();
+        let prior = per_parameter(&field("estimator.prior_std"), &e.prior_std, &names)?;
+        let theta0 = env.models.nominal.parameters();
         let f = field("estimator");
         Ok(match e.filter {
             FilterSpec::Ukf => exp.estimator(
-                JointEstimator::<Ukf, NQ, NX, NP, NA>::new(Ukf::default(), theta0, prior, settings)
+                JointEstimator::<Ukf, NQ, NX>::new(Ukf::default(), theta0, prior, settings)
                     .map_err(invalid(f))?,
             ),
             FilterSpec::Ekf => exp.estimator(
-                JointEstimator::<Ekf, NQ, NX, NP, NA>::new(Ekf::new(), theta0, prior, settings)
+                JointEstimator::<Ekf, NQ, NX>::new(Ekf::new(), theta0, prior, settings)
                     .map_err(invalid(f))?,
             ),
         })
     }
 
     /// The simulated plant (fresh noise generator from the seed).
-    pub(crate) fn plant_in<M, const NQ: usize, const NX: usize, const NP: usize>(
+    pub(crate) fn plant_in<M, const NQ: usize, const NX: usize>(
         &self,
         env: &Env<M, NQ, NX>,
-    ) -> Result<SimulatedPlant<M, NQ, NX, NP>>
+    ) -> Result<SimulatedPlant<M, NQ, NX>>
     where
-        M: Manipulator<NQ, NX, NP>,
+        M: Manipulator<NQ>,
     {
         let plant =
             SimulatedPlant::new(env.models.truth.clone(), env.plant_servo).seed(self.plant.seed);
@@ -675,13 +664,13 @@ impl Scenario {
     /// with its own closure (≈ 90 s of release build per caller on 2 cores).
     fn run_dyn(&self, progress: &mut dyn FnMut(usize, &TrialRow)) -> Result<ScenarioResult> {
         self.validate()?;
-        with_robot!(self, run_typed, progress)
+        on_robot!(self, run_typed -> ScenarioResult, progress: &'t mut dyn FnMut(usize, &TrialRow) = progress)
     }
 
     /// Check everything a run needs, building every run's experiment once (no trial runs).
     pub fn check(&self) -> Result<()> {
         self.validate()?;
-        with_robot!(self, check_typed)
+        on_robot!(self, check_typed -> ())
     }
 
     /// The memory estimate of a run of this scenario in bytes
@@ -691,7 +680,7 @@ impl Scenario {
     /// grows with the grid.
     pub fn memory_needed(&self) -> Result<u128> {
         self.validate()?;
-        with_robot!(self, memory_typed)
+        on_robot!(self, memory_typed -> u128)
     }
 }
 
@@ -737,31 +726,31 @@ impl<P: Plant<NQ, NX>, const NQ: usize, const NX: usize> Plant<NQ, NX>
     }
 }
 
-fn check_typed<M, const NQ: usize, const NX: usize, const NP: usize, const NA: usize>(
+fn check_typed<M, const NQ: usize, const NX: usize> (
     s: &Scenario,
     models: Models<M, NQ>,
 ) -> Result<()>
 where
-    M: Manipulator<NQ, NX, NP> + 'static,
+    M: Manipulator<NQ> + 'static,
 {
-    let env = s.env::<M, NQ, NX, NP>(models)?;
+    let env = s.env::<M, NQ, NX>(models)?;
     for i in 0..s.runs.len() {
-        s.experiment_in::<M, NQ, NX, NP, NA>(&env, i)?
+        s.experiment_in::<M, NQ, NX>(&env, i)?
             .initial_input()?;
     }
-    s.plant_in::<M, NQ, NX, NP>(&env)?;
-    s.check_analysis_box::<NP>(&env.models.nominal.parameters())?;
+    s.plant_in::<M, NQ, NX>(&env)?;
+    s.check_analysis_box(env.models.nominal.parameters())?;
     Ok(())
 }
 
-fn memory_typed<M, const NQ: usize, const NX: usize, const NP: usize, const NA: usize>(
+fn memory_typed<M, const NQ: usize, const NX: usize> (
     s: &Scenario,
     _models: Models<M, NQ>,
 ) -> Result<u128>
 where
-    M: Manipulator<NQ, NX, NP> + 'static,
+    M: Manipulator<NQ> + 'static,
 {
-    Ok(s.memory_estimate::<NQ, NX, NP>())
+    Ok(s.memory_estimate(NQ, _models.nominal.parameter_count()))
 }
 
 /// The largest excess (N·m, ≥ 0) of a trial's servo command over the actuator limit, or of a
@@ -789,19 +778,19 @@ fn rows<const N: usize>(v: &[SVector<f64, N>]) -> Vec<Vec<f64>> {
     v.iter().map(|x| x.iter().copied().collect()).collect()
 }
 
-fn run_typed<M, const NQ: usize, const NX: usize, const NP: usize, const NA: usize>(
+fn run_typed<M, const NQ: usize, const NX: usize> (
     s: &Scenario,
     models: Models<M, NQ>,
     progress: &mut dyn FnMut(usize, &TrialRow),
 ) -> Result<ScenarioResult>
 where
-    M: Manipulator<NQ, NX, NP> + 'static,
+    M: Manipulator<NQ> + 'static,
 {
-    let env = s.env::<M, NQ, NX, NP>(models)?;
+    let env = s.env::<M, NQ, NX>(models)?;
     let mut out = Vec::with_capacity(s.runs.len());
     for (i, spec) in s.runs.iter().enumerate() {
         let mut plant = Recording {
-            inner: s.plant_in::<M, NQ, NX, NP>(&env)?,
+            inner: s.plant_in::<M, NQ, NX>(&env)?,
             servo: &env.servo,
             limit: env.torque_limit,
             rate: env.rate_limit,
@@ -810,7 +799,7 @@ where
             last_command: Vec::new(),
         };
         let run: Run<NQ, NX> = s
-            .experiment_in::<M, NQ, NX, NP, NA>(&env, i)?
+            .experiment_in::<M, NQ, NX>(&env, i)?
             .observe(|rec| progress(i, &TrialRow::from_record(rec)))
             .run(&mut plant)?;
         let mut trials: Vec<TrialRow> = run.trials.iter().map(TrialRow::from_record).collect();
@@ -853,16 +842,16 @@ where
 /// How good a learned input is beyond one noise realisation: Σ_j ‖e_θ,j‖₂ of the true states
 /// when `u` is replayed without measurement noise, and the mean over `replays` noisy trials
 /// (seeds `1000, 1001, …`).
-fn replay_typed<M, const NQ: usize, const NX: usize, const NP: usize, const NA: usize>(
+fn replay_typed<M, const NQ: usize, const NX: usize> (
     s: &Scenario,
     models: Models<M, NQ>,
     u: &[Vec<f64>],
     replays: usize,
 ) -> Result<(f64, f64)>
 where
-    M: Manipulator<NQ, NX, NP> + 'static,
+    M: Manipulator<NQ> + 'static,
 {
-    let env = s.env::<M, NQ, NX, NP>(models)?;
+    let env = s.env::<M, NQ, NX>(models)?;
     let u: Vec<SVector<f64, NQ>> = u
         .iter()
         .map(|row| per_joint::<NQ>("replayed input", row).map(SVector::from))
@@ -881,12 +870,12 @@ where
             })
             .sum()
     };
-    let clean = SimulatedPlant::<M, NQ, NX, NP>::new(env.models.truth.clone(), env.plant_servo)
+    let clean = SimulatedPlant::<M, NQ, NX>::new(env.models.truth.clone(), env.plant_servo)
         .run_trial(reference, &u)?;
     let clean = norm(clean);
     let mut mean = 0.0;
     for k in 0..replays {
-        let mut plant = s.plant_in::<M, NQ, NX, NP>(&env)?.seed(1000 + k as u64);
+        let mut plant = s.plant_in::<M, NQ, NX>(&env)?.seed(1000 + k as u64);
         mean += norm(plant.run_trial(reference, &u)?) / replays as f64;
     }
     Ok((clean, mean))
@@ -897,7 +886,7 @@ impl Scenario {
     /// norm over `replays` seeds)`.
     pub fn replay(&self, u: &[Vec<f64>], replays: usize) -> Result<(f64, f64)> {
         self.validate()?;
-        with_robot!(self, replay_typed, u, replays)
+        on_robot!(self, replay_typed -> (f64, f64), u: &'t [Vec<f64>] = u, replays: usize = replays)
     }
 
     /// Per Monte-Carlo seed in `seeds`, per run, per trial: Σ_j ‖e_θ,j‖₂ (∞ once a run has
@@ -1066,15 +1055,15 @@ impl ScenarioPlant {
     }
 }
 
-fn plant_typed<M, const NQ: usize, const NX: usize, const NP: usize, const NA: usize>(
+fn plant_typed<M, const NQ: usize, const NX: usize> (
     s: &Scenario,
     models: Models<M, NQ>,
 ) -> Result<ScenarioPlant>
 where
-    M: Manipulator<NQ, NX, NP> + 'static,
+    M: Manipulator<NQ> + 'static,
 {
-    let env = s.env::<M, NQ, NX, NP>(models)?;
-    let mut plant = s.plant_in::<M, NQ, NX, NP>(&env)?;
+    let env = s.env::<M, NQ, NX>(models)?;
+    let mut plant = s.plant_in::<M, NQ, NX>(&env)?;
     let reference = env.reference.clone();
     Ok(ScenarioPlant {
         trial: Box::new(move |u: &[Vec<f64>]| {
@@ -1096,6 +1085,6 @@ impl Scenario {
     /// The simulated robot of the scenario (true model, saturation, noise from `plant.seed`).
     pub fn simulated_plant(&self) -> Result<ScenarioPlant> {
         self.validate()?;
-        with_robot!(self, plant_typed)
+        on_robot!(self, plant_typed -> ScenarioPlant)
     }
 }

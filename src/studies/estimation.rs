@@ -37,7 +37,7 @@ pub struct EstimationPreset {
     /// Prior σ of `ln I`.
     pub inertia_log_std: [f64; 2],
     /// Filter noise settings (measurement σ is taken from `noise_std`).
-    pub settings: JointSettings<4, 2>,
+    pub settings: JointSettings<4>,
     /// Samples of start-up excluded from [`FilterResult::rms_theta_after_startup`]: the arm
     /// starts at rest, and over the first few samples its motion is far below the noise, so no
     /// filter can know the inertias yet and the whole-horizon RMS is dominated by those
@@ -163,7 +163,7 @@ impl EstimationPreset {
         let reference = Reference::from_samples(&grid, zeros.clone(), zeros)?;
         let servo = Pd::none();
         let u = vec![SVector::from(self.torque); self.samples];
-        let mut settings = self.settings;
+        let mut settings = self.settings.clone();
         settings.measurement_std = SVector::from(self.noise_std);
         let nominal = self.truth.with_inertias(self.initial_inertia);
         let true_theta = SVector::from(self.truth.inertia);
@@ -192,14 +192,14 @@ impl EstimationPreset {
             let filters = vec![
                 self.run_filter(
                     Ekf::new(),
-                    settings,
+                    settings.clone(),
                     &nominal,
                     &servo,
                     &reference,
                     &u,
                     &data,
                 )?,
-                self.run_filter(self.ukf, settings, &nominal, &servo, &reference, &u, &data)?,
+                self.run_filter(self.ukf, settings.clone(), &nominal, &servo, &reference, &u, &data)?,
             ];
             for (sum, f) in summary.iter_mut().zip(&filters) {
                 sum.rms_state += f.rms_state / k;
@@ -227,7 +227,7 @@ impl EstimationPreset {
     fn run_filter<F: GaussianFilter>(
         &self,
         filter: F,
-        settings: JointSettings<4, 2>,
+        settings: JointSettings<4>,
         nominal: &TwoLinkArm,
         servo: &Pd<2>,
         reference: &Reference<2>,
@@ -235,21 +235,21 @@ impl EstimationPreset {
         data: &TrialData<2, 4>,
     ) -> Result<FilterResult> {
         let name = filter.name();
-        let mut est: JointEstimator<F, 2, 4, 2, 6> =
-            JointEstimator::new(filter, self.initial_inertia, self.inertia_log_std, settings)?;
+        let mut est: JointEstimator<F, 2, 4> =
+            JointEstimator::new(filter, &self.initial_inertia, &self.inertia_log_std, settings)?;
         let trial = est.filter_trial(nominal, servo, reference, u, data)?;
         let truth = data.truth.clone().unwrap_or_default();
         let states: Vec<_> = trial.run.filtered[1..]
             .iter()
-            .map(JointEstimator::<F, 2, 4, 2, 6>::states_of)
+            .map(JointEstimator::<F, 2, 4>::states_of)
             .collect();
         let smoothed: Vec<_> = trial.smoothed[1..]
             .iter()
-            .map(JointEstimator::<F, 2, 4, 2, 6>::states_of)
+            .map(JointEstimator::<F, 2, 4>::states_of)
             .collect();
         let theta: Vec<_> = trial.run.filtered[1..]
             .iter()
-            .map(|b| est.theta_of(b))
+            .map(|b| SVector::from_column_slice(&est.theta_of(b)))
             .collect();
         let true_theta = SVector::from(self.truth.inertia);
         let init_err = (SVector::from(self.initial_inertia) - true_theta).abs();
@@ -284,11 +284,12 @@ impl EstimationPreset {
 
 impl EstimationStudy {
     /// The CSV of the study, header
-    /// `t,filter,q1,q2,qd1,qd2,q1_hat,q2_hat,qd1_hat,qd2_hat,i1_hat,i2_hat` (true states, filtered
-    /// estimates and inertia estimates per sample `t = 1..N`, time in seconds).
+    /// `t,filter,q1,q2,qd1,qd2,q1_hat,q2_hat,qd1_hat,qd2_hat,I1_hat,I2_hat` (true states,
+    /// filtered estimates and inertia estimates per sample `t = 1..N`, time in seconds; the
+    /// parameter columns are `<parameter name>_hat`, as in `trials.csv`).
     pub fn states_csv(&self) -> String {
         let mut out =
-            String::from("t,filter,q1,q2,qd1,qd2,q1_hat,q2_hat,qd1_hat,qd2_hat,i1_hat,i2_hat\n");
+            String::from("t,filter,q1,q2,qd1,qd2,q1_hat,q2_hat,qd1_hat,qd2_hat,I1_hat,I2_hat\n");
         let truth = self.data.truth.clone().unwrap_or_default();
         for f in &self.filters {
             for (k, ((x, xh), th)) in truth.iter().zip(&f.states).zip(&f.theta).enumerate() {
@@ -423,7 +424,7 @@ impl EstimationSpec {
             settings: JointSettings {
                 measurement_std: SVector::from(self.noise_std),
                 state_process_std: SVector::from(self.state_process_std),
-                parameter_process_std: SVector::from(self.parameter_process_std),
+                parameter_process_std: self.parameter_process_std.to_vec(),
                 ..d.settings
             },
             startup: self.startup,
@@ -449,8 +450,8 @@ impl From<&EstimationPreset> for EstimationSpec {
             inertia_log_std: p.inertia_log_std,
             state_process_std: v4(&p.settings.state_process_std),
             parameter_process_std: [
-                p.settings.parameter_process_std[0],
-                p.settings.parameter_process_std[1],
+                p.settings.parameter_std(0),
+                p.settings.parameter_std(1),
             ],
             startup: p.startup,
             seed: p.seed,

@@ -15,11 +15,11 @@ pub struct Lti {
     pub k: [f64; 2],
 }
 
-impl Manipulator<2, 4, 2> for Lti {
-    fn parameters(&self) -> SVector<f64, 2> {
-        SVector::from(self.m)
+impl Manipulator<2> for Lti {
+    fn parameters(&self) -> &[f64] {
+        &self.m
     }
-    fn mass_matrix<D: Scalar>(&self, _q: &SVector<D, 2>, th: &SVector<D, 2>) -> SMatrix<D, 2, 2> {
+    fn mass_matrix<D: Scalar>(&self, _q: &SVector<D, 2>, th: &[D]) -> SMatrix<D, 2, 2> {
         let z = D::from(0.0);
         SMatrix::from([[th[0], z], [z, th[1]]])
     }
@@ -27,7 +27,7 @@ impl Manipulator<2, 4, 2> for Lti {
         &self,
         q: &SVector<D, 2>,
         qd: &SVector<D, 2>,
-        _th: &SVector<D, 2>,
+        _th: &[D],
     ) -> SVector<D, 2> {
         SVector::from_fn(|j, _| qd[j] * self.c[j] + q[j] * self.k[j])
     }

@@ -54,7 +54,7 @@ pub fn arm_step_case(nominal: [f64; 2], grid: &Grid) -> StepCase<2, 4> {
         .map(|t| nominal.gravity(&reference.q(t), &theta))
         .collect();
     let traj = StepMap::new(&truth, &servo, grid.dt())
-        .simulate(&reference, &u, &truth.parameters())
+        .simulate(&reference, &u, truth.parameters())
         .unwrap();
     let lin = StepMap::new(&nominal, &servo, grid.dt())
         .linearize(&reference, &traj.states, &u, &theta)

@@ -1,8 +1,8 @@
 //! Any serial manipulator: spatial algebra, RNEA and CRBA over dual numbers, the uncertain
 //! parameters, and URDF loading (DESIGN.md §8).
 //!
-//! [`SerialChain<NQ, NP>`] is a [`Manipulator`] with `NQ` actuated joints (revolute,
-//! continuous or prismatic, about any axis) and `NP` uncertain parameters θ selected from its
+//! [`SerialChain<NQ>`] is a [`Manipulator`] with `NQ` actuated joints (revolute,
+//! continuous or prismatic, about any axis) and uncertain parameters θ selected from its
 //! links' standard inertial parameters ([`Parameters`]). The chain is data — joint frames,
 //! body inertias, limits, friction, all `f64` and immutable once built — and the algorithms are
 //! functions of `(chain, q, q̇, θ)` over any scalar `D`, on stack arrays:
@@ -39,7 +39,7 @@ use std::sync::Arc;
 use nalgebra::{SMatrix, SVector, Vector3};
 
 pub use parameters::{Parameters, Payload, StandardParameter};
-pub use urdf::{ChainInfo, JointInfo, JointKind, LinkInfo, LinkRole};
+pub use urdf::{ChainInfo, JointInfo, JointKind, LinkInfo, LinkRole, ParsedUrdf};
 
 use dynamics::Tree;
 use parameters::Slot;
@@ -67,7 +67,7 @@ pub struct JointLimits<const NQ: usize> {
 /// [`from_urdf`](Self::from_urdf), then choose θ with [`with_payload`](Self::with_payload),
 /// [`with_link_masses`](Self::with_link_masses) or [`with_parameters`](Self::with_parameters).
 #[derive(Debug, Clone)]
-pub struct SerialChain<const NQ: usize, const NP: usize = 0> {
+pub struct SerialChain<const NQ: usize> {
     /// Fixed transform from the parent body's frame to joint `i`'s frame (axis = z).
     tree: [Transform; NQ],
     prismatic: [bool; NQ],
@@ -76,9 +76,9 @@ pub struct SerialChain<const NQ: usize, const NP: usize = 0> {
     /// The nominal inertias of the bodies (before any parameter selection).
     nominal: [SpatialInertia<f64>; NQ],
     slots: Arc<Vec<Slot>>,
-    theta: SVector<f64, NP>,
+    theta: Vec<f64>,
     names: Arc<Vec<String>>,
-    positive: [bool; NP],
+    positive: Vec<bool>,
     gravity: Vector3<f64>,
     damping: SVector<f64, NQ>,
     coulomb: SVector<f64, NQ>,
@@ -91,17 +91,25 @@ pub struct SerialChain<const NQ: usize, const NP: usize = 0> {
 /// The number of actuated joints on the path `root` → `tip` of a URDF, to choose `NQ` at run
 /// time (the command line dispatches on it). Errors as [`SerialChain::from_urdf_named`].
 pub fn actuated_joint_count(text: &str, file: &str, root: &str, tip: &str) -> Result<usize> {
-    match SerialChain::<1>::from_urdf_named(text, file, root, tip) {
+    ParsedUrdf::parse(text, file)?.joint_count(root, tip)
+}
+
+impl ParsedUrdf {
+    /// The number of actuated joints on the path `root` → `tip` (errors as
+    /// [`SerialChain::from_parsed`]).
+    pub fn joint_count(&self, root: &str, tip: &str) -> Result<usize> {
+        match SerialChain::<1>::from_parsed(self, root, tip) {
         Ok(_) => Ok(1),
         Err(Error::Urdf {
             problem: UrdfProblem::JointCount { found, .. },
             ..
         }) if found != 1 => Ok(found),
-        Err(e) => Err(e),
+            Err(e) => Err(e),
+        }
     }
 }
 
-impl<const NQ: usize> SerialChain<NQ, 0> {
+impl<const NQ: usize> SerialChain<NQ> {
     /// Load the chain from `root` to `tip` of a URDF file (errors name the file and element;
     /// see [`UrdfProblem`]).
     pub fn from_urdf(path: impl AsRef<std::path::Path>, root: &str, tip: &str) -> Result<Self> {
@@ -120,16 +128,22 @@ impl<const NQ: usize> SerialChain<NQ, 0> {
 
     /// Load from URDF text, naming it `file` in errors.
     pub fn from_urdf_named(text: &str, file: &str, root: &str, tip: &str) -> Result<Self> {
-        let built = urdf::build::<NQ>(text, file, root, tip)?;
+        Self::from_parsed(&ParsedUrdf::parse(text, file)?, root, tip)
+    }
+
+    /// Build the chain `root` → `tip` from an already parsed URDF (no text is read or parsed
+    /// again: cheap, for building the same robot at several sizes or many times).
+    pub fn from_parsed(urdf: &ParsedUrdf, root: &str, tip: &str) -> Result<Self> {
+        let built = urdf::build::<NQ>(urdf, root, tip)?;
         let chain = SerialChain {
             tree: built.tree,
             prismatic: built.prismatic,
             fixed: built.inertia,
             nominal: built.inertia,
             slots: Arc::new(Vec::new()),
-            theta: SVector::zeros(),
+            theta: Vec::new(),
             names: Arc::new(Vec::new()),
-            positive: [true; 0],
+            positive: Vec::new(),
             gravity: Vector3::new(0.0, 0.0, -9.81),
             damping: built.damping,
             coulomb: built.coulomb,
@@ -143,11 +157,11 @@ impl<const NQ: usize> SerialChain<NQ, 0> {
     }
 }
 
-impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
-    /// Choose the uncertain parameters θ (`K` of them; [`Parameters`]). Errors: a selection of
-    /// another size, an unknown link, a payload with a non-positive mass
-    /// ([`Error::Urdf`] with [`UrdfProblem::Parameters`]).
-    pub fn with_parameters<const K: usize>(self, p: Parameters) -> Result<SerialChain<NQ, K>> {
+impl<const NQ: usize> SerialChain<NQ> {
+    /// Choose the uncertain parameters θ ([`Parameters`]), replacing any earlier choice.
+    /// Errors: an unknown link, a payload with a non-positive mass ([`Error::Urdf`] with
+    /// [`UrdfProblem::Parameters`]).
+    pub fn with_parameters(self, p: Parameters) -> Result<SerialChain<NQ>> {
         let bad = |reason: String| Error::Urdf {
             file: self.info.file.clone(),
             element: "parameter selection".into(),
@@ -225,21 +239,15 @@ impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
                 }
             }
         }
-        if slots.len() != K {
-            return Err(bad(format!(
-                "the selection has {} parameters, the chain type expects NP = {K}",
-                slots.len()
-            )));
-        }
         Ok(SerialChain {
             tree: self.tree,
             prismatic: self.prismatic,
             fixed,
             nominal: self.nominal,
             slots: Arc::new(slots),
-            theta: SVector::from_iterator(theta),
+            theta,
             names: Arc::new(names),
-            positive: std::array::from_fn(|k| positive[k]),
+            positive,
             gravity: self.gravity,
             damping: self.damping,
             coulomb: self.coulomb,
@@ -251,18 +259,26 @@ impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
     }
 
     /// θ = a payload on the tip link, `[m, m c_x, m c_y, m c_z]` (tip link frame).
-    pub fn with_payload(self, payload: Payload) -> Result<SerialChain<NQ, 4>> {
-        self.with_parameters::<4>(Parameters::payload(payload))
+    pub fn with_payload(self, payload: Payload) -> Result<SerialChain<NQ>> {
+        self.with_parameters(Parameters::payload(payload))
     }
 
     /// θ = each moving body's mass (its standard parameters scaled with it).
-    pub fn with_link_masses(self) -> Result<SerialChain<NQ, NQ>> {
-        self.with_parameters::<NQ>(Parameters::link_masses())
+    pub fn with_link_masses(self) -> Result<SerialChain<NQ>> {
+        self.with_parameters(Parameters::link_masses())
     }
 
     /// The same chain with other parameter values θ (e.g. the true payload of a simulated
-    /// plant). Errors: a non-finite value, or a positive parameter (a mass) that is not > 0.
-    pub fn with_theta(mut self, theta: [f64; NP]) -> Result<Self> {
+    /// plant). Errors: a value count other than the selection's, a non-finite value, or a
+    /// positive parameter (a mass) that is not > 0.
+    pub fn with_theta(mut self, theta: &[f64]) -> Result<Self> {
+        if theta.len() != self.theta.len() {
+            return Err(Error::LengthMismatch {
+                what: "chain parameters θ",
+                expected: self.theta.len(),
+                found: theta.len(),
+            });
+        }
         for (k, &v) in theta.iter().enumerate() {
             if !v.is_finite() || (self.positive[k] && v <= 0.0) {
                 return Err(Error::InvalidParameter {
@@ -272,7 +288,7 @@ impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
                 });
             }
         }
-        self.theta = SVector::from(theta);
+        self.theta = theta.to_vec();
         Ok(self)
     }
 
@@ -346,7 +362,7 @@ impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
     }
 
     /// The bodies' spatial inertias at θ, in their frames.
-    fn inertias<D: Scalar>(&self, theta: &SVector<D, NP>) -> [SpatialInertia<D>; NQ] {
+    fn inertias<D: Scalar>(&self, theta: &[D]) -> [SpatialInertia<D>; NQ] {
         let mut inertia: [SpatialInertia<D>; NQ] = std::array::from_fn(|i| self.fixed[i].cast());
         parameters::add_parameter_inertias(&self.slots, theta, &mut inertia);
         inertia
@@ -374,7 +390,7 @@ impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
         q: &SVector<D, NQ>,
         qd: &SVector<D, NQ>,
         qdd: &SVector<D, NQ>,
-        theta: &SVector<D, NP>,
+        theta: &[D],
     ) -> SVector<D, NQ> {
         let inertia = self.inertias(theta);
         let t = Tree {
@@ -399,7 +415,7 @@ impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
         &self,
         q: &SVector<D, NQ>,
         qd: &SVector<D, NQ>,
-        theta: &SVector<D, NP>,
+        theta: &[D],
     ) -> D {
         let inertia = self.inertias(theta);
         let t = Tree {
@@ -441,12 +457,12 @@ impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
     }
 }
 
-impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
+impl<const NQ: usize> SerialChain<NQ> {
     /// The mass matrix `M(q; θ)` by CRBA, plus the armature on its diagonal.
     pub fn crba<D: Scalar>(
         &self,
         q: &SVector<D, NQ>,
-        theta: &SVector<D, NP>,
+        theta: &[D],
     ) -> SMatrix<D, NQ, NQ> {
         let inertia = self.inertias(theta);
         let t = Tree {
@@ -466,7 +482,7 @@ impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
         &self,
         q: &SVector<D, NQ>,
         qd: &SVector<D, NQ>,
-        theta: &SVector<D, NP>,
+        theta: &[D],
     ) -> SVector<D, NQ> {
         let inertia = self.inertias(theta);
         let t = Tree {
@@ -484,14 +500,14 @@ impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
         q: &SVector<D, NQ>,
         qd: &SVector<D, NQ>,
         qdd: &SVector<D, NQ>,
-        theta: &SVector<D, NP>,
+        theta: &[D],
     ) -> SVector<D, NQ> {
         let rigid = self.rnea(q, qd, qdd, theta);
         rigid + self.friction_torque(qd) + SVector::from_fn(|j, _| qdd[j] * self.armature[j])
     }
 }
 
-impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
+impl<const NQ: usize> SerialChain<NQ> {
     /// [`Manipulator::acceleration_jacobian`] for the chain: the bodies' inertias evaluated once
     /// in `f64` at θ, `q̈` by CRBA + Cholesky + RNEA in `f64`, and the inverse dynamics (RNEA
     /// with constant inertias, friction, armature) differentiated in `(q, q̇)` by forward-mode
@@ -501,7 +517,7 @@ impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
         q: &SVector<f64, NQ>,
         qd: &SVector<f64, NQ>,
         tau: &SVector<f64, NQ>,
-        theta: &SVector<f64, NP>,
+        theta: &[f64],
     ) -> Option<AccelerationJacobian<NQ, NX>> {
         use spatial::ConstInertia;
         let inertia = self.inertias::<f64>(theta);
@@ -554,61 +570,49 @@ impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
     }
 }
 
-/// `Manipulator<NQ, 2·NQ, NP>` for chains of 1 to 12 joints (one impl per size, so that `NX`
-/// is inferred at every call).
-macro_rules! manipulator_for_sizes {
-    ($($nq:literal => $nx:literal),*) => {$(
-        impl<const NP: usize> Manipulator<$nq, $nx, NP> for SerialChain<$nq, NP> {
-            fn parameters(&self) -> SVector<f64, NP> {
-                self.theta
-            }
+impl<const NQ: usize> Manipulator<NQ> for SerialChain<NQ> {
+    fn parameters(&self) -> &[f64] {
+        &self.theta
+    }
 
-            fn parameter_names(&self) -> [String; NP] {
-                std::array::from_fn(|k| self.names[k].clone())
-            }
+    fn parameter_names(&self) -> Vec<String> {
+        self.names.to_vec()
+    }
 
-            fn positive_parameters(&self) -> [bool; NP] {
-                self.positive
-            }
+    fn positive_parameters(&self) -> Vec<bool> {
+        self.positive.clone()
+    }
 
-            fn mass_matrix<D: Scalar>(
-                &self,
-                q: &SVector<D, $nq>,
-                theta: &SVector<D, NP>,
-            ) -> SMatrix<D, $nq, $nq> {
-                self.crba(q, theta)
-            }
+    fn mass_matrix<D: Scalar>(&self, q: &SVector<D, NQ>, theta: &[D]) -> SMatrix<D, NQ, NQ> {
+        self.crba(q, theta)
+    }
 
-            fn bias<D: Scalar>(
-                &self,
-                q: &SVector<D, $nq>,
-                qd: &SVector<D, $nq>,
-                theta: &SVector<D, NP>,
-            ) -> SVector<D, $nq> {
-                self.bias_torques(q, qd, theta)
-            }
+    fn bias<D: Scalar>(
+        &self,
+        q: &SVector<D, NQ>,
+        qd: &SVector<D, NQ>,
+        theta: &[D],
+    ) -> SVector<D, NQ> {
+        self.bias_torques(q, qd, theta)
+    }
 
-            fn inverse_dynamics<D: Scalar>(
-                &self,
-                q: &SVector<D, $nq>,
-                qd: &SVector<D, $nq>,
-                qdd: &SVector<D, $nq>,
-                theta: &SVector<D, NP>,
-            ) -> SVector<D, $nq> {
-                self.inverse(q, qd, qdd, theta)
-            }
+    fn inverse_dynamics<D: Scalar>(
+        &self,
+        q: &SVector<D, NQ>,
+        qd: &SVector<D, NQ>,
+        qdd: &SVector<D, NQ>,
+        theta: &[D],
+    ) -> SVector<D, NQ> {
+        self.inverse(q, qd, qdd, theta)
+    }
 
-            fn acceleration_jacobian(
-                &self,
-                q: &SVector<f64, $nq>,
-                qd: &SVector<f64, $nq>,
-                tau: &SVector<f64, $nq>,
-                theta: &SVector<f64, NP>,
-            ) -> Option<AccelerationJacobian<$nq, $nx>> {
-                self.acceleration_derivatives(q, qd, tau, theta)
-            }
-        }
-    )*};
+    fn acceleration_jacobian<const NX: usize>(
+        &self,
+        q: &SVector<f64, NQ>,
+        qd: &SVector<f64, NQ>,
+        tau: &SVector<f64, NQ>,
+        theta: &[f64],
+    ) -> Option<AccelerationJacobian<NQ, NX>> {
+        self.acceleration_derivatives(q, qd, tau, theta)
+    }
 }
-
-manipulator_for_sizes!(1 => 2, 2 => 4, 3 => 6, 4 => 8, 5 => 10, 6 => 12, 7 => 14, 8 => 16, 9 => 18, 10 => 20, 11 => 22, 12 => 24);

@@ -203,9 +203,9 @@ pub(crate) enum Slot {
 }
 
 /// Add the θ-dependent inertias to `inertia` (one per body).
-pub(crate) fn add_parameter_inertias<D: Scalar, const N: usize, const NP: usize>(
+pub(crate) fn add_parameter_inertias<D: Scalar, const N: usize>(
     slots: &[Slot],
-    theta: &nalgebra::SVector<D, NP>,
+    theta: &[D],
     inertia: &mut [SpatialInertia<D>; N],
 ) {
     for (k, slot) in slots.iter().enumerate() {

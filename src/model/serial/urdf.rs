@@ -277,47 +277,79 @@ fn link_inertia(link: &urdf_rs::Link, file: &str) -> Result<SpatialInertia<f64>>
 }
 
 /// Build the chain from `root` to `tip` of the URDF `text` (see the module docs).
+/// A URDF parsed and checked once (well-formed XML, finite joint origins), from which chains of
+/// any root, tip and size are built without reading or parsing the text again
+/// ([`SerialChain::from_parsed`](super::SerialChain::from_parsed)).
+#[derive(Debug, Clone)]
+pub struct ParsedUrdf {
+    file: String,
+    robot: urdf_rs::Robot,
+}
+
+impl ParsedUrdf {
+    /// Parse URDF text, naming it `file` in errors ([`Error::Urdf`] with the XML line and
+    /// column of a malformed file, or the joint with a non-finite origin).
+    pub fn parse(text: &str, file: &str) -> Result<Self> {
+        let err = |element: String, problem| Error::Urdf {
+            file: file.to_string(),
+            element,
+            problem,
+        };
+        let xml_error = |line, column, message| {
+            err(
+                "robot".into(),
+                UrdfProblem::Xml {
+                    line,
+                    column,
+                    message,
+                },
+            )
+        };
+        check_well_formed(text)
+            .map_err(|(line, column, message)| xml_error(line, column, message))?;
+        let robot =
+            urdf_rs::read_from_string(text).map_err(|e| xml_error(0, 0, e.to_string()))?;
+        // Every joint's pose enters the chain (off-path joints hold lumped bodies): a NaN or an
+        // infinity there would reach M(q) and the bias as NaN.
+        for j in &robot.joints {
+            if j.origin
+                .xyz
+                .0
+                .iter()
+                .chain(&j.origin.rpy.0)
+                .any(|v| !v.is_finite())
+            {
+                return Err(err(
+                    format!("joint `{}`", j.name),
+                    UrdfProblem::NonFinite {
+                        what: "joint origin (xyz or rpy)",
+                    },
+                ));
+            }
+        }
+        Ok(Self {
+            file: file.to_string(),
+            robot,
+        })
+    }
+
+    /// The file the text came from (as given to [`parse`](Self::parse)).
+    pub fn file(&self) -> &str {
+        &self.file
+    }
+}
+
 pub(crate) fn build<const NQ: usize>(
-    text: &str,
-    file: &str,
+    parsed: &ParsedUrdf,
     root: &str,
     tip: &str,
 ) -> Result<Built<NQ>> {
+    let (file, robot) = (parsed.file.as_str(), &parsed.robot);
     let err = |element: String, problem| Error::Urdf {
         file: file.to_string(),
         element,
         problem,
     };
-    let xml_error = |line, column, message| {
-        err(
-            "robot".into(),
-            UrdfProblem::Xml {
-                line,
-                column,
-                message,
-            },
-        )
-    };
-    check_well_formed(text).map_err(|(line, column, message)| xml_error(line, column, message))?;
-    let robot = urdf_rs::read_from_string(text).map_err(|e| xml_error(0, 0, e.to_string()))?;
-    // Every joint's pose enters the chain (off-path joints hold lumped bodies): a NaN or an
-    // infinity there would reach M(q) and the bias as NaN.
-    for j in &robot.joints {
-        if j.origin
-            .xyz
-            .0
-            .iter()
-            .chain(&j.origin.rpy.0)
-            .any(|v| !v.is_finite())
-        {
-            return Err(err(
-                format!("joint `{}`", j.name),
-                UrdfProblem::NonFinite {
-                    what: "joint origin (xyz or rpy)",
-                },
-            ));
-        }
-    }
     let mut link_index = HashMap::new();
     for (i, l) in robot.links.iter().enumerate() {
         if link_index.insert(l.name.as_str(), i).is_some() {
