@@ -1,0 +1,48 @@
+//! `qilc analyze`: will the learning converge? The library's analysis of a preset or a
+//! scenario file, printed and written as DIR/analysis.csv and DIR/analysis.svg.
+
+use std::path::{Path, PathBuf};
+
+use qilc::report;
+use qilc::scenario::Scenario;
+
+use super::Res;
+
+/// `qilc analyze`: a preset or a scenario file, analysed by the library; print, write files.
+pub(super) fn analyze(
+    name: &str,
+    run: Option<String>,
+    samples: Option<usize>,
+    box_percent: Option<f64>,
+    seed: Option<u64>,
+    out: Option<PathBuf>,
+) -> Res<()> {
+    use qilc::scenario::analyze::AnalyzeOptions;
+    let path = Path::new(name);
+    let scenario = match Scenario::preset(name) {
+        Some(s) if !path.exists() => s,
+        None if !path.exists() => {
+            return Err(format!(
+                "`{name}` is neither a scenario file nor a preset (presets: {})",
+                Scenario::preset_names().join(", ")
+            )
+            .into());
+        }
+        _ => Scenario::from_file(path).map_err(|e| format!("{name}: {e}"))?,
+    };
+    let options = AnalyzeOptions {
+        run,
+        samples,
+        box_percent,
+        seed,
+        ..AnalyzeOptions::default()
+    };
+    let analysis = scenario
+        .analyze(&options)
+        .map_err(|e| format!("{}: {e}", scenario.name))?;
+    print!("{}", analysis.text());
+    let out = out.unwrap_or_else(|| Path::new("results").join(&scenario.name));
+    let [csv, svg] = report::write_analysis(&out, &analysis)?;
+    println!("wrote {} and {}", csv.display(), svg.display());
+    Ok(())
+}
