@@ -9,7 +9,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use nalgebra::{SMatrix, SVector};
+use nalgebra::{DMatrix, DVector, SVector};
 use qilc::estimate::{
     Ekf, Gaussian, GaussianFilter, JointEstimator, JointProcess, JointSettings, Parameterisation,
     Ukf,
@@ -47,12 +47,12 @@ fn trial(
 fn step<F: GaussianFilter>(
     filter: &F,
     process: &JointProcess<'_, TwoLinkArm, 2, 4>,
-    belief: &Gaussian<6>,
-    q: &SMatrix<f64, 6, 6>,
-    h: &SMatrix<f64, 4, 6>,
-    r: &SMatrix<f64, 4, 4>,
-    y: &SVector<f64, 4>,
-) -> Gaussian<6> {
+    belief: &Gaussian,
+    q: &DMatrix<f64>,
+    h: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+    y: &DVector<f64>,
+) -> Gaussian {
     let pred = filter.predict(process, 10, belief, q).expect("predict");
     filter
         .update(&pred.prior, y, h, r, 11)
@@ -66,16 +66,16 @@ fn bench(c: &mut Criterion) {
     let map = StepMap::new(&nominal, &servo, reference.grid().dt());
     let process: JointProcess<'_, _, 2, 4> =
         JointProcess::applied_torque(map, Parameterisation::Log, &data.torques);
-    let mut mean = SVector::<f64, 6>::zeros();
-    mean.fixed_rows_mut::<4>(0).copy_from(&data.measured[9]);
+    let mut mean = DVector::<f64>::zeros(6);
+    mean.rows_mut(0, 4).copy_from(&data.measured[9]);
     mean[4] = 0.1f64.ln();
-    let std = SVector::from([1e-2, 1e-2, 5e-2, 5e-2, 0.3, 0.3]);
+    let std = DVector::from_column_slice(&[1e-2, 1e-2, 5e-2, 5e-2, 0.3, 0.3]);
     let belief = Gaussian::diagonal(mean, std).expect("belief");
-    let q = SMatrix::<f64, 6, 6>::identity() * 1e-6;
-    let h = SMatrix::<f64, 4, 6>::from_fn(|i, j| if i == j { 1.0 } else { 0.0 });
-    let sig = SVector::from(SIGMA);
-    let r = SMatrix::from_diagonal(&sig.component_mul(&sig));
-    let y = data.measured[10];
+    let q = DMatrix::<f64>::identity(6, 6) * 1e-6;
+    let h = DMatrix::<f64>::from_fn(4, 6, |i, j| if i == j { 1.0 } else { 0.0 });
+    let sig = DVector::from_column_slice(&SIGMA);
+    let r = DMatrix::from_diagonal(&sig.component_mul(&sig));
+    let y = DVector::from_column_slice(data.measured[10].as_slice());
 
     let mut g = c.benchmark_group("filter step (6-state arm)");
     g.bench_function("ekf, AD Jacobian", |b| {
@@ -101,9 +101,9 @@ fn bench(c: &mut Criterion) {
 
     let settings = JointSettings::new(SIGMA).state_process_std([1e-3; 4]);
     let ekf: JointEstimator<Ekf, 2, 4> =
-        JointEstimator::new(Ekf::new(), [0.1, 1.0], [1.0, 1.0], settings).expect("ekf");
+        JointEstimator::new(Ekf::new(), &[0.1, 1.0], &[1.0, 1.0], settings.clone()).expect("ekf");
     let ukf: JointEstimator<Ukf, 2, 4> =
-        JointEstimator::new(Ukf::new(), [0.1, 1.0], [1.0, 1.0], settings).expect("ukf");
+        JointEstimator::new(Ukf::new(), &[0.1, 1.0], &[1.0, 1.0], settings).expect("ukf");
     let mut g = c.benchmark_group("whole trial N=1000 (filter + RTS smoother)");
     g.bench_function("ekf", |b| {
         b.iter(|| {

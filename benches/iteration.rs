@@ -31,7 +31,7 @@ fn setup(law: QIlc<2, 4>, ukf: bool) -> (Exp, Vec<SVector<f64, 2>>, TrialData<2,
             .state_process_std([1e-3; 4])
             .output(Output::Smoothed);
         exp = exp.estimator(
-            TwoLinkEstimator::new(Ukf::default(), [0.1, 0.1], [1.0, 1.0], settings).unwrap(),
+            TwoLinkEstimator::new(Ukf::default(), &[0.1, 0.1], &[1.0, 1.0], settings).unwrap(),
         );
     }
     let u = exp.initial_input().unwrap();

@@ -135,7 +135,7 @@ fn trial(n: usize) -> Trial {
     let chain = panda();
     let truth = chain
         .clone()
-        .with_theta(Payload::point(1.5, [0.05, 0.0, 0.0]).theta())
+        .with_theta(&Payload::point(1.5, [0.05, 0.0, 0.0]).theta())
         .unwrap();
     let servo = servo();
     let grid = Grid::new(1e-3, n).unwrap();
@@ -226,9 +226,9 @@ fn filters(c: &mut Criterion) {
     let sigma: [f64; 14] = std::array::from_fn(|i| if i < 7 { 0.01 * deg } else { 0.1 * deg });
     let settings = JointSettings::<14>::new(sigma)
         .state_process_std([1e-5; 14])
-        .parameter_process_std([1e-5; 4])
+        .parameter_process_std(&[1e-5; 4])
         .positive_parameters(t.chain.positive_parameters());
-    let theta0: [f64; 4] = t.chain.parameters().into();
+    let theta0 = t.chain.parameters();
     let prior = [1.0, 0.1, 0.1, 0.1];
     let _ = &t.truth;
     let mut g = c.benchmark_group("panda_filter");
@@ -238,7 +238,7 @@ fn filters(c: &mut Criterion) {
     g.bench_with_input(BenchmarkId::new("ukf", n), &n, |bch, _| {
         bch.iter(|| {
             let mut est: JointEstimator<Ukf, 7, 14> =
-                JointEstimator::new(Ukf::default(), theta0, prior, settings).unwrap();
+                JointEstimator::new(Ukf::default(), theta0, &prior, settings.clone()).unwrap();
             est.estimate(&t.chain, &t.servo, &t.reference, &t.u, &t.data)
                 .unwrap()
         })
@@ -246,7 +246,7 @@ fn filters(c: &mut Criterion) {
     g.bench_with_input(BenchmarkId::new("ekf", n), &n, |bch, _| {
         bch.iter(|| {
             let mut est: JointEstimator<Ekf, 7, 14> =
-                JointEstimator::new(Ekf::new(), theta0, prior, settings).unwrap();
+                JointEstimator::new(Ekf::new(), theta0, &prior, settings.clone()).unwrap();
             est.estimate(&t.chain, &t.servo, &t.reference, &t.u, &t.data)
                 .unwrap()
         })

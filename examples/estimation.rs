@@ -25,7 +25,7 @@ fn main() -> qilc::Result<()> {
     let states = data.truth.clone().expect("simulated");
 
     let settings = JointSettings::new(sigma);
-    report(Ekf::new(), settings, &guess, &reference, &u, &data, &states)?;
+    report(Ekf::new(), settings.clone(), &guess, &reference, &u, &data, &states)?;
     report(Ukf::new(), settings, &guess, &reference, &u, &data, &states)?;
     Ok(())
 }
@@ -42,7 +42,7 @@ fn report<F: GaussianFilter>(
     let name = filter.name();
     // X = [q1, q2, q̇1, q̇2, ln I1, ln I2]: 4 states + 2 parameters = 6.
     let mut est: JointEstimator<F, 2, 4> =
-        JointEstimator::new(filter, guess.inertia, [1.5, 1.5], settings)?;
+        JointEstimator::new(filter, &guess.inertia, &[1.5, 1.5], settings)?;
     let trial = est.filter_trial(guess, &Pd::none(), reference, u, data)?;
     let rms = |pick: &dyn Fn(usize) -> SVector<f64, 4>| {
         let s: f64 = (0..states.len())

@@ -26,7 +26,7 @@ fn main() -> qilc::Result<()> {
         PI / 4.0,
     ];
     let q = SVector::from(home);
-    let rigid = SVector::<f64, 0>::zeros();
+    let rigid = [0.0f64; 0];
     println!(
         "Panda ({}), M at home (kg·m²):\n{:.4}",
         panda.joint_names().join(", "),

@@ -170,9 +170,14 @@ impl<const NQ: usize> Pd<NQ> {
     /// ));
     /// # Ok::<(), qilc::Error>(())
     /// ```
-    pub fn check_sampled<M>(&self, model: &M, reference: &Reference<NQ>, theta: &[f64]) -> Result<()>
+    pub fn check_sampled<M, const NX: usize>(
+        &self,
+        model: &M,
+        reference: &Reference<NQ>,
+        theta: &[f64],
+    ) -> Result<()>
     where
-        M: Manipulator<NQ>,
+        M: Manipulator<NQ, NX>,
     {
         let dt = reference.grid().dt();
         let sqrt_kd = nalgebra::SMatrix::<f64, NQ, NQ>::from_diagonal(&self.kd.map(f64::sqrt));
@@ -273,7 +278,7 @@ pub struct StepMap<'a, M, const NQ: usize, const NX: usize> {
 
 impl<'a, M, const NQ: usize, const NX: usize> StepMap<'a, M, NQ, NX>
 where
-    M: Manipulator<NQ>,
+    M: Manipulator<NQ, NX>,
 {
     /// The step map of `model` under `servo`, sampled at `dt`.
     pub fn new(model: &'a M, servo: &'a Pd<NQ>, dt: f64) -> Self {

@@ -171,7 +171,7 @@ pub struct Experiment<'o, M, const NQ: usize, const NX: usize> {
 
 impl<'o, M, const NQ: usize, const NX: usize> Experiment<'o, M, NQ, NX>
 where
-    M: Manipulator<NQ>,
+    M: Manipulator<NQ, NX>,
 {
     /// An experiment with 10 trials, a zero first input, linearization along the measurements
     /// and a divergence limit of 100× the first trial's error.

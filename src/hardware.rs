@@ -378,7 +378,7 @@ fn init_typed<M, const NQ: usize, const NX: usize> (
     run: usize,
 ) -> Result<(Vec<Vec<f64>>, LearningState)>
 where
-    M: Manipulator<NQ> + 'static,
+    M: Manipulator<NQ, NX> + 'static,
 {
     let env = s.env::<M, NQ, NX>(models)?;
     let exp = s.experiment_in::<M, NQ, NX>(&env, run)?;
@@ -411,7 +411,7 @@ fn step_typed<M, const NQ: usize, const NX: usize> (
     measured: &[Vec<f64>],
 ) -> Result<(Vec<Vec<f64>>, LearningState)>
 where
-    M: Manipulator<NQ> + 'static,
+    M: Manipulator<NQ, NX> + 'static,
 {
     let env = s.env::<M, NQ, NX>(models)?;
     let mut exp = s.experiment_in::<M, NQ, NX>(&env, run)?;

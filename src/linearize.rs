@@ -82,7 +82,7 @@ pub enum Difference {
 
 impl<'a, M, const NQ: usize, const NX: usize> StepMap<'a, M, NQ, NX>
 where
-    M: Manipulator<NQ>,
+    M: Manipulator<NQ, NX>,
 {
     /// `(A, B)` at one sample: forward-mode AD of the model's inverse dynamics only, chained
     /// through the four RK4 stages and the servo in `f64` (docs/design.md, "Derivatives").
@@ -166,7 +166,7 @@ where
                      du: &SMatrix<f64, NX, NQ>|
          -> Option<Stage<NQ, NX>> {
             let (q, qd) = split::<f64, NQ, NX>(&xs);
-            let j = model.acceleration_jacobian::<NX>(&q, &qd, tau, theta)?;
+            let j = model.acceleration_jacobian(&q, &qd, tau, theta)?;
             let ax = j.d_state * dx;
             let au = j.d_state * du + j.d_torque;
             let kx = SMatrix::<f64, NX, NX>::from_fn(|i, c| {

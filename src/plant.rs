@@ -64,7 +64,7 @@ pub struct SimulatedPlant<M, const NQ: usize, const NX: usize> {
 
 impl<M, const NQ: usize, const NX: usize> SimulatedPlant<M, NQ, NX>
 where
-    M: Manipulator<NQ>,
+    M: Manipulator<NQ, NX>,
 {
     /// A noise-free plant (seed 0).
     pub fn new(model: M, servo: Pd<NQ>) -> Self {
@@ -99,7 +99,7 @@ where
 
 impl<M, const NQ: usize, const NX: usize> Plant<NQ, NX> for SimulatedPlant<M, NQ, NX>
 where
-    M: Manipulator<NQ>,
+    M: Manipulator<NQ, NX>,
 {
     fn run_trial(
         &mut self,

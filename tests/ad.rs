@@ -591,7 +591,7 @@ fn split<D: Scalar, const M: usize>(z: &SVector<D, M>, at: usize) -> SVector<D, 
 
 /// q̈ of the 2-link arm as a function of z = [q; q̇; τ], generic over the scalar.
 fn arm_fd<D: Scalar>(arm: &TwoLinkArm, z: &SVector<D, 6>) -> SVector<D, 2> {
-    let th = arm.parameters().map(D::from);
+    let th = arm.parameters().iter().map(|&v| D::from(v)).collect::<Vec<_>>();
     arm.forward_dynamics(&split(z, 0), &split(z, 2), &split(z, 4), &th)
 }
 
@@ -615,7 +615,7 @@ fn two_link_forward_dynamics_jacobian_matches_num_dual() {
         w = w.max(jacobians_agree(&ja, &jn, 1e-13));
 
         // Seeding q, q̇, τ separately into lanes 0–1, 2–3, 4–5 gives the same numbers.
-        let th = arm.parameters().map(ArrayDual::<6>::from);
+        let th = arm.parameters().iter().map(|&v| ArrayDual::<6>::from(v)).collect::<Vec<_>>();
         let y = arm.forward_dynamics(&ad::seed(&q, 0), &ad::seed(&qd, 2), &ad::seed(&tau, 4), &th);
         assert_eq!(ad::derivatives(&y), ja);
         assert_eq!(ad::partials::<6, 2, 2>(&y, 2), ja.fixed_columns::<2>(2));
@@ -644,7 +644,7 @@ fn two_link_inverse_dynamics_jacobian_matches_num_dual() {
             x: &SVector<D, 4>,
             qdd: &SVector<f64, 2>,
         ) -> SVector<D, 2> {
-            let th = arm.parameters().map(D::from);
+            let th = arm.parameters().iter().map(|&v| D::from(v)).collect::<Vec<_>>();
             arm.inverse_dynamics(&split(x, 0), &split(x, 2), &qdd.map(D::from), &th)
         }
         let (ta, ja) = ad::jacobian(|x: SVector<ArrayDual<4>, 4>| id(&arm, &x, &qdd), &x);
@@ -661,7 +661,7 @@ fn two_link_inverse_dynamics_jacobian_matches_num_dual() {
             &ad::seed::<6, 2>(&q, 0),
             &ad::seed(&qd, 2),
             &qdd.map(ArrayDual::from),
-            &ad::seed(&th, 4),
+            ad::seed(&SVector::<f64, 2>::from_column_slice(th), 4).as_slice(),
         );
         let dth: SMatrix<f64, 2, 2> = ad::partials(&y, 4);
         let want = SMatrix::<f64, 2, 2>::new(qdd[0], qdd[0] + qdd[1], 0.0, qdd[0] + qdd[1]);
@@ -690,7 +690,7 @@ fn rk4_step_jacobians_match_num_dual() {
             &ad::seed::<6, 4>(&x, 0),
             &ad::seed(&u, 4),
             &r,
-            &th.map(ArrayDual::from),
+            &th.iter().map(|&v| ArrayDual::from(v)).collect::<Vec<_>>(),
         );
         assert_eq!(ad::values(&y), map.step(&x, &u, &r, &th));
         w = w.max(jacobians_agree(&ad::partials::<6, 4, 4>(&y, 0), &a, 1e-12));
@@ -707,24 +707,20 @@ fn a_generic_user_model_runs_unchanged() {
     struct Spring {
         c: f64,
         k: f64,
-        m: f64,
+        m: [f64; 1],
     }
-    impl Manipulator<1> for Spring {
-        fn parameters(&self) -> SVector<f64, 1> {
-            SVector::from([self.m])
+    impl Manipulator<1, 2> for Spring {
+        fn parameters(&self) -> &[f64] {
+            &self.m
         }
-        fn mass_matrix<D: Scalar>(
-            &self,
-            _q: &SVector<D, 1>,
-            th: &SVector<D, 1>,
-        ) -> SMatrix<D, 1, 1> {
+        fn mass_matrix<D: Scalar>(&self, _q: &SVector<D, 1>, th: &[D]) -> SMatrix<D, 1, 1> {
             SMatrix::from([[th[0]]])
         }
         fn bias<D: Scalar>(
             &self,
             q: &SVector<D, 1>,
             qd: &SVector<D, 1>,
-            _th: &SVector<D, 1>,
+            _th: &[D],
         ) -> SVector<D, 1> {
             SVector::from([qd[0] * self.c + q[0] * self.k])
         }
@@ -732,7 +728,7 @@ fn a_generic_user_model_runs_unchanged() {
     let s = Spring {
         c: 0.5,
         k: 2.0,
-        m: 2.0,
+        m: [2.0],
     };
     let rng = &mut Rng(9);
     for _ in 0..50 {
@@ -747,7 +743,7 @@ fn a_generic_user_model_runs_unchanged() {
             &SVector::from([D::variable(q, 0)]),
             &SVector::from([D::variable(qd, 1)]),
             &SVector::from([D::variable(tau, 2)]),
-            &SVector::from([D::variable(m, 3)]),
+            &[D::variable(m, 3)],
         )[0];
         let f = tau - s.c * qd - s.k * q;
         let want = [-s.k / m, -s.c / m, 1.0 / m, -f / (m * m)];
@@ -762,7 +758,7 @@ fn a_generic_user_model_runs_unchanged() {
                     &SVector::from([z[0]]),
                     &SVector::from([z[1]]),
                     &SVector::from([z[2]]),
-                    &SVector::from([z[3]]),
+                    &[z[3]],
                 )
             },
             &SVector::from([q, qd, tau, m]),

@@ -195,7 +195,7 @@ fn dense_and_matrix_free_agree_on_a_mismatched_lti_manipulator() {
     let u = vec![SVector::<f64, 2>::zeros(); n];
     let setup = Setup::first_trial(truth, &truth, servo, reference, u).unwrap();
     let lin_true = setup.linearize(&truth, truth.parameters()).unwrap();
-    let lin_nom = setup.linearize(&truth, &SVector::from([1.3, 1.6])).unwrap();
+    let lin_nom = setup.linearize(&truth, &[1.3, 1.6]).unwrap();
     for (law, weights) in [
         (
             Law::Improved,
@@ -661,7 +661,7 @@ fn sweep_finds_the_worst_model_in_the_box() {
     let bx = ParameterBox::new(&[0.09, 1.0 / 12.0], &[0.11, 1.0])
         .unwrap()
         .samples(4);
-    let truth_at = |theta: &SVector<f64, 2>| setup.linearize(&p.truth, theta);
+    let truth_at = |theta: &[f64]| setup.linearize(&p.truth, theta);
     let sweep = an.sweep(&bx, truth_at).unwrap();
     assert_eq!(sweep.points.len(), 4 + 4);
     let worst = sweep.worst_radius();
@@ -865,7 +865,7 @@ fn bad_input_gives_typed_errors() {
         ParameterBox::new(&[f64::NAN], &[1.0]),
         Err(Error::InvalidParameterBox { component: 0, .. })
     ));
-    assert!(ParameterBox::around(&SVector::from([1.0]), -0.1).is_err());
+    assert!(ParameterBox::around(&[1.0], -0.1).is_err());
     // An iteration capped below what it needs.
     let capped = Settings::default()
         .method(Method::MatrixFree)

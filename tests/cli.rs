@@ -155,7 +155,7 @@ fn inspect_prints_the_chain_and_the_dynamics_at_given_states() {
         String::from_utf8_lossy(&out.stderr)
     );
     let chain = SerialChain::<7>::from_urdf(urdf, "panda_link0", "panda_link8").unwrap();
-    let th = SVector::<f64, 0>::zeros();
+    let th = [0.0f64; 0];
     let lines: Vec<&str> = std::str::from_utf8(&out.stdout).unwrap().lines().collect();
     assert_eq!(lines.len(), 2);
     for (k, line) in lines.iter().enumerate() {

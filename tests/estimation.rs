@@ -3,7 +3,7 @@
 //! central differences, NEES/NIS consistency over seeded Monte-Carlo runs, inertia convergence,
 //! the reproduce studies' claims, and typed errors for bad input.
 
-use nalgebra::{SMatrix, SVector};
+use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 use qilc::estimate::{
     Ekf, Gaussian, GaussianFilter, InputModel, JointEstimator, JointProcess, JointSettings, Output,
     Parameterisation, Process, StateSpace, Ukf, chi2_average_band, chi2_quantile, nees, rts_smooth,
@@ -21,8 +21,27 @@ fn gauss<const N: usize>(rng: &mut StdRng) -> SVector<f64, N> {
     SVector::from_fn(|_, _| StandardNormal.sample(rng))
 }
 
-fn close<const R: usize, const C: usize>(a: &SMatrix<f64, R, C>, b: &SMatrix<f64, R, C>) -> f64 {
+fn close(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
     (a - b).amax() / b.amax().max(1e-300)
+}
+
+fn closev(a: &DVector<f64>, b: &DVector<f64>) -> f64 {
+    (a - b).amax() / b.amax().max(1e-300)
+}
+
+/// A static vector as the filters' dynamic one.
+fn dv<const N: usize>(v: &SVector<f64, N>) -> DVector<f64> {
+    DVector::from_column_slice(v.as_slice())
+}
+
+/// A static matrix as the filters' dynamic one.
+fn dm<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> DMatrix<f64> {
+    DMatrix::from_column_slice(R, C, m.as_slice())
+}
+
+/// Measurements `y(1..N)` as the columns of a matrix.
+fn columns<const N: usize>(ys: &[SVector<f64, N>]) -> DMatrix<f64> {
+    DMatrix::from_iterator(N, ys.len(), ys.iter().flat_map(|y| y.iter().copied()))
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -35,19 +54,22 @@ struct Linear {
     b: Vec<SVector<f64, 4>>,
 }
 
-impl Process<4> for Linear {
-    fn propagate<D: Scalar>(&self, x: &SVector<D, 4>, t: usize) -> SVector<D, 4> {
-        SVector::from_fn(|i, _| {
+impl Process for Linear {
+    fn dim(&self) -> usize {
+        4
+    }
+    fn propagate<D: Scalar>(&self, x: &[D], t: usize, out: &mut [D]) {
+        for (i, o) in out.iter_mut().enumerate() {
             let mut s = D::from(self.b[t][i]);
             for j in 0..4 {
                 s += x[j] * self.a[(i, j)];
             }
-            s
-        })
+            *o = s;
+        }
     }
 }
 
-fn linear_model(n: usize) -> (StateSpace<Linear, 4, 2>, Gaussian<4>, Vec<SVector<f64, 2>>) {
+fn linear_model(n: usize) -> (StateSpace<Linear>, Gaussian, Vec<SVector<f64, 2>>) {
     let mut rng = StdRng::seed_from_u64(11);
     let (c, s) = (0.1f64.cos() * 0.98, 0.1f64.sin() * 0.98);
     let a = SMatrix::<f64, 4, 4>::from_row_slice(&[
@@ -66,10 +88,10 @@ fn linear_model(n: usize) -> (StateSpace<Linear, 4, 2>, Gaussian<4>, Vec<SVector
     let q = l * l.transpose() * 0.01;
     let h = SMatrix::<f64, 2, 4>::from_row_slice(&[1.0, 0.0, 0.5, 0.0, 0.0, 1.0, 0.0, 0.0]);
     let r = SMatrix::<f64, 2, 2>::from_row_slice(&[0.04, 0.01, 0.01, 0.09]);
-    let model = StateSpace::new(Linear { a, b }, q, h, r).unwrap();
+    let model = StateSpace::new(Linear { a, b }, dm(&q), dm(&h), dm(&r)).unwrap();
     let p0 = Gaussian::new(
-        SVector::from([1.0, -1.0, 0.5, 0.0]),
-        SMatrix::identity() * 0.5,
+        DVector::from_column_slice(&[1.0, -1.0, 0.5, 0.0]),
+        DMatrix::identity(4, 4) * 0.5,
     )
     .unwrap();
     let ys = (0..n).map(|_| gauss::<2>(&mut rng)).collect();
@@ -78,29 +100,33 @@ fn linear_model(n: usize) -> (StateSpace<Linear, 4, 2>, Gaussian<4>, Vec<SVector
 
 /// The textbook Kalman filter and RTS smoother (standard-form covariance update).
 fn kalman(
-    m: &StateSpace<Linear, 4, 2>,
-    p0: &Gaussian<4>,
+    m: &StateSpace<Linear>,
+    p0: &Gaussian,
     ys: &[SVector<f64, 2>],
-) -> (Vec<Gaussian<4>>, Vec<Gaussian<4>>) {
-    let mut filt = vec![*p0];
+) -> (Vec<Gaussian>, Vec<Gaussian>) {
+    let mut filt = vec![p0.clone()];
     let mut pred = Vec::new();
-    let (mut x, mut p) = (p0.mean, p0.cov);
+    let a = dm(&m.process.a);
+    let (mut x, mut p) = (p0.mean.clone(), p0.cov.clone());
     for (t, y) in ys.iter().enumerate() {
-        let xp = m.process.a * x + m.process.b[t];
-        let pp = m.process.a * p * m.process.a.transpose() + m.q;
-        let s = m.h * pp * m.h.transpose() + m.r;
-        let k = pp * m.h.transpose() * s.try_inverse().unwrap();
-        x = xp + k * (y - m.h * xp);
-        p = (SMatrix::<f64, 4, 4>::identity() - k * m.h) * pp;
+        let xp = &a * &x + dv(&m.process.b[t]);
+        let pp = &a * &p * a.transpose() + &m.q;
+        let s = &m.h * &pp * m.h.transpose() + &m.r;
+        let k = &pp * m.h.transpose() * s.try_inverse().unwrap();
+        x = &xp + &k * (dv(y) - &m.h * &xp);
+        p = (DMatrix::<f64>::identity(4, 4) - &k * &m.h) * &pp;
         pred.push(Gaussian { mean: xp, cov: pp });
-        filt.push(Gaussian { mean: x, cov: p });
+        filt.push(Gaussian {
+            mean: x.clone(),
+            cov: p.clone(),
+        });
     }
     let mut smooth = filt.clone();
     for t in (0..ys.len()).rev() {
-        let g = filt[t].cov * m.process.a.transpose() * pred[t].cov.try_inverse().unwrap();
+        let g = &filt[t].cov * a.transpose() * pred[t].cov.clone().try_inverse().unwrap();
         smooth[t] = Gaussian {
-            mean: filt[t].mean + g * (smooth[t + 1].mean - pred[t].mean),
-            cov: filt[t].cov + g * (smooth[t + 1].cov - pred[t].cov) * g.transpose(),
+            mean: &filt[t].mean + &g * (&smooth[t + 1].mean - &pred[t].mean),
+            cov: &filt[t].cov + &g * (&smooth[t + 1].cov - &pred[t].cov) * g.transpose(),
         };
     }
     (filt, smooth)
@@ -110,9 +136,10 @@ fn kalman(
 fn ekf_and_ukf_equal_the_kalman_filter_and_rts_on_a_linear_model() {
     let (model, p0, ys) = linear_model(60);
     let (kf, ks) = kalman(&model, &p0, &ys);
+    let y = columns(&ys);
     for (name, run) in [
-        ("ekf", Ekf::new().run(&model, &p0, &ys).unwrap()),
-        ("ukf", Ukf::new().run(&model, &p0, &ys).unwrap()),
+        ("ekf", Ekf::new().run(&model, &p0, &y).unwrap()),
+        ("ukf", Ukf::new().run(&model, &p0, &y).unwrap()),
         (
             "ukf α=0.5 κ=1",
             Ukf {
@@ -120,17 +147,17 @@ fn ekf_and_ukf_equal_the_kalman_filter_and_rts_on_a_linear_model() {
                 kappa: 1.0,
                 ..Ukf::new()
             }
-            .run(&model, &p0, &ys)
+            .run(&model, &p0, &y)
             .unwrap(),
         ),
     ] {
         let smooth = rts_smooth(&run).unwrap();
         for t in 0..=ys.len() {
             let (f, s) = (&run.filtered[t], &smooth[t]);
-            assert!(close(&f.mean, &kf[t].mean) < 1e-10, "{name} mean at {t}");
+            assert!(closev(&f.mean, &kf[t].mean) < 1e-10, "{name} mean at {t}");
             assert!(close(&f.cov, &kf[t].cov) < 1e-10, "{name} cov at {t}");
             assert!(
-                close(&s.mean, &ks[t].mean) < 1e-9,
+                closev(&s.mean, &ks[t].mean) < 1e-9,
                 "{name} smoothed mean at {t}"
             );
             assert!(
@@ -156,9 +183,9 @@ fn unscented_transform_is_exact_for_linear_maps() {
             0.0
         }
     });
-    let belief = Gaussian::new(gauss::<5>(&mut rng), l * l.transpose()).unwrap();
-    let m = SMatrix::<f64, 3, 5>::from_fn(|_, _| gauss::<1>(&mut rng)[0]);
-    let c = gauss::<3>(&mut rng);
+    let belief = Gaussian::new(dv(&gauss::<5>(&mut rng)), dm(&(l * l.transpose()))).unwrap();
+    let m = dm(&SMatrix::<f64, 3, 5>::from_fn(|_, _| gauss::<1>(&mut rng)[0]));
+    let c = dv(&gauss::<3>(&mut rng));
     for ukf in [
         Ukf::new(),
         Ukf {
@@ -177,15 +204,25 @@ fn unscented_transform_is_exact_for_linear_maps() {
         },
     ] {
         let (out, cross) = ukf
-            .transform(&belief, |x| Ok(m * x + c), "test", 0)
+            .transform(
+                &belief,
+                3,
+                |x, out| {
+                    let v = &m * DVector::from_column_slice(x) + &c;
+                    out.copy_from_slice(v.as_slice());
+                    Ok(())
+                },
+                "test",
+                0,
+            )
             .unwrap();
-        assert!(close(&out.mean, &(m * belief.mean + c)) < 1e-12, "{ukf:?}");
+        assert!(closev(&out.mean, &(&m * &belief.mean + &c)) < 1e-12, "{ukf:?}");
         assert!(
-            close(&out.cov, &(m * belief.cov * m.transpose())) < 1e-12,
+            close(&out.cov, &(&m * &belief.cov * m.transpose())) < 1e-12,
             "{ukf:?}"
         );
         assert!(
-            close(&cross, &(belief.cov * m.transpose())) < 1e-12,
+            close(&cross, &(&belief.cov * m.transpose())) < 1e-12,
             "{ukf:?}"
         );
         let (wm0, _, wi) = ukf.weights(5).unwrap();
@@ -246,7 +283,7 @@ fn ekf_ad_jacobian_equals_central_differences_on_the_augmented_arm() {
         let servo_loop: JointProcess<'_, _, 2, 4> =
             JointProcess::servo_loop(map, param, &u, &reference);
         for t in [0, 7, 19] {
-            let mut x: SVector<f64, 6> = gauss::<6>(&mut rng) * 0.5;
+            let mut x = dv(&(gauss::<6>(&mut rng) * 0.5));
             if param == Parameterisation::Direct {
                 x[4] = 0.1 + x[4].abs();
                 x[5] = 0.1 + x[5].abs();
@@ -260,12 +297,20 @@ fn ekf_ad_jacobian_equals_central_differences_on_the_augmented_arm() {
                     Ekf::new().linearize(&servo_loop, &x, t),
                     Ekf::finite_difference(1e-5).linearize(&servo_loop, &x, t),
                 ),
+                // The structured Jacobian against AD straight through the propagation.
+                (
+                    Ekf::new().linearize(&torque, &x, t),
+                    Ekf {
+                        jacobians: qilc::estimate::Jacobians::Propagate,
+                    }
+                    .linearize(&torque, &x, t),
+                ),
             ] {
                 assert!(
-                    (f_ad.0 - f_fd.0).amax() < 1e-14 * f_ad.0.amax().max(1.0),
+                    (&f_ad.0 - &f_fd.0).amax() < 1e-14 * f_ad.0.amax().max(1.0),
                     "same value"
                 );
-                let err = (f_ad.1 - f_fd.1).amax();
+                let err = (&f_ad.1 - &f_fd.1).amax();
                 assert!(
                     err < 1e-7 * f_ad.1.amax().max(1.0),
                     "{param:?} t={t}: {err:e}"
@@ -283,20 +328,24 @@ fn ekf_ad_jacobian_equals_central_differences_on_the_augmented_arm() {
 
 /// The arm's step map with known parameters as a 4-state process (feed-forward + servo).
 struct KnownArm<'a> {
-    map: StepMap<'a, TwoLinkArm, 2, 4, 2>,
+    map: StepMap<'a, TwoLinkArm, 2, 4>,
     u: &'a [SVector<f64, 2>],
     reference: &'a Reference<2>,
-    theta: SVector<f64, 2>,
+    theta: [f64; 2],
 }
 
-impl Process<4> for KnownArm<'_> {
-    fn propagate<D: Scalar>(&self, x: &SVector<D, 4>, t: usize) -> SVector<D, 4> {
-        self.map.step(
-            x,
+impl Process for KnownArm<'_> {
+    fn dim(&self) -> usize {
+        4
+    }
+    fn propagate<D: Scalar>(&self, x: &[D], t: usize, out: &mut [D]) {
+        let next = self.map.step(
+            &SVector::<D, 4>::from_column_slice(x),
             &self.u[t].map(D::from),
             &self.reference.state::<4>(t),
             &self.theta.map(D::from),
-        )
+        );
+        out.copy_from_slice(next.as_slice());
     }
 }
 
@@ -341,26 +390,31 @@ fn average_nees_and_nis_fall_inside_their_95_percent_bands() {
         map,
         u: &u,
         reference: &reference,
-        theta: arm.parameters(),
+        theta: [arm.parameters()[0], arm.parameters()[1]],
     };
     let qstd = SVector::<f64, 4>::from([1e-4, 1e-4, 1e-2, 1e-2]);
     let rstd = SVector::<f64, 4>::from([DEG, DEG, 4.0 * DEG, 4.0 * DEG]);
     let q = SMatrix::from_diagonal(&qstd.component_mul(&qstd));
     let r = SMatrix::from_diagonal(&rstd.component_mul(&rstd));
-    let model = StateSpace::new(process, q, SMatrix::identity(), r).unwrap();
-    let p0 = Gaussian::diagonal(reference.state::<4>(0), SVector::from_element(1e-3)).unwrap();
+    let model = StateSpace::new(process, dm(&q), DMatrix::identity(4, 4), dm(&r)).unwrap();
+    let p0 = Gaussian::diagonal(dv(&reference.state::<4>(0)), DVector::from_element(4, 1e-3))
+        .unwrap();
     let mut rng = StdRng::seed_from_u64(2024);
     // Truth and data, shared by both filters.
     let mut trials = Vec::new();
     for _ in 0..runs {
-        let mut x = p0.mean + p0.std().component_mul(&gauss::<4>(&mut rng));
+        let mut x = SVector::<f64, 4>::from_column_slice(p0.mean.as_slice())
+            + SVector::<f64, 4>::from_column_slice(p0.std().as_slice())
+                .component_mul(&gauss::<4>(&mut rng));
         let (mut xs, mut ys) = (Vec::new(), Vec::new());
         for t in 0..n {
-            x = model.process.propagate(&x, t) + qstd.component_mul(&gauss::<4>(&mut rng));
+            let mut next = SVector::<f64, 4>::zeros();
+            model.process.propagate(x.as_slice(), t, next.as_mut_slice());
+            x = next + qstd.component_mul(&gauss::<4>(&mut rng));
             xs.push(x);
             ys.push(x + rstd.component_mul(&gauss::<4>(&mut rng)));
         }
-        trials.push((xs, ys));
+        trials.push((xs, columns(&ys)));
     }
     let (lo_t, hi_t) = chi2_average_band(4, runs, 0.95).unwrap();
     let (lo_all, hi_all) = chi2_average_band(4, runs * n, 0.95).unwrap();
@@ -397,7 +451,7 @@ fn average_nees_and_nis_fall_inside_their_95_percent_bands() {
             };
             for t in 0..n {
                 let b = &run.filtered[t + 1];
-                nees_t[t] += nees(&(xs[t] - b.mean), &b.cov).unwrap() / runs as f64;
+                nees_t[t] += nees(&(dv(&xs[t]) - &b.mean), &b.cov).unwrap() / runs as f64;
                 nis_t[t] += run.nis[t] / runs as f64;
             }
         }
@@ -477,11 +531,11 @@ fn filtered_and_smoothed<F: GaussianFilter>(
     let (truth, servo, reference, _, _) = noisy_swing_trial(seed);
     let nominal = truth.with_inertias([0.1, 1.0]);
     let mut e =
-        JointEstimator::<F, 2, 4>::new(filter, [0.1, 1.0], [1.0, 1.0], settings).unwrap();
+        JointEstimator::<F, 2, 4>::new(filter, &[0.1, 1.0], &[1.0, 1.0], settings).unwrap();
     let tr = e
         .filter_trial(&nominal, &servo, &reference, u, data)
         .unwrap();
-    let states = |xs: &[Gaussian<6>]| -> Vec<SVector<f64, 4>> {
+    let states = |xs: &[Gaussian]| -> Vec<SVector<f64, 4>> {
         xs[1..]
             .iter()
             .map(JointEstimator::<F, 2, 4>::states_of)
@@ -499,12 +553,12 @@ fn smoother_beats_filter_and_estimates_carry_over_between_trials() {
         let nominal = truth.with_inertias([0.1, 1.0]);
         let states = data.truth.clone().unwrap();
         let mut ekf: JointEstimator<Ekf, 2, 4> =
-            JointEstimator::new(Ekf::new(), [0.1, 1.0], [1.0, 1.0], settings).unwrap();
+            JointEstimator::new(Ekf::new(), &[0.1, 1.0], &[1.0, 1.0], settings.clone()).unwrap();
         let mut ukf: JointEstimator<Ukf, 2, 4> = JointEstimator::new(
             Ukf::new(),
-            [0.1, 1.0],
-            [1.0, 1.0],
-            settings.output(Output::Filtered),
+            &[0.1, 1.0],
+            &[1.0, 1.0],
+            settings.clone().output(Output::Filtered),
         )
         .unwrap();
         let e1 = ekf
@@ -515,9 +569,9 @@ fn smoother_beats_filter_and_estimates_carry_over_between_trials() {
             .unwrap();
         // Estimator::estimate returns smoothed (EKF, default) or filtered (UKF) states; redo the
         // trial on clones to get both sequences of each.
-        let (ekf_f, ekf_s) = filtered_and_smoothed(Ekf::new(), settings, &data, &u, seed);
+        let (ekf_f, ekf_s) = filtered_and_smoothed(Ekf::new(), settings.clone(), &data, &u, seed);
         assert_eq!(ekf_s, e1.states, "default output is smoothed");
-        let (ukf_f, ukf_s) = filtered_and_smoothed(Ukf::new(), settings, &data, &u, seed);
+        let (ukf_f, ukf_s) = filtered_and_smoothed(Ukf::new(), settings.clone(), &data, &u, seed);
         assert_eq!(
             ukf_f, u1.states,
             "Output::Filtered gives the filtered states"
@@ -557,8 +611,12 @@ fn smoother_beats_filter_and_estimates_carry_over_between_trials() {
             ekf.theta_covariance().trace() < cov1.trace(),
             "uncertainty keeps shrinking"
         );
-        let err = |th: &SVector<f64, 2>| (th - truth.parameters()).norm();
-        assert!(err(&e2.theta) < 0.25 * err(&SVector::from([0.1, 1.0])));
+        let err = |th: &[f64]| {
+            (SVector::<f64, 2>::from_column_slice(th)
+                - SVector::<f64, 2>::from_column_slice(truth.parameters()))
+            .norm()
+        };
+        assert!(err(&e2.theta) < 0.25 * err(&[0.1, 1.0]));
     }
 }
 
@@ -572,9 +630,9 @@ fn repeatable_output_removes_only_the_servo_noise_response() {
     let est = |output, servo: &Pd<2>, data: &TrialData<2, 4>| {
         JointEstimator::<Ukf, 2, 4>::new(
             Ukf::new(),
-            [0.1, 1.0],
-            [1.0, 1.0],
-            settings.output(output),
+            &[0.1, 1.0],
+            &[1.0, 1.0],
+            settings.clone().output(output),
         )
         .unwrap()
         .estimate(&truth, servo, &reference, &u, data)
@@ -608,7 +666,8 @@ fn repeatable_output_removes_only_the_servo_noise_response() {
 fn input_models_applied_reconstructed_and_servo_on_estimate() {
     let (truth, servo, reference, u, data) = noisy_swing_trial(9);
     let nominal = truth.with_inertias([0.1, 1.0]);
-    let init = (SVector::<f64, 2>::from([0.1, 1.0]) - truth.parameters()).abs();
+    let truth_theta = SVector::<f64, 2>::from_column_slice(truth.parameters());
+    let init = (SVector::<f64, 2>::from([0.1, 1.0]) - truth_theta).abs();
     let mut finals = Vec::new();
     for inputs in [
         InputModel::AppliedTorque,
@@ -619,11 +678,11 @@ fn input_models_applied_reconstructed_and_servo_on_estimate() {
             .state_process_std([1e-3; 4])
             .inputs(inputs);
         let mut ukf: JointEstimator<Ukf, 2, 4> =
-            JointEstimator::new(Ukf::new(), [0.1, 1.0], [1.0, 1.0], settings).unwrap();
+            JointEstimator::new(Ukf::new(), &[0.1, 1.0], &[1.0, 1.0], settings).unwrap();
         let est = ukf
             .estimate(&nominal, &servo, &reference, &u, &data)
             .unwrap();
-        finals.push((est.theta - truth.parameters()).abs());
+        finals.push((SVector::<f64, 2>::from_column_slice(&est.theta) - truth_theta).abs());
         assert!(est.states.iter().all(|x| x.iter().all(|v| v.is_finite())));
     }
     // The recorded torques and the ones reconstructed from u and y are the same input.
@@ -685,7 +744,7 @@ fn estimation_study_inertias_converge_and_ukf_is_not_worse() {
     // The first run's details agree with the CSV.
     let csv = study.states_csv();
     assert!(
-        csv.starts_with("t,filter,q1,q2,qd1,qd2,q1_hat,q2_hat,qd1_hat,qd2_hat,i1_hat,i2_hat\n")
+        csv.starts_with("t,filter,q1,q2,qd1,qd2,q1_hat,q2_hat,qd1_hat,qd2_hat,I1_hat,I2_hat\n")
     );
     assert_eq!(csv.lines().count(), 1 + 2 * study.preset.samples);
     for f in &study.filters {
@@ -770,8 +829,8 @@ fn robustness_study_ukf_fed_law_beats_raw_measurements() {
 fn covariance_losing_positive_definiteness_is_a_typed_error_with_its_sample() {
     let (model, _, ys) = linear_model(5);
     let bad = Gaussian {
-        mean: SVector::<f64, 4>::zeros(),
-        cov: -SMatrix::identity(),
+        mean: DVector::zeros(4),
+        cov: -DMatrix::identity(4, 4),
     };
     assert_eq!(
         Ukf::new()
@@ -784,7 +843,7 @@ fn covariance_losing_positive_definiteness_is_a_typed_error_with_its_sample() {
     );
     assert_eq!(
         Ekf::new()
-            .update(&bad, &ys[0], &model.h, &model.r, 3)
+            .update(&bad, &dv(&ys[0]), &model.h, &model.r, 3)
             .unwrap_err(),
         Error::CovarianceNotPositiveDefinite {
             which: "innovation covariance S",
@@ -793,8 +852,8 @@ fn covariance_losing_positive_definiteness_is_a_typed_error_with_its_sample() {
     );
     // Opt-in jitter repairs a merely semidefinite covariance.
     let semi = Gaussian {
-        mean: SVector::<f64, 4>::zeros(),
-        cov: SMatrix::from_diagonal(&SVector::from([1.0, 1.0, 1.0, 0.0])),
+        mean: DVector::zeros(4),
+        cov: DMatrix::from_diagonal(&DVector::from_column_slice(&[1.0, 1.0, 1.0, 0.0])),
     };
     assert!(
         Ukf::new()
@@ -811,27 +870,23 @@ fn covariance_losing_positive_definiteness_is_a_typed_error_with_its_sample() {
     );
     // A whole run whose covariance blows up names the first bad sample.
     struct Explode;
-    impl Process<1> for Explode {
-        fn propagate<D: Scalar>(&self, x: &SVector<D, 1>, t: usize) -> SVector<D, 1> {
+    impl Process for Explode {
+        fn dim(&self) -> usize {
+            1
+        }
+        fn propagate<D: Scalar>(&self, x: &[D], t: usize, out: &mut [D]) {
             // Harmless until t = 2, then the covariance overflows.
-            x.map(|v| v * D::from(if t == 2 { 1e200 } else { 1.0 }))
+            out[0] = x[0] * D::from(if t == 2 { 1e200 } else { 1.0 });
         }
     }
-    let m = StateSpace::new(
-        Explode,
-        SMatrix::identity(),
-        SMatrix::identity(),
-        SMatrix::identity(),
-    )
-    .unwrap();
-    let p0 = Gaussian::diagonal(SVector::from([1.0]), SVector::from([1.0])).unwrap();
+    let eye = DMatrix::<f64>::identity(1, 1);
+    let m = StateSpace::new(Explode, eye.clone(), eye.clone(), eye.clone()).unwrap();
+    let p0 = Gaussian::diagonal(DVector::from_element(1, 1.0), DVector::from_element(1, 1.0))
+        .unwrap();
+    let ones = DMatrix::from_element(1, 10, 1.0);
     for err in [
-        Ekf::new()
-            .run(&m, &p0, &[SVector::from([1.0]); 10])
-            .unwrap_err(),
-        Ukf::new()
-            .run(&m, &p0, &[SVector::from([1.0]); 10])
-            .unwrap_err(),
+        Ekf::new().run(&m, &p0, &ones).unwrap_err(),
+        Ukf::new().run(&m, &p0, &ones).unwrap_err(),
     ] {
         assert!(
             matches!(
@@ -848,52 +903,54 @@ fn covariance_losing_positive_definiteness_is_a_typed_error_with_its_sample() {
 fn bad_noise_covariances_and_settings_are_rejected() {
     let (model, _, _) = linear_model(2);
     let Linear { a, b } = model.process;
-    let r_bad = SMatrix::<f64, 2, 2>::from_diagonal(&SVector::from([1.0, -1.0]));
+    let r_bad = DMatrix::from_diagonal(&DVector::from_column_slice(&[1.0, -1.0]));
     assert_eq!(
-        StateSpace::new(Linear { a, b: b.clone() }, model.q, model.h, r_bad).unwrap_err(),
+        StateSpace::new(Linear { a, b: b.clone() }, model.q.clone(), model.h.clone(), r_bad)
+            .unwrap_err(),
         Error::InvalidNoiseCovariance {
             which: "measurement noise R",
             reason: "not positive definite"
         }
     );
-    let mut q_bad = model.q;
+    let mut q_bad = model.q.clone();
     q_bad[(0, 1)] += 1.0;
     assert_eq!(
-        StateSpace::new(Linear { a, b: b.clone() }, q_bad, model.h, model.r).unwrap_err(),
+        StateSpace::new(Linear { a, b: b.clone() }, q_bad, model.h.clone(), model.r.clone())
+            .unwrap_err(),
         Error::InvalidNoiseCovariance {
             which: "process noise Q",
             reason: "not symmetric"
         }
     );
-    let q_neg = -SMatrix::<f64, 4, 4>::identity();
+    let q_neg = -DMatrix::<f64>::identity(4, 4);
     assert!(matches!(
-        StateSpace::new(Linear { a, b: b.clone() }, q_neg, model.h, model.r),
+        StateSpace::new(Linear { a, b: b.clone() }, q_neg, model.h.clone(), model.r.clone()),
         Err(Error::InvalidNoiseCovariance {
             which: "process noise Q",
             ..
         })
     ));
     // Q = 0 is a valid (semidefinite) process noise.
-    assert!(StateSpace::new(Linear { a, b }, SMatrix::zeros(), model.h, model.r).is_ok());
+    assert!(StateSpace::new(Linear { a, b }, DMatrix::zeros(4, 4), model.h, model.r).is_ok());
     // Estimator settings.
     let mut s = JointSettings::<4>::new([DEG; 4]);
     s.measurement_std[2] = 0.0;
     assert!(matches!(
-        JointEstimator::<Ukf, 2, 4>::new(Ukf::new(), [1.0, 1.0], [1.0, 1.0], s),
+        JointEstimator::<Ukf, 2, 4>::new(Ukf::new(), &[1.0, 1.0], &[1.0, 1.0], s.clone()),
         Err(Error::InvalidParameter { .. })
     ));
     let s = JointSettings::<4>::new([DEG; 4]);
     assert!(
         matches!(
-            JointEstimator::<Ukf, 2, 4>::new(Ukf::new(), [-1.0, 1.0], [1.0, 1.0], s),
+            JointEstimator::<Ukf, 2, 4>::new(Ukf::new(), &[-1.0, 1.0], &[1.0, 1.0], s),
             Err(Error::InvalidParameter { .. })
         ),
         "log of a negative inertia"
     );
     assert!(matches!(
         Gaussian::new(
-            SVector::<f64, 2>::zeros(),
-            SMatrix::from_diagonal(&SVector::from([1.0, f64::NAN]))
+            DVector::zeros(2),
+            DMatrix::from_diagonal(&DVector::from_column_slice(&[1.0, f64::NAN]))
         ),
         Err(Error::InvalidNoiseCovariance { .. })
     ));
@@ -905,8 +962,8 @@ fn non_finite_measurements_are_rejected() {
     data.measured[17][2] = f64::NAN;
     let mut ukf: JointEstimator<Ukf, 2, 4> = JointEstimator::new(
         Ukf::new(),
-        [0.1, 1.0],
-        [1.0, 1.0],
+        &[0.1, 1.0],
+        &[1.0, 1.0],
         JointSettings::new([DEG; 4]),
     )
     .unwrap();
@@ -924,7 +981,7 @@ fn non_finite_measurements_are_rejected() {
     let (model, p0, mut ys) = linear_model(4);
     ys[2][1] = f64::INFINITY;
     assert!(matches!(
-        Ekf::new().run(&model, &p0, &ys),
+        Ekf::new().run(&model, &p0, &columns(&ys)),
         Err(Error::NonFiniteInput {
             sample: 2,
             component: 1,
@@ -938,18 +995,18 @@ fn non_finite_measurements_are_rejected() {
         JointProcess::applied_torque(map, Parameterisation::Log, &data.torques[..10]);
     let ss = StateSpace::new(
         short,
-        SMatrix::identity() * 1e-6,
-        SMatrix::from_fn(|i, j| if i == j { 1.0 } else { 0.0 }),
-        SMatrix::<f64, 4, 4>::identity() * 1e-4,
+        DMatrix::identity(6, 6) * 1e-6,
+        DMatrix::from_fn(4, 6, |i, j| if i == j { 1.0 } else { 0.0 }),
+        DMatrix::<f64>::identity(4, 4) * 1e-4,
     )
     .unwrap();
     let p0 = Gaussian::diagonal(
-        SVector::from([0.0, 0.0, 0.0, 0.0, -2.0, -2.0]),
-        SVector::from_element(0.1),
+        DVector::from_column_slice(&[0.0, 0.0, 0.0, 0.0, -2.0, -2.0]),
+        DVector::from_element(6, 0.1),
     )
     .unwrap();
     assert!(matches!(
-        Ekf::new().run(&ss, &p0, &data.measured[20..40]),
+        Ekf::new().run(&ss, &p0, &columns(&data.measured[20..40])),
         Err(Error::LengthMismatch {
             expected: 10,
             found: 20,
@@ -972,17 +1029,17 @@ fn non_physical_inertias_are_a_typed_error() {
     for err in [
         JointEstimator::<Ekf, 2, 4>::new(
             Ekf::new(),
-            [1.0 / 12.0, -0.3],
-            [0.01, 0.01],
-            settings,
+            &[1.0 / 12.0, -0.3],
+            &[0.01, 0.01],
+            settings.clone(),
         )
         .unwrap()
         .estimate(&truth, &servo, &reference, &u, &data)
         .unwrap_err(),
         JointEstimator::<Ukf, 2, 4>::new(
             Ukf::new(),
-            [1.0 / 12.0, -0.3],
-            [0.01, 0.01],
+            &[1.0 / 12.0, -0.3],
+            &[0.01, 0.01],
             settings,
         )
         .unwrap()
@@ -1015,7 +1072,8 @@ fn non_physical_inertias_are_a_typed_error() {
             .unwrap();
         let s = JointSettings::new(preset.noise_std).parameterisation(Parameterisation::Direct);
         let mut ukf =
-            JointEstimator::<Ukf, 2, 4>::new(Ukf::new(), [1.0, 1.0], [1.0, 1.0], s).unwrap();
+            JointEstimator::<Ukf, 2, 4>::new(Ukf::new(), &[1.0, 1.0], &[1.0, 1.0], s.clone())
+                .unwrap();
         match ukf.estimate(&truth, &Pd::none(), &reference, &u1, &data) {
             Ok(e) => assert!(e.states.iter().all(|x| x.iter().all(|v| v.is_finite()))),
             Err(
@@ -1024,7 +1082,7 @@ fn non_physical_inertias_are_a_typed_error() {
             Err(other) => panic!("{other:?}"),
         }
         let mut ekf =
-            JointEstimator::<Ekf, 2, 4>::new(Ekf::new(), [1.0, 1.0], [1.0, 1.0], s).unwrap();
+            JointEstimator::<Ekf, 2, 4>::new(Ekf::new(), &[1.0, 1.0], &[1.0, 1.0], s).unwrap();
         match ekf.estimate(&truth, &Pd::none(), &reference, &u1, &data) {
             Ok(e) => assert!(e.states.iter().all(|x| x.iter().all(|v| v.is_finite()))),
             // A non-physical inertia can also make the estimate blow up: still a typed error.
@@ -1065,8 +1123,8 @@ fn observer_based_experiment_records_theta_hat() {
         .seed(5);
     let est: JointEstimator<Ekf, 2, 4> = JointEstimator::new(
         Ekf::new(),
-        [0.1, 1.0],
-        [1.0, 1.0],
+        &[0.1, 1.0],
+        &[1.0, 1.0],
         JointSettings::new(sigma).state_process_std([1e-3; 4]),
     )
     .unwrap();
@@ -1129,17 +1187,16 @@ fn parallel_unscented_transform_equals_the_sequential_one_bitwise() {
                 0.0
             }
         });
-        let belief = Gaussian::new(gauss::<N>(&mut rng), l * l.transpose()).unwrap();
-        let g = |x: &SVector<f64, N>| -> qilc::Result<SVector<f64, 3>> {
-            Ok(SVector::from([
-                x.iter().map(|v| v.sin()).sum::<f64>(),
-                x[0] * x[N - 1],
-                x.norm_squared().sqrt(),
-            ]))
+        let belief = Gaussian::new(dv(&gauss::<N>(&mut rng)), dm(&(l * l.transpose()))).unwrap();
+        let g = |x: &[f64], out: &mut [f64]| -> qilc::Result<()> {
+            out[0] = x.iter().map(|v| v.sin()).sum::<f64>();
+            out[1] = x[0] * x[N - 1];
+            out[2] = x.iter().map(|v| v * v).sum::<f64>().sqrt();
+            Ok(())
         };
         let ukf = Ukf::new();
-        let (a, ax) = ukf.transform(&belief, g, "P", 0).unwrap();
-        let (b, bx) = ukf.transform_sync(&belief, g, "P", 0).unwrap();
+        let (a, ax) = ukf.transform(&belief, 3, g, "P", 0).unwrap();
+        let (b, bx) = ukf.transform_sync(&belief, 3, g, "P", 0).unwrap();
         let bits = |m: &[f64]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(a.mean.as_slice()), bits(b.mean.as_slice()), "N = {N}");
         assert_eq!(bits(a.cov.as_slice()), bits(b.cov.as_slice()), "N = {N}");

@@ -133,7 +133,7 @@ fn improved_law_beats_original_on_the_convergence_preset() {
     let preset = qilc::scenario::Scenario::preset("convergence").unwrap();
     let results = preset.run(|_, _| {}).unwrap();
     let (orig, imp) = (&results.runs[0], &results.runs[1]);
-    assert_eq!((orig.law, imp.law), (Law::Original, Law::Improved));
+    assert_eq!((orig.law, imp.law), ("original", "improved"));
     assert_eq!(imp.trials.len(), 16);
     let e0 = imp.trials[0].e_theta_sum();
     assert!(

@@ -41,7 +41,7 @@ fn so101() -> SerialChain<5> {
 fn two_link_urdf_reproduces_the_paper_arm() {
     let arm = TwoLinkArm::paper();
     let chain = SerialChain::<2>::from_urdf_str(&robot("two_link"), "world", "link2").unwrap();
-    let (th_arm, th_chain) = (arm.parameters(), SVector::<f64, 0>::zeros());
+    let (th_arm, th_chain) = (arm.parameters(), [0.0f64; 0]);
     let mut r = rng(1);
     let mut worst = [0.0f64; 3];
     for _ in 0..200 {
@@ -65,10 +65,10 @@ fn two_link_urdf_reproduces_the_paper_arm() {
 /// M symmetric positive definite, RNEA inverts forward dynamics, ∂KE/∂q̇ = M q̇ by AD.
 fn physical_checks<const NQ: usize, const NX: usize>(chain: &SerialChain<NQ>, seed: u64)
 where
-    SerialChain<NQ>: Manipulator<NQ>,
+    SerialChain<NQ>: Manipulator<NQ, NX>,
 {
     let mut r = rng(seed);
-    let th = SVector::<f64, 0>::zeros();
+    let th = [0.0f64; 0];
     let (lo, hi) = (chain.limits().lower, chain.limits().upper);
     let mut worst_inverse = 0.0f64;
     let mut worst_ke = 0.0f64;
@@ -79,11 +79,11 @@ where
         });
         let qd = random_vec::<NQ>(&mut r, -2.0, 2.0);
         let tau = random_vec::<NQ>(&mut r, -10.0, 10.0);
-        let m = Manipulator::<NQ, NX, 0>::mass_matrix(chain, &q, &th);
+        let m = Manipulator::<NQ, NX>::mass_matrix(chain, &q, &th);
         assert!((m - m.transpose()).abs().max() <= 1e-14 * m.abs().max());
         assert!(m.cholesky().is_some(), "M not positive definite at {q}");
-        let qdd = Manipulator::<NQ, NX, 0>::forward_dynamics(chain, &q, &qd, &tau, &th);
-        let back = Manipulator::<NQ, NX, 0>::inverse_dynamics(chain, &q, &qd, &qdd, &th);
+        let qdd = Manipulator::<NQ, NX>::forward_dynamics(chain, &q, &qd, &tau, &th);
+        let back = Manipulator::<NQ, NX>::inverse_dynamics(chain, &q, &qd, &qdd, &th);
         worst_inverse = worst_inverse.max((back - tau).abs().max() / tau.abs().max());
         // ∂KE/∂q̇ = M q̇, the kinetic energy computed body by body.
         let (_, grad) = jacobian(
@@ -91,7 +91,7 @@ where
                 SVector::<DualSVec64<NQ>, 1>::from([chain.kinetic_energy(
                     &q.map(DualSVec64::from),
                     &v,
-                    &SVector::<DualSVec64<NQ>, 0>::zeros(),
+                    &[],
                 )])
             },
             &qd,
@@ -119,11 +119,11 @@ fn energy_drift<const NQ: usize, const NX: usize>(
     seconds: f64,
 ) -> f64
 where
-    SerialChain<NQ>: Manipulator<NQ>,
+    SerialChain<NQ>: Manipulator<NQ, NX>,
 {
     let servo = Pd::<NQ>::none();
     let map = StepMap::new(chain, &servo, dt);
-    let th = SVector::<f64, 0>::zeros();
+    let th = [0.0f64; 0];
     let energy = |x: &SVector<f64, NX>| {
         let q = SVector::<f64, NQ>::from_fn(|j, _| x[j]);
         let qd = SVector::<f64, NQ>::from_fn(|j, _| x[NQ + j]);
@@ -144,7 +144,7 @@ where
 fn rk4_conserves_energy_to_fourth_order() {
     fn check<const NQ: usize, const NX: usize>(chain: SerialChain<NQ>, seed: u64) -> (f64, f64)
     where
-        SerialChain<NQ>: Manipulator<NQ>,
+        SerialChain<NQ>: Manipulator<NQ, NX>,
     {
         let chain = chain.without_friction();
         let mut r = rng(seed);
@@ -185,16 +185,16 @@ fn step_jacobians_match_finite_differences() {
         [50.0, 50.0, 50.0, 50.0, 30.0, 25.0, 5.0],
     );
     let map = StepMap::new(&chain, &servo, 1e-3);
-    let th = Manipulator::parameters(&chain);
+    let th = SVector::<f64, 4>::from_column_slice(Manipulator::parameters(&chain));
     let mut r = rng(8);
     let (mut worst_fd, mut worst_full) = (0.0f64, 0.0f64);
     for _ in 0..10 {
         let x = random_vec::<14>(&mut r, -1.0, 1.0);
         let u = random_vec::<7>(&mut r, -5.0, 5.0);
         let rr = random_vec::<14>(&mut r, -1.0, 1.0);
-        let (a, b) = map.jacobians(&x, &u, &rr, &th);
-        let (af, bf) = map.jacobians_fd(&x, &u, &rr, &th, 1e-6, Difference::Central);
-        let (aa, ba) = map.jacobians_full_ad(&x, &u, &rr, &th);
+        let (a, b) = map.jacobians(&x, &u, &rr, th.as_slice());
+        let (af, bf) = map.jacobians_fd(&x, &u, &rr, th.as_slice(), 1e-6, Difference::Central);
+        let (aa, ba) = map.jacobians_full_ad(&x, &u, &rr, th.as_slice());
         worst_fd = worst_fd
             .max(rel_diff(a.iter(), af.iter()))
             .max(rel_diff(b.iter(), bf.iter()));
@@ -204,7 +204,7 @@ fn step_jacobians_match_finite_differences() {
         // ∂x⁺/∂θ by AD through the step vs central differences.
         let (_, dth) = jacobian(
             |t: SVector<DualSVec64<4>, 4>| {
-                map.step(&x.map(DualSVec64::from), &u.map(DualSVec64::from), &rr, &t)
+                map.step(&x.map(DualSVec64::from), &u.map(DualSVec64::from), &rr, t.as_slice())
             },
             &th,
         );
@@ -213,7 +213,7 @@ fn step_jacobians_match_finite_differences() {
             p[k] += 1e-6;
             let mut m = th;
             m[k] -= 1e-6;
-            (map.step(&x, &u, &rr, &p) - map.step(&x, &u, &rr, &m)) / 2e-6
+            (map.step(&x, &u, &rr, p.as_slice()) - map.step(&x, &u, &rr, m.as_slice())) / 2e-6
         }));
         worst_fd = worst_fd.max(rel_diff(dth.iter(), fd.iter()));
     }
@@ -352,7 +352,7 @@ fn shared_robots_load_with_their_joints_limits_and_masses() {
     for _ in 0..20 {
         let q = random_vec::<7>(&mut r, -1.5, 1.5);
         let qd = random_vec::<7>(&mut r, -1.0, 1.0);
-        let th = SVector::<f64, 0>::zeros();
+        let th = [0.0f64; 0];
         let (a, b) = (panda_m(&panda, &q, &qd), panda_m(&self::panda(), &q, &qd));
         assert!(
             rel_diff(a.0.iter(), b.0.iter()) < 1e-15 && rel_diff(a.1.iter(), b.1.iter()) < 1e-15
@@ -366,7 +366,7 @@ fn panda_m(
     q: &SVector<f64, 7>,
     qd: &SVector<f64, 7>,
 ) -> (SMatrix<f64, 7, 7>, SVector<f64, 7>) {
-    let th = SVector::<f64, 0>::zeros();
+    let th = [0.0f64; 0];
     (
         Manipulator::mass_matrix(c, q, &th),
         Manipulator::bias(c, q, qd, &th),
@@ -394,7 +394,7 @@ fn payload_parameters_equal_a_payload_link_in_the_urdf() {
         Manipulator::positive_parameters(&with_theta),
         [true, false, false, false]
     );
-    let th = SVector::from(Payload::point(1.5, [0.02, -0.01, 0.05]).theta());
+    let th = Payload::point(1.5, [0.02, -0.01, 0.05]).theta();
     let mut r = rng(11);
     for _ in 0..20 {
         let q = random_vec::<7>(&mut r, -1.5, 1.5);
@@ -415,7 +415,7 @@ fn payload_parameters_equal_a_payload_link_in_the_urdf() {
 fn link_masses_and_standard_parameters() {
     let rigid = ur5().without_friction();
     let masses = rigid.clone().with_link_masses().unwrap();
-    let th0 = Manipulator::parameters(&masses);
+    let th0 = SVector::<f64, 6>::from_column_slice(Manipulator::parameters(&masses));
     assert!((th0.sum() - rigid.moving_mass()).abs() < 1e-12);
     assert_eq!(
         Manipulator::parameter_names(&masses)[1],
@@ -423,9 +423,9 @@ fn link_masses_and_standard_parameters() {
     );
     let mut r = rng(12);
     let q = random_vec::<6>(&mut r, -1.5, 1.5);
-    let z = SVector::<f64, 0>::zeros();
+    let z = [0.0f64; 0];
     // Every body twice as heavy: M and the bias double.
-    let m2 = Manipulator::mass_matrix(&masses, &q, &(th0 * 2.0));
+    let m2 = Manipulator::mass_matrix(&masses, &q, (th0 * 2.0).as_slice());
     let m1 = Manipulator::mass_matrix(&rigid, &q, &z);
     assert!(rel_diff(m2.iter(), (m1 * 2.0).iter()) < 1e-14);
     // Literal standard parameters: the nominal θ gives the nominal chain, and M is affine in θ.
@@ -437,13 +437,13 @@ fn link_masses_and_standard_parameters() {
             ("wrist_3_link", StandardParameter::Izz),
         ]))
         .unwrap();
-    let t0 = Manipulator::parameters(&std);
+    let t0 = SVector::<f64, 3>::from_column_slice(Manipulator::parameters(&std));
     assert!((t0[0] - 2.275).abs() < 1e-15 && (t0[1] - 2.275 * 0.25).abs() < 1e-15);
-    let m_nominal = Manipulator::mass_matrix(&std, &q, &t0);
+    let m_nominal = Manipulator::mass_matrix(&std, &q, t0.as_slice());
     assert!(rel_diff(m_nominal.iter(), m1.iter()) < 1e-14);
     let d = SVector::from([0.3, -0.1, 0.02]);
-    let ma = Manipulator::mass_matrix(&std, &q, &(t0 + d));
-    let mb = Manipulator::mass_matrix(&std, &q, &(t0 + d * 2.0));
+    let ma = Manipulator::mass_matrix(&std, &q, (t0 + d).as_slice());
+    let mb = Manipulator::mass_matrix(&std, &q, (t0 + d * 2.0).as_slice());
     assert!(rel_diff((mb - ma).iter(), (ma - m_nominal).iter()) < 1e-12);
     // A link that does not move, or a selection of the wrong size, is refused.
     let e = rigid.clone().with_parameters(Parameters::standard(&[(

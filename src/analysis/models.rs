@@ -30,7 +30,7 @@ pub struct Setup<M, const NQ: usize, const NX: usize> {
 
 impl<M, const NQ: usize, const NX: usize> Setup<M, NQ, NX>
 where
-    M: Manipulator<NQ>,
+    M: Manipulator<NQ, NX>,
 {
     /// A trial with feed-forward `input` (`u(0..N−1)`) and states `states` (`x̄(0..N−1)`;
     /// trailing samples are ignored), as the trial loop linearizes along (measured or
@@ -219,7 +219,7 @@ pub fn analyze_models<M, const NQ: usize, const NX: usize>(
     settings: Settings,
 ) -> Result<ModelReport<NQ, NX>>
 where
-    M: Manipulator<NQ>,
+    M: Manipulator<NQ, NX>,
 {
     if truths.is_empty() && parameter_box.is_none() {
         return Err(Error::InvalidParameter {

@@ -49,7 +49,10 @@ fn inspect_chain<const NQ: usize, const NX: usize>(
     tip: &str,
     gravity: [f64; 3],
     states: Option<&(String, String)>,
-) -> Res<()> {
+) -> Res<()>
+where
+    qilc::model::SerialChain<NQ>: qilc::model::Manipulator<NQ, NX>,
+{
     use nalgebra::SVector;
     use qilc::model::Manipulator;
     use qilc::model::serial::{LinkRole, SerialChain};

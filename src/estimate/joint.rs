@@ -140,7 +140,7 @@ fn remove_disturbance_response<M, const NQ: usize, const NX: usize>(
     theta: &[f64],
 ) -> Result<Vec<SVector<f64, NX>>>
 where
-    M: Manipulator<NQ>,
+    M: Manipulator<NQ, NX>,
 {
     let map = StepMap::<M, NQ, NX>::new(model, servo, reference.grid().dt());
     let mut dx = SVector::<f64, NX>::zeros();
@@ -176,7 +176,7 @@ enum Inputs<'a, const NQ: usize> {
 
 impl<'a, M, const NQ: usize, const NX: usize> JointProcess<'a, M, NQ, NX>
 where
-    M: Manipulator<NQ>,
+    M: Manipulator<NQ, NX>,
 {
     /// The process integrating the applied torques `tau(0..N−1)` with RK4.
     pub fn applied_torque(
@@ -241,7 +241,7 @@ where
 
 impl<M, const NQ: usize, const NX: usize> Process for JointProcess<'_, M, NQ, NX>
 where
-    M: Manipulator<NQ>,
+    M: Manipulator<NQ, NX>,
 {
     fn dim(&self) -> usize {
         NX + self.np()
@@ -644,7 +644,7 @@ where
     /// Errors: length mismatches (a model with another parameter count than the estimator
     /// included), non-finite data, a covariance losing positive definiteness, non-physical
     /// parameters ([`Error::NonPhysicalParameters`]); on error the carried belief is unchanged.
-    pub fn filter_trial<M: Manipulator<NQ>>(
+    pub fn filter_trial<M: Manipulator<NQ, NX>>(
         &mut self,
         model: &M,
         servo: &Pd<NQ>,
@@ -709,7 +709,7 @@ where
 
 impl<M, F, const NQ: usize, const NX: usize> Estimator<M, NQ, NX> for JointEstimator<F, NQ, NX>
 where
-    M: Manipulator<NQ>,
+    M: Manipulator<NQ, NX>,
     F: GaussianFilter,
 {
     fn name(&self) -> &'static str {

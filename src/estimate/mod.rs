@@ -56,7 +56,7 @@ pub struct Estimate<const NX: usize> {
 /// trial to trial.
 pub trait Estimator<M, const NQ: usize, const NX: usize>
 where
-    M: Manipulator<NQ>,
+    M: Manipulator<NQ, NX>,
 {
     /// A short name for records (`"ekf"`, `"ukf"`, ...).
     fn name(&self) -> &'static str;

@@ -11,8 +11,9 @@
 //! simulate; with `D = DualSVec64<K>` the same code yields exact derivatives with respect to the
 //! state, the input or the uncertain parameters `θ`, by forward-mode automatic differentiation.
 //!
-//! Sizes: `NQ` joints (= inputs) is a const parameter; the state `x = [q; q̇]` has `NX = 2·NQ`
-//! entries (a const parameter of the methods that need it, checked at compile time). The
+//! Sizes: `NQ` joints (= inputs) and `NX = 2·NQ` states `x = [q; q̇]` are const parameters
+//! (a model implements `Manipulator<NQ, NX>` for its one pair, so `NX` is inferred wherever the
+//! model is used; checked at compile time where a step map is built). The
 //! uncertain parameters `θ` are a slice whose length the model instance decides
 //! ([`Manipulator::parameters`]): choosing which parameters are uncertain (a payload, the link
 //! masses, the motors' armature…) is data, not a type, so a new kind of parameter needs no new
@@ -65,8 +66,9 @@ pub fn with_buffer<T: Copy, R>(n: usize, fill: T, f: impl FnOnce(&mut [T]) -> R)
     }
 }
 
-/// A rigid-body manipulator `M(q) q̈ + C(q, q̇) q̇ + D(q) = τ` with `NQ` actuated joints and
-/// uncertain parameters `θ` (a slice, passed separately so they can be dual numbers too).
+/// A rigid-body manipulator `M(q) q̈ + C(q, q̇) q̇ + D(q) = τ` with `NQ` actuated joints, state
+/// `[q; q̇]` of `NX = 2·NQ` entries, and uncertain parameters `θ` (a slice, passed separately so
+/// they can be dual numbers too).
 ///
 /// Implement [`parameters`](Manipulator::parameters),
 /// [`mass_matrix`](Manipulator::mass_matrix) and [`bias`](Manipulator::bias); the forward and
@@ -81,7 +83,7 @@ pub fn with_buffer<T: Copy, R>(n: usize, fill: T, f: impl FnOnce(&mut [T]) -> R)
 /// #[derive(Clone)]
 /// struct Spring { c: f64, k: f64, m: [f64; 1] }
 ///
-/// impl Manipulator<1> for Spring {
+/// impl Manipulator<1, 2> for Spring {
 ///     fn parameters(&self) -> &[f64] { &self.m }
 ///     fn mass_matrix<D: Scalar>(&self, _q: &SVector<D, 1>, th: &[D]) -> SMatrix<D, 1, 1> {
 ///         SMatrix::from([[th[0]]])
@@ -96,7 +98,7 @@ pub fn with_buffer<T: Copy, R>(n: usize, fill: T, f: impl FnOnce(&mut [T]) -> R)
 ///                              &SVector::from([4.0]), s.parameters());
 /// assert!((qdd[0] - 1.0).abs() < 1e-15); // (4 − 2·1) / 2
 /// ```
-pub trait Manipulator<const NQ: usize>: Clone + Send + Sync {
+pub trait Manipulator<const NQ: usize, const NX: usize>: Clone + Send + Sync {
     /// The values of the uncertain parameters `θ` this model instance holds.
     fn parameters(&self) -> &[f64];
 
@@ -161,14 +163,13 @@ pub trait Manipulator<const NQ: usize>: Clone + Send + Sync {
     /// directions with [`ArrayDual`] (the torque enters linearly and `M` does not depend on
     /// `q̇`), which is several times cheaper than pushing duals through the Cholesky solve.
     /// `None` if `M` is not positive definite (non-physical θ).
-    fn acceleration_jacobian<const NX: usize>(
+    fn acceleration_jacobian(
         &self,
         q: &SVector<f64, NQ>,
         qd: &SVector<f64, NQ>,
         tau: &SVector<f64, NQ>,
         theta: &[f64],
     ) -> Option<AccelerationJacobian<NQ, NX>> {
-        const { assert!(NX == 2 * NQ, "the state is [q; q̇]: NX must be 2·NQ") };
         let chol = self.mass_matrix(q, theta).cholesky()?;
         let qdd = chol.solve(&(tau - self.bias(q, qd, theta)));
         let qdd_d = qdd.map(ArrayDual::<NX>::from);

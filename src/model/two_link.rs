@@ -58,7 +58,7 @@ impl TwoLinkArm {
     }
 }
 
-impl Manipulator<2> for TwoLinkArm {
+impl Manipulator<2, 4> for TwoLinkArm {
     fn parameters(&self) -> &[f64] {
         &self.inertia
     }

@@ -31,7 +31,7 @@
 //! struct FirstInertia;
 //! impl ModelTask for FirstInertia {
 //!     type Output = f64;
-//!     fn run<M: Manipulator<NQ> + 'static, const NQ: usize, const NX: usize>(
+//!     fn run<M: Manipulator<NQ, NX> + 'static, const NQ: usize, const NX: usize>(
 //!         self,
 //!         models: Models<M, NQ>,
 //!     ) -> qilc::Result<f64> {
@@ -137,7 +137,7 @@ pub trait ModelTask {
     type Output;
 
     /// Run on the robot's models at its size (`NX = 2·NQ`).
-    fn run<M: Manipulator<NQ> + 'static, const NQ: usize, const NX: usize>(
+    fn run<M: Manipulator<NQ, NX> + 'static, const NQ: usize, const NX: usize>(
         self,
         models: Models<M, NQ>,
     ) -> Result<Self::Output>;

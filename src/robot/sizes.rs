@@ -30,23 +30,25 @@ pub fn at_size<T: SizeTask>(joints: usize, task: T) -> Result<T::Output> {
 
 /// Run `task` on the models `source` builds, at the source's family and joint count.
 pub fn dispatch<S: ModelSource + ?Sized, T: ModelTask>(source: &S, task: T) -> Result<T::Output> {
+    macro_rules! chain {
+        ($nq:literal, $nx:literal) => {
+            task.run::<SerialChain<$nq>, $nq, $nx>(source.chain_models::<$nq>()?)
+        };
+    }
     match source.family()? {
         Family::PaperArm => task.run::<TwoLinkArm, 2, 4>(source.paper_models()?),
-        Family::Chain { joints } => at_size(joints, OnChain { source, task }),
-    }
-}
-
-/// A [`ModelTask`] on a source's chain, as a [`SizeTask`].
-struct OnChain<'s, S: ?Sized, T> {
-    source: &'s S,
-    task: T,
-}
-
-impl<S: ModelSource + ?Sized, T: ModelTask> SizeTask for OnChain<'_, S, T> {
-    type Output = T::Output;
-
-    fn run<const NQ: usize, const NX: usize>(self) -> Result<T::Output> {
-        let models = self.source.chain_models::<NQ>()?;
-        self.task.run::<SerialChain<NQ>, NQ, NX>(models)
+        Family::Chain { joints } => match joints {
+            1 => chain!(1, 2),
+            2 => chain!(2, 4),
+            3 => chain!(3, 6),
+            4 => chain!(4, 8),
+            5 => chain!(5, 10),
+            6 => chain!(6, 12),
+            7 => chain!(7, 14),
+            joints => Err(Error::UnsupportedJointCount {
+                joints,
+                max: MAX_JOINTS,
+            }),
+        },
     }
 }

@@ -710,7 +710,7 @@ struct FirstTrial<M, const NQ: usize, const NX: usize> {
 
 impl<M, const NQ: usize, const NX: usize> FirstTrial<M, NQ, NX>
 where
-    M: Manipulator<NQ> + 'static,
+    M: Manipulator<NQ, NX> + 'static,
 {
     /// Simulate trial 0 of the selected runs on the true plant and linearize along it.
     fn new(
@@ -873,7 +873,7 @@ fn analyze_typed<M, const NQ: usize, const NX: usize> (
     options: &AnalyzeOptions,
 ) -> Result<ScenarioAnalysis>
 where
-    M: Manipulator<NQ> + 'static,
+    M: Manipulator<NQ, NX> + 'static,
 {
     let start = Instant::now();
     let selected = selected_runs(s, options)?;
@@ -1073,7 +1073,7 @@ fn predict_typed<M, const NQ: usize, const NX: usize> (
     trials: usize,
 ) -> Result<FirstTrialPrediction>
 where
-    M: Manipulator<NQ> + 'static,
+    M: Manipulator<NQ, NX> + 'static,
 {
     let start = Instant::now();
     let env = s.env::<M, NQ, NX>(models)?;

@@ -169,7 +169,7 @@ macro_rules! on_robot {
         }
         impl crate::robot::ModelTask for Task<'_> {
             type Output = $out;
-            fn run<M: crate::model::Manipulator<NQ> + 'static, const NQ: usize, const NX: usize>(
+            fn run<M: crate::model::Manipulator<NQ, NX> + 'static, const NQ: usize, const NX: usize>(
                 self,
                 models: crate::robot::Models<M, NQ>,
             ) -> Result<$out> {
@@ -249,7 +249,7 @@ impl Scenario {
         models: Models<M, NQ>,
     ) -> Result<Env<M, NQ, NX>>
     where
-        M: Manipulator<NQ>,
+        M: Manipulator<NQ, NX>,
     {
         crate::memory::check(
             SCENARIO_MEMORY,
@@ -463,7 +463,7 @@ impl Scenario {
         index: usize,
     ) -> Result<Experiment<'o, M, NQ, NX>>
     where
-        M: Manipulator<NQ> + 'o,
+        M: Manipulator<NQ, NX> + 'o,
     {
         let spec = self.runs.get(index).ok_or(Error::ScenarioInvalid {
             field: format!("run[{index}]"),
@@ -644,7 +644,7 @@ impl Scenario {
         env: &Env<M, NQ, NX>,
     ) -> Result<SimulatedPlant<M, NQ, NX>>
     where
-        M: Manipulator<NQ>,
+        M: Manipulator<NQ, NX>,
     {
         let plant =
             SimulatedPlant::new(env.models.truth.clone(), env.plant_servo).seed(self.plant.seed);
@@ -731,7 +731,7 @@ fn check_typed<M, const NQ: usize, const NX: usize> (
     models: Models<M, NQ>,
 ) -> Result<()>
 where
-    M: Manipulator<NQ> + 'static,
+    M: Manipulator<NQ, NX> + 'static,
 {
     let env = s.env::<M, NQ, NX>(models)?;
     for i in 0..s.runs.len() {
@@ -748,7 +748,7 @@ fn memory_typed<M, const NQ: usize, const NX: usize> (
     _models: Models<M, NQ>,
 ) -> Result<u128>
 where
-    M: Manipulator<NQ> + 'static,
+    M: Manipulator<NQ, NX> + 'static,
 {
     Ok(s.memory_estimate(NQ, _models.nominal.parameter_count()))
 }
@@ -784,7 +784,7 @@ fn run_typed<M, const NQ: usize, const NX: usize> (
     progress: &mut dyn FnMut(usize, &TrialRow),
 ) -> Result<ScenarioResult>
 where
-    M: Manipulator<NQ> + 'static,
+    M: Manipulator<NQ, NX> + 'static,
 {
     let env = s.env::<M, NQ, NX>(models)?;
     let mut out = Vec::with_capacity(s.runs.len());
@@ -849,7 +849,7 @@ fn replay_typed<M, const NQ: usize, const NX: usize> (
     replays: usize,
 ) -> Result<(f64, f64)>
 where
-    M: Manipulator<NQ> + 'static,
+    M: Manipulator<NQ, NX> + 'static,
 {
     let env = s.env::<M, NQ, NX>(models)?;
     let u: Vec<SVector<f64, NQ>> = u
@@ -1060,7 +1060,7 @@ fn plant_typed<M, const NQ: usize, const NX: usize> (
     models: Models<M, NQ>,
 ) -> Result<ScenarioPlant>
 where
-    M: Manipulator<NQ> + 'static,
+    M: Manipulator<NQ, NX> + 'static,
 {
     let env = s.env::<M, NQ, NX>(models)?;
     let mut plant = s.plant_in::<M, NQ, NX>(&env)?;

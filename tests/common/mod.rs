@@ -15,7 +15,7 @@ pub struct Lti {
     pub k: [f64; 2],
 }
 
-impl Manipulator<2> for Lti {
+impl Manipulator<2, 4> for Lti {
     fn parameters(&self) -> &[f64] {
         &self.m
     }

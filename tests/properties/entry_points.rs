@@ -243,22 +243,22 @@ proptest! {
         let grid = Grid::new(0.02, 20).unwrap();
         let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
         let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
-        let settings = JointSettings::<4>::new(meas).state_process_std(proc_).parameter_process_std(par);
+        let settings = JointSettings::<4>::new(meas).state_process_std(proc_).parameter_process_std(&par);
         let run = |exp: Experiment<'_, TwoLinkArm, 2, 4>| -> qilc::Result<Run<2, 4>> {
             let mut plant = SimulatedPlant::new(truth, servo);
             exp.trials(1).run(&mut plant)
         };
         let exp = Experiment::new(nominal, servo, reference, QIlc::improved(Weights::diagonal(100.0, 20.0, 1.0)))
             .first_input(FirstInput::GravityCompensation);
-        let theta0: [f64; 2] = nominal.parameters().into();
+        let theta0 = nominal.parameters();
         let out = if ekf {
             no_panic("EKF estimator", &input, || {
-                JointEstimator::<Ekf, 2, 4>::new(Ekf::new(), theta0, prior, settings)
+                JointEstimator::<Ekf, 2, 4>::new(Ekf::new(), &theta0, &prior, settings)
                     .and_then(|est| run(exp.estimator(est)))
             })?
         } else {
             no_panic("UKF estimator", &input, || {
-                JointEstimator::<Ukf, 2, 4>::new(ukf, theta0, prior, settings)
+                JointEstimator::<Ukf, 2, 4>::new(ukf, &theta0, &prior, settings)
                     .and_then(|est| run(exp.estimator(est)))
             })?
         };

@@ -129,7 +129,7 @@ fn load_chain<const NQ: usize, const NX: usize>(
     input: &dyn Debug,
 ) -> Result<(), TestCaseError>
 where
-    SerialChain<NQ>: Manipulator<NQ>,
+    SerialChain<NQ>: Manipulator<NQ, NX>,
 {
     let chain = no_panic("SerialChain::from_urdf_named", input, || {
         SerialChain::<NQ>::from_urdf_named(text, "mutated.urdf", root, tip)

@@ -570,7 +570,11 @@ impl<const NQ: usize> SerialChain<NQ> {
     }
 }
 
-impl<const NQ: usize> Manipulator<NQ> for SerialChain<NQ> {
+/// `Manipulator<NQ, 2·NQ>` for chains of 1 to 12 joints (one impl per size, so that `NX` is
+/// inferred wherever a chain is used).
+macro_rules! manipulator_for_sizes {
+    ($($nq:literal => $nx:literal),*) => {$(
+impl Manipulator<$nq, $nx> for SerialChain<$nq> {
     fn parameters(&self) -> &[f64] {
         &self.theta
     }
@@ -583,36 +587,40 @@ impl<const NQ: usize> Manipulator<NQ> for SerialChain<NQ> {
         self.positive.clone()
     }
 
-    fn mass_matrix<D: Scalar>(&self, q: &SVector<D, NQ>, theta: &[D]) -> SMatrix<D, NQ, NQ> {
+    fn mass_matrix<D: Scalar>(&self, q: &SVector<D, $nq>, theta: &[D]) -> SMatrix<D, $nq, $nq> {
         self.crba(q, theta)
     }
 
     fn bias<D: Scalar>(
         &self,
-        q: &SVector<D, NQ>,
-        qd: &SVector<D, NQ>,
+        q: &SVector<D, $nq>,
+        qd: &SVector<D, $nq>,
         theta: &[D],
-    ) -> SVector<D, NQ> {
+    ) -> SVector<D, $nq> {
         self.bias_torques(q, qd, theta)
     }
 
     fn inverse_dynamics<D: Scalar>(
         &self,
-        q: &SVector<D, NQ>,
-        qd: &SVector<D, NQ>,
-        qdd: &SVector<D, NQ>,
+        q: &SVector<D, $nq>,
+        qd: &SVector<D, $nq>,
+        qdd: &SVector<D, $nq>,
         theta: &[D],
-    ) -> SVector<D, NQ> {
+    ) -> SVector<D, $nq> {
         self.inverse(q, qd, qdd, theta)
     }
 
-    fn acceleration_jacobian<const NX: usize>(
+    fn acceleration_jacobian(
         &self,
-        q: &SVector<f64, NQ>,
-        qd: &SVector<f64, NQ>,
-        tau: &SVector<f64, NQ>,
+        q: &SVector<f64, $nq>,
+        qd: &SVector<f64, $nq>,
+        tau: &SVector<f64, $nq>,
         theta: &[f64],
-    ) -> Option<AccelerationJacobian<NQ, NX>> {
+    ) -> Option<AccelerationJacobian<$nq, $nx>> {
         self.acceleration_derivatives(q, qd, tau, theta)
     }
 }
+    )*};
+}
+
+manipulator_for_sizes!(1 => 2, 2 => 4, 3 => 6, 4 => 8, 5 => 10, 6 => 12, 7 => 14, 8 => 16, 9 => 18, 10 => 20, 11 => 22, 12 => 24);
