@@ -1,4 +1,6 @@
-//! Python bindings of qilc: the `qilc` Python module (PyO3 + numpy, built by maturin).
+//! Python bindings of qilc: the native module `qilc._qilc` (PyO3 + numpy, built by maturin),
+//! which the pure-Python package `qilc` (`python/qilc/__init__.py`) re-exports whole; the
+//! package also ships pure-Python modules such as `qilc.mujoco`.
 //!
 //! Thin over the library's size-independent API ([`qilc::scenario::Scenario`],
 //! [`qilc::hardware::Stepper`]) and, for robots, over its const-generic models through one
@@ -22,7 +24,7 @@ use pyo3::prelude::*;
 /// (`Stepper`), and the linearization of the closed-loop step map (`linearize`, `simulate`,
 /// `step_map`). Arrays are numpy float64; shapes are in each docstring, with `nq` joints,
 /// `nx = 2·nq` states `[q; q̇]`, `np` parameters θ and `N` samples per trial.
-#[pymodule(name = "qilc")]
+#[pymodule(name = "_qilc")]
 fn qilc_python(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;

@@ -8,7 +8,11 @@ use std::sync::Mutex;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use qilc::hardware::{LearningState, StateLock, Stepper as RustStepper, write_atomically};
-use qilc::scenario::{RunResult, Scenario as RustScenario, ScenarioPlant, ScenarioResult};
+use qilc::model::serial::SerialChain;
+use qilc::scenario::{
+    ParameterKind, ResolvedRobot, RobotKind, RunResult, Scenario as RustScenario, ScenarioPlant,
+    ScenarioResult,
+};
 
 use crate::arrays::{self, Dim};
 use crate::errors::{detached, guarded, input_error, to_py, to_py_prefixed};
@@ -218,6 +222,91 @@ impl Scenario {
         })
     }
 
+    /// plant_spec() -> dict
+    /// --
+    ///
+    /// What the scenario's simulated plant is made of, for driving another simulator of the
+    /// same robot (`qilc.mujoco.MujocoPlant` builds its model from it):
+    ///
+    /// * "robot": "urdf" or "paper_arm"; for a URDF robot "urdf" (the URDF text, str),
+    ///   "urdf_file" (its path, or "robot:NAME" for a shipped robot), "root", "tip",
+    ///   "joint_names" (nq), "parameters" ("payload" or "link_masses"), "payload" (the true
+    ///   payload {"mass", "com" (3,), "inertia" (3, 3)} or None), "masses" (the true link
+    ///   masses (nq,), or None for the URDF's), "armature" ((nq,) or None), "gravity" ((3,),
+    ///   root frame; None for the paper arm, whose fields are None too);
+    /// * "kp", "kd" (nq,); "torque_limit": the plant's saturation (nq,) — `servo.torque_limit`,
+    ///   else the URDF's effort limits (inf where a joint has none), else None;
+    /// * "noise_sigma": (nx,) or None; "seed": int (`plant.seed`).
+    ///
+    /// Raises InputError if the robot cannot be resolved (an unknown shipped robot, a URDF
+    /// file that cannot be read or parsed).
+    fn plant_spec<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let s = &self.inner;
+        let (resolved, urdf) = guarded(py, || {
+            let r = s.resolve_robot()?;
+            let urdf = match r.kind {
+                RobotKind::PaperArm => None,
+                RobotKind::Urdf(_) => Some(with_joints!(r.nq, urdf_names_effort(&r))?),
+            };
+            Ok((r, urdf))
+        })?;
+        let r = &s.robot;
+        let d = PyDict::new(py);
+        let none = py.None();
+        let is_urdf = urdf.is_some();
+        d.set_item("robot", if is_urdf { "urdf" } else { "paper_arm" })?;
+        let text = is_urdf.then(|| resolved.text.to_string());
+        d.set_item("urdf", text)?;
+        d.set_item("urdf_file", is_urdf.then(|| resolved.file.clone()))?;
+        d.set_item("root", is_urdf.then(|| resolved.root.clone()))?;
+        d.set_item("tip", is_urdf.then(|| resolved.tip.clone()))?;
+        let parameters = match resolved.kind {
+            RobotKind::Urdf(ParameterKind::Payload) => Some("payload"),
+            RobotKind::Urdf(ParameterKind::LinkMasses) => Some("link_masses"),
+            RobotKind::PaperArm => None,
+        };
+        d.set_item("parameters", parameters)?;
+        let payload = match (&r.payload, is_urdf) {
+            (Some(p), true) => {
+                let pd = PyDict::new(py);
+                pd.set_item("mass", p.mass)?;
+                pd.set_item("com", arrays::vector(py, p.com.to_vec())?)?;
+                let inertia = p.inertia.unwrap_or([[0.0; 3]; 3]);
+                pd.set_item(
+                    "inertia",
+                    arrays::array(py, inertia.iter().flatten().copied().collect(), &[3, 3])?,
+                )?;
+                pd.into_any()
+            }
+            _ => none.bind(py).clone(),
+        };
+        d.set_item("payload", payload)?;
+        let opt_vec = |v: &Option<Vec<f64>>| -> PyResult<Option<Bound<'py, PyAny>>> {
+            v.clone().map(|v| arrays::vector(py, v)).transpose()
+        };
+        d.set_item("masses", opt_vec(&r.masses.clone().filter(|_| is_urdf))?)?;
+        d.set_item(
+            "armature",
+            opt_vec(&r.armature.clone().filter(|_| is_urdf))?,
+        )?;
+        let gravity = is_urdf.then(|| r.gravity.unwrap_or([0.0, 0.0, -9.81]).to_vec());
+        d.set_item("gravity", opt_vec(&gravity)?)?;
+        let (names, effort) = urdf.unwrap_or_default();
+        d.set_item("joint_names", is_urdf.then_some(names))?;
+        d.set_item("kp", arrays::vector(py, s.servo.kp.clone())?)?;
+        d.set_item("kd", arrays::vector(py, s.servo.kd.clone())?)?;
+        // The plant's saturation, chosen as the library's runner does.
+        let limit = match &s.servo.torque_limit {
+            Some(v) => Some(v.clone()),
+            None if effort.iter().any(|e| e.is_finite()) => Some(effort),
+            None => None,
+        };
+        d.set_item("torque_limit", opt_vec(&limit)?)?;
+        d.set_item("noise_sigma", opt_vec(&s.plant.noise_sigma)?)?;
+        d.set_item("seed", s.plant.seed)?;
+        Ok(d)
+    }
+
     fn __eq__(&self, other: &Bound<'_, PyAny>) -> bool {
         other
             .cast::<Scenario>()
@@ -231,6 +320,15 @@ impl Scenario {
             self.run_names()
         )
     }
+}
+
+/// A URDF robot's joint names and effort limits (N·m or N; inf where none).
+fn urdf_names_effort<const NQ: usize, const NX: usize>(
+    r: &ResolvedRobot,
+) -> qilc::Result<(Vec<String>, Vec<f64>)> {
+    let chain = SerialChain::<NQ>::from_urdf_named(&r.text, &r.file, &r.root, &r.tip)?;
+    let names = chain.joint_names().iter().map(|n| n.to_string()).collect();
+    Ok((names, chain.limits().effort.iter().copied().collect()))
 }
 
 fn run_dict<'py>(

@@ -1,6 +1,6 @@
 """qilc — estimation-based quadratic iterative learning control for robot manipulators.
 
-Type stubs of the compiled module. Shapes: ``nq`` joints, ``nx = 2·nq`` states
+Type stubs of the compiled module ``qilc._qilc``, which the package ``qilc`` re-exports. Shapes: ``nq`` joints, ``nx = 2·nq`` states
 ``x = [q; q̇]``, ``np`` uncertain parameters θ, ``N`` samples per trial, ``K`` trials of a run.
 Every array is numpy ``float64`` (``trial`` is ``int64``). Inputs may be float64 arrays of any
 memory layout or nested sequences of numbers; arrays of another dtype and wrong shapes raise
@@ -323,6 +323,35 @@ class Plant:
     @property
     def samples(self) -> int: ...
 
+class PlantSpec(TypedDict):
+    """What a scenario's simulated plant is made of (``Scenario.plant_spec()``)."""
+
+    robot: Literal["urdf", "paper_arm"]
+    urdf: Optional[str]
+    """The URDF text (None for the paper arm, and so are the fields down to ``gravity``)."""
+    urdf_file: Optional[str]
+    """Its path, or ``"robot:NAME"`` for a shipped robot."""
+    root: Optional[str]
+    tip: Optional[str]
+    joint_names: Optional[list[str]]
+    parameters: Optional[Literal["payload", "link_masses"]]
+    payload: Optional[Payload]
+    """The true payload (``inertia`` (3, 3), zero for a point mass)."""
+    masses: Optional[F64]
+    """(nq,) the true link masses, or None for the URDF's."""
+    armature: Optional[F64]
+    """(nq,) or None."""
+    gravity: Optional[F64]
+    """(3,) in the root frame."""
+    kp: F64
+    kd: F64
+    torque_limit: Optional[F64]
+    """(nq,) the plant's saturation: ``servo.torque_limit``, else the URDF's effort limits
+    (inf where none), else None."""
+    noise_sigma: Optional[F64]
+    """(nx,) or None."""
+    seed: int
+
 class Scenario:
     """A whole experiment (the TOML files of `qilc run`)."""
 
@@ -356,6 +385,11 @@ class Scenario:
         """Run every run (GIL released). Raises InputError, SolverError, DivergenceError,
         ResourceError (a run that would not fit in memory, refused before it starts)."""
     def simulated_plant(self) -> Plant: ...
+    def plant_spec(self) -> PlantSpec:
+        """The robot (URDF text, root, tip, true payload or masses, armature, gravity), the
+        servo with the plant's saturation and the noise: what another simulator of the same
+        plant needs (``qilc.mujoco.MujocoPlant``). Raises InputError if the robot cannot be
+        resolved."""
 
 class LearningState(TypedDict):
     scenario: str
