@@ -2,7 +2,7 @@
 # CI of the Python bindings, called by .ci/run after the cargo tests: formatting and lints of
 # the extension crate, then `pip install ./python` into a fresh virtual environment (the whole
 # set-up a user does) and the pytest suite, which compares the bindings with the `qilc` binary
-# of the root crate (QILC_BIN, built below).
+# of the root crate (QILC_BIN, built below) and qilc.mujoco with MuJoCo (installed below).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -42,6 +42,12 @@ start=$(date +%s)
 "$venv/bin/python" -m pip install --quiet ./python
 echo "pip install ./python: $(( $(date +%s) - start )) s"
 "$venv/bin/python" -m pip install --quiet pytest numpy
+# MuJoCo, the independent plant of tests/test_mujoco.py (qilc.mujoco), from the package index.
+# Measured: 71 s with an empty pip cache (mujoco, mujoco-core and six small wheels), 10-18 s
+# from pip's cache.
+start=$(date +%s)
+"$venv/bin/python" -m pip install --quiet mujoco
+echo "pip install mujoco: $(( $(date +%s) - start )) s ($("$venv/bin/python" -c 'import mujoco; print("mujoco", mujoco.__version__)'))"
 
 echo "== python: pytest"
 cd python
