@@ -73,13 +73,21 @@ fn two<D: Scalar, const M: usize>(z: &SVector<D, M>, at: usize) -> SVector<D, 2>
 
 /// `τ(q, q̇)` at fixed `q̈`, `x = [q; q̇]`.
 fn inverse<D: Scalar>(arm: &TwoLinkArm, x: &SVector<D, 4>, qdd: &SVector<f64, 2>) -> SVector<D, 2> {
-    let th = arm.parameters().iter().map(|&v| D::from(v)).collect::<Vec<_>>();
+    let th = arm
+        .parameters()
+        .iter()
+        .map(|&v| D::from(v))
+        .collect::<Vec<_>>();
     arm.inverse_dynamics(&two(x, 0), &two(x, 2), &qdd.map(D::from), &th)
 }
 
 /// `q̈(q, q̇, τ)`, `z = [q; q̇; τ]`.
 fn forward<D: Scalar>(arm: &TwoLinkArm, z: &SVector<D, 6>) -> SVector<D, 2> {
-    let th = arm.parameters().iter().map(|&v| D::from(v)).collect::<Vec<_>>();
+    let th = arm
+        .parameters()
+        .iter()
+        .map(|&v| D::from(v))
+        .collect::<Vec<_>>();
     arm.forward_dynamics(&two(z, 0), &two(z, 2), &two(z, 4), &th)
 }
 
@@ -162,7 +170,10 @@ fn step_jacobian(c: &mut Criterion) {
             &ad::seed::<6, 4>(x, 0),
             &ad::seed(&u, 4),
             &r,
-            &theta.iter().map(|&v| ArrayDual::from(v)).collect::<Vec<_>>(),
+            &theta
+                .iter()
+                .map(|&v| ArrayDual::from(v))
+                .collect::<Vec<_>>(),
         );
         (
             ad::partials::<6, 4, 4>(&y, 0),
@@ -174,7 +185,15 @@ fn step_jacobian(c: &mut Criterion) {
         let (_, j) = num_dual::jacobian(
             |z: SVector<DualSVec64<6>, 6>| {
                 let xd = SVector::from([z[0], z[1], z[2], z[3]]);
-                map.step(&xd, &two(&z, 4), &r, &theta.iter().map(|&v| DualSVec64::from(v)).collect::<Vec<_>>())
+                map.step(
+                    &xd,
+                    &two(&z, 4),
+                    &r,
+                    &theta
+                        .iter()
+                        .map(|&v| DualSVec64::from(v))
+                        .collect::<Vec<_>>(),
+                )
             },
             &xu,
         );

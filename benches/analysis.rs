@@ -4,16 +4,14 @@
 //!   W = 200, R = 1, nominal inertias [0.1, 1.0] against the truth) over a 2 s swing sampled
 //!   at N = 500 and N = 1000 (N·NQ = 1000 and 2000): `radius_dense`, `radius_matrix_free`,
 //!   `monotone_dense`, `monotone_matrix_free` (parameter: N·NQ). The dense rows at N·NQ = 2000
-//!   take 15–17 s per sample and run only with `QILC_BENCH_DENSE_2000=1` (they would be half
-//!   of a `cargo bench`).
+//!   take many seconds per sample and run only with `QILC_BENCH_DENSE_2000=1` (they would be
+//!   half of a `cargo bench`).
 //! * group `analysis_ltv7`: a 7-joint servo'd LTV system at 1 kHz with N = 4000 (a 4 s Panda
 //!   trial: N·NQ = 28 000, where a dense `V` alone would need 12.5 GB), the model's `M⁻¹` 25 %
 //!   too large: `analyze` (spectral radius + both norms) and `learning_gain` matrix-free.
 //!
-//! `cargo bench --bench analysis`. The values computed are printed once per row. Measured on
-//! the project machine (2 cores, quiet, 2026-12-18): N·NQ = 1000 radius dense 1.96 s /
-//! matrix-free 91 ms, monotone 1.38 s / 31 ms; N·NQ = 2000 radius 17.1 s / 109 ms, monotone
-//! 15.3 s / 59 ms; ltv7 `analyze` 4.6 s, `learning_gain` 5.3 s.
+//! `cargo bench --bench analysis`. The values computed are printed once per row; the times are
+//! in the benchmark block (`docs/benchmarks.md`, written by `qilc bench-report`).
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -84,8 +82,8 @@ fn analysis_arm(c: &mut Criterion) {
     let mut g = c.benchmark_group("analysis_arm");
     g.sample_size(10).measurement_time(Duration::from_secs(5));
     let weights = Weights::diagonal(1000.0, 200.0, 1.0);
-    // The dense rows at N·NQ = 2000 take 15–17 s per sample (≈ 5 min of `cargo bench` for
-    // two rows): only when QILC_BENCH_DENSE_2000 is set.
+    // The dense rows at N·NQ = 2000 take many seconds per sample (minutes of `cargo bench`
+    // for two rows): only when QILC_BENCH_DENSE_2000 is set.
     let dense_2000 = std::env::var_os("QILC_BENCH_DENSE_2000").is_some();
     for n in [500usize, 1000] {
         let (nominal, truth) = arm(n);

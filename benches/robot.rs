@@ -1,4 +1,4 @@
-//! Robot scale (DESIGN.md §4): a Franka Panda from its URDF at 1 kHz.
+//! Robot scale (docs/design.md#performance-targets): a Franka Panda from its URDF at 1 kHz.
 //!
 //! Rows: `panda/qdd_f64` (CRBA + Cholesky + RNEA), per-step Jacobians of the closed-loop RK4
 //! step `panda/step_jacobian_{ad,central_fd,full_ad}` (structured AD, central differences,

@@ -9,7 +9,7 @@
 //! `riccati`, `dense` in group `update`.
 //!
 //! `cargo bench --bench update` (one solver: `cargo bench --bench update -- update/ipm`).
-//! DESIGN.md §4 targets: IPM ≤ 8 ms at N = 1000 and N = 10 000 / N = 1000 ≤ 13×; Clarabel
+//! docs/design.md#performance-targets targets: IPM ≤ 8 ms at N = 1000 and N = 10 000 / N = 1000 ≤ 13×; Clarabel
 //! fallback ≤ 35 ms at N = 1000.
 
 use std::hint::black_box;

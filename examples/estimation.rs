@@ -25,7 +25,15 @@ fn main() -> qilc::Result<()> {
     let states = data.truth.clone().expect("simulated");
 
     let settings = JointSettings::new(sigma);
-    report(Ekf::new(), settings.clone(), &guess, &reference, &u, &data, &states)?;
+    report(
+        Ekf::new(),
+        settings.clone(),
+        &guess,
+        &reference,
+        &u,
+        &data,
+        &states,
+    )?;
     report(Ukf::new(), settings, &guess, &reference, &u, &data, &states)?;
     Ok(())
 }

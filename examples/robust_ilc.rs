@@ -30,7 +30,10 @@ fn main() -> qilc::Result<()> {
     };
 
     let raw = experiment().run(&mut plant()?)?;
-    let ukf: JointEstimator<Ukf, 2, 4> = JointEstimator::new(Ukf::new(), &nominal.inertia, &[1.0, 1.0],
+    let ukf: JointEstimator<Ukf, 2, 4> = JointEstimator::new(
+        Ukf::new(),
+        &nominal.inertia,
+        &[1.0, 1.0],
         // Feed the law the smoothed states minus the servo's reaction to sensor noise: the
         // part of each trial's error that repeats, which is all feed-forward can cancel.
         JointSettings::new(sigma).output(Output::Repeatable),

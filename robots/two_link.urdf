@@ -1,5 +1,5 @@
 <?xml version="1.0"?>
-<!-- The planar 2-link arm of the qilc presets (DESIGN.md §7; the paper gives no parameter table):
+<!-- The planar 2-link arm of the qilc presets (docs/design.md#the-papers-simulations; the paper gives no parameter table):
      m1 = m2 = 1 kg, l1 = l2 = 1 m, centres of mass at lc1 = lc2 = 0.5 m, I1 = I2 = 1/12 kg·m²
      about the centres of mass. The arm moves in the x-y plane of `base`, whose y axis points up:
      `base` is mounted on `world` turned by +90° about x, so URDF's gravity (−z of `world`) acts

@@ -6,10 +6,9 @@
 //! `num_dual::DualSVec64<K>` keeps its derivative as `Derivative(Option<SVector<f64, K>>)`.
 //! The `Option` lets a number without derivatives skip work, but every operation pays for it:
 //! a match on two options, copies of the whole `Option<SVector>` and nalgebra's generic
-//! arithmetic on the lanes. Measured on this project's machine (issue 9), a multiply-add on 21
-//! lanes costs about 23 ns with `DualSVec64<21>` against about 3 ns for a plain
-//! `re: f64, eps: [f64; K]` dual, and at robot scale that overhead made AD through the RK4 step
-//! slower than finite differences. `ArrayDual<K>` is that plain dual: every operation is one
+//! arithmetic on the lanes. On many lanes that costs several times the arithmetic itself
+//! (`benches/ad.rs` measures a multiply-add on 21 lanes both ways), and at robot scale the
+//! overhead made AD through the RK4 step slower than finite differences. `ArrayDual<K>` is that plain dual: every operation is one
 //! straight loop over a fixed-size array, which the compiler unrolls and vectorises.
 //!
 //! What it buys depends on the number of lanes (`benches/ad.rs`): on long lane arrays
@@ -26,7 +25,7 @@
 //! [`DualNum<Primitive = f64>`](num_dual::DualNum), so the *same* model code, unchanged, also
 //! runs on it: it is an internal fast path that a user's model gets for free. Use it where
 //! derivatives are taken many times in a loop with a fixed number of directions (per-step
-//! Jacobians of a trial, the inverse-dynamics derivatives of DESIGN.md §8). Use num-dual for
+//! Jacobians of a trial, the inverse-dynamics derivatives of docs/design.md#serial-chains-from-urdf). Use num-dual for
 //! anything else: higher derivatives (`HyperDual`, `Dual2`), a dynamic number of directions
 //! (`DualDVec64`), nalgebra's decompositions on dual matrices (`ArrayDual` is not a
 //! `ComplexField`, so `Cholesky`, `norm()` and friends are not available on it: use the

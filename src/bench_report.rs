@@ -3,7 +3,7 @@
 //!
 //! Reads every `<group>/<function>[/<N>]/new/{benchmark,estimates}.json` under criterion's
 //! output directory (default `target/criterion`), takes the mean point estimate, and renders:
-//! a Markdown table of every row, the headline ratios of DESIGN.md §4 where their rows exist,
+//! a Markdown table of every row, the headline ratios of docs/design.md#performance-targets where their rows exist,
 //! and `time vs N` (log–log) for the `update` group, one line per solver.
 
 use std::fmt::Write as _;
@@ -127,10 +127,10 @@ pub fn machine() -> String {
     format!("{cpu}, {cores} logical cores")
 }
 
-/// A DESIGN.md §4 target on one measured time: group, function, N, what it is, the bound (s).
+/// A docs/design.md#performance-targets target on one measured time: group, function, N, what it is, the bound (s).
 type TimeTarget = (&'static str, &'static str, Option<u64>, &'static str, f64);
 
-/// The time targets of DESIGN.md §4, in the order the report lists them.
+/// The time targets of docs/design.md#performance-targets, in the order the report lists them.
 const TIME_TARGETS: [TimeTarget; 9] = [
     (
         "update",
@@ -207,7 +207,7 @@ type RatioRow = (
     Option<(bool, f64)>,
 );
 
-/// The ratios of DESIGN.md §4 (with their targets) and the comparisons worth reading beside
+/// The ratios of docs/design.md#performance-targets (with their targets) and the comparisons worth reading beside
 /// them.
 const RATIOS: [RatioRow; 13] = [
     (
@@ -303,7 +303,7 @@ const RATIOS: [RatioRow; 13] = [
     ),
 ];
 
-/// The Markdown report: every DESIGN.md §4 target whose rows exist, with its measured value and
+/// The Markdown report: every docs/design.md#performance-targets target whose rows exist, with its measured value and
 /// `met` or `missed`; the comparisons beside them; then every row.
 pub fn markdown(m: &[Measurement]) -> String {
     let mut md = format!("Measured with `cargo bench` on {}.\n\n", machine());

@@ -4,8 +4,11 @@
 //! and where (the trial, the sample, the joint or the field), so a user can find the offending
 //! value in their data without a debugger.
 
-/// Everything that can go wrong in qilc.
+/// Everything that can go wrong in qilc. New variants may be added in minor releases
+/// (`#[non_exhaustive]`): match on [`Error::category`] for a broad decision (is it the user's
+/// input, a solver, a divergence, a resource limit), on variants for details.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// A scalar setting is outside its valid range (e.g. `dt ≤ 0`, `N = 0`, a negative gain).
     #[error("invalid {name} = {value}: {reason}")]
@@ -474,6 +477,77 @@ pub enum UrdfProblem {
         /// What is wrong.
         reason: String,
     },
+}
+
+/// The broad class of an [`Error`]: what a caller (or the Python bindings' exception classes)
+/// decides on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Category {
+    /// The input is wrong: a setting, a file, a weight, a length, a limit the data cannot meet.
+    Input,
+    /// A numerical solver failed on valid input: a factorisation, an infeasible or
+    /// non-converged QP, a covariance that lost definiteness, an eigen-solver.
+    Solver,
+    /// A simulation, a trial or a filter diverged.
+    Divergence,
+    /// A resource limit: memory, a dense method past its size.
+    Resource,
+}
+
+impl Category {
+    /// `"input"`, `"solver"`, `"divergence"` or `"resource"`.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Category::Input => "input",
+            Category::Solver => "solver",
+            Category::Divergence => "divergence",
+            Category::Resource => "resource",
+        }
+    }
+}
+
+impl Error {
+    /// The error's [`Category`] (an exhaustive match: every variant has one).
+    ///
+    /// ```
+    /// use qilc::error::{Category, Error};
+    /// let e = Error::LengthMismatch { what: "u", expected: 3, found: 2 };
+    /// assert_eq!(e.category(), Category::Input);
+    /// ```
+    pub fn category(&self) -> Category {
+        use Error::*;
+        match self {
+            InvalidParameter { .. }
+            | LengthMismatch { .. }
+            | NonFiniteInput { .. }
+            | InvalidWeight { .. }
+            | InvalidConstraint { .. }
+            | MissingContext { .. }
+            | ScenarioParse { .. }
+            | ScenarioInvalid { .. }
+            | DataFile { .. }
+            | Io { .. }
+            | InvalidNoiseCovariance { .. }
+            | Urdf { .. }
+            | UnstableServo { .. }
+            | InvalidParameterBox { .. }
+            | InputMismatch { .. }
+            | StateLocked { .. }
+            | UnsupportedJointCount { .. } => Category::Input,
+            NotPositiveDefinite { .. }
+            | InfeasibleConstraints { .. }
+            | QpInfeasible { .. }
+            | QpNotConverged { .. }
+            | QpSetup { .. }
+            | CovarianceNotPositiveDefinite { .. }
+            | NonPhysicalParameters { .. }
+            | EigenNotConverged { .. } => Category::Solver,
+            SimulationDiverged { .. } | TrialDiverged { .. } | FilterDiverged { .. } => {
+                Category::Divergence
+            }
+            OutOfMemory { .. } | DenseTooLarge { .. } => Category::Resource,
+        }
+    }
 }
 
 /// Shorthand for `Result<T, qilc::Error>`.

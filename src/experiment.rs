@@ -26,10 +26,12 @@ pub enum FirstInput<const NQ: usize> {
     Given(Vec<SVector<f64, NQ>>),
 }
 
-/// The trajectory the step map is linearized along.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// The trajectory the step map is linearized along (`"measured"` or `"model"` in scenario
+/// files).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum LinearizeAlong {
-    /// The measured states of the last trial (default).
+    /// The measured (or, with an estimator, estimated) states of the last trial (default).
     #[default]
     Measured,
     /// The nominal model's own simulation under the last input.
@@ -216,6 +218,12 @@ where
         self
     }
 
+    /// [`estimator`](Self::estimator) with a boxed estimator (e.g. chosen at run time).
+    pub fn estimator_boxed(mut self, estimator: Box<dyn Estimator<M, NQ, NX> + 'o>) -> Self {
+        self.estimator = Some(estimator);
+        self
+    }
+
     /// The parameters the next linearization uses (the nominal model's, or the latest `θ̂`).
     pub fn theta(&self) -> &[f64] {
         &self.theta
@@ -318,9 +326,9 @@ where
         let r = &self.reference;
         let u: Vec<_> = match &self.first_input {
             FirstInput::Zero => vec![SVector::zeros(); n],
-            FirstInput::GravityCompensation => (0..n)
-                .map(|t| self.model.gravity(&r.q(t), theta))
-                .collect(),
+            FirstInput::GravityCompensation => {
+                (0..n).map(|t| self.model.gravity(&r.q(t), theta)).collect()
+            }
             FirstInput::ComputedTorque => (0..n)
                 .map(|t| {
                     self.model
@@ -404,9 +412,7 @@ where
                     LinearizeAlong::Measured => std::iter::once(self.reference.state::<NX>(0))
                         .chain(states[..n - 1].iter().copied())
                         .collect(),
-                    LinearizeAlong::Model => {
-                        map.simulate(&self.reference, u, &self.theta)?.states
-                    }
+                    LinearizeAlong::Model => map.simulate(&self.reference, u, &self.theta)?.states,
                 };
                 Some(map.linearize(&self.reference, &along, u, &self.theta)?)
             }

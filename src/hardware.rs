@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::model::Manipulator;
 use crate::plant::TrialData;
-use crate::scenario::runner::on_robot;
+use crate::scenario::run::on_robot;
 use crate::scenario::{Models, Scenario};
 
 /// What persists between learning steps.
@@ -372,7 +372,7 @@ fn vectors<const N: usize>(what: &'static str, rows: &[Vec<f64>]) -> Result<Vec<
         .collect()
 }
 
-fn init_typed<M, const NQ: usize, const NX: usize> (
+fn init_typed<M, const NQ: usize, const NX: usize>(
     s: &Scenario,
     models: Models<M, NQ>,
     run: usize,
@@ -402,7 +402,7 @@ where
     Ok((u, state))
 }
 
-fn step_typed<M, const NQ: usize, const NX: usize> (
+fn step_typed<M, const NQ: usize, const NX: usize>(
     s: &Scenario,
     models: Models<M, NQ>,
     run: usize,

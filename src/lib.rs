@@ -22,7 +22,7 @@
 //! * whole experiments as TOML ([`scenario`]), their CSVs and SVG figures ([`report`],
 //!   [`figures`]), and learning between trials on a real robot ([`hardware`], `qilc step`).
 //!
-//! Conventions (DESIGN.md §2): state `x = [q; q̇]`, input `u` = the learned feed-forward torque,
+//! Conventions (docs/design.md#conventions): state `x = [q; q̇]`, input `u` = the learned feed-forward torque,
 //! `u(0..N−1)` held over each sample, outputs `x(1..N)`, errors `e = r − x`, SI units.
 //!
 //! ```
@@ -44,6 +44,8 @@
 //! assert!(last.e_theta_sum() < 0.05 * first.e_theta_sum());
 //! # Ok::<(), qilc::Error>(())
 //! ```
+
+#![warn(missing_docs)]
 
 pub mod ad;
 pub mod analysis;
@@ -96,3 +98,13 @@ pub mod prelude {
 #[doc = include_str!("../README.md")]
 #[cfg(doctest)]
 pub struct ReadmeDoctests;
+
+/// The library guide's code blocks (`docs/library.md`), run as doc tests.
+#[doc = include_str!("../docs/library.md")]
+#[cfg(doctest)]
+pub struct LibraryDoctests;
+
+/// The own-robot guide's code blocks (`docs/your-robot.md`), run as doc tests.
+#[doc = include_str!("../docs/your-robot.md")]
+#[cfg(doctest)]
+pub struct YourRobotDoctests;

@@ -1,6 +1,6 @@
 //! Linearization of the step map along a trial, by forward-mode automatic differentiation.
 //!
-//! Per step (DESIGN.md §3.1): `A_t = ∂F/∂x`, `B_t = ∂F/∂u` at `(x̄(t), u(t))`, exact to round-off
+//! Per step (docs/design.md#linearization): `A_t = ∂F/∂x`, `B_t = ∂F/∂u` at `(x̄(t), u(t))`, exact to round-off
 //! via `num_dual::jacobian` on the generic step map. Lifted sensitivities (paper eq. 5, 12–15):
 //! block `(i, j)` of the map from `u(j)` to `x(i)` is `Φ(i, j+1) B_j` for `i ≥ j+1`, with
 //! `Φ(i, s) = A_{i−1} ⋯ A_s`; `G` keeps the angle rows, `H` the velocity rows. They are built by
@@ -240,13 +240,7 @@ where
             with_columns::<NQ, _>(np, |did| {
                 for (i, s) in stages.iter().enumerate() {
                     let (q, qd) = split::<f64, NQ, NX>(&s.x);
-                    model.inverse_dynamics_parameter_jacobian(
-                        &q,
-                        &qd,
-                        &s.jacobian.qdd,
-                        theta,
-                        did,
-                    );
+                    model.inverse_dynamics_parameter_jacobian(&q, &qd, &s.jacobian.qdd, theta, did);
                     for k in 0..np {
                         // dX_i/dθ_k from the previous stage's dk (zero at the first stage).
                         let dx = if i == 0 {
@@ -255,7 +249,8 @@ where
                             dk[k] * spread[i]
                         };
                         let dqdd = s.jacobian.d_state * dx - s.jacobian.d_torque * did[k];
-                        dk[k] = SVector::from_fn(|r, _| if r < NQ { dx[r + NQ] } else { dqdd[r - NQ] });
+                        dk[k] =
+                            SVector::from_fn(|r, _| if r < NQ { dx[r + NQ] } else { dqdd[r - NQ] });
                         out[k] += dk[k] * weight[i];
                     }
                 }

@@ -591,7 +591,11 @@ fn split<D: Scalar, const M: usize>(z: &SVector<D, M>, at: usize) -> SVector<D, 
 
 /// q̈ of the 2-link arm as a function of z = [q; q̇; τ], generic over the scalar.
 fn arm_fd<D: Scalar>(arm: &TwoLinkArm, z: &SVector<D, 6>) -> SVector<D, 2> {
-    let th = arm.parameters().iter().map(|&v| D::from(v)).collect::<Vec<_>>();
+    let th = arm
+        .parameters()
+        .iter()
+        .map(|&v| D::from(v))
+        .collect::<Vec<_>>();
     arm.forward_dynamics(&split(z, 0), &split(z, 2), &split(z, 4), &th)
 }
 
@@ -615,7 +619,11 @@ fn two_link_forward_dynamics_jacobian_matches_num_dual() {
         w = w.max(jacobians_agree(&ja, &jn, 1e-13));
 
         // Seeding q, q̇, τ separately into lanes 0–1, 2–3, 4–5 gives the same numbers.
-        let th = arm.parameters().iter().map(|&v| ArrayDual::<6>::from(v)).collect::<Vec<_>>();
+        let th = arm
+            .parameters()
+            .iter()
+            .map(|&v| ArrayDual::<6>::from(v))
+            .collect::<Vec<_>>();
         let y = arm.forward_dynamics(&ad::seed(&q, 0), &ad::seed(&qd, 2), &ad::seed(&tau, 4), &th);
         assert_eq!(ad::derivatives(&y), ja);
         assert_eq!(ad::partials::<6, 2, 2>(&y, 2), ja.fixed_columns::<2>(2));
@@ -638,13 +646,17 @@ fn two_link_inverse_dynamics_jacobian_matches_num_dual() {
         let qd = rng.vector::<2>(-3.0, 3.0);
         let qdd = rng.vector::<2>(-10.0, 10.0);
         let x = SVector::<f64, 4>::from([q[0], q[1], qd[0], qd[1]]);
-        // ∂τ/∂(q, q̇) at fixed q̈ (DESIGN.md §8), K = 4.
+        // ∂τ/∂(q, q̇) at fixed q̈ (docs/design.md#serial-chains-from-urdf), K = 4.
         fn id<D: Scalar>(
             arm: &TwoLinkArm,
             x: &SVector<D, 4>,
             qdd: &SVector<f64, 2>,
         ) -> SVector<D, 2> {
-            let th = arm.parameters().iter().map(|&v| D::from(v)).collect::<Vec<_>>();
+            let th = arm
+                .parameters()
+                .iter()
+                .map(|&v| D::from(v))
+                .collect::<Vec<_>>();
             arm.inverse_dynamics(&split(x, 0), &split(x, 2), &qdd.map(D::from), &th)
         }
         let (ta, ja) = ad::jacobian(|x: SVector<ArrayDual<4>, 4>| id(&arm, &x, &qdd), &x);

@@ -266,7 +266,7 @@ fn learning_operator_is_the_riccati_and_dense_step() {
     }
 }
 
-/// The convergence setting of DESIGN.md §7 on `n` samples of 10 ms.
+/// The convergence setting of docs/design.md#the-papers-simulations on `n` samples of 10 ms.
 struct Paper {
     truth: TwoLinkArm,
     nominal: TwoLinkArm,
@@ -318,17 +318,11 @@ impl Paper {
     }
 }
 
-fn linearizations(
-    setup: &Setup<TwoLinkArm, 2, 4>,
-    truth: &TwoLinkArm,
-) -> [Linearization<2, 4>; 2] {
+fn linearizations(setup: &Setup<TwoLinkArm, 2, 4>, truth: &TwoLinkArm) -> [Linearization<2, 4>; 2] {
     let nominal = setup
         .linearize(setup.nominal(), setup.nominal().parameters())
         .unwrap();
-    [
-        nominal,
-        setup.linearize(truth, truth.parameters()).unwrap(),
-    ]
+    [nominal, setup.linearize(truth, truth.parameters()).unwrap()]
 }
 
 /// With the model exact (`V_true = V`), the arm's error map is monotone, with the predicted

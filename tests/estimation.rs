@@ -1,4 +1,4 @@
-//! Trustworthy-filter tests (DESIGN.md §3.3): linear equivalence with the Kalman filter and the
+//! Trustworthy-filter tests (docs/design.md#estimation): linear equivalence with the Kalman filter and the
 //! RTS smoother, exactness of the unscented transform on linear maps, AD Jacobians against
 //! central differences, NEES/NIS consistency over seeded Monte-Carlo runs, inertia convergence,
 //! the reproduce studies' claims, and typed errors for bad input.
@@ -184,7 +184,9 @@ fn unscented_transform_is_exact_for_linear_maps() {
         }
     });
     let belief = Gaussian::new(dv(&gauss::<5>(&mut rng)), dm(&(l * l.transpose()))).unwrap();
-    let m = dm(&SMatrix::<f64, 3, 5>::from_fn(|_, _| gauss::<1>(&mut rng)[0]));
+    let m = dm(&SMatrix::<f64, 3, 5>::from_fn(|_, _| {
+        gauss::<1>(&mut rng)[0]
+    }));
     let c = dv(&gauss::<3>(&mut rng));
     for ukf in [
         Ukf::new(),
@@ -216,7 +218,10 @@ fn unscented_transform_is_exact_for_linear_maps() {
                 0,
             )
             .unwrap();
-        assert!(closev(&out.mean, &(&m * &belief.mean + &c)) < 1e-12, "{ukf:?}");
+        assert!(
+            closev(&out.mean, &(&m * &belief.mean + &c)) < 1e-12,
+            "{ukf:?}"
+        );
         assert!(
             close(&out.cov, &(&m * &belief.cov * m.transpose())) < 1e-12,
             "{ukf:?}"
@@ -397,8 +402,8 @@ fn average_nees_and_nis_fall_inside_their_95_percent_bands() {
     let q = SMatrix::from_diagonal(&qstd.component_mul(&qstd));
     let r = SMatrix::from_diagonal(&rstd.component_mul(&rstd));
     let model = StateSpace::new(process, dm(&q), DMatrix::identity(4, 4), dm(&r)).unwrap();
-    let p0 = Gaussian::diagonal(dv(&reference.state::<4>(0)), DVector::from_element(4, 1e-3))
-        .unwrap();
+    let p0 =
+        Gaussian::diagonal(dv(&reference.state::<4>(0)), DVector::from_element(4, 1e-3)).unwrap();
     let mut rng = StdRng::seed_from_u64(2024);
     // Truth and data, shared by both filters.
     let mut trials = Vec::new();
@@ -409,7 +414,9 @@ fn average_nees_and_nis_fall_inside_their_95_percent_bands() {
         let (mut xs, mut ys) = (Vec::new(), Vec::new());
         for t in 0..n {
             let mut next = SVector::<f64, 4>::zeros();
-            model.process.propagate(x.as_slice(), t, next.as_mut_slice());
+            model
+                .process
+                .propagate(x.as_slice(), t, next.as_mut_slice());
             x = next + qstd.component_mul(&gauss::<4>(&mut rng));
             xs.push(x);
             ys.push(x + rstd.component_mul(&gauss::<4>(&mut rng)));
@@ -530,8 +537,7 @@ fn filtered_and_smoothed<F: GaussianFilter>(
 ) -> (Vec<SVector<f64, 4>>, Vec<SVector<f64, 4>>) {
     let (truth, servo, reference, _, _) = noisy_swing_trial(seed);
     let nominal = truth.with_inertias([0.1, 1.0]);
-    let mut e =
-        JointEstimator::<F, 2, 4>::new(filter, &[0.1, 1.0], &[1.0, 1.0], settings).unwrap();
+    let mut e = JointEstimator::<F, 2, 4>::new(filter, &[0.1, 1.0], &[1.0, 1.0], settings).unwrap();
     let tr = e
         .filter_trial(&nominal, &servo, &reference, u, data)
         .unwrap();
@@ -759,7 +765,7 @@ fn estimation_study_inertias_converge_and_ukf_is_not_worse() {
 
 #[test]
 fn robustness_study_ukf_fed_law_beats_raw_measurements() {
-    use qilc::scenario::{OutputSpec, Scenario};
+    use qilc::scenario::{Output, Scenario};
     let scenario = Scenario::preset("robustness").unwrap();
     let results = scenario.run(|_, _| {}).unwrap();
     let (raw, ukf) = (&results.runs[0], &results.runs[1]);
@@ -787,7 +793,7 @@ fn robustness_study_ukf_fed_law_beats_raw_measurements() {
     // smoothed states learns a worse input.
     let mut smoothed = scenario.clone();
     smoothed.runs.retain(|r| r.name == "ukf");
-    smoothed.runs[0].estimator.as_mut().unwrap().output = OutputSpec::Smoothed;
+    smoothed.runs[0].estimator.as_mut().unwrap().output = Output::Smoothed;
     let sm = smoothed.run(|_, _| {}).unwrap();
     let (sm_clean, _) = scenario.replay(&sm.runs[0].last_input, 0).unwrap();
     assert!(
@@ -881,8 +887,8 @@ fn covariance_losing_positive_definiteness_is_a_typed_error_with_its_sample() {
     }
     let eye = DMatrix::<f64>::identity(1, 1);
     let m = StateSpace::new(Explode, eye.clone(), eye.clone(), eye.clone()).unwrap();
-    let p0 = Gaussian::diagonal(DVector::from_element(1, 1.0), DVector::from_element(1, 1.0))
-        .unwrap();
+    let p0 =
+        Gaussian::diagonal(DVector::from_element(1, 1.0), DVector::from_element(1, 1.0)).unwrap();
     let ones = DMatrix::from_element(1, 10, 1.0);
     for err in [
         Ekf::new().run(&m, &p0, &ones).unwrap_err(),
@@ -905,8 +911,13 @@ fn bad_noise_covariances_and_settings_are_rejected() {
     let Linear { a, b } = model.process;
     let r_bad = DMatrix::from_diagonal(&DVector::from_column_slice(&[1.0, -1.0]));
     assert_eq!(
-        StateSpace::new(Linear { a, b: b.clone() }, model.q.clone(), model.h.clone(), r_bad)
-            .unwrap_err(),
+        StateSpace::new(
+            Linear { a, b: b.clone() },
+            model.q.clone(),
+            model.h.clone(),
+            r_bad
+        )
+        .unwrap_err(),
         Error::InvalidNoiseCovariance {
             which: "measurement noise R",
             reason: "not positive definite"
@@ -915,8 +926,13 @@ fn bad_noise_covariances_and_settings_are_rejected() {
     let mut q_bad = model.q.clone();
     q_bad[(0, 1)] += 1.0;
     assert_eq!(
-        StateSpace::new(Linear { a, b: b.clone() }, q_bad, model.h.clone(), model.r.clone())
-            .unwrap_err(),
+        StateSpace::new(
+            Linear { a, b: b.clone() },
+            q_bad,
+            model.h.clone(),
+            model.r.clone()
+        )
+        .unwrap_err(),
         Error::InvalidNoiseCovariance {
             which: "process noise Q",
             reason: "not symmetric"
@@ -924,7 +940,12 @@ fn bad_noise_covariances_and_settings_are_rejected() {
     );
     let q_neg = -DMatrix::<f64>::identity(4, 4);
     assert!(matches!(
-        StateSpace::new(Linear { a, b: b.clone() }, q_neg, model.h.clone(), model.r.clone()),
+        StateSpace::new(
+            Linear { a, b: b.clone() },
+            q_neg,
+            model.h.clone(),
+            model.r.clone()
+        ),
         Err(Error::InvalidNoiseCovariance {
             which: "process noise Q",
             ..
@@ -1036,15 +1057,10 @@ fn non_physical_inertias_are_a_typed_error() {
         .unwrap()
         .estimate(&truth, &servo, &reference, &u, &data)
         .unwrap_err(),
-        JointEstimator::<Ukf, 2, 4>::new(
-            Ukf::new(),
-            &[1.0 / 12.0, -0.3],
-            &[0.01, 0.01],
-            settings,
-        )
-        .unwrap()
-        .estimate(&truth, &servo, &reference, &u, &data)
-        .unwrap_err(),
+        JointEstimator::<Ukf, 2, 4>::new(Ukf::new(), &[1.0 / 12.0, -0.3], &[0.01, 0.01], settings)
+            .unwrap()
+            .estimate(&truth, &servo, &reference, &u, &data)
+            .unwrap_err(),
     ] {
         match err {
             Error::NonPhysicalParameters {
@@ -1054,7 +1070,7 @@ fn non_physical_inertias_are_a_typed_error() {
             other => panic!("{other:?}"),
         }
     }
-    // The trap DESIGN.md measured: plain inertias with σ = 1 from [1, 1] go non-physical in the
+    // The trap docs/design.md#estimation describes: plain inertias with σ = 1 from [1, 1] go non-physical in the
     // estimation preset; every outcome is a value or a typed error, never NaN.
     let preset = EstimationPreset::default();
     let grid = Grid::new(preset.dt, preset.samples).unwrap();

@@ -30,7 +30,7 @@ use proptest::prelude::*;
 use proptest::test_runner::TestCaseError;
 use qilc::Error;
 use qilc::scenario::{
-    ConstraintSpec, EstimatorSpec, FilterSpec, MonteCarloSpec, OutputSpec, ReferenceSpec, RunSpec,
+    ConstraintSpec, EstimatorSpec, FilterSpec, MonteCarloSpec, Output, ReferenceSpec, RunSpec,
     Scenario, SolverSpec,
 };
 
@@ -223,7 +223,7 @@ fn scenario(
             }
             r.estimator = c.estimator.map(|filter| EstimatorSpec {
                 filter,
-                output: OutputSpec::Smoothed,
+                output: Output::Smoothed,
                 measurement_std: Some(vec![1e-3; 2 * nq]),
                 state_process_std: vec![1e-4; 2 * nq],
                 parameter_process_std: vec![1e-4; robot.np()],

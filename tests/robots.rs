@@ -242,12 +242,13 @@ fn ur5_improved_law_beats_the_original() {
     assert!(ei < 0.5 * eo, "improved {ei} vs original {eo}");
 }
 
-/// The README's "Your own arm" scenario, as printed there, with the SO-101's URDF copied
+/// The "Your own arm" scenario of docs/your-robot.md, as printed there, with the SO-101's URDF copied
 /// beside it: it loads, runs, and learns what the README says.
 #[test]
 fn the_readmes_own_arm_scenario_runs_as_described() {
     let readme =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/your-robot.md"))
+            .unwrap();
     let start = readme
         .find("```toml\nname = \"my-arm\"")
         .expect("the block")
@@ -269,7 +270,7 @@ fn the_readmes_own_arm_scenario_runs_as_described() {
         trials[0].e_theta_sum(),
         trials.last().unwrap().e_theta_sum(),
     );
-    // The README's numbers (1.436 → 0.0012), as regression values with a 10 % margin.
+    // The page's numbers (1.436 → 0.0012), as regression values with a 10 % margin.
     assert!((first - 1.436).abs() < 0.01, "{first}");
     assert!(last < 0.0013, "{last}");
     let _ = std::fs::remove_dir_all(&dir);

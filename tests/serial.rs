@@ -204,7 +204,12 @@ fn step_jacobians_match_finite_differences() {
         // ∂x⁺/∂θ by AD through the step vs central differences.
         let (_, dth) = jacobian(
             |t: SVector<DualSVec64<4>, 4>| {
-                map.step(&x.map(DualSVec64::from), &u.map(DualSVec64::from), &rr, t.as_slice())
+                map.step(
+                    &x.map(DualSVec64::from),
+                    &u.map(DualSVec64::from),
+                    &rr,
+                    t.as_slice(),
+                )
             },
             &th,
         );
@@ -445,7 +450,8 @@ fn link_masses_and_standard_parameters() {
     let ma = Manipulator::mass_matrix(&std, &q, (t0 + d).as_slice());
     let mb = Manipulator::mass_matrix(&std, &q, (t0 + d * 2.0).as_slice());
     assert!(rel_diff((mb - ma).iter(), (ma - m_nominal).iter()) < 1e-12);
-    // A link that does not move, or a selection of the wrong size, is refused.
+    // A link that does not move is refused; the selection's size is the chain's business (θ
+    // is a run-time slice): the link masses are one per moving body.
     let e = rigid.clone().with_parameters(Parameters::standard(&[(
         "base_link",
         StandardParameter::Mass,
@@ -457,14 +463,8 @@ fn link_masses_and_standard_parameters() {
             ..
         })
     ));
-    let e = rigid.with_parameters(Parameters::link_masses());
-    assert!(matches!(
-        e,
-        Err(Error::Urdf {
-            problem: UrdfProblem::Parameters { .. },
-            ..
-        })
-    ));
+    let masses = rigid.with_parameters(Parameters::link_masses()).unwrap();
+    assert_eq!(Manipulator::parameter_count(&masses), 6);
 }
 
 fn load_err<const NQ: usize>(text: &str, root: &str, tip: &str) -> UrdfProblem {

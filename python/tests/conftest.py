@@ -15,7 +15,7 @@ REPO = PYTHON_DIR.parent
 
 
 def shared_data() -> Path:
-    """`../shared/data` next to the repository (the tests may read it, DESIGN.md §8)."""
+    """`../shared/data` next to the repository (the tests may read it, docs/design.md#serial-chains-from-urdf)."""
     env = os.environ.get("QILC_SHARED_DATA")
     candidates = [Path(env)] if env else []
     candidates += [REPO.parent / "shared" / "data", REPO / ".." / "shared" / "data"]

@@ -7,7 +7,7 @@
 //! * `V` (paper eq. 12–15, `[G; H]` interleaved per sample): one forward pass; `Vᵀ` one
 //!   backward (adjoint) pass.
 //! * The factor `F` of the step's normal matrix `P = VᵀQ̄V + R = FᵀF` (paper eq. 22). The
-//!   Riccati recursion of [`crate::ilc::Riccati`] (DESIGN.md §3.2) completes the square of the
+//!   Riccati recursion of [`crate::ilc::Riccati`] (docs/design.md#learning-laws-and-solvers) completes the square of the
 //!   step objective: for any `Δu`,
 //!   `ΔuᵀPΔu = Σ_t ‖L_tᵀ (Δu(t) + K_t δx(t))‖²` with `S_t = R + B_tᵀP_{t+1}B_t = L_t L_tᵀ`,
 //!   so `F Δu = [L_tᵀ (Δu(t) + K_t δx(t))]_t` — block lower triangular with a forward pass for

@@ -3,9 +3,38 @@
 
 use std::path::Path;
 
+use nalgebra::SVector;
+use qilc::model::serial::{ChainInfo, LinkRole, ParsedUrdf};
+use qilc::model::{Manipulator, SerialChain};
+use qilc::robot::{Family, ModelSource, ModelTask, Models, dispatch};
+
 use super::{Res, read};
 
-/// `qilc inspect`: dispatch on the chain's joint count.
+/// The URDF chain `qilc inspect` looks at, parsed once, as a source of typed models.
+struct Inspected<'a> {
+    urdf: ParsedUrdf,
+    root: &'a str,
+    tip: &'a str,
+    gravity: [f64; 3],
+}
+
+impl ModelSource for Inspected<'_> {
+    fn family(&self) -> qilc::Result<Family> {
+        Ok(Family::Chain {
+            joints: self.urdf.joint_count(self.root, self.tip)?,
+        })
+    }
+
+    fn chain_models<const NQ: usize>(&self) -> qilc::Result<Models<SerialChain<NQ>, NQ>> {
+        Models::single(
+            SerialChain::<NQ>::from_parsed(&self.urdf, self.root, self.tip)?
+                .with_gravity(self.gravity)?,
+        )
+    }
+}
+
+/// `qilc inspect`: the chain's description, or its dynamics at the rows of a states file, at
+/// the chain's size (through the robot boundary).
 pub(super) fn inspect(
     urdf: &Path,
     root: &str,
@@ -13,7 +42,6 @@ pub(super) fn inspect(
     states: Option<&Path>,
     gravity: &str,
 ) -> Res<()> {
-    use qilc::model::serial::actuated_joint_count;
     let text = read(urdf)?;
     let file = urdf.display().to_string();
     let g: Vec<f64> = gravity
@@ -21,46 +49,65 @@ pub(super) fn inspect(
         .map(|v| v.trim().parse::<f64>())
         .collect::<Result<_, _>>()
         .map_err(|_| format!("--gravity `{gravity}`: expected three numbers x,y,z"))?;
-    let g: [f64; 3] = g
+    let gravity: [f64; 3] = g
         .try_into()
         .map_err(|_| format!("--gravity `{gravity}`: expected three numbers x,y,z"))?;
     let states = match states {
         Some(p) => Some((p.display().to_string(), read(p)?)),
         None => None,
     };
-    let n = actuated_joint_count(&text, &file, root, tip)?;
-    macro_rules! dispatch {
-        ($($nq:literal => $nx:literal),*) => {
-            match n {
-                $($nq => inspect_chain::<$nq, $nx>(&text, &file, root, tip, g, states.as_ref()),)*
-                n => Err(format!("{file}: the chain has {n} actuated joints; qilc's command line handles 1 to 7").into()),
-            }
-        };
-    }
-    dispatch!(1 => 2, 2 => 4, 3 => 6, 4 => 8, 5 => 10, 6 => 12, 7 => 14)
+    let source = Inspected {
+        urdf: ParsedUrdf::parse(&text, &file)?,
+        root,
+        tip,
+        gravity,
+    };
+    let task = Inspect {
+        source: &source,
+        states: states.as_ref(),
+    };
+    dispatch(&source, task)?.map_err(Into::into)
 }
 
-/// Load the chain of `NQ` joints and print its description, or (with `states`) M(q), the bias
-/// C q̇ + g + friction, g(q) and q̈ at every row of the states file as JSON.
-fn inspect_chain<const NQ: usize, const NX: usize>(
-    text: &str,
-    file: &str,
-    root: &str,
-    tip: &str,
-    gravity: [f64; 3],
+/// The inspection at the chain's size.
+struct Inspect<'a> {
+    source: &'a Inspected<'a>,
+    states: Option<&'a (String, String)>,
+}
+
+impl ModelTask for Inspect<'_> {
+    type Output = Res<()>;
+
+    fn run<M: Manipulator<NQ, NX> + 'static, const NQ: usize, const NX: usize>(
+        self,
+        models: Models<M, NQ>,
+    ) -> qilc::Result<Res<()>> {
+        let info =
+            SerialChain::<NQ>::from_parsed(&self.source.urdf, self.source.root, self.source.tip)?
+                .info()
+                .clone();
+        Ok(inspect_chain::<M, NQ, NX>(
+            self.source,
+            &info,
+            &models,
+            self.states,
+        ))
+    }
+}
+
+/// Print the chain's description, or (with `states`) M(q), the bias C q̇ + g + friction, g(q)
+/// and q̈ at every row of the states file as JSON.
+fn inspect_chain<M: Manipulator<NQ, NX>, const NQ: usize, const NX: usize>(
+    source: &Inspected<'_>,
+    info: &ChainInfo,
+    models: &Models<M, NQ>,
     states: Option<&(String, String)>,
-) -> Res<()>
-where
-    qilc::model::SerialChain<NQ>: qilc::model::Manipulator<NQ, NX>,
-{
-    use nalgebra::SVector;
-    use qilc::model::Manipulator;
-    use qilc::model::serial::{LinkRole, SerialChain};
-    let chain = SerialChain::<NQ>::from_urdf_named(text, file, root, tip)?.with_gravity(gravity)?;
-    let th: [f64; 0] = [];
+) -> Res<()> {
+    let (file, root, tip, gravity) = (source.urdf.file(), source.root, source.tip, source.gravity);
+    let chain = &models.nominal;
+    let th = chain.parameters();
     let Some((states_file, states_text)) = states else {
-        let info = chain.info();
-        let l = chain.limits();
+        let l = models.limits.as_ref().ok_or("a URDF chain has limits")?;
         println!(
             "robot `{}` ({file}), chain {root} → {tip}: {NQ} actuated joints, gravity {:?} m/s²",
             info.robot, gravity
@@ -109,7 +156,7 @@ where
             info.moving_mass(),
             info.static_mass()
         );
-        let g0 = chain.gravity(&SVector::<f64, NQ>::zeros(), &th);
+        let g0 = chain.gravity(&SVector::<f64, NQ>::zeros(), th);
         println!(
             "gravity torques at q = 0 (N·m): [{}]",
             g0.iter()
@@ -133,13 +180,13 @@ where
         let q = SVector::<f64, NQ>::from_fn(|j, _| row[j]);
         let qd = SVector::<f64, NQ>::from_fn(|j, _| row[NQ + j]);
         let tau = SVector::<f64, NQ>::from_fn(|j, _| row[2 * NQ + j]);
-        let m = chain.mass_matrix(&q, &th);
+        let m = chain.mass_matrix(&q, th);
         let rows_m: Vec<String> = (0..NQ)
             .map(|i| json(&(0..NQ).map(|j| m[(i, j)]).collect::<Vec<_>>()))
             .collect();
-        let bias = chain.bias(&q, &qd, &th);
-        let grav = chain.gravity(&q, &th);
-        let qdd = chain.forward_dynamics(&q, &qd, &tau, &th);
+        let bias = chain.bias(&q, &qd, th);
+        let grav = chain.gravity(&q, th);
+        let qdd = chain.forward_dynamics(&q, &qd, &tau, th);
         println!(
             "{{\"m\": [{}], \"bias\": {}, \"gravity\": {}, \"qdd\": {}}}",
             rows_m.join(","),

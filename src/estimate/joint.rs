@@ -1,5 +1,5 @@
 //! Joint ("augmented-state") estimation of the states and the uncertain parameters of a
-//! manipulator (paper eq. 58–59, DESIGN.md §3.3).
+//! manipulator (paper eq. 58–59, docs/design.md#estimation).
 //!
 //! The filter state is `X = [x; φ]` with `x = [q; q̇]` and `φ = g(θ)` the parameters in the
 //! filter's coordinates:
@@ -223,7 +223,11 @@ where
 
     /// The torque at sample `t` (recorded, or the servo's on the state `x`) and, for the
     /// servo, the slope of its saturation.
-    fn torque(&self, x: &SVector<f64, NX>, t: usize) -> (SVector<f64, NQ>, Option<SVector<f64, NQ>>) {
+    fn torque(
+        &self,
+        x: &SVector<f64, NX>,
+        t: usize,
+    ) -> (SVector<f64, NQ>, Option<SVector<f64, NQ>>) {
         match self.inputs {
             Inputs::Torque(tau) => (tau[t], None),
             Inputs::Servo(u, reference) => {
@@ -312,8 +316,7 @@ where
         let ok = with_buffer(np, 0.0, |theta| {
             to_theta_masked(&self.log, &xa[NX..], theta);
             crate::linearize::with_columns::<NX, _>(np, |d_theta| {
-                let Some((ax, au)) = self.map.rk4_jacobians(&x, &tau, theta, Some(d_theta))
-                else {
+                let Some((ax, au)) = self.map.rk4_jacobians(&x, &tau, theta, Some(d_theta)) else {
                     return false;
                 };
                 let a = match &slope {
@@ -447,8 +450,14 @@ impl<const NX: usize> JointSettings<NX> {
             non_negative("process noise σ", s)?;
         }
         for (what, len) in [
-            ("parameter process σ (one per parameter)", self.parameter_process_std.len()),
-            ("positive-parameter mask (one per parameter)", self.positive.len()),
+            (
+                "parameter process σ (one per parameter)",
+                self.parameter_process_std.len(),
+            ),
+            (
+                "positive-parameter mask (one per parameter)",
+                self.positive.len(),
+            ),
         ] {
             if len != 0 && len != np {
                 return Err(Error::LengthMismatch {
@@ -583,9 +592,12 @@ where
     /// Its covariance by the delta method, `diag(dθ/dφ) P_φ diag(dθ/dφ)`.
     pub fn theta_covariance(&self) -> DMatrix<f64> {
         let theta = self.theta();
-        let d = DVector::from_fn(self.phi.len(), |i, _| {
-            if self.log[i] { theta[i] } else { 1.0 }
-        });
+        let d = DVector::from_fn(
+            self.phi.len(),
+            |i, _| {
+                if self.log[i] { theta[i] } else { 1.0 }
+            },
+        );
         DMatrix::from_fn(self.phi.len(), self.phi.len(), |i, j| {
             d[i] * self.phi_cov[(i, j)] * d[j]
         })

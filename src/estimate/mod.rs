@@ -6,7 +6,7 @@
 //! `ê = r − x̂`, linearizes along `x̂` and uses `θ̂` in the model — which is what makes the
 //! Q-ILC estimation-based. The law never knows whether its error came from a sensor or a filter.
 //!
-//! The pieces (DESIGN.md §3.3):
+//! The pieces (docs/design.md#estimation):
 //!
 //! * [`Gaussian`] beliefs and the generic filters over any [`Process`] written once for `f64`
 //!   and dual numbers: [`Ekf`] (paper Algorithm 1, Jacobians by forward-mode AD, Joseph-form

@@ -1,4 +1,4 @@
-//! Limits a constrained learning step must respect (DESIGN.md §3.2, solver 3).
+//! Limits a constrained learning step must respect (docs/design.md#learning-laws-and-solvers, solver 3).
 //!
 //! All of them are optional, and per joint: a bound of `±∞` means "no bound on that side of that
 //! joint". With `u` the last trial's feed-forward, `Δu` the step, `δx = [δq; δq̇]` the predicted

@@ -250,4 +250,3 @@ pub trait StepSolver<const NQ: usize, const NX: usize>: Send + Sync {
         None
     }
 }
-

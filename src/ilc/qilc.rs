@@ -5,7 +5,9 @@
 use nalgebra::SVector;
 
 use super::law::{AnalysedMap, LawUpdate, LearningLaw, Needs, TrialInput};
-use super::{Constant, Riccati, Schedule, StepProblem, StepSolver, StepStatus, TrialContext, Weights};
+use super::{
+    Constant, Riccati, Schedule, StepProblem, StepSolver, StepStatus, TrialContext, Weights,
+};
 use crate::error::Result;
 use crate::linearize::Linearization;
 
@@ -81,6 +83,12 @@ impl<const NQ: usize, const NX: usize> QIlc<NQ, NX> {
     /// Use a weight schedule (default: constant).
     pub fn schedule(mut self, schedule: impl Schedule<NQ> + 'static) -> Self {
         self.schedule = Box::new(schedule);
+        self
+    }
+
+    /// Use a boxed weight schedule (e.g. chosen at run time).
+    pub fn schedule_boxed(mut self, schedule: Box<dyn Schedule<NQ>>) -> Self {
+        self.schedule = schedule;
         self
     }
 
@@ -228,4 +236,3 @@ impl<const NQ: usize, const NX: usize> LearningLaw<NQ, NX> for QIlc<NQ, NX> {
             .collect()
     }
 }
-

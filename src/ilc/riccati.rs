@@ -1,5 +1,5 @@
 //! The learning step as LQ tracking of the linearized error dynamics, solved by a backward
-//! Riccati recursion and a forward pass: `O(N·n³)`, no `G` or `H` formed (DESIGN.md §3.2).
+//! Riccati recursion and a forward pass: `O(N·n³)`, no `G` or `H` formed (docs/design.md#learning-laws-and-solvers).
 //!
 //! ```text
 //! P_N = Q̄,  s_N = Q̄ e(N);  for t = N−1 … 0:

@@ -124,8 +124,12 @@ pub trait Manipulator<const NQ: usize, const NX: usize>: Clone + Send + Sync {
     fn mass_matrix<D: Scalar>(&self, q: &SVector<D, NQ>, theta: &[D]) -> SMatrix<D, NQ, NQ>;
 
     /// The bias torques `C(q, q̇; θ) q̇ + D(q; θ)` (Coriolis, centrifugal, gravity, friction).
-    fn bias<D: Scalar>(&self, q: &SVector<D, NQ>, qd: &SVector<D, NQ>, theta: &[D])
-    -> SVector<D, NQ>;
+    fn bias<D: Scalar>(
+        &self,
+        q: &SVector<D, NQ>,
+        qd: &SVector<D, NQ>,
+        theta: &[D],
+    ) -> SVector<D, NQ>;
 
     /// Forward dynamics `q̈ = M⁻¹ (τ − C q̇ − D)`, by a Cholesky solve. A mass matrix that is
     /// not positive definite gives NaN, which every caller reports as an error.

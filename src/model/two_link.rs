@@ -33,7 +33,7 @@ pub struct TwoLinkArm {
 }
 
 impl TwoLinkArm {
-    /// The parameters used throughout (DESIGN.md §7; the paper gives no table):
+    /// The parameters used throughout (docs/design.md#the-papers-simulations; the paper gives no table):
     /// `m1 = m2 = 1 kg`, `l1 = 1 m`, `lc1 = lc2 = 0.5 m`, `I1 = I2 = 1/12 kg·m²`, `g = 9.81`.
     ///
     /// ```

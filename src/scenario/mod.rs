@@ -1,7 +1,7 @@
 //! Whole experiments as data: serde types read from and written to TOML ([`spec`]), the robot
 //! they run on ([`robot`]: the paper arm or any URDF chain, shipped robots built in), the
 //! reference ([`reference`]), the built-in presets behind `qilc reproduce` ([`presets`]), and
-//! the runner that turns a scenario into trial records ([`runner`]).
+//! the runner that turns a scenario into trial records ([`run`]).
 //!
 //! A scenario describes one robot (true and nominal parameters), one grid, reference, servo
 //! loop and plant, and a list of learning runs (`[[run]]`) that share them — e.g. the original
@@ -28,10 +28,13 @@
 //! ```
 
 pub mod analyze;
+mod estimator;
+mod law;
 mod presets;
 pub mod reference;
 pub mod robot;
-pub mod runner;
+pub mod run;
+mod servo;
 pub mod spec;
 
 use std::path::{Path, PathBuf};
@@ -41,7 +44,7 @@ use serde::{Deserialize, Serialize};
 pub use presets::PANDA_HOME;
 pub use reference::reference_from_csv;
 pub use robot::{BUILTIN_ROBOTS, Builtin, Models, ResolvedRobot, RobotCache, RobotKind};
-pub use runner::{
+pub use run::{
     Band, RunResult, ScenarioPlant, ScenarioResult, SeedValues, TrialRow, TrialRows, quantile,
 };
 pub use spec::*;

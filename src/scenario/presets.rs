@@ -1,5 +1,5 @@
 //! The built-in scenarios behind `qilc reproduce` and `qilc scenario NAME`: the paper's
-//! simulations 2–4 on the 2-link arm (DESIGN.md §7), the constrained study, and robot-scale
+//! simulations 2–4 on the 2-link arm (docs/design.md#the-papers-simulations), the constrained study, and robot-scale
 //! studies on the Franka Panda and the UR5 from their URDFs.
 
 use std::f64::consts::PI;
@@ -9,12 +9,12 @@ use super::spec::*;
 use crate::model::TwoLinkArm;
 
 impl RunSpec {
-    /// A run with per-joint weights `q`, `w`, `r` on `nq` joints, Riccati, no estimator.
-    pub fn new(name: &str, group: &str, law: LawSpec, nq: usize, q: f64, w: f64, r: f64) -> Self {
+    /// A Q-ILC run with per-joint weights `q`, `w`, `r` on `nq` joints, Riccati, no estimator.
+    pub fn new(name: &str, group: &str, law: Law, nq: usize, q: f64, w: f64, r: f64) -> Self {
         Self {
             name: name.into(),
             group: group.into(),
-            law,
+            law: law.into(),
             q: vec![q; nq],
             w: vec![w; nq],
             r: vec![r; nq],
@@ -67,7 +67,7 @@ fn paper_robot(a: TwoLinkArm) -> RobotSpec {
     }
 }
 
-/// The shared setting of the paper's simulations 2–4 (DESIGN.md §7): the arm, `dt = 0.01 s`,
+/// The shared setting of the paper's simulations 2–4 (docs/design.md#the-papers-simulations): the arm, `dt = 0.01 s`,
 /// `N = 200`, the cosine swing `a = [1.0, 0.8]` rad, PD `Kp = 50`, `Kd = 10`, gravity
 /// compensation first, nominal inertias `[0.1, 1.0]`, 15 trials.
 fn paper_setting(name: &str, description: &str, runs: Vec<RunSpec>) -> Scenario {
@@ -98,7 +98,7 @@ fn paper_setting(name: &str, description: &str, runs: Vec<RunSpec>) -> Scenario 
         learning: LearningSpec {
             trials: 15,
             first_input: FirstInputSpec::GravityCompensation,
-            linearize_along: AlongSpec::Measured,
+            linearize_along: LinearizeAlong::Measured,
             keep_diverged: false,
         },
         runs,
@@ -115,8 +115,8 @@ fn convergence() -> Scenario {
         "convergence",
         "Paper simulation 2: original vs improved Q-ILC, no noise, nominal inertias [0.1, 1.0]",
         vec![
-            RunSpec::new("original", "", LawSpec::Original, 2, 1000.0, 200.0, 1.0),
-            RunSpec::new("improved", "", LawSpec::Improved, 2, 1000.0, 200.0, 1.0),
+            RunSpec::new("original", "", Law::Original, 2, 1000.0, 200.0, 1.0),
+            RunSpec::new("improved", "", Law::Improved, 2, 1000.0, 200.0, 1.0),
         ],
     )
 }
@@ -135,7 +135,7 @@ fn weights() -> Scenario {
     };
     let improved = |name: &str, group: &str, q: f64, r: f64, schedule| RunSpec {
         schedule,
-        ..RunSpec::new(name, group, LawSpec::Improved, 2, q, 20.0, r)
+        ..RunSpec::new(name, group, Law::Improved, 2, q, 20.0, r)
     };
     let heavy = |name: &str, r: f64, schedule| RunSpec {
         w: vec![200.0; 2],
@@ -168,7 +168,7 @@ fn weights() -> Scenario {
     s
 }
 
-/// The constrained study (DESIGN.md §3.2): the convergence motion on motors that saturate at
+/// The constrained study (docs/design.md#learning-laws-and-solvers): the convergence motion on motors that saturate at
 /// `|τ| ≤ [33, 9.5] N·m` (the motion needs ≈ [36.1, 10.3]) with drives that accept a
 /// feed-forward rate of 100 N·m/s (the motion needs ≈ 75), learned by the unconstrained law,
 /// the same law with its next feed-forward clipped to the torque box, and the QP with the
@@ -178,7 +178,7 @@ fn weights() -> Scenario {
 /// prediction trusts the model, and with `[0.1, 1.0]` the QP's real command exceeds the limit
 /// by up to 1 N·m.
 fn constrained() -> Scenario {
-    let improved = |name: &str| RunSpec::new(name, "", LawSpec::Improved, 2, 1000.0, 200.0, 0.1);
+    let improved = |name: &str| RunSpec::new(name, "", Law::Improved, 2, 1000.0, 200.0, 0.1);
     let mut s = paper_setting(
         "constrained",
         "Torque and rate limits: unconstrained vs clipped feed-forward vs the constrained QP",
@@ -220,7 +220,7 @@ fn robustness() -> Scenario {
     };
     let law = |name: &str| RunSpec {
         schedule: switch,
-        ..RunSpec::new(name, "", LawSpec::Improved, 2, 1000.0, 200.0, 1.0)
+        ..RunSpec::new(name, "", Law::Improved, 2, 1000.0, 200.0, 1.0)
     };
     let mut s = paper_setting(
         "robustness",
@@ -230,7 +230,7 @@ fn robustness() -> Scenario {
             RunSpec {
                 estimator: Some(EstimatorSpec {
                     filter: FilterSpec::Ukf,
-                    output: OutputSpec::Repeatable,
+                    output: Output::Repeatable,
                     measurement_std: None,
                     state_process_std: vec![1e-3; 4],
                     parameter_process_std: vec![1e-3; 2],
@@ -284,10 +284,10 @@ fn panda_payload() -> Scenario {
     // wrist gains).
     let pick = vec![0.4, -0.5, 0.0, -2.4, 0.0, 1.9, 1.2];
     let place = vec![-0.4, -0.5, 0.0, -2.4, 0.0, 1.9, 0.3];
-    let law = |name: &str| RunSpec::new(name, "", LawSpec::Improved, 7, 1e6, 1e3, 1.0);
+    let law = |name: &str| RunSpec::new(name, "", Law::Improved, 7, 1e6, 1e3, 1.0);
     let ukf = EstimatorSpec {
         filter: FilterSpec::Ukf,
-        output: OutputSpec::Smoothed,
+        output: Output::Smoothed,
         measurement_std: None,
         state_process_std: vec![1e-5; 14],
         parameter_process_std: vec![1e-5; 4],
@@ -338,7 +338,7 @@ fn panda_payload() -> Scenario {
         learning: LearningSpec {
             trials: 15,
             first_input: FirstInputSpec::GravityCompensation,
-            linearize_along: AlongSpec::Measured,
+            linearize_along: LinearizeAlong::Measured,
             keep_diverged: false,
         },
         runs: vec![
@@ -409,12 +409,12 @@ fn ur5_swing() -> Scenario {
         learning: LearningSpec {
             trials: 10,
             first_input: FirstInputSpec::GravityCompensation,
-            linearize_along: AlongSpec::Measured,
+            linearize_along: LinearizeAlong::Measured,
             keep_diverged: false,
         },
         runs: vec![
-            law("original", LawSpec::Original),
-            law("improved", LawSpec::Improved),
+            law("original", Law::Original),
+            law("improved", Law::Improved),
         ],
         analysis: None,
         base_dir: None,

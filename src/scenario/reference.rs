@@ -6,10 +6,39 @@ use nalgebra::SVector;
 
 use super::Scenario;
 use super::robot::per_joint;
-use super::spec::ReferenceSpec;
 use crate::error::{Error, Result};
 use crate::model::serial::JointLimits;
 use crate::reference::{Grid, Reference};
+use serde::{Deserialize, Serialize};
+
+/// Desired trajectory; the trial starts at rest at its first sample.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ReferenceSpec {
+    /// `q_d = q_home + (a/2)(1 − cos 2πt/T)` per joint.
+    CosineSwing {
+        /// Amplitude per joint (rad).
+        amplitude: Vec<f64>,
+        /// Home pose per joint (rad); default zero.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        home: Option<Vec<f64>>,
+    },
+    /// Quintic (minimum-jerk, rest-to-rest) segments through joint-space waypoints:
+    /// `q(s) = q_k + (q_{k+1} − q_k)(10s³ − 15s⁴ + 6s⁵)`, `s = (t − t_k)/T_k`; after the last
+    /// segment the motion holds the last point.
+    Waypoints {
+        /// The waypoints, each a list of NQ joint positions (rad); the first is the start.
+        points: Vec<Vec<f64>>,
+        /// Duration of each segment (s): one fewer than the points; their sum ≤ N·dt.
+        durations: Vec<f64>,
+    },
+    /// A CSV file `t,q1..qn[,qd1..qdn]` (relative to the scenario file) with N + 1 rows on the
+    /// scenario's grid, `t = 0, dt, …, N·dt`; velocities by central differences when absent.
+    Csv {
+        /// The file.
+        file: String,
+    },
+}
 
 impl Scenario {
     /// The grid (its memory is in the scenario's estimate, which [`run`](Self::run) and

@@ -7,12 +7,103 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 use super::Scenario;
-use super::spec::{ParameterKind, PayloadSpec, RobotSpec};
 use crate::error::{Error, Result};
 use crate::model::TwoLinkArm;
 use crate::model::serial::{ParsedUrdf, Payload, SerialChain};
 pub use crate::robot::Models;
 use crate::robot::{Family, ModelSource};
+use serde::{Deserialize, Serialize};
+
+/// The robot: either the paper's 2-link arm (`m`, `l1`, `lc`, `inertia`, `g`) or a serial
+/// chain from a URDF (`urdf` — a file relative to the scenario file — or `robot`, one of the
+/// shipped robots `two_link`, `panda`, `ur5`, `so101`, with `root`, `tip` and the θ selection
+/// `parameters`). The fields of one kind exclude those of the other.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSpec {
+    /// Paper arm: link masses (kg).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub m: Option<[f64; 2]>,
+    /// Paper arm: length of link 1 (m).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub l1: Option<f64>,
+    /// Paper arm: centre-of-mass distances (m).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lc: Option<[f64; 2]>,
+    /// Paper arm: true inertias `[I1, I2]` (kg·m²), the parameters θ.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inertia: Option<[f64; 2]>,
+    /// Paper arm: gravity (m/s²).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub g: Option<f64>,
+    /// A shipped robot by name (built into the binary): `two_link`, `panda`, `ur5`, `so101`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<String>,
+    /// A URDF file, relative to the scenario file's directory.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub urdf: Option<String>,
+    /// Root link of the chain (default for shipped robots: theirs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub root: Option<String>,
+    /// Tip link of the chain (default for shipped robots: theirs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tip: Option<String>,
+    /// The uncertain parameters θ of a URDF robot.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub parameters: Option<ParameterKind>,
+    /// The true payload on the tip (with `parameters = "payload"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub payload: Option<PayloadSpec>,
+    /// The true masses of the moving bodies (with `parameters = "link_masses"`; default: the
+    /// URDF's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub masses: Option<Vec<f64>>,
+    /// Per-joint armature (reflected rotor inertia, kg·m²) added to M's diagonal.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub armature: Option<Vec<f64>>,
+    /// Gravity in the root frame (m/s², default `[0, 0, −9.81]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gravity: Option<[f64; 3]>,
+}
+
+/// Which inertial parameters of a URDF robot are uncertain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ParameterKind {
+    /// A payload on the tip link: θ = `[m, m c_x, m c_y, m c_z]` (tip frame), log mass.
+    Payload,
+    /// Each moving body's mass (its inertia scaled with it), log masses.
+    LinkMasses,
+}
+
+/// A payload: mass, centre of mass (tip link frame) and optional rotational inertia about it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PayloadSpec {
+    /// Mass (kg, > 0).
+    pub mass: f64,
+    /// Centre of mass in the tip link's frame (m).
+    pub com: [f64; 3],
+    /// Rotational inertia about the centre of mass (kg·m², tip frame); none: a point mass.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inertia: Option<[[f64; 3]; 3]>,
+}
+
+/// What the learner believes: the paper arm's `inertia`, or a URDF robot's `payload` or
+/// `masses`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NominalSpec {
+    /// Paper arm: nominal inertias `[I1, I2]` (kg·m²).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inertia: Option<[f64; 2]>,
+    /// URDF robot with `parameters = "payload"`: the believed payload.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub payload: Option<PayloadSpec>,
+    /// URDF robot with `parameters = "link_masses"`: the believed masses (default: the URDF's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub masses: Option<Vec<f64>>,
+}
 
 /// A robot shipped with qilc: name, URDF text, default root and tip.
 pub struct Builtin {
@@ -354,16 +445,16 @@ impl Scenario {
                         "only with parameters = \"link_masses\"",
                     ));
                 }
-                let truth = chain.clone().with_parameters(
-                    crate::model::serial::Parameters::payload(payload(
-                        "robot.payload",
-                        &r.payload,
-                    )?),
-                )?;
-                let nominal =
-                    chain.with_parameters(crate::model::serial::Parameters::payload(
-                        payload("nominal.payload", &self.nominal.payload)?,
-                    ))?;
+                let truth =
+                    chain
+                        .clone()
+                        .with_parameters(crate::model::serial::Parameters::payload(payload(
+                            "robot.payload",
+                            &r.payload,
+                        )?))?;
+                let nominal = chain.with_parameters(crate::model::serial::Parameters::payload(
+                    payload("nominal.payload", &self.nominal.payload)?,
+                ))?;
                 (truth, nominal)
             }
             RobotKind::Urdf(ParameterKind::LinkMasses) => {
@@ -419,4 +510,3 @@ impl ModelSource for Scenario {
         self.urdf_models::<NQ>(&*self.resolve_robot()?)
     }
 }
-

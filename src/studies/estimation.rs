@@ -199,7 +199,15 @@ impl EstimationPreset {
                     &u,
                     &data,
                 )?,
-                self.run_filter(self.ukf, settings.clone(), &nominal, &servo, &reference, &u, &data)?,
+                self.run_filter(
+                    self.ukf,
+                    settings.clone(),
+                    &nominal,
+                    &servo,
+                    &reference,
+                    &u,
+                    &data,
+                )?,
             ];
             for (sum, f) in summary.iter_mut().zip(&filters) {
                 sum.rms_state += f.rms_state / k;
@@ -235,8 +243,12 @@ impl EstimationPreset {
         data: &TrialData<2, 4>,
     ) -> Result<FilterResult> {
         let name = filter.name();
-        let mut est: JointEstimator<F, 2, 4> =
-            JointEstimator::new(filter, &self.initial_inertia, &self.inertia_log_std, settings)?;
+        let mut est: JointEstimator<F, 2, 4> = JointEstimator::new(
+            filter,
+            &self.initial_inertia,
+            &self.inertia_log_std,
+            settings,
+        )?;
         let trial = est.filter_trial(nominal, servo, reference, u, data)?;
         let truth = data.truth.clone().unwrap_or_default();
         let states: Vec<_> = trial.run.filtered[1..]
@@ -449,10 +461,7 @@ impl From<&EstimationPreset> for EstimationSpec {
             initial_inertia: p.initial_inertia,
             inertia_log_std: p.inertia_log_std,
             state_process_std: v4(&p.settings.state_process_std),
-            parameter_process_std: [
-                p.settings.parameter_std(0),
-                p.settings.parameter_std(1),
-            ],
+            parameter_process_std: [p.settings.parameter_std(0), p.settings.parameter_std(1)],
             startup: p.startup,
             seed: p.seed,
             runs: p.runs,

@@ -23,12 +23,7 @@ impl Manipulator<2, 4> for Lti {
         let z = D::from(0.0);
         SMatrix::from([[th[0], z], [z, th[1]]])
     }
-    fn bias<D: Scalar>(
-        &self,
-        q: &SVector<D, 2>,
-        qd: &SVector<D, 2>,
-        _th: &[D],
-    ) -> SVector<D, 2> {
+    fn bias<D: Scalar>(&self, q: &SVector<D, 2>, qd: &SVector<D, 2>, _th: &[D]) -> SVector<D, 2> {
         SVector::from_fn(|j, _| qd[j] * self.c[j] + q[j] * self.k[j])
     }
 }

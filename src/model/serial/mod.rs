@@ -1,5 +1,5 @@
 //! Any serial manipulator: spatial algebra, RNEA and CRBA over dual numbers, the uncertain
-//! parameters, and URDF loading (DESIGN.md §8).
+//! parameters, and URDF loading (docs/design.md#serial-chains-from-urdf).
 //!
 //! [`SerialChain<NQ>`] is a [`Manipulator`] with `NQ` actuated joints (revolute,
 //! continuous or prismatic, about any axis) and uncertain parameters θ selected from its
@@ -99,11 +99,11 @@ impl ParsedUrdf {
     /// [`SerialChain::from_parsed`]).
     pub fn joint_count(&self, root: &str, tip: &str) -> Result<usize> {
         match SerialChain::<1>::from_parsed(self, root, tip) {
-        Ok(_) => Ok(1),
-        Err(Error::Urdf {
-            problem: UrdfProblem::JointCount { found, .. },
-            ..
-        }) if found != 1 => Ok(found),
+            Ok(_) => Ok(1),
+            Err(Error::Urdf {
+                problem: UrdfProblem::JointCount { found, .. },
+                ..
+            }) if found != 1 => Ok(found),
             Err(e) => Err(e),
         }
     }
@@ -459,11 +459,7 @@ impl<const NQ: usize> SerialChain<NQ> {
 
 impl<const NQ: usize> SerialChain<NQ> {
     /// The mass matrix `M(q; θ)` by CRBA, plus the armature on its diagonal.
-    pub fn crba<D: Scalar>(
-        &self,
-        q: &SVector<D, NQ>,
-        theta: &[D],
-    ) -> SMatrix<D, NQ, NQ> {
+    pub fn crba<D: Scalar>(&self, q: &SVector<D, NQ>, theta: &[D]) -> SMatrix<D, NQ, NQ> {
         let inertia = self.inertias(theta);
         let t = Tree {
             tree: &self.tree,

@@ -1,6 +1,6 @@
 //! The uncertain parameters θ of a serial chain: a selection of its links' standard inertial
-//! parameters `π = [m, m c_x, m c_y, m c_z, I_xx, I_xy, I_xz, I_yy, I_yz, I_zz]` (DESIGN.md
-//! §8), chosen when the chain is built.
+//! parameters `π = [m, m c_x, m c_y, m c_z, I_xx, I_xy, I_xz, I_yy, I_yz, I_zz]` (docs/design.md#serial-chains-from-urdf
+//!), chosen when the chain is built.
 //!
 //! * [`Parameters::payload`] — a rigid payload on the tip link (a tool, a grasped part): θ =
 //!   `[m, m c_x, m c_y, m c_z]` with `c` its centre of mass in the tip link's frame and its

@@ -307,8 +307,7 @@ impl ParsedUrdf {
         };
         check_well_formed(text)
             .map_err(|(line, column, message)| xml_error(line, column, message))?;
-        let robot =
-            urdf_rs::read_from_string(text).map_err(|e| xml_error(0, 0, e.to_string()))?;
+        let robot = urdf_rs::read_from_string(text).map_err(|e| xml_error(0, 0, e.to_string()))?;
         // Every joint's pose enters the chain (off-path joints hold lumped bodies): a NaN or an
         // infinity there would reach M(q) and the bias as NaN.
         for j in &robot.joints {

@@ -1,0 +1,399 @@
+//! Computing a scenario's analysis: trial 0 simulated once on the true plant, the nominal and
+//! true models and the box's points linearized along it, each run's law (per phase) analysed
+//! against them.
+
+use std::time::{Duration, Instant};
+
+use nalgebra::SVector;
+use rayon::prelude::*;
+
+use super::options::{resolve_box, selected_runs};
+use super::{AnalyzeOptions, ModelResult, Phase, RunAnalysis, ScenarioAnalysis};
+use crate::analysis::{Analysis, Analyzer, LearningGain, Method, Setup, Verdict};
+use crate::error::Result;
+use crate::ilc::{Interval, Law, Weights};
+use crate::linearize::Linearization;
+use crate::model::Manipulator;
+use crate::robot::Models;
+use crate::scenario::Scenario;
+use crate::scenario::run::{Env, on_robot};
+
+impl Scenario {
+    /// Analyse the scenario's runs (see the module docs).
+    ///
+    /// Errors: an unknown `options.run` ([`Error::ScenarioInvalid`], field `run`); a box
+    /// percent outside `[0, 100)` ([`Error::InvalidParameter`]); `options.samples` without a
+    /// box ([`Error::InvalidParameter`]); `[analysis]` bounds of the wrong length or with
+    /// `min > max` ([`Error::ScenarioInvalid`] naming the field); anything building the
+    /// scenario or analysing it raises.
+    pub fn analyze(&self, options: &AnalyzeOptions) -> Result<ScenarioAnalysis> {
+        self.validate()?;
+        on_robot!(self, analyze_typed -> ScenarioAnalysis, options: &'t AnalyzeOptions = options)
+    }
+
+    /// Check the `[analysis]` box against the robot's parameters (part of
+    /// [`check`](Self::check)).
+    pub(crate) fn check_analysis_box(&self, nominal: &[f64]) -> Result<()> {
+        resolve_box(self, &AnalyzeOptions::default(), nominal).map(|_| ())
+    }
+}
+
+/// The law against one model; `known` is its analysis when already computed by `analyzer`'s
+/// method (a sweep point on the matrix-free path), else it is computed here.
+fn model_result<const NQ: usize, const NX: usize>(
+    analyzer: &Analyzer<'_, NQ, NX>,
+    lin: &Linearization<NQ, NX>,
+    theta: Vec<f64>,
+    e0: &[SVector<f64, NX>],
+    options: &AnalyzeOptions,
+    known: Option<Analysis>,
+) -> Result<ModelResult> {
+    let analysis = match known {
+        Some(a) => a,
+        None => analyzer.analyze(lin)?,
+    };
+    let prediction = analyzer.predict(lin, e0, options.predicted_trials)?;
+    let eigenvalues = if options.spectra && analyzer.method() == Method::Dense {
+        analyzer.input_map_eigenvalues(lin)?
+    } else {
+        vec![analysis.dominant_eigenvalue]
+    };
+    Ok(ModelResult {
+        theta,
+        analysis,
+        contraction: prediction.ratio,
+        predicted_e_theta: prediction.e_theta_sums,
+        eigenvalues,
+    })
+}
+
+/// The box's worst point: the worst verdict, and among the points with it the largest
+/// spectral radius (divergent or asymptotic: the slowest, or fastest-growing, input) or the
+/// largest monotone norm (monotone: the slowest guaranteed contraction).
+fn worst_point(points: &[crate::analysis::SweepPoint]) -> usize {
+    let key = |p: &crate::analysis::SweepPoint| {
+        let a = &p.analysis;
+        let value = match a.verdict {
+            Verdict::Monotone => a.monotone_norm,
+            _ => a.spectral_radius,
+        };
+        (a.verdict, value)
+    };
+    (0..points.len())
+        .max_by(|&i, &j| {
+            let (a, b) = (key(&points[i]), key(&points[j]));
+            a.0.cmp(&b.0).then(a.1.total_cmp(&b.1))
+        })
+        .unwrap_or(0)
+}
+
+/// What one (law, weights) pair gives; shared by the runs and phases that use it.
+struct Core {
+    gain: LearningGain,
+    truth: ModelResult,
+    worst: Option<ModelResult>,
+    box_verdict: Option<Verdict>,
+    box_worst_norm: Option<f64>,
+    elapsed: Duration,
+}
+
+/// Trial 0 of a scenario, linearized: what every analysis of its runs shares.
+pub(super) struct FirstTrial<M, const NQ: usize, const NX: usize> {
+    pub(super) setup: Setup<M, NQ, NX>,
+    pub(super) lin_nominal: Linearization<NQ, NX>,
+    pub(super) lin_truth: Linearization<NQ, NX>,
+    pub(super) e0: Vec<SVector<f64, NX>>,
+    pub(super) first_error: f64,
+    /// `(run index, phase, law, weights)` per analysed run and phase.
+    pub(super) entries: Vec<(usize, Phase, Law, Weights<NQ>)>,
+    /// The distinct `(law, weights)` among the entries.
+    pub(super) distinct: Vec<(Law, Weights<NQ>)>,
+    /// `(run, law)` of the selected runs whose law has no linear map to analyse.
+    pub(super) not_analysable: Vec<(String, &'static str)>,
+    /// The largest excess of trial 0's servo command over the actuator limit (N·m, ≥ 0).
+    pub(super) saturation: f64,
+}
+
+impl<M, const NQ: usize, const NX: usize> FirstTrial<M, NQ, NX>
+where
+    M: Manipulator<NQ, NX> + 'static,
+{
+    /// Simulate trial 0 of the selected runs on the true plant and linearize along it.
+    pub(super) fn new(s: &Scenario, env: &Env<M, NQ, NX>, selected: &[usize]) -> Result<Self> {
+        let (nominal, truth) = (&env.models.nominal, &env.models.truth);
+        // Every run starts from the same trial 0; building each selected run also checks it,
+        // and its law says what the analysis is of.
+        let mut u0 = Vec::new();
+        let mut entries = Vec::new();
+        let mut not_analysable = Vec::new();
+        for &i in selected {
+            let exp = s.experiment_in::<M, NQ, NX>(env, i)?;
+            u0 = exp.initial_input()?;
+            let maps = exp.law().analysis();
+            if maps.is_empty() {
+                not_analysable.push((s.runs[i].name.clone(), exp.law().name()));
+            }
+            for m in maps {
+                entries.push((i, m.phase, m.law, m.weights));
+            }
+        }
+        // Trial 0 as the plant runs it (saturating at its limit), linearized with the learner's
+        // servo model, as the trial loop does.
+        let first = Setup::first_trial(
+            nominal.clone(),
+            truth,
+            env.plant_servo,
+            env.reference.clone(),
+            u0.clone(),
+        )?;
+        let e0 = first.error().map(<[_]>::to_vec).unwrap_or_default();
+        let n = env.reference.grid().len();
+        let saturation = match env.torque_limit {
+            Some(max) => {
+                let limit = Interval::symmetric(max);
+                env.servo
+                    .torques_from_measurements(&env.reference, &u0, &first.states()[1..=n])?
+                    .iter()
+                    .fold(0.0f64, |m, c| m.max(limit.excess(c)))
+            }
+            None => 0.0,
+        };
+        let setup = Setup::new(
+            nominal.clone(),
+            env.servo,
+            env.reference.clone(),
+            u0,
+            first.states().to_vec(),
+        )?
+        .with_error(e0.clone())?;
+        let first_error: f64 = (0..NQ)
+            .map(|j| e0.iter().map(|e| e[j] * e[j]).sum::<f64>().sqrt())
+            .sum();
+        let lin_nominal = setup.linearize(nominal, nominal.parameters())?;
+        let lin_truth = setup.linearize(truth, truth.parameters())?;
+        let mut distinct: Vec<(Law, Weights<NQ>)> = Vec::new();
+        for (_, _, law, w) in &entries {
+            if !distinct.contains(&(*law, *w)) {
+                distinct.push((*law, *w));
+            }
+        }
+        Ok(Self {
+            setup,
+            lin_nominal,
+            lin_truth,
+            e0,
+            first_error,
+            entries,
+            distinct,
+            not_analysable,
+            saturation,
+        })
+    }
+
+    /// Which of the distinct `(law, weights)` an entry uses.
+    pub(super) fn core_of(&self, law: Law, weights: &Weights<NQ>) -> usize {
+        self.distinct
+            .iter()
+            .position(|d| *d == (law, *weights))
+            .expect("every entry's weights are among the distinct ones")
+    }
+
+    /// Where the analysis of run `i` is of a simpler law than the run's, or misses part of
+    /// the plant.
+    pub(super) fn notes(&self, s: &Scenario, i: usize) -> Vec<String> {
+        let spec = &s.runs[i];
+        let mut notes = Vec::new();
+        if spec.solver.is_qp() {
+            notes.push(
+                "the run solves the constrained QP; this is the unconstrained law (the same while \
+                 no constraint is active)"
+                    .to_string(),
+            );
+        }
+        if spec.clip_feedforward.is_some() {
+            notes.push(
+                "the run clips its feed-forward; this is the law without the clipping".into(),
+            );
+        }
+        if spec.estimator.is_some() {
+            notes.push(
+                "the run learns from the estimator's states and linearizes with its θ̂ (updated \
+                 after every trial); this is the law with the nominal θ"
+                    .into(),
+            );
+        }
+        if s.learning.linearize_along == crate::experiment::LinearizeAlong::Model {
+            notes.push(
+                "the run linearizes along the nominal model's simulation; this is along the true \
+                 plant's trial 0"
+                    .into(),
+            );
+        }
+        if self.saturation > 0.0 {
+            notes.push(format!(
+                "trial 0's servo command exceeds the actuator limit by up to {:.3} N·m; the plant \
+                 saturates there, the linearization does not",
+                self.saturation
+            ));
+        }
+        // The switch fires on the error the learner sees: with raw noisy measurements that
+        // error cannot fall below the noise's own Σ_j σ_j √N (expected 2-norm per joint).
+        if let (crate::scenario::spec::ScheduleSpec::SwitchR { threshold, .. }, Some(sigma), None) =
+            (spec.schedule, &s.plant.noise_sigma, &spec.estimator)
+        {
+            let floor: f64 = sigma.iter().take(NQ).sum::<f64>() * (s.grid.samples as f64).sqrt();
+            if floor >= threshold {
+                notes.push(format!(
+                    "the switch fires on the measured error, whose noise alone gives Σ‖e_θ‖ ≈ \
+                     {floor:.3} rad (Σ σ_j √N) ≥ the threshold {threshold} rad: the switch may \
+                     never fire, and the run keeps its R"
+                ));
+            }
+        }
+        notes
+    }
+}
+
+fn analyze_typed<M, const NQ: usize, const NX: usize>(
+    s: &Scenario,
+    models: Models<M, NQ>,
+    options: &AnalyzeOptions,
+) -> Result<ScenarioAnalysis>
+where
+    M: Manipulator<NQ, NX> + 'static,
+{
+    let start = Instant::now();
+    let selected = selected_runs(s, options)?;
+    let env = s.env::<M, NQ, NX>(models)?;
+    let nominal = env.models.nominal.clone();
+    let parameter_box = resolve_box(s, options, nominal.parameters())?;
+    let settings = options.settings_for(s);
+    let first = FirstTrial::new(s, &env, &selected)?;
+    let box_lins: Vec<(Vec<f64>, Linearization<NQ, NX>)> = match &parameter_box {
+        Some((bx, _)) => bx
+            .points(settings.get_seed())?
+            .into_par_iter()
+            .map(|theta| {
+                let lin = first.setup.linearize(&nominal, &theta)?;
+                Ok((theta, lin))
+            })
+            .collect::<Result<_>>()?,
+        None => Vec::new(),
+    };
+    let linearize_time = start.elapsed();
+    let lookup = |theta: &[f64]| -> Result<Linearization<NQ, NX>> {
+        match box_lins.iter().find(|(t, _)| t.as_slice() == theta) {
+            Some((_, lin)) => Ok(lin.clone()),
+            None => first.setup.linearize(&nominal, theta),
+        }
+    };
+    let true_theta: Vec<f64> = env.models.truth.parameters().to_vec();
+    let cores: Vec<Core> = first
+        .distinct
+        .par_iter()
+        .map(|&(law, weights)| -> Result<Core> {
+            let t = Instant::now();
+            let analyzer = Analyzer::new(&first.lin_nominal, law, weights, settings)?;
+            let gain = analyzer.learning_gain()?;
+            let truth = model_result(
+                &analyzer,
+                &first.lin_truth,
+                true_theta.clone(),
+                &first.e0,
+                options,
+                None,
+            )?;
+            let (worst, box_verdict, box_worst_norm) = match &parameter_box {
+                Some((bx, _)) => {
+                    // The box's points matrix-free (much cheaper than dense, the same
+                    // verdicts: `benches/analysis.rs`); its worst point again with the true
+                    // model's method.
+                    let fast = match analyzer.method() {
+                        Method::Dense => Some(Analyzer::new(
+                            &first.lin_nominal,
+                            law,
+                            weights,
+                            settings.method(Method::MatrixFree),
+                        )?),
+                        _ => None,
+                    };
+                    let sweep = fast.as_ref().unwrap_or(&analyzer).sweep(bx, lookup)?;
+                    let k = worst_point(&sweep.points);
+                    let w = &sweep.points[k];
+                    let worst = model_result(
+                        &analyzer,
+                        &lookup(&w.theta)?,
+                        w.theta.iter().copied().collect(),
+                        &first.e0,
+                        options,
+                        fast.is_none().then_some(w.analysis),
+                    )?;
+                    // The box's verdict: the worst over its points, the worst one as
+                    // re-analysed with the true model's method.
+                    let verdict = sweep
+                        .points
+                        .iter()
+                        .enumerate()
+                        .filter(|&(i, _)| i != k)
+                        .map(|(_, p)| p.analysis.verdict)
+                        .fold(worst.analysis.verdict, Verdict::max);
+                    let norm = sweep
+                        .worst_norm()
+                        .analysis
+                        .monotone_norm
+                        .max(worst.analysis.monotone_norm);
+                    (Some(worst), Some(verdict), Some(norm))
+                }
+                None => (None, None, None),
+            };
+            Ok(Core {
+                gain,
+                truth,
+                worst,
+                box_verdict,
+                box_worst_norm,
+                elapsed: t.elapsed(),
+            })
+        })
+        .collect::<Result<_>>()?;
+    let runs = first
+        .entries
+        .iter()
+        .map(|&(i, phase, law, weights)| {
+            let core = &cores[first.core_of(law, &weights)];
+            RunAnalysis {
+                run: s.runs[i].name.clone(),
+                law,
+                phase,
+                q: weights.q.iter().copied().collect(),
+                w: weights.w.iter().copied().collect(),
+                r: weights.r.iter().copied().collect(),
+                gain: core.gain,
+                truth: core.truth.clone(),
+                worst: core.worst.clone(),
+                box_verdict: core.box_verdict,
+                box_worst_norm: core.box_worst_norm,
+                notes: first.notes(s, i),
+                elapsed: core.elapsed,
+            }
+        })
+        .collect();
+    let method = cores
+        .first()
+        .map_or(Method::Auto, |c| c.truth.analysis.method);
+    Ok(ScenarioAnalysis {
+        scenario: s.name.clone(),
+        samples: env.reference.grid().len(),
+        joints: NQ,
+        method,
+        parameter_names: nominal.parameter_names().to_vec(),
+        nominal_parameters: nominal.parameters().iter().copied().collect(),
+        true_parameters: true_theta,
+        parameter_box: parameter_box.map(|(_, b)| b),
+        first_error: first.first_error,
+        runs,
+        not_analysable: first.not_analysable.clone(),
+        linearize_time,
+        elapsed: start.elapsed(),
+    })
+}

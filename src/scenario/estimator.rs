@@ -1,0 +1,119 @@
+//! The joint state and parameter estimator of a run (`[run.estimator]`) and the estimator it
+//! builds ([`EstimatorSpec::estimator`]).
+
+use serde::{Deserialize, Serialize};
+
+use super::law::invalid;
+use super::run::Env;
+use crate::error::{Error, Result};
+use crate::estimate::{Ekf, Estimator, JointEstimator, JointSettings, Output, Ukf};
+use crate::model::Manipulator;
+
+/// A joint estimator of states and parameters (observer-based Q-ILC, paper eq. 28), starting
+/// from the nominal parameters; positive parameters (inertias, masses) in log coordinates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EstimatorSpec {
+    /// `ekf` (AD Jacobians) or `ukf` (Merwe points, α = 1, β = 2, κ = 0).
+    pub filter: FilterSpec,
+    /// What the law receives.
+    #[serde(default)]
+    pub output: Output,
+    /// Measurement-noise σ the filter assumes `[q1..qn, q̇1..q̇n]`; default: the plant's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub measurement_std: Option<Vec<f64>>,
+    /// Process-noise σ on the states per sample (`2·NQ` values).
+    pub state_process_std: Vec<f64>,
+    /// Random-walk σ per sample on each parameter (of ln θ for positive ones).
+    pub parameter_process_std: Vec<f64>,
+    /// Prior σ of each parameter at trial 0 (of ln θ for positive ones, of θ otherwise).
+    #[serde(alias = "inertia_log_std")]
+    pub prior_std: Vec<f64>,
+}
+
+/// Which filter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FilterSpec {
+    /// Extended Kalman filter.
+    Ekf,
+    /// Unscented Kalman filter.
+    Ukf,
+}
+
+/// A per-state list (`2·NQ` values).
+pub(crate) fn per_state<const NX: usize>(field: &str, v: &[f64]) -> Result<[f64; NX]> {
+    v.try_into().map_err(|_| Error::ScenarioInvalid {
+        field: field.into(),
+        reason: format!(
+            "has {} values; it needs one per state [q1..qn, q̇1..q̇n] ({NX})",
+            v.len()
+        ),
+    })
+}
+
+/// A per-parameter list (one value per name of `names`).
+fn per_parameter<'v>(field: &str, v: &'v [f64], names: &[String]) -> Result<&'v [f64]> {
+    if v.len() != names.len() {
+        return Err(Error::ScenarioInvalid {
+            field: field.into(),
+            reason: format!(
+                "has {} values; it needs one per parameter ({}: {})",
+                v.len(),
+                names.len(),
+                names.join(", ")
+            ),
+        });
+    }
+    Ok(v)
+}
+
+impl EstimatorSpec {
+    /// The joint EKF or UKF of states and the nominal model's parameters θ, starting from the
+    /// nominal θ (`field` names the table in errors).
+    pub(crate) fn estimator<M, const NQ: usize, const NX: usize>(
+        &self,
+        field: &str,
+        env: &Env<M, NQ, NX>,
+    ) -> Result<Box<dyn Estimator<M, NQ, NX>>>
+    where
+        M: Manipulator<NQ, NX> + 'static,
+    {
+        let f = |name: &str| format!("{field}.{name}");
+        let names = env.models.nominal.parameter_names();
+        let sigma = match (&self.measurement_std, &env.noise) {
+            (Some(v), _) => per_state::<NX>(&f("measurement_std"), v)?,
+            (None, Some(n)) => *n,
+            (None, None) => {
+                return Err(Error::ScenarioInvalid {
+                    field: f("measurement_std"),
+                    reason: "needed when the plant has no noise_sigma".into(),
+                });
+            }
+        };
+        let settings = JointSettings::<NX>::new(sigma)
+            .state_process_std(per_state::<NX>(
+                &f("state_process_std"),
+                &self.state_process_std,
+            )?)
+            .parameter_process_std(per_parameter(
+                &f("parameter_process_std"),
+                &self.parameter_process_std,
+                &names,
+            )?)
+            .output(self.output)
+            .positive_parameters(env.models.nominal.positive_parameters());
+        let prior = per_parameter(&f("prior_std"), &self.prior_std, &names)?;
+        let theta0 = env.models.nominal.parameters();
+        Ok(match self.filter {
+            FilterSpec::Ukf => Box::new(
+                JointEstimator::<Ukf, NQ, NX>::new(Ukf::default(), theta0, prior, settings)
+                    .map_err(invalid(field))?,
+            ),
+            FilterSpec::Ekf => Box::new(
+                JointEstimator::<Ekf, NQ, NX>::new(Ekf::new(), theta0, prior, settings)
+                    .map_err(invalid(field))?,
+            ),
+        })
+    }
+}

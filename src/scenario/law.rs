@@ -1,0 +1,408 @@
+//! A learning run of a scenario (`[[run]]`): the law, its weights, schedule and step solver,
+//! the limits of a constrained step, and the law they build ([`RunSpec::law`]). Each spec type
+//! turns itself into its library value here, next to its definition, and validates its own
+//! fields, naming them.
+
+use nalgebra::SVector;
+use serde::{Deserialize, Serialize};
+
+use super::estimator::EstimatorSpec;
+
+use super::robot::per_joint;
+use super::run::Env;
+use crate::error::{Error, Result};
+use crate::ilc::{
+    Clipped, Constant, Constraints, Dense, Interval, Ipm, Law, LearningLaw, QIlc, Qp, Riccati,
+    Schedule, StepSolver, SwitchR, Weights,
+};
+use crate::model::Manipulator;
+use crate::model::serial::JointLimits;
+
+/// `ScenarioInvalid` naming `field`, with the underlying error's message.
+pub(crate) fn invalid(field: impl Into<String>) -> impl FnOnce(Error) -> Error {
+    let field = field.into();
+    move |e| Error::ScenarioInvalid {
+        field,
+        reason: e.to_string(),
+    }
+}
+
+/// One learning run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSpec {
+    /// Name, the `law` column of the results.
+    pub name: String,
+    /// Figure group (runs of one group share a plot); empty: one plot for all.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub group: String,
+    /// Which law (`law = "original"` or `"improved"`: Q-ILC).
+    pub law: LawKind,
+    /// Angle-error weight `Q` per joint.
+    pub q: Vec<f64>,
+    /// Velocity-error weight `W` per joint (ignored by the original law).
+    pub w: Vec<f64>,
+    /// Input-change weight `R` per joint.
+    pub r: Vec<f64>,
+    /// Weight schedule.
+    #[serde(default)]
+    pub schedule: ScheduleSpec,
+    /// Step solver.
+    #[serde(default)]
+    pub solver: SolverSpec,
+    /// Clip the next feed-forward into `|u_j| ≤ value` after each step (the naive alternative
+    /// to the QP; not with a QP solver).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clip_feedforward: Option<Vec<f64>>,
+    /// The limits of the QP solvers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub constraints: Option<ConstraintSpec>,
+    /// Feed the law from a joint state/parameter estimator instead of the raw measurements.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimator: Option<EstimatorSpec>,
+}
+
+/// The limits of the constrained learning step (all optional, symmetric per joint unless an
+/// interval is given).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConstraintSpec {
+    /// Take the URDF's limits: effort → the applied-torque box, position → joint-angle
+    /// limits, velocity → joint-velocity limits (combined with any given below: the tighter
+    /// bound wins).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub from_urdf: bool,
+    /// Feed-forward box `|u + Δu| ≤ value` (N·m).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feedforward: Option<Vec<f64>>,
+    /// Applied-torque box on the linearized prediction, `|τ̃ + Δu − Kp δq − Kd δq̇| ≤ value`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub applied_torque: Option<Vec<f64>>,
+    /// Feed-forward rate `|Δ_t (u + Δu)| ≤ value·dt` (N·m/s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torque_rate: Option<Vec<f64>>,
+    /// Joint-angle limits on the predicted trajectory (rad).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint_angles: Option<IntervalSpec>,
+    /// Joint-velocity limits on the predicted trajectory (rad/s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint_velocities: Option<IntervalSpec>,
+    /// The QP solvers' tolerance (IPM and Clarabel; default: the solvers').
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tolerance: Option<f64>,
+    /// The QP solvers' iteration cap (IPM and Clarabel; default: the solvers'). A step that
+    /// hits it fails with `QpNotConverged`, leaving the learning state at the last good trial.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_iterations: Option<u32>,
+}
+
+/// A per-joint interval.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IntervalSpec {
+    /// Lower bounds.
+    pub min: Vec<f64>,
+    /// Upper bounds.
+    pub max: Vec<f64>,
+}
+
+/// Weight schedule.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ScheduleSpec {
+    /// Constant weights.
+    #[default]
+    Constant,
+    /// The paper's rule: `R := r_after·I` once Σ_j ‖e_θ,j‖₂ < threshold.
+    SwitchR {
+        /// Error-norm threshold (rad).
+        threshold: f64,
+        /// R after the switch.
+        r_after: f64,
+    },
+}
+
+/// Step solver.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SolverSpec {
+    /// `O(N)` Riccati recursion.
+    #[default]
+    Riccati,
+    /// The paper's dense formula.
+    Dense,
+    /// The constrained QP with the run's `[run.constraints]`: the structured interior-point
+    /// solver ([`Ipm`](crate::ilc::Ipm)), with Clarabel as its fallback.
+    Qp,
+    /// The same QP solved by Clarabel alone ([`Qp`](crate::ilc::Qp), sparse form).
+    Clarabel,
+}
+
+/// Which learning law a run uses (`law = "…"` in a `[[run]]`). Each law family is one
+/// variant; the run's [`RunSpec::law`] builds it. The Q-ILC laws are the library's own
+/// [`Law`] (`"original"`, `"improved"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LawKind {
+    /// Q-ILC (paper eq. 8–9 and 24–27), with the run's `q`, `w`, `r`, schedule and solver.
+    #[serde(untagged)]
+    QIlc(Law),
+}
+
+impl From<Law> for LawKind {
+    fn from(law: Law) -> Self {
+        LawKind::QIlc(law)
+    }
+}
+
+impl SolverSpec {
+    /// Whether the solver takes `[run.constraints]`.
+    pub fn is_qp(&self) -> bool {
+        matches!(self, SolverSpec::Qp | SolverSpec::Clarabel)
+    }
+
+    /// The name in scenario files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            SolverSpec::Riccati => "riccati",
+            SolverSpec::Dense => "dense",
+            SolverSpec::Qp => "qp",
+            SolverSpec::Clarabel => "clarabel",
+        }
+    }
+}
+
+impl IntervalSpec {
+    /// The per-joint interval (`field.min`, `field.max` named in errors).
+    pub(crate) fn interval<const NQ: usize>(&self, field: &str) -> Result<Interval<NQ>> {
+        Ok(Interval::new(
+            per_joint::<NQ>(&format!("{field}.min"), &self.min)?,
+            per_joint::<NQ>(&format!("{field}.max"), &self.max)?,
+        ))
+    }
+}
+
+impl ScheduleSpec {
+    /// The weight schedule (`field` prefixes the names in errors).
+    pub(crate) fn schedule<const NQ: usize>(&self, field: &str) -> Result<Box<dyn Schedule<NQ>>> {
+        Ok(match *self {
+            ScheduleSpec::Constant => Box::new(Constant),
+            ScheduleSpec::SwitchR { threshold, r_after } => {
+                crate::error::non_negative("threshold", threshold)
+                    .map_err(invalid(format!("{field}.threshold")))?;
+                crate::error::positive("r_after", r_after)
+                    .map_err(invalid(format!("{field}.r_after")))?;
+                Box::new(SwitchR::below(threshold, r_after))
+            }
+        })
+    }
+}
+
+impl ConstraintSpec {
+    /// The constraint set of a QP run, with the URDF's limits when `from_urdf` (`limits` is
+    /// `None` for the paper arm); `field` prefixes the names in errors.
+    pub(crate) fn constraints<const NQ: usize>(
+        &self,
+        field: &str,
+        limits: Option<&JointLimits<NQ>>,
+        dt: f64,
+    ) -> Result<Constraints<NQ>> {
+        let f = |name: &str| format!("{field}.{name}");
+        let mut out = Constraints::new();
+        let limits = match (self.from_urdf, limits) {
+            (true, None) => {
+                return Err(Error::ScenarioInvalid {
+                    field: f("from_urdf"),
+                    reason: "the robot has no URDF (the paper arm): give the limits explicitly"
+                        .into(),
+                });
+            }
+            (true, Some(l)) => Some(l),
+            (false, _) => None,
+        };
+        let sym = |name: &str, v: &Option<Vec<f64>>| -> Result<Option<Interval<NQ>>> {
+            v.as_ref()
+                .map(|v| per_joint::<NQ>(&f(name), v).map(Interval::symmetric))
+                .transpose()
+        };
+        let interval = |name: &str, v: &Option<IntervalSpec>| -> Result<Option<Interval<NQ>>> {
+            v.as_ref().map(|i| i.interval::<NQ>(&f(name))).transpose()
+        };
+        let both = |a: Option<Interval<NQ>>, b: Option<Interval<NQ>>| match (a, b) {
+            (Some(a), Some(b)) => Some(a.intersect(&b)),
+            (a, b) => a.or(b),
+        };
+        if let Some(v) = sym("feedforward", &self.feedforward)? {
+            out = out.feedforward(v);
+        }
+        let urdf_effort = limits.map(|l| Interval {
+            min: -l.effort,
+            max: l.effort,
+        });
+        if let Some(v) = both(sym("applied_torque", &self.applied_torque)?, urdf_effort) {
+            out = out.applied_torque(v);
+        }
+        if let Some(v) = &self.torque_rate {
+            out = out.torque_rate(per_joint::<NQ>(&f("torque_rate"), v)?, dt);
+        }
+        let urdf_position = limits.map(|l| Interval {
+            min: l.lower,
+            max: l.upper,
+        });
+        if let Some(v) = both(interval("joint_angles", &self.joint_angles)?, urdf_position) {
+            out = out.joint_angles(v);
+        }
+        let urdf_velocity = limits.map(|l| Interval {
+            min: -l.velocity,
+            max: l.velocity,
+        });
+        if let Some(v) = both(
+            interval("joint_velocities", &self.joint_velocities)?,
+            urdf_velocity,
+        ) {
+            out = out.joint_velocities(v);
+        }
+        out.validate().map_err(invalid(field))?;
+        if let Some(tol) = self.tolerance {
+            crate::error::positive("tolerance", tol).map_err(invalid(f("tolerance")))?;
+        }
+        if self.max_iterations == Some(0) {
+            return Err(Error::ScenarioInvalid {
+                field: f("max_iterations"),
+                reason: "must be ≥ 1".into(),
+            });
+        }
+        Ok(out)
+    }
+}
+
+impl RunSpec {
+    /// The run's weights `Q`, `W`, `R` per joint (`W = 0` for the original law), checked
+    /// (`run[index]` named in errors).
+    pub(crate) fn weights<const NQ: usize>(&self, index: usize) -> Result<Weights<NQ>> {
+        let field = |f: &str| format!("run[{index}].{f}");
+        let mut weights = Weights::per_joint(
+            per_joint::<NQ>(&field("q"), &self.q)?,
+            per_joint::<NQ>(&field("w"), &self.w)?,
+            per_joint::<NQ>(&field("r"), &self.r)?,
+        );
+        if self.law == LawKind::QIlc(Law::Original) {
+            weights.w = SVector::zeros();
+        }
+        weights
+            .validate()
+            .map_err(invalid(format!("run[{index}]")))?;
+        Ok(weights)
+    }
+
+    /// The run's learning law: Q-ILC with the run's weights, schedule and step solver (the
+    /// constrained QP with the run's limits, or a clipped unconstrained step), in the
+    /// scenario's setting `env`.
+    pub(crate) fn law<M, const NQ: usize, const NX: usize>(
+        &self,
+        index: usize,
+        env: &Env<M, NQ, NX>,
+    ) -> Result<Box<dyn LearningLaw<NQ, NX>>>
+    where
+        M: Manipulator<NQ, NX> + 'static,
+    {
+        let field = |f: &str| format!("run[{index}].{f}");
+        match self.law {
+            LawKind::QIlc(law) => {
+                let weights = self.weights::<NQ>(index)?;
+                let schedule = self.schedule.schedule::<NQ>(&field("schedule"))?;
+                let solver = self.solver::<M, NQ, NX>(index, env)?;
+                Ok(Box::new(
+                    QIlc::new(law, weights)
+                        .schedule_boxed(schedule)
+                        .solver_boxed(solver),
+                ))
+            }
+        }
+    }
+
+    /// The step solver: Riccati or the dense formula (optionally clipped), or the QP with the
+    /// run's `[run.constraints]` (the structured interior-point method with Clarabel as its
+    /// fallback, or Clarabel alone).
+    fn solver<M, const NQ: usize, const NX: usize>(
+        &self,
+        index: usize,
+        env: &Env<M, NQ, NX>,
+    ) -> Result<Box<dyn StepSolver<NQ, NX>>>
+    where
+        M: Manipulator<NQ, NX> + 'static,
+    {
+        let field = |f: &str| format!("run[{index}].{f}");
+        fn boxed<S: StepSolver<NQ, NX> + 'static, const NQ: usize, const NX: usize>(
+            solver: S,
+            clip: Option<Interval<NQ>>,
+        ) -> Result<Box<dyn StepSolver<NQ, NX>>> {
+            Ok(match clip {
+                Some(c) => Box::new(Clipped::new(solver, c)?),
+                None => Box::new(solver),
+            })
+        }
+        let clip = match &self.clip_feedforward {
+            Some(v) => {
+                let c = Interval::symmetric(per_joint::<NQ>(&field("clip_feedforward"), v)?);
+                c.validate("clip_feedforward")
+                    .map_err(invalid(field("clip_feedforward")))?;
+                Some(c)
+            }
+            None => None,
+        };
+        Ok(match (self.solver, &self.constraints) {
+            (s, None) if s.is_qp() => {
+                return Err(Error::ScenarioInvalid {
+                    field: field("constraints"),
+                    reason: format!("solver = \"{}\" needs a [run.constraints] table", s.name()),
+                });
+            }
+            (s, Some(_)) if !s.is_qp() => {
+                return Err(Error::ScenarioInvalid {
+                    field: field("constraints"),
+                    reason: "constraints need solver = \"qp\" or \"clarabel\"".into(),
+                });
+            }
+            (s, Some(_)) if s.is_qp() && clip.is_some() => {
+                return Err(Error::ScenarioInvalid {
+                    field: field("clip_feedforward"),
+                    reason: "clipping is the alternative to the QP, not an addition".into(),
+                });
+            }
+            (SolverSpec::Riccati, _) => boxed(Riccati, clip)?,
+            (SolverSpec::Dense, _) => boxed(Dense, clip)?,
+            (SolverSpec::Qp | SolverSpec::Clarabel, Some(c)) => {
+                let constraints = c.constraints::<NQ>(
+                    &field("constraints"),
+                    env.models.limits.as_ref(),
+                    env.reference.grid().dt(),
+                )?;
+                let nominal = &env.models.nominal;
+                constraints
+                    .check_hold(&nominal.gravity(&env.reference.q(0), nominal.parameters()))
+                    .map_err(invalid(field("constraints")))?;
+                let mut qp = Qp::new(constraints)?;
+                if let Some(tol) = c.tolerance {
+                    qp = qp.tolerance(tol);
+                }
+                if let Some(cap) = c.max_iterations {
+                    qp = qp.max_iterations(cap);
+                }
+                if self.solver == SolverSpec::Clarabel {
+                    Box::new(qp) as Box<dyn StepSolver<NQ, NX>>
+                } else {
+                    let mut ipm = Ipm::new(constraints)?.fallback_settings(*qp.qp_settings());
+                    if let Some(tol) = c.tolerance {
+                        ipm = ipm.tolerance(tol);
+                    }
+                    if let Some(cap) = c.max_iterations {
+                        ipm = ipm.max_iterations(cap);
+                    }
+                    Box::new(ipm)
+                }
+            }
+            (SolverSpec::Qp | SolverSpec::Clarabel, None) => unreachable!("checked above"),
+        })
+    }
+}
