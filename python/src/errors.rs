@@ -3,7 +3,7 @@
 //!
 //! | Python class | raised for (the `qilc::Error` variants; `kind` names the variant) |
 //! |---|---|
-//! | `InputError` | a value, file or setting the library rejects: invalid parameters, weights, constraints, lengths, non-finite data, scenario and URDF problems, data and state files, I/O, an unstable servo, an input that is not the one the state emitted (`InputMismatch`), a state locked by a running step (`StateLocked`) |
+//! | `InputError` | a value, file or setting the library rejects: invalid parameters, weights, constraints, lengths, non-finite data, scenario and URDF problems, data and state files, I/O, an unstable servo, an input that is not the one the state emitted (`InputMismatch`), a state locked by a running step (`StateLocked`), a robot with more joints than the supported sizes (`UnsupportedJointCount`, past `qilc::robot::MAX_JOINTS`) |
 //! | `SolverError` | a computation that could not finish: a matrix or covariance not positive definite, a QP infeasible or not converged, an eigenvalue iteration that did not converge, non-physical parameters met by a filter |
 //! | `DivergenceError` | a simulation, trial or filter that went non-finite or past the divergence limit |
 //! | `ResourceError` | valid settings too large for the machine, refused before allocating: `OutOfMemory` (the memory budget, `QILC_MEMORY_LIMIT` or the available memory), `DenseTooLarge` (a dense analysis past its size limit) |
@@ -31,7 +31,8 @@ create_exception!(
     QilcError,
     "A value, setting or file qilc rejects: invalid parameters, weights or constraints, a \
      length mismatch, non-finite data, a scenario or URDF problem, a malformed data or \
-     learning-state file, a state that belongs to another scenario, an I/O failure."
+     learning-state file, a state that belongs to another scenario, an I/O failure, a robot \
+     with more joints than qilc's sizes (kind \"UnsupportedJointCount\")."
 );
 create_exception!(
     qilc,
@@ -107,7 +108,8 @@ fn class_of(e: &qilc::Error) -> Class {
         | UnstableServo { .. }
         | InvalidParameterBox { .. }
         | InputMismatch { .. }
-        | StateLocked { .. } => Class::Input,
+        | StateLocked { .. }
+        | UnsupportedJointCount { .. } => Class::Input,
         NotPositiveDefinite { .. }
         | InfeasibleConstraints { .. }
         | QpInfeasible { .. }
