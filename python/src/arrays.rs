@@ -4,7 +4,9 @@
 //! of numbers (converted by `numpy.asarray(x, dtype=float64)`). An array of another dtype is
 //! refused rather than cast (no silent float32 → float64 or int → float conversions), and a
 //! wrong shape is refused; both raise `ValueError` naming the argument and the expected shape.
+//! At the end, the conversions between flat slices and the library's static vectors.
 
+use nalgebra::{SMatrix, SVector};
 use numpy::ndarray::{ArrayD, IxDyn};
 use numpy::{
     IntoPyArray, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyUntypedArray,
@@ -13,6 +15,7 @@ use numpy::{
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use qilc::robot::MAX_JOINTS;
 
 /// A dimension of an expected shape: its size and the name the docs give it (`"N"`, `"nq"`).
 #[derive(Clone, Copy)]
@@ -164,5 +167,40 @@ pub(crate) fn read_opt(
     match obj {
         Some(o) if !o.is_none() => read(o, name, dims).map(Some),
         _ => Ok(None),
+    }
+}
+
+// Flat C-order slices (what the arrays above read and write) ↔ the library's static vectors.
+// Lengths are checked before these are called.
+
+/// One static vector from a slice of exactly `N` values.
+pub(crate) fn sv<const N: usize>(v: &[f64]) -> SVector<f64, N> {
+    SVector::from_column_slice(v)
+}
+
+/// Per-sample static vectors from a flat `(K, N)` slice.
+pub(crate) fn samples<const N: usize>(v: &[f64]) -> Vec<SVector<f64, N>> {
+    v.chunks_exact(N).map(SVector::from_column_slice).collect()
+}
+
+/// Per-sample static vectors as one flat `(K, N)` slice.
+pub(crate) fn flat<const N: usize>(v: &[SVector<f64, N>]) -> Vec<f64> {
+    v.iter().flat_map(|x| x.iter().copied()).collect()
+}
+
+/// Static matrices `(K, R, C)` as one flat slice, each row-major.
+pub(crate) fn flat_rows<const R: usize, const C: usize>(m: &[SMatrix<f64, R, C>]) -> Vec<f64> {
+    m.iter()
+        .flat_map(|m| m.transpose().iter().copied().collect::<Vec<_>>())
+        .collect()
+}
+
+/// A vector `(nq,)` of any length `1..=MAX_JOINTS` (the joint count it sets).
+pub(crate) fn joint_vector(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<f64>> {
+    let expected = format!("(nq,) with 1 ≤ nq ≤ {MAX_JOINTS}");
+    let (v, shape) = read_any(obj, name, &expected)?;
+    match shape[..] {
+        [n] if (1..=MAX_JOINTS).contains(&n) => Ok(v),
+        _ => Err(shape_error(name, &expected, &shape)),
     }
 }

@@ -3,17 +3,28 @@
 //! package also ships pure-Python modules such as `qilc.mujoco`.
 //!
 //! Thin over the library's size-independent API ([`qilc::scenario::Scenario`],
-//! [`qilc::hardware::Stepper`]) and, for robots, over its const-generic models through one
-//! run-time dispatch on the joint count (`NQ = 1..=7`, [`robot`]). Arrays are numpy `float64`
-//! in and out; every [`qilc::Error`] becomes a `qilc.QilcError` subclass carrying the Rust
-//! message ([`errors`]); a wrong shape or dtype is a `ValueError` naming the argument and the
-//! expected shape ([`arrays`]); long computations run with the GIL released and behind
-//! `catch_unwind`, so no panic crosses into Python.
+//! [`qilc::hardware::Stepper`]) and, for robots, over its const-generic models through the
+//! library's robot boundary ([`qilc::robot::dispatch`] and [`qilc::robot::at_size`], the one
+//! table of supported sizes) and the bindings' object-safe model layer ([`model`]). Arrays are
+//! numpy `float64` in and out; every [`qilc::Error`] becomes a `qilc.QilcError` subclass
+//! carrying the Rust message ([`errors`]); a wrong shape or dtype is a `ValueError` naming the
+//! argument and the expected shape ([`arrays`]); long computations run with the GIL released
+//! and behind `catch_unwind`, so no panic crosses into Python.
+//!
+//! One file per class: [`robot`] (`Robot`), [`servo`] (`Servo`), [`reference`]
+//! (`Reference`), [`scenario`] (`Scenario`), [`plant`] (`Plant`), [`stepper`] (`Stepper`);
+//! the functions `linearize`, `simulate`, `step_map` in [`step_map`].
 
 mod arrays;
 mod errors;
+mod model;
+mod plant;
+mod reference;
 mod robot;
 mod scenario;
+mod servo;
+mod step_map;
+mod stepper;
 
 use pyo3::prelude::*;
 
@@ -29,6 +40,11 @@ fn qilc_python(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
     robot::register(m)?;
+    servo::register(m)?;
+    reference::register(m)?;
+    step_map::register(m)?;
     scenario::register(m)?;
+    plant::register(m)?;
+    stepper::register(m)?;
     Ok(())
 }

@@ -1,22 +1,24 @@
-//! Scenarios, their results, the simulated plant and the learning step for hardware — all
-//! over the library's size-independent API (`Scenario::run`, `ScenarioPlant`,
-//! `hardware::Stepper`), so no dispatch is needed here except for the reference.
+//! The `Scenario` class: a whole experiment and its results, over the library's
+//! size-independent API (`Scenario::run`, `Scenario::simulated_plant`); the reference and the
+//! URDF's joint names and effort limits are taken at the robot's size through the library's one
+//! size table ([`qilc::robot::at_size`]).
 
 use std::path::PathBuf;
 use std::sync::Mutex;
 
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use qilc::hardware::{LearningState, StateLock, Stepper as RustStepper, write_atomically};
 use qilc::model::serial::SerialChain;
+use qilc::robot::{SizeTask, at_size};
 use qilc::scenario::{
-    ParameterKind, ResolvedRobot, RobotKind, RunResult, Scenario as RustScenario, ScenarioPlant,
-    ScenarioResult,
+    ParameterKind, ResolvedRobot, RobotKind, RunResult, Scenario as RustScenario, ScenarioResult,
 };
 
-use crate::arrays::{self, Dim};
-use crate::errors::{detached, guarded, input_error, to_py, to_py_prefixed};
-use crate::robot::{PyReference, RefData, Servo, ServoData, with_joints};
+use crate::arrays;
+use crate::errors::{detached, guarded, to_py};
+use crate::plant::Plant;
+use crate::reference::{PyReference, RefData};
+use crate::servo::{Servo, ServoData};
 
 /// A whole experiment: robot (true and nominal parameters), grid, reference, servo loop,
 /// plant noise and the learning runs that share them — the scenario files of `qilc run`.
@@ -31,8 +33,37 @@ pub(crate) struct Scenario {
     pub(crate) inner: RustScenario,
 }
 
-fn reference_of<const NQ: usize, const NX: usize>(s: &RustScenario) -> qilc::Result<RefData> {
-    Ok(RefData::from_typed(&s.reference_for::<NQ>()?))
+/// The scenario's reference at the robot's size.
+struct ReferenceOf<'a>(&'a RustScenario);
+
+impl SizeTask for ReferenceOf<'_> {
+    type Output = RefData;
+
+    fn run<const NQ: usize, const NX: usize>(self) -> qilc::Result<RefData> {
+        Ok(RefData::from_typed(&self.0.reference_for::<NQ>()?))
+    }
+}
+
+/// A URDF robot's joint names and effort limits (N·m or N; inf where none), from the URDF the
+/// scenario parsed when it resolved its robot.
+struct NamesEffort<'a>(&'a ResolvedRobot);
+
+impl SizeTask for NamesEffort<'_> {
+    type Output = (Vec<String>, Vec<f64>);
+
+    fn run<const NQ: usize, const NX: usize>(self) -> qilc::Result<(Vec<String>, Vec<f64>)> {
+        let r = self.0;
+        let parsed = r
+            .parsed
+            .as_ref()
+            .ok_or_else(|| qilc::Error::ScenarioInvalid {
+                field: "robot".into(),
+                reason: "not a URDF robot".into(),
+            })?;
+        let chain = SerialChain::<NQ>::from_parsed(parsed, &r.root, &r.tip)?;
+        let names = chain.joint_names().iter().map(|n| n.to_string()).collect();
+        Ok((names, chain.limits().effort.iter().copied().collect()))
+    }
 }
 
 #[pymethods]
@@ -166,7 +197,7 @@ impl Scenario {
         let s = &self.inner;
         let data = detached(py, || {
             let nq = s.joint_count()?;
-            with_joints!(nq, reference_of(s))
+            at_size(nq, ReferenceOf(s))
         })?;
         Ok(PyReference { data })
     }
@@ -246,7 +277,7 @@ impl Scenario {
             let r = s.resolve_robot()?;
             let urdf = match r.kind {
                 RobotKind::PaperArm => None,
-                RobotKind::Urdf(_) => Some(with_joints!(r.nq, urdf_names_effort(&r))?),
+                RobotKind::Urdf(_) => Some(at_size(r.nq, NamesEffort(&r))?),
             };
             Ok((r, urdf))
         })?;
@@ -320,15 +351,6 @@ impl Scenario {
             self.run_names()
         )
     }
-}
-
-/// A URDF robot's joint names and effort limits (N·m or N; inf where none).
-fn urdf_names_effort<const NQ: usize, const NX: usize>(
-    r: &ResolvedRobot,
-) -> qilc::Result<(Vec<String>, Vec<f64>)> {
-    let chain = SerialChain::<NQ>::from_urdf_named(&r.text, &r.file, &r.root, &r.tip)?;
-    let names = chain.joint_names().iter().map(|n| n.to_string()).collect();
-    Ok((names, chain.limits().effort.iter().copied().collect()))
 }
 
 fn run_dict<'py>(
@@ -425,304 +447,7 @@ fn result_dict<'py>(
     Ok(d)
 }
 
-/// A scenario's simulated robot, trial by trial (`Scenario.simulated_plant()`).
-#[pyclass(name = "Plant", module = "qilc", frozen)]
-pub(crate) struct Plant {
-    inner: Mutex<ScenarioPlant>,
-    nq: usize,
-    n: usize,
-}
-
-#[pymethods]
-impl Plant {
-    /// run_trial(u) -> dict
-    /// --
-    ///
-    /// Run one trial under the feed-forward u(0..N−1), (N, nq). Returns {"measured": y(1..N)
-    /// (N, nx) (with the scenario's measurement noise), "torques": τ(0..N−1) (N, nq) (applied,
-    /// after saturation), "truth": x(1..N) (N, nx) (the true states)}.
-    fn run_trial<'py>(
-        &self,
-        py: Python<'py>,
-        u: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyDict>> {
-        let (nq, n) = (self.nq, self.n);
-        let u = arrays::read(u, "u", &[Dim(n, "N"), Dim(nq, "nq")])?;
-        let rows: Vec<Vec<f64>> = u.chunks(nq).map(<[f64]>::to_vec).collect();
-        let inner = &self.inner;
-        let data = detached(py, move || {
-            let mut plant = inner.lock().map_err(|_| qilc::Error::InvalidParameter {
-                name: "plant",
-                value: f64::NAN,
-                reason: "a previous trial panicked; build a new plant",
-            })?;
-            plant.run_trial(&rows)
-        })?;
-        let d = PyDict::new(py);
-        d.set_item("measured", arrays::matrix(py, &data.measured, 2 * nq)?)?;
-        d.set_item("torques", arrays::matrix(py, &data.torques, nq)?)?;
-        d.set_item("truth", arrays::matrix(py, &data.truth, 2 * nq)?)?;
-        Ok(d)
-    }
-
-    /// Number of joints.
-    #[getter]
-    fn nq(&self) -> usize {
-        self.nq
-    }
-
-    /// Samples per trial N.
-    #[getter]
-    fn samples(&self) -> usize {
-        self.n
-    }
-}
-
-/// The learning step between trials on a real robot: what `qilc step` does, from Python.
-///
-/// Stepper(scenario, run, state_path): the learning steps of the run named `run` of the
-/// scenario (None if it has one run), with the learning state in the file `state_path`
-/// (TOML, the same file `qilc step --state` reads and writes; written atomically: a
-/// temporary file in the same directory, flushed, then renamed, so a crash never loses or
-/// corrupts it).
-///
-/// `first_input()` starts (like `qilc step --init`: refuses if the state file exists) and
-/// returns trial 0's feed-forward; after each trial `step(u, y)` reads the state, learns from
-/// the trial's feed-forward u (N, nq) and measurements y = [q, q̇](1..N) (N, nx), writes the
-/// new state and returns the next feed-forward (N, nq). A state from another scenario, run or
-/// grid is refused with InputError, as by `qilc step`.
-#[pyclass(name = "Stepper", module = "qilc", frozen)]
-pub(crate) struct Stepper {
-    scenario: RustScenario,
-    run: Option<String>,
-    path: PathBuf,
-    nq: usize,
-}
-
-impl Stepper {
-    fn stepper(&self) -> qilc::Result<RustStepper<'_>> {
-        RustStepper::new(&self.scenario, self.run.as_deref())
-    }
-
-    fn read_state(&self, py: Python<'_>) -> PyResult<LearningState> {
-        let text = std::fs::read_to_string(&self.path).map_err(|e| {
-            to_py(
-                py,
-                qilc::Error::Io {
-                    path: self.path.display().to_string(),
-                    reason: format!("{e} (call first_input() to start a learning state)"),
-                },
-            )
-        })?;
-        LearningState::from_toml(&text)
-            .map_err(|e| to_py_prefixed(py, e, Some(&self.path.display().to_string())))
-    }
-}
-
-#[pymethods]
-impl Stepper {
-    #[new]
-    #[pyo3(signature = (scenario, run, state_path))]
-    fn py_new(
-        py: Python<'_>,
-        scenario: &Bound<'_, Scenario>,
-        run: Option<String>,
-        state_path: PathBuf,
-    ) -> PyResult<Self> {
-        let scenario = scenario.get().inner.clone();
-        let nq = guarded(py, || {
-            let stepper = RustStepper::new(&scenario, run.as_deref())?;
-            stepper.joints()
-        })?;
-        Ok(Self {
-            scenario,
-            run,
-            path: state_path,
-            nq,
-        })
-    }
-
-    /// first_input() -> ndarray
-    /// --
-    ///
-    /// Start learning: write a fresh learning state to `state_path` and return trial 0's
-    /// feed-forward u(0..N−1), (N, nq). Refuses (InputError) if the state file exists —
-    /// delete it to start over.
-    fn first_input<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        if self.path.exists() {
-            return Err(input_error(
-                py,
-                "StateExists",
-                format!(
-                    "{} exists: refusing to overwrite a learning state (delete it to start over)",
-                    self.path.display()
-                ),
-            ));
-        }
-        let u = detached(py, || {
-            let _lock = StateLock::acquire(&self.path)?;
-            let (u, state) = self.stepper()?.init()?;
-            write_atomically(&self.path, &state.to_toml())?;
-            Ok(u)
-        })?;
-        arrays::matrix(py, &u, self.nq)
-    }
-
-    /// step(u, y) -> ndarray
-    /// --
-    ///
-    /// One learning step from the last trial: its applied feed-forward u(0..N−1), (N, nq),
-    /// and measurements y(1..N) = [q1..qn, q̇1..q̇n] per sample, (N, nx). Reads the state
-    /// file, checks it belongs to this scenario and run, learns, writes the new state
-    /// atomically and returns the next trial's feed-forward, (N, nq). The GIL is released
-    /// during the step, which holds the state's lock (a second step on the same state, from
-    /// this or another process, raises InputError kind "StateLocked").
-    ///
-    /// `u` must be the input the last step returned (InputError kind "InputMismatch"
-    /// otherwise); pass `input_applied=True` when the robot really ran another one.
-    #[pyo3(signature = (u, y, input_applied = false))]
-    fn step<'py>(
-        &self,
-        py: Python<'py>,
-        u: &Bound<'py, PyAny>,
-        y: &Bound<'py, PyAny>,
-        input_applied: bool,
-    ) -> PyResult<Bound<'py, PyAny>> {
-        let (nq, n) = (self.nq, self.scenario.grid.samples);
-        let u = arrays::read(u, "u", &[Dim(n, "N"), Dim(nq, "nq")])?;
-        let y = arrays::read(y, "y", &[Dim(n, "N"), Dim(2 * nq, "nx")])?;
-        let state = self.read_state(py)?;
-        let u: Vec<Vec<f64>> = u.chunks(nq).map(<[f64]>::to_vec).collect();
-        let y: Vec<Vec<f64>> = y.chunks(2 * nq).map(<[f64]>::to_vec).collect();
-        // Errors of the step itself are prefixed with the state file, as `qilc step` prints
-        // them (the inner result); writing the state names its file already (the outer one).
-        let learned = detached(py, || {
-            let _lock = StateLock::acquire(&self.path)?;
-            let stepper = self.stepper()?;
-            let stepped = if input_applied {
-                stepper.step_applied(&state, &u, &y)
-            } else {
-                stepper.step(&state, &u, &y)
-            };
-            let (next, new_state) = match stepped {
-                Ok(v) => v,
-                Err(e) => return Ok(Err(e)),
-            };
-            write_atomically(&self.path, &new_state.to_toml())?;
-            Ok(Ok(next))
-        })?;
-        let next =
-            learned.map_err(|e| to_py_prefixed(py, e, Some(&self.path.display().to_string())))?;
-        arrays::matrix(py, &next, nq)
-    }
-
-    /// The learning state in the file, as a dict (`scenario`, `fingerprint`, `run`, `trial`,
-    /// `samples`, `schedule`, `theta`, `estimator`), or None when there is no file yet.
-    #[getter]
-    fn state<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
-        if !self.path.exists() {
-            return Ok(None);
-        }
-        let s = self.read_state(py)?;
-        let d = PyDict::new(py);
-        d.set_item("scenario", s.scenario)?;
-        d.set_item("fingerprint", s.fingerprint)?;
-        d.set_item("run", s.run)?;
-        d.set_item("trial", s.trial)?;
-        d.set_item("samples", s.samples)?;
-        d.set_item("schedule", arrays::vector(py, s.schedule)?)?;
-        d.set_item("theta", arrays::vector(py, s.theta)?)?;
-        d.set_item("estimator", arrays::vector(py, s.estimator)?)?;
-        Ok(Some(d))
-    }
-
-    /// The index of the trial whose data the next `step` consumes (0 after `first_input`).
-    #[getter]
-    fn trial(&self, py: Python<'_>) -> PyResult<usize> {
-        Ok(self.read_state(py)?.trial)
-    }
-
-    /// The learning-state file.
-    #[getter]
-    fn state_path(&self) -> PathBuf {
-        self.path.clone()
-    }
-
-    /// Number of joints nq.
-    #[getter]
-    fn nq(&self) -> usize {
-        self.nq
-    }
-
-    /// Samples per trial N.
-    #[getter]
-    fn samples(&self) -> usize {
-        self.scenario.grid.samples
-    }
-
-    fn __repr__(&self) -> String {
-        format!(
-            "Stepper(scenario={:?}, run={:?}, state_path={:?})",
-            self.scenario.name, self.run, self.path
-        )
-    }
-}
-
-/// _bench_step(stepper, u, y, reps) -> list[tuple[float, float]]
-/// --
-///
-/// For `python/bench`: `reps` learning steps run in a loop inside Rust, each exactly what
-/// `Stepper.step(u, y)` does past the Python boundary (read and parse the state file, learn,
-/// write the state atomically), from the same state every time (the file is restored between
-/// steps, untimed, and at the end). Per step: (seconds in all, seconds of which reading,
-/// parsing, rendering and atomically writing the state file). Not part of the API.
-#[pyfunction]
-fn _bench_step(
-    py: Python<'_>,
-    stepper: &Bound<'_, Stepper>,
-    u: &Bound<'_, PyAny>,
-    y: &Bound<'_, PyAny>,
-    reps: usize,
-) -> PyResult<Vec<(f64, f64)>> {
-    let s = stepper.get();
-    let (nq, n) = (s.nq, s.scenario.grid.samples);
-    let u = arrays::read(u, "u", &[Dim(n, "N"), Dim(nq, "nq")])?;
-    let y = arrays::read(y, "y", &[Dim(n, "N"), Dim(2 * nq, "nx")])?;
-    let u: Vec<Vec<f64>> = u.chunks(nq).map(<[f64]>::to_vec).collect();
-    let y: Vec<Vec<f64>> = y.chunks(2 * nq).map(<[f64]>::to_vec).collect();
-    detached(py, || {
-        let io = |e: std::io::Error| qilc::Error::Io {
-            path: s.path.display().to_string(),
-            reason: e.to_string(),
-        };
-        let original = std::fs::read(&s.path).map_err(io)?;
-        let mut times = Vec::with_capacity(reps);
-        for _ in 0..reps {
-            std::fs::write(&s.path, &original).map_err(io)?;
-            let start = std::time::Instant::now();
-            let text = std::fs::read_to_string(&s.path).map_err(io)?;
-            let state = LearningState::from_toml(&text)?;
-            let read = start.elapsed();
-            let (next, new_state) = s.stepper()?.step(&state, &u, &y)?;
-            let learned = start.elapsed();
-            write_atomically(&s.path, &new_state.to_toml())?;
-            let total = start.elapsed();
-            times.push((
-                total.as_secs_f64(),
-                (read + (total - learned)).as_secs_f64(),
-            ));
-            std::hint::black_box(next);
-        }
-        std::fs::write(&s.path, &original).map_err(io)?;
-        Ok(times)
-    })
-}
-
-/// Register the classes of this module.
+/// Register the class.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add_function(wrap_pyfunction!(_bench_step, m)?)?;
-    m.add_class::<Scenario>()?;
-    m.add_class::<Plant>()?;
-    m.add_class::<Stepper>()?;
-    Ok(())
+    m.add_class::<Scenario>()
 }
