@@ -58,6 +58,7 @@ pub mod figures;
 pub mod hardware;
 pub mod ilc;
 pub mod linearize;
+pub mod logs;
 pub mod memory;
 pub mod model;
 pub mod plant;
