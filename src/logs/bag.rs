@@ -1,6 +1,6 @@
 //! ROS 2 bags: `sensor_msgs/msg/JointState` from MCAP storage, without a ROS installation.
 //!
-//! The container is read by the `mcap` crate (chunks uncompressed, zstd or lz4); the rosbag2
+//! The container is streamed by the `mcap` crate (chunks uncompressed, zstd or lz4); the rosbag2
 //! directory's `metadata.yaml` by `yaml-rust2`; the messages by [`decode_joint_state`], a small
 //! decoder of this one message type in ROS 2's CDR encoding.
 
@@ -79,15 +79,15 @@ fn read(
     let mut raw: Vec<(u64, Vec<u8>, String)> = Vec::new();
     for part in bag_files(path)? {
         let part_name = part.display().to_string();
-        let bytes = std::fs::read(&part).map_err(|e| Error::Io {
+        // Streamed: memory grows with the largest chunk, not the bag (which may hold images).
+        let source = std::fs::File::open(&part).map_err(|e| Error::Io {
             path: part_name.clone(),
             reason: e.to_string(),
         })?;
-        let stream = mcap::MessageStream::new(&bytes)
-            .map_err(|e| malformed(&part_name, format!("not a readable MCAP file: {e}")))?;
+        let stream = mcap::io::MessageReader::new(std::io::BufReader::new(source));
         for message in stream {
-            let message =
-                message.map_err(|e| malformed(&part_name, format!("MCAP record: {e}")))?;
+            let message = message
+                .map_err(|e| malformed(&part_name, format!("not a readable MCAP file: {e}")))?;
             let channel = &message.channel;
             let schema = channel
                 .schema
@@ -513,20 +513,20 @@ mod tests {
         let mut b = vec![0u8, 0, 0, 0];
         b.extend(7i32.to_be_bytes());
         b.extend(5u32.to_be_bytes());
-        b.extend(3u32.to_be_bytes());
-        b.extend(b"ab\0");
-        b.push(0); // pad to 4
+        b.extend(5u32.to_be_bytes()); // frame_id at body offset 8
+        b.extend(b"abcd\0");
+        b.extend([0u8; 3]); // pad to 20
         b.extend(1u32.to_be_bytes());
         b.extend(3u32.to_be_bytes());
         b.extend(b"j1\0");
-        b.push(0);
-        b.extend(1u32.to_be_bytes()); // position count at body offset 24
-        b.extend([0u8; 4]); // pad to 8
+        b.push(0); // pad to 32
+        b.extend(1u32.to_be_bytes()); // position count at body offset 32
+        b.extend([0u8; 4]); // pad to 40, a multiple of 8
         b.extend(1.5f64.to_be_bytes());
         b.extend(0u32.to_be_bytes()); // velocity: none
         b.extend(0u32.to_be_bytes()); // effort: none
         let m = decode_joint_state(&b).unwrap();
-        assert_eq!((m.sec, m.nanosec, m.frame_id.as_str()), (7, 5, "ab"));
+        assert_eq!((m.sec, m.nanosec, m.frame_id.as_str()), (7, 5, "abcd"));
         assert_eq!(m.names, vec!["j1".to_string()]);
         assert_eq!(m.position, vec![1.5]);
         assert!(m.velocity.is_empty());

@@ -343,8 +343,13 @@ mod tests {
             );
             worst = worst.max(err);
         }
-        // The continuous-window estimate |q⃛|h²/10 is 3.4e-4 here; the bound above is looser.
-        assert!(worst < 2e-3, "worst derived-velocity error {worst}");
+        // Against the signal alone: the continuous-window error |q⃛|h²/10 = 2.7e-3 here; jitter
+        // raises it (worst measured 3.6e-3), within |q⃛|h²/4 (Σ|wᵢ| ≈ 1.5/h, reach ≤ h).
+        let signal_bound = amp * omega.powi(3) * h * h / 4.0;
+        assert!(
+            worst < signal_bound,
+            "worst derived-velocity error {worst} ≥ {signal_bound}"
+        );
         // Positions: linear interpolation error ≤ A ω² Δ²/8 with Δ ≤ 1.4 dt.
         let pos_bound = amp * omega.powi(2) * (1.4 * dt).powi(2) / 8.0;
         for k in 1..=n {
@@ -352,7 +357,14 @@ mod tests {
             let err = (out.y[k - 1][0] - amp * (omega * tau).sin()).abs();
             assert!(err <= pos_bound, "k = {k}: {err} > {pos_bound}");
         }
-        assert!(out.jitter.max_abs > 0.1 * dt && out.jitter.max_abs <= 0.4 * dt + 1e-15);
+        // Intervals lie in [0.6, 1.4]·dt, so their deviation from the median is at most
+        // 0.4·dt + |median − dt|.
+        let j = out.jitter;
+        assert!(j.max_abs > 0.1 * dt, "{j:?}");
+        assert!(
+            j.max_abs <= 0.4 * dt + (j.median_dt - dt).abs() + 1e-15,
+            "{j:?}"
+        );
     }
 
     #[test]
