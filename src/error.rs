@@ -348,18 +348,10 @@ pub enum Error {
 
     // --- Trial logs from real robots (src/logs/, issue 24) ---
     /// A trial log (a timestamped table or a ROS 2 bag) cannot be read or resampled onto the
-    /// grid: the file, where in it (line or bag message), the log time there and what is wrong.
-    #[error("{file}{place}{}: {problem}", time.map(|t| t.to_string()).unwrap_or_default())]
-    Log {
-        /// The file or bag.
-        file: String,
-        /// The line or message.
-        place: crate::logs::LogPlace,
-        /// The log time of the offending sample, when there is one.
-        time: Option<crate::logs::LogTime>,
-        /// What is wrong.
-        problem: crate::logs::LogProblem,
-    },
+    /// grid: the file, where in it (line or bag message), the log time there and what is wrong
+    /// ([`LogError`](crate::logs::LogError), boxed to keep `Error` small).
+    #[error("{0}")]
+    Log(Box<crate::logs::LogError>),
 }
 
 /// Formatting of byte counts in messages (`1.5 GiB`).

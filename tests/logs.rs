@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 
 use qilc::Error;
 use qilc::logs::{
-    LogPlace, LogProblem, Measured, MeasurementSpec, Stamp, Start, TimeUnit, VelocitySource,
-    parse_table, read_bag, read_log, read_table,
+    LogError, LogPlace, LogProblem, Measured, MeasurementSpec, Stamp, Start, TimeUnit,
+    VelocitySource, parse_table, read_bag, read_log, read_table,
 };
 
 // The motion of make_fixtures.py: q_j(t) = A_j sin(2π f_j t + φ_j).
@@ -90,11 +90,15 @@ fn bag_spec(stamp: Stamp) -> MeasurementSpec {
     }
 }
 
-fn log_problem(err: &Error) -> &LogProblem {
+fn log(err: &Error) -> &LogError {
     match err {
-        Error::Log { problem, .. } => problem,
+        Error::Log(e) => e,
         other => panic!("not a log error: {other}"),
     }
+}
+
+fn log_problem(err: &Error) -> &LogProblem {
+    &log(err).problem
 }
 
 /// A temporary copy of a fixture table, edited.
@@ -211,8 +215,8 @@ fn a_gap_is_refused_with_the_file_line_and_time() {
     });
     let err = read_table(&path, &rtde_spec(true), 3, DT, N).unwrap_err();
     let msg = err.to_string();
-    match &err {
-        Error::Log {
+    match log(&err) {
+        LogError {
             file,
             place,
             time: Some(time),
@@ -262,8 +266,8 @@ fn reversed_and_repeated_timestamps_are_refused() {
     let err = read_table(&path, &rtde_spec(true), 3, DT, N).unwrap_err();
     assert!(
         matches!(
-            &err,
-            Error::Log {
+            log(&err),
+            LogError {
                 place: LogPlace::Line(51),
                 problem: LogProblem::NotIncreasing {
                     previous_place: LogPlace::Line(50),
@@ -305,7 +309,7 @@ fn a_log_cut_inside_its_last_line_is_refused() {
     let err = read_table(&path, &rtde_spec(true), 3, DT, N).unwrap_err();
     let lines = std::fs::read_to_string(&path).unwrap().lines().count();
     assert!(
-        matches!(&err, Error::Log { place: LogPlace::Line(l), problem: LogProblem::Truncated { found: 5, expected: 9, .. }, .. } if *l == lines),
+        matches!(log(&err), LogError { place: LogPlace::Line(l), problem: LogProblem::Truncated { found: 5, expected: 9, .. }, .. } if *l == lines),
         "{err:?}"
     );
     assert!(
@@ -337,8 +341,8 @@ fn a_log_cut_inside_its_last_line_is_refused() {
     let err = read_table(&path, &rtde_spec(true), 3, DT, N).unwrap_err();
     assert!(
         matches!(
-            &err,
-            Error::Log {
+            log(&err),
+            LogError {
                 place: LogPlace::Line(71),
                 problem: LogProblem::RowLength {
                     found: 7,
@@ -357,7 +361,7 @@ fn a_log_cut_inside_its_last_line_is_refused() {
     });
     let err = read_table(&path, &rtde_spec(true), 3, DT, N).unwrap_err();
     assert!(
-        matches!(&err, Error::Log { place: LogPlace::Line(81), problem: LogProblem::NotANumber { column, cell }, .. } if column == "actual_q_1" && cell == "abc"),
+        matches!(log(&err), LogError { place: LogPlace::Line(81), problem: LogProblem::NotANumber { column, cell }, .. } if column == "actual_q_1" && cell == "abc"),
         "{err:?}"
     );
     // A complete last line without a final newline is accepted.
@@ -373,8 +377,8 @@ fn a_log_that_ends_before_the_trial_does_is_refused() {
         joined(l)
     });
     let err = read_table(&path, &rtde_spec(true), 3, DT, N).unwrap_err();
-    match &err {
-        Error::Log {
+    match log(&err) {
+        LogError {
             place: LogPlace::Line(117),
             time: Some(t),
             problem:
@@ -597,7 +601,7 @@ fn a_missing_chain_joint_is_refused_by_name() {
     )
     .unwrap_err();
     assert!(
-        matches!(&err, Error::Log { place: LogPlace::Message(1), problem: LogProblem::MissingJoint { joint, .. }, .. } if joint == "elbow"),
+        matches!(log(&err), LogError { place: LogPlace::Message(1), problem: LogProblem::MissingJoint { joint, .. }, .. } if joint == "elbow"),
         "{err:?}"
     );
     let msg = err.to_string();
@@ -622,8 +626,8 @@ fn a_missing_chain_joint_is_refused_by_name() {
 fn a_reversed_header_stamp_is_refused_and_log_time_reads_through_it() {
     let path = fixture("bag_reversed");
     let err = read_bag(&path, &bag_spec(Stamp::Header), &CHAIN, DT, 25).unwrap_err();
-    match &err {
-        Error::Log {
+    match log(&err) {
+        LogError {
             place: LogPlace::Message(11),
             time: Some(t),
             problem:
@@ -651,8 +655,8 @@ fn a_bag_that_ends_early_or_lacks_the_topic_is_refused() {
     let err = read_bag(&path, &bag_spec(Stamp::Header), &CHAIN, DT, 120).unwrap_err();
     assert!(
         matches!(
-            &err,
-            Error::Log {
+            log(&err),
+            LogError {
                 place: LogPlace::Message(211),
                 problem: LogProblem::EndsEarly { .. },
                 ..

@@ -45,7 +45,7 @@
 //!
 //! # Checks
 //!
-//! Every refusal is an [`Error::Log`] naming the file, the line (or the bag message), the log
+//! Every refusal is an [`Error::Log`] ([`LogError`]) naming the file, the line (or the bag message), the log
 //! time and the [`LogProblem`]: timestamps not strictly increasing (anywhere in the log); a gap
 //! between consecutive samples of more than `max_gap·dt` in or across the trial's window
 //! `[start, start + N·dt]`; a log that ends before `start + N·dt` (with a tolerance of
@@ -720,6 +720,21 @@ pub enum LogProblem {
     },
 }
 
+/// A trial log that cannot be read or resampled ([`Error::Log`]): the file, where in it, the
+/// log time there and what is wrong. Displayed as `FILE, line L, log time T s (t = τ s): …`.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{file}{place}{}: {problem}", time.map(|t| t.to_string()).unwrap_or_default())]
+pub struct LogError {
+    /// The file or bag.
+    pub file: String,
+    /// The line or message.
+    pub place: LogPlace,
+    /// The log time of the offending sample, when there is one.
+    pub time: Option<LogTime>,
+    /// What is wrong.
+    pub problem: LogProblem,
+}
+
 /// The error of a problem at `place`/`time` of `file`.
 pub(crate) fn log_error(
     file: &str,
@@ -727,12 +742,12 @@ pub(crate) fn log_error(
     time: Option<LogTime>,
     problem: LogProblem,
 ) -> Error {
-    Error::Log {
+    Error::Log(Box::new(LogError {
         file: file.to_string(),
         place,
         time,
         problem,
-    }
+    }))
 }
 
 /// Check the grid: `dt` finite and > 0, `n ≥ 1`.

@@ -61,7 +61,7 @@ pub fn read_table(
 ///
 /// // One sample too few for N = 4: refused, naming the file, the line and the time.
 /// let err = parse_table("ur.txt", text, &spec, 2, 0.01, 4).unwrap_err();
-/// assert!(matches!(&err, qilc::Error::Log { problem: LogProblem::EndsEarly { .. }, .. }));
+/// assert!(matches!(&err, qilc::Error::Log(e) if matches!(e.problem, LogProblem::EndsEarly { .. })));
 /// assert!(err.to_string().starts_with("ur.txt, line 5, log time 100.03 s"), "{err}");
 /// # Ok::<(), qilc::Error>(())
 /// ```
