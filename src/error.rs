@@ -360,6 +360,13 @@ pub enum Error {
         /// The largest supported.
         max: usize,
     },
+
+    // --- Trial logs from real robots (src/logs/, issue 24) ---
+    /// A trial log (a timestamped table or a ROS 2 bag) cannot be read or resampled onto the
+    /// grid: the file, where in it (line or bag message), the log time there and what is wrong
+    /// ([`LogError`](crate::logs::LogError), boxed to keep `Error` small).
+    #[error("{0}")]
+    Log(Box<crate::logs::LogError>),
 }
 
 /// Formatting of byte counts in messages (`1.5 GiB`).
@@ -533,7 +540,8 @@ impl Error {
             | InvalidParameterBox { .. }
             | InputMismatch { .. }
             | StateLocked { .. }
-            | UnsupportedJointCount { .. } => Category::Input,
+            | UnsupportedJointCount { .. }
+            | Log(_) => Category::Input,
             NotPositiveDefinite { .. }
             | InfeasibleConstraints { .. }
             | QpInfeasible { .. }
