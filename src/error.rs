@@ -489,6 +489,7 @@ pub enum UrdfProblem {
 /// The broad class of an [`Error`]: what a caller (or the Python bindings' exception classes)
 /// decides on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
 pub enum Category {
     /// The input is wrong: a setting, a file, a weight, a length, a limit the data cannot meet.
     Input,

@@ -91,37 +91,15 @@ enum Class {
 }
 
 fn class_of(e: &qilc::Error) -> Class {
-    use qilc::Error::*;
-    match e {
-        InvalidParameter { .. }
-        | LengthMismatch { .. }
-        | NonFiniteInput { .. }
-        | InvalidWeight { .. }
-        | InvalidConstraint { .. }
-        | MissingContext { .. }
-        | ScenarioParse { .. }
-        | ScenarioInvalid { .. }
-        | DataFile { .. }
-        | Io { .. }
-        | InvalidNoiseCovariance { .. }
-        | Urdf { .. }
-        | UnstableServo { .. }
-        | InvalidParameterBox { .. }
-        | InputMismatch { .. }
-        | StateLocked { .. }
-        | UnsupportedJointCount { .. } => Class::Input,
-        NotPositiveDefinite { .. }
-        | InfeasibleConstraints { .. }
-        | QpInfeasible { .. }
-        | QpNotConverged { .. }
-        | QpSetup { .. }
-        | CovarianceNotPositiveDefinite { .. }
-        | NonPhysicalParameters { .. }
-        | EigenNotConverged { .. } => Class::Solver,
-        SimulationDiverged { .. } | TrialDiverged { .. } | FilterDiverged { .. } => {
-            Class::Divergence
-        }
-        OutOfMemory { .. } | DenseTooLarge { .. } => Class::Resource,
+    use qilc::error::Category;
+    // The library's own classification (an exhaustive match over its variants).
+    match e.category() {
+        Category::Input => Class::Input,
+        Category::Solver => Class::Solver,
+        Category::Divergence => Class::Divergence,
+        Category::Resource => Class::Resource,
+        // `Category` may grow: a new class is still a qilc error.
+        _ => Class::Base,
     }
 }
 
