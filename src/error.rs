@@ -345,6 +345,39 @@ pub enum Error {
         /// Its upper bound.
         max: f64,
     },
+
+    // ---- kinematics (issue 23: forward/inverse kinematics, `model::serial::kinematics`) ----
+    /// Inverse kinematics did not reach the target within its tolerances: the residual of the
+    /// controlled components (position in mm, orientation in degrees), the iterations spent,
+    /// the path sample (0-based) if it solved a path, and the joint (1-based, with its name)
+    /// that sits at a position limit the solver wanted to cross, if one does.
+    #[error(
+        "inverse kinematics{} did not converge after {iterations} iterations: residual {residual_mm:.4} mm, {residual_deg:.4} deg{}",
+        match sample { Some(k) => format!(" at sample {k}"), None => String::new() },
+        match limiting_joint { Some((j, name)) => format!(" (joint {j} `{name}` is held at a position limit)"), None => String::new() }
+    )]
+    IkNotConverged {
+        /// The path sample (0-based), `None` for a single pose.
+        sample: Option<usize>,
+        /// Position residual of the controlled components (mm).
+        residual_mm: f64,
+        /// Orientation residual of the controlled components (degrees).
+        residual_deg: f64,
+        /// Iterations spent.
+        iterations: usize,
+        /// The joint at a position limit that blocks the solver: (1-based index, name).
+        limiting_joint: Option<(usize, String)>,
+    },
+
+    /// A pose given to the kinematics is not a pose: a non-finite entry or a rotation that is
+    /// not orthonormal with determinant +1.
+    #[error("invalid pose{}: {reason}", match sample { Some(k) => format!(" at sample {k}"), None => String::new() })]
+    InvalidPose {
+        /// The path sample (0-based), `None` for a single pose.
+        sample: Option<usize>,
+        /// What is wrong.
+        reason: String,
+    },
 }
 
 /// Formatting of byte counts in messages (`1.5 GiB`).

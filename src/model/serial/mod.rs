@@ -30,6 +30,7 @@
 //! ```
 
 mod dynamics;
+mod kinematics;
 mod parameters;
 pub mod spatial;
 mod urdf;
@@ -38,6 +39,7 @@ use std::sync::Arc;
 
 use nalgebra::{SMatrix, SVector, Vector3};
 
+pub use kinematics::{Frame, IkSettings, IkSolution, Pose, TaskMask, rotation_exp, rotation_log};
 pub use parameters::{Parameters, Payload, StandardParameter};
 pub use urdf::{ChainInfo, JointInfo, JointKind, LinkInfo, LinkRole};
 

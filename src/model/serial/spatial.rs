@@ -196,6 +196,14 @@ impl Transform {
         }
     }
 
+    /// The inverse `ᴬX_B = (Eᵀ, −E r)`.
+    pub fn inverse(&self) -> Transform {
+        Transform {
+            rot: self.rot.transpose(),
+            pos: -(self.rot * self.pos),
+        }
+    }
+
     /// Map a point given in B coordinates to A coordinates: `p_A = Eᵀ p_B + r`.
     pub fn point_to_parent(&self, p: &Vector3<f64>) -> Vector3<f64> {
         self.rot.transpose() * p + self.pos

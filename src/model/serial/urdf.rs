@@ -121,6 +121,9 @@ pub struct ChainInfo {
     pub(crate) tip_frame: Transform,
     /// Moving and lumped links: (name, body, `ᴸX_body`, the link's own inertia in its frame).
     pub(crate) frames: Vec<(String, usize, Transform, SpatialInertia<f64>)>,
+    /// Every link connected to the root, for kinematics: (name, body — `None` for a link rigid
+    /// with the root, above it or fixed to it — and `ᴸX_body`, or `ᴸX_root` for `None`).
+    pub(crate) link_frames: Vec<(String, Option<usize>, Transform)>,
 }
 
 impl ChainInfo {
@@ -156,6 +159,14 @@ impl ChainInfo {
             .iter()
             .find(|f| f.0 == link)
             .map(|f| (f.1, f.2, f.3))
+    }
+
+    /// A link's body (`None`: rigid with the root) and `ᴸX_body` (or `ᴸX_root`).
+    pub(crate) fn link_frame(&self, link: &str) -> Option<(Option<usize>, Transform)> {
+        self.link_frames
+            .iter()
+            .find(|f| f.0 == link)
+            .map(|f| (f.1, f.2))
     }
 }
 
@@ -554,10 +565,46 @@ pub(crate) fn build<const NQ: usize>(
         }
     }
 
+    // Links above the root (and their other branches), held like side branches: rigid with
+    // the root, for kinematics only (their role stays `Outside`, they carry no dynamics).
+    let mut above: HashMap<&str, Transform> = HashMap::new();
+    let (mut link, mut x_root) = (root, Transform::identity());
+    while let Some(&k) = parent_joint.get(link) {
+        let j = &robot.joints[k];
+        let q = j.mimic.as_ref().and_then(|m| m.offset).unwrap_or(0.0);
+        // The joint gives ᴸX_P (L = the child, P = the parent): ᴾX_root = (ᴸX_P)⁻¹ ᴸX_root.
+        x_root = x_root.then(&rest_transform(j, q).inverse());
+        link = j.parent.link.as_str();
+        if placed.contains_key(link) || above.insert(link, x_root).is_some() {
+            break;
+        }
+    }
+    let mut stack: Vec<&str> = above.keys().copied().collect();
+    stack.sort();
+    while let Some(link) = stack.pop() {
+        let f = above[link];
+        for &k in children.get(link).map_or(&[][..], |v| &v[..]) {
+            let j = &robot.joints[k];
+            let child = j.child.link.as_str();
+            if placed.contains_key(child) || above.contains_key(child) {
+                continue;
+            }
+            let q = j.mimic.as_ref().and_then(|m| m.offset).unwrap_or(0.0);
+            above.insert(child, f.then(&rest_transform(j, q)));
+            stack.push(child);
+        }
+    }
+
     let mut inertia = [SpatialInertia::<f64>::zero(); NQ];
     let mut links = Vec::with_capacity(robot.links.len());
     let mut frames = Vec::new();
+    let mut link_frames = Vec::new();
     for l in &robot.links {
+        if let Some((b, f, _)) = placed.get(l.name.as_str()) {
+            link_frames.push((l.name.clone(), *b, *f));
+        } else if let Some(f) = above.get(l.name.as_str()) {
+            link_frames.push((l.name.clone(), None, *f));
+        }
         let role = match placed.get(l.name.as_str()) {
             None => LinkRole::Outside,
             Some((None, _, _)) => LinkRole::Static,
@@ -592,6 +639,7 @@ pub(crate) fn build<const NQ: usize>(
             links,
             tip_frame,
             frames,
+            link_frames,
         },
     })
 }
