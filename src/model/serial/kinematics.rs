@@ -23,9 +23,12 @@
 //! frame, both in the root frame's axes, `[v; ω] = J q̇`. It comes from one forward-mode AD pass
 //! of `frame_pose` with [`ArrayDual<NQ>`](crate::ad::ArrayDual) (one lane per joint):
 //! `v`-column `j` is `∂p/∂q_j`, and `ω`-column `j` is `vee(∂R/∂q_j Rᵀ)` (`Ṙ Rᵀ = [ω]×`). That is
-//! exact to rounding and costs about as much as NQ + 1 evaluations of the pose with plain
-//! floats — less than one central finite difference (2·NQ evaluations) and no step to choose;
-//! num-dual's `DualSVec64<NQ>` gives the same numbers, slower (see `crate::ad`).
+//! exact to rounding, with no step to choose, and it is the cheapest of the exact ways through
+//! the generic code: measured on the Panda's TCP (7 lanes) at about 4 plain-float pose
+//! evaluations, against 14 for central differences (which are not exact); num-dual's
+//! `DualSVec64<7>` costs about the same at this lane count (see `crate::ad`). (The closed form
+//! `[a_i × (p − o_i); a_i]` would be cheaper still but is a second code path; the tests use it as
+//! a reference.)
 //!
 //! **Accelerations.** `ẍ = J q̈ + J̇ q̇` with `ẍ = [p̈; ω̇]` (the classical acceleration of the
 //! origin, not a spatial acceleration); [`SerialChain::frame_acceleration_bias`] gives `J̇ q̇`
@@ -47,14 +50,20 @@
 //! it lowers the error (λ then shrinks tenfold) and refused otherwise (λ grows tenfold); it is at
 //! most 0.5 rad (or m) per joint. Joint position limits (the URDF's, [`SerialChain::limits`])
 //! are an active set: a joint at a limit that the step would push further out is held there and
-//! the step is solved again for the others; the result is clipped to the limits. The seed `q0`
-//! (clipped into the limits) is where the search starts, so a path seeded sample to sample
-//! stays on one branch ([`SerialChain::inverse_kinematics_path`]).
+//! the step is solved again for the others, a held joint is let go when the model says moving
+//! it inward helps, and the result is clipped to the limits. The seed `q0` (clipped into the
+//! limits) is where the search starts, so a path seeded sample to sample stays on one branch
+//! ([`SerialChain::inverse_kinematics_path`]). It is a local method: from a far seed it can end
+//! in a local minimum (another branch, a joint against its limit) and refuse a reachable pose —
+//! from the middle of the limits, 76, 85 and 74 of 100 random reachable poses are reached on the
+//! Panda, UR5 and SO-101 (`tests/kinematics.rs`), all of them from a seed within ±0.3 rad.
 //!
 //! Which components are controlled is a [`TaskMask`]: all six (arms with six or more joints),
 //! position only, or position first and the orientation as close as the remaining joints allow
 //! (the default for fewer than six joints; the orientation then follows in the null space of the
-//! position task). For the SO-101 (five joints) that means the exact position plus the two
+//! position task; if the orientation is not reached that way, one more solve treats all six as
+//! one least-squares task from there, kept only if it converges — it can step off the position on
+//! the way past a limit). For the SO-101 (five joints) that means the exact position plus the two
 //! orientation freedoms its wrist has left at that position: the tool's pitch in the arm's
 //! vertical plane and its roll about its own axis; the third (turning the tool out of the arm's
 //! plane) is set by the position through the base joint. For redundant tasks (NQ greater than
@@ -623,6 +632,7 @@ impl<const NQ: usize, const NP: usize> SerialChain<NQ, NP> {
         let mut r = Matrix3::from_fn(|i, j| if i == j { one } else { zero });
         let mut p = Vector3::from_element(zero);
         if let Some(body) = frame.body {
+            // (`min`: a frame of another, longer chain must not index out of range.)
             for i in 0..=body.min(NQ.saturating_sub(1)) {
                 // The joint frame in the parent body: axes Eᵀ, origin r.
                 let (axes, origin) = self.tree[i].pose();
