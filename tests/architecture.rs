@@ -138,14 +138,14 @@ fn the_design_notes_cited_live_in_the_repository() {
     assert!(missing.is_empty(), "anchors with no heading: {missing:?}");
 }
 
-/// A P-type law written outside the crate: `Δu(t) = γ e_θ(t + 1)`, no model.
-struct PType {
+/// A D-type (Arimoto) law written outside the crate: `Δu(t) = γ e_v(t + 1)`, no model.
+struct DType {
     gain: f64,
 }
 
-impl LearningLaw<2, 4> for PType {
+impl LearningLaw<2, 4> for DType {
     fn name(&self) -> &'static str {
-        "p-type"
+        "d-type"
     }
     fn needs(&self) -> Needs {
         Needs::Nothing
@@ -170,7 +170,7 @@ impl LearningLaw<2, 4> for PType {
             du: trial
                 .error
                 .iter()
-                .map(|e| SVector::from([e[0], e[1]]) * self.gain)
+                .map(|e| SVector::from([e[2], e[3]]) * self.gain)
                 .collect(),
             weights: None,
             status: None,
@@ -185,17 +185,18 @@ fn a_law_from_outside_runs_through_the_trait_alone() {
     let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
     let reference = Reference::cosine_swing(&Grid::new(0.01, 100).unwrap(), [1.0, 0.8]);
     let mut plant = SimulatedPlant::new(truth, servo);
-    let run = Experiment::new(truth, servo, reference.clone(), PType { gain: 20.0 })
+    let run = Experiment::new(truth, servo, reference.clone(), DType { gain: 5.0 })
         .first_input(FirstInput::GravityCompensation)
         .trials(8)
         .run(&mut plant)
         .unwrap();
-    assert_eq!(run.law, "p-type");
+    assert_eq!(run.law, "d-type");
     let (first, last) = (run.trials[0].e_theta_sum(), run.trials[8].e_theta_sum());
-    assert!(last < 0.5 * first, "P-type learns: {first} → {last}");
+    // Measured: 6.246 → 0.962 in 8 trials.
+    assert!(last < 0.25 * first, "D-type learns: {first} → {last}");
     assert!(run.trials[1].weights.is_none());
     // Its settings are checked before any trial.
-    let err = Experiment::new(truth, servo, reference, PType { gain: -1.0 })
+    let err = Experiment::new(truth, servo, reference, DType { gain: -1.0 })
         .run(&mut SimulatedPlant::new(truth, servo))
         .unwrap_err();
     assert!(matches!(

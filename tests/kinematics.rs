@@ -34,10 +34,7 @@ fn so101() -> SerialChain<5> {
 }
 
 /// A random q inside the joint limits (within ±π for joints whose range is wider).
-fn random_q<const NQ: usize>(
-    chain: &SerialChain<NQ>,
-    r: &mut StdRng,
-) -> SVector<f64, NQ> {
+fn random_q<const NQ: usize>(chain: &SerialChain<NQ>, r: &mut StdRng) -> SVector<f64, NQ> {
     let l = chain.limits();
     SVector::from_fn(|j, _| {
         uniform(
