@@ -30,7 +30,10 @@ pub use clipped::Clipped;
 pub use constraints::{Constraints, Interval, RateLimit};
 pub use dense::Dense;
 pub use ipm::{Ipm, IpmReport, IpmSettings, IpmSolution, IpmStatus};
-pub use qp::{CondensedQp, Qp, QpData, QpReport, QpSettings, QpSolution};
+pub use qp::{
+    ClarabelQp, CondensedForm, CondensedQp, Qp, QpData, QpForm, QpReport, QpSettings, QpSolution,
+    SparseForm,
+};
 pub use riccati::Riccati;
 pub use schedule::{Constant, Schedule, SwitchR};
 
