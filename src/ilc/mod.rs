@@ -36,6 +36,9 @@ pub use ipm::{Ipm, IpmReport, IpmSettings, IpmSolution, IpmStatus};
 pub use law::{AnalysedMap, LawUpdate, LearningLaw, Needs, Phase, TrialInput};
 pub use problem::{StepProblem, StepSolver, StepStatus, TrialContext, Weights};
 pub use qilc::{Law, QIlc};
-pub use qp::{CondensedQp, Qp, QpData, QpReport, QpSettings, QpSolution};
+pub use qp::{
+    ClarabelQp, CondensedForm, CondensedQp, Qp, QpData, QpForm, QpReport, QpSettings, QpSolution,
+    SparseForm,
+};
 pub use riccati::Riccati;
 pub use schedule::{Constant, Schedule, SwitchR};
