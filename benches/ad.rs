@@ -203,7 +203,7 @@ fn step_jacobian(c: &mut Criterion) {
         )
     };
     let (aa, ba) = array_dual(&x);
-    let (an, bn) = map.jacobians(&x, &u, &r, &theta);
+    let (an, bn) = map.jacobians(&x, &u, &r, theta);
     let (a6, b6) = num_dual_k6(&x);
     println!(
         "ad_step_jacobian: max rel |ArrayDual − StepMap::jacobians| = A {:.1e}, B {:.1e}; \
@@ -217,14 +217,14 @@ fn step_jacobian(c: &mut Criterion) {
     g.warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(2));
     g.bench_function("f64_value", |bch| {
-        bch.iter(|| map.step(black_box(&x), &u, &r, &theta))
+        bch.iter(|| map.step(black_box(&x), &u, &r, theta))
     });
     g.bench_function("array_dual_k6", |bch| {
         bch.iter(|| array_dual(black_box(&x)))
     });
     g.bench_function("num_dual_k6", |bch| bch.iter(|| num_dual_k6(black_box(&x))));
     g.bench_function("num_dual_two_passes", |bch| {
-        bch.iter(|| map.jacobians(black_box(&x), &u, &r, &theta))
+        bch.iter(|| map.jacobians(black_box(&x), &u, &r, theta))
     });
     g.finish();
 }

@@ -32,11 +32,11 @@ fn arm(n: usize) -> (Linearization<2, 4>, Linearization<2, 4>) {
     let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
     let theta = nominal.parameters();
     let u: Vec<SVector<f64, 2>> = (0..n)
-        .map(|t| nominal.gravity(&reference.q(t), &theta))
+        .map(|t| nominal.gravity(&reference.q(t), theta))
         .collect();
     let setup = Setup::first_trial(nominal, &truth, servo, reference, u).unwrap();
     (
-        setup.linearize(&nominal, &theta).unwrap(),
+        setup.linearize(&nominal, theta).unwrap(),
         setup.linearize(&truth, truth.parameters()).unwrap(),
     )
 }

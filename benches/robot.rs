@@ -54,8 +54,8 @@ fn dynamics(c: &mut Criterion) {
     let map = StepMap::new(&chain, &servo, 1e-3);
     let x = qilc::reference::join::<f64, 7, 14>(&q, &qd);
     let r = x;
-    let (a, b) = map.jacobians(&x, &tau, &r, &th);
-    let (af, bf) = map.jacobians_fd(&x, &tau, &r, &th, 1e-6, Difference::Central);
+    let (a, b) = map.jacobians(&x, &tau, &r, th);
+    let (af, bf) = map.jacobians_fd(&x, &tau, &r, th, 1e-6, Difference::Central);
     let gap = (a - af).abs().max().max((b - bf).abs().max());
     println!("panda step Jacobian: max |AD − central FD| = {gap:.2e}");
     let mut g = c.benchmark_group("panda");
@@ -63,10 +63,10 @@ fn dynamics(c: &mut Criterion) {
         .measurement_time(Duration::from_secs(2))
         .sample_size(30);
     g.bench_function("qdd_f64", |bch| {
-        bch.iter(|| chain.forward_dynamics(black_box(&q), black_box(&qd), black_box(&tau), &th))
+        bch.iter(|| chain.forward_dynamics(black_box(&q), black_box(&qd), black_box(&tau), th))
     });
     g.bench_function("step_jacobian_ad", |bch| {
-        bch.iter(|| map.jacobians(black_box(&x), black_box(&tau), &r, &th))
+        bch.iter(|| map.jacobians(black_box(&x), black_box(&tau), &r, th))
     });
     g.bench_function("step_jacobian_central_fd", |bch| {
         bch.iter(|| {
@@ -74,14 +74,14 @@ fn dynamics(c: &mut Criterion) {
                 black_box(&x),
                 black_box(&tau),
                 &r,
-                &th,
+                th,
                 1e-6,
                 Difference::Central,
             )
         })
     });
     g.bench_function("step_jacobian_full_ad", |bch| {
-        bch.iter(|| map.jacobians_full_ad(black_box(&x), black_box(&tau), &r, &th))
+        bch.iter(|| map.jacobians_full_ad(black_box(&x), black_box(&tau), &r, th))
     });
     g.finish();
 }
@@ -94,10 +94,10 @@ fn linearize(c: &mut Criterion) {
     let grid = Grid::new(1e-3, n).unwrap();
     let reference = Reference::cosine_swing_about(&grid, HOME, [0.4, 0.3, 0.4, 0.4, 0.5, 0.5, 0.6]);
     let u: Vec<_> = (0..n)
-        .map(|t| chain.gravity(&reference.q(t), &th))
+        .map(|t| chain.gravity(&reference.q(t), th))
         .collect();
     let map = StepMap::new(&chain, &servo, 1e-3);
-    let states = map.simulate(&reference, &u, &th).unwrap().states;
+    let states = map.simulate(&reference, &u, th).unwrap().states;
     let mut g = c.benchmark_group("panda_linearize");
     g.warm_up_time(Duration::from_millis(500))
         .measurement_time(Duration::from_secs(4))
@@ -111,7 +111,7 @@ fn linearize(c: &mut Criterion) {
             BenchmarkId::new(format!("threads_{threads}"), n),
             &n,
             |bch, _| {
-                bch.iter(|| pool.install(|| map.linearize(&reference, &states, &u, &th).unwrap()))
+                bch.iter(|| pool.install(|| map.linearize(&reference, &states, &u, th).unwrap()))
             },
         );
     }
@@ -142,7 +142,7 @@ fn trial(n: usize) -> Trial {
     let reference = Reference::cosine_swing_about(&grid, HOME, [0.4, 0.3, 0.4, 0.4, 0.5, 0.5, 0.6]);
     let th = chain.parameters();
     let u: Vec<_> = (0..n)
-        .map(|t| chain.gravity(&reference.q(t), &th))
+        .map(|t| chain.gravity(&reference.q(t), th))
         .collect();
     let deg = PI / 180.0;
     let sigma: [f64; 14] = std::array::from_fn(|i| if i < 7 { 0.01 * deg } else { 0.1 * deg });
@@ -156,7 +156,7 @@ fn trial(n: usize) -> Trial {
     let along: Vec<_> = std::iter::once(reference.state::<14>(0))
         .chain(data.measured[..n - 1].iter().copied())
         .collect();
-    let lin = map.linearize(&reference, &along, &u, &th).unwrap();
+    let lin = map.linearize(&reference, &along, &u, th).unwrap();
     let error = (0..n)
         .map(|t| reference.state::<14>(t + 1) - data.measured[t])
         .collect();

@@ -30,7 +30,7 @@ fn setup(n: usize) -> (TwoLinkArm, Pd<2>, Reference<2>, Vec<SVector<f64, 2>>) {
     let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
     let theta = arm.parameters();
     let u = (0..n)
-        .map(|t| arm.gravity(&reference.q(t), &theta))
+        .map(|t| arm.gravity(&reference.q(t), theta))
         .collect();
     (arm, servo, reference, u)
 }
@@ -42,8 +42,8 @@ fn step_jacobian(c: &mut Criterion) {
     let x = SVector::<f64, 4>::from([0.3, -0.7, 1.1, 0.4]);
     let u = SVector::<f64, 2>::from([2.0, -1.0]);
     let r = reference.state::<4>(50);
-    let (a, b) = map.jacobians(&x, &u, &r, &theta);
-    let (af, bf) = map.jacobians_fd(&x, &u, &r, &theta, 1e-6, Difference::Central);
+    let (a, b) = map.jacobians(&x, &u, &r, theta);
+    let (af, bf) = map.jacobians_fd(&x, &u, &r, theta, 1e-6, Difference::Central);
     println!(
         "step_jacobian: max rel |AD − central FD| = A {:.2e}, B {:.2e}",
         rel_diff(a.iter(), af.iter()),
@@ -51,8 +51,8 @@ fn step_jacobian(c: &mut Criterion) {
     );
     // Richardson extrapolation of central differences (error O(h⁴)): the remaining gap is the
     // finite differences' own error, AD is exact.
-    let (ah, bh) = map.jacobians_fd(&x, &u, &r, &theta, 1e-3, Difference::Central);
-    let (ah2, bh2) = map.jacobians_fd(&x, &u, &r, &theta, 5e-4, Difference::Central);
+    let (ah, bh) = map.jacobians_fd(&x, &u, &r, theta, 1e-3, Difference::Central);
+    let (ah2, bh2) = map.jacobians_fd(&x, &u, &r, theta, 5e-4, Difference::Central);
     let (ar, br) = ((ah2 * 4.0 - ah) / 3.0, (bh2 * 4.0 - bh) / 3.0);
     println!(
         "step_jacobian: max rel |AD − Richardson FD| = A {:.2e}, B {:.2e}",
@@ -61,17 +61,17 @@ fn step_jacobian(c: &mut Criterion) {
     );
     let mut g = c.benchmark_group("step_jacobian");
     g.bench_function("ad", |bch| {
-        bch.iter(|| map.jacobians(black_box(&x), black_box(&u), &r, &theta))
+        bch.iter(|| map.jacobians(black_box(&x), black_box(&u), &r, theta))
     });
     g.bench_function("full_ad", |bch| {
-        bch.iter(|| map.jacobians_full_ad(black_box(&x), black_box(&u), &r, &theta))
+        bch.iter(|| map.jacobians_full_ad(black_box(&x), black_box(&u), &r, theta))
     });
     for (name, scheme, h) in [
         ("forward_fd", Difference::Forward, 1e-7),
         ("central_fd", Difference::Central, 1e-6),
     ] {
         g.bench_function(name, |bch| {
-            bch.iter(|| map.jacobians_fd(black_box(&x), black_box(&u), &r, &theta, h, scheme))
+            bch.iter(|| map.jacobians_fd(black_box(&x), black_box(&u), &r, theta, h, scheme))
         });
     }
     g.finish();
@@ -84,14 +84,14 @@ fn lifted(c: &mut Criterion) {
         let (arm, servo, reference, u) = setup(n);
         let map = StepMap::new(&arm, &servo, reference.grid().dt());
         let theta = arm.parameters();
-        let traj = map.simulate(&reference, &u, &theta).unwrap();
+        let traj = map.simulate(&reference, &u, theta).unwrap();
         let ad = map
-            .linearize(&reference, &traj.states, &u, &theta)
+            .linearize(&reference, &traj.states, &u, theta)
             .unwrap()
             .lifted()
             .unwrap();
         if n <= 200 {
-            let fd = map.lifted_fd(&reference, &u, &theta, 1e-5).unwrap();
+            let fd = map.lifted_fd(&reference, &u, theta, 1e-5).unwrap();
             println!(
                 "lifted N = {n}: max rel |AD − FD| = G {:.2e}, H {:.2e}",
                 rel_diff(ad.g.iter(), fd.g.iter()),
@@ -100,12 +100,12 @@ fn lifted(c: &mut Criterion) {
         }
         g.bench_with_input(BenchmarkId::new("ad", n), &n, |bch, _| {
             bch.iter(|| {
-                let lin = map.linearize(&reference, &traj.states, &u, &theta).unwrap();
+                let lin = map.linearize(&reference, &traj.states, &u, theta).unwrap();
                 black_box(lin.lifted().unwrap())
             })
         });
         g.bench_with_input(BenchmarkId::new("fd", n), &n, |bch, _| {
-            bch.iter(|| black_box(map.lifted_fd(&reference, &u, &theta, 1e-5).unwrap()))
+            bch.iter(|| black_box(map.lifted_fd(&reference, &u, theta, 1e-5).unwrap()))
         });
     }
     g.finish();

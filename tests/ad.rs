@@ -661,7 +661,7 @@ fn two_link_inverse_dynamics_jacobian_matches_num_dual() {
         }
         let (ta, ja) = ad::jacobian(|x: SVector<ArrayDual<4>, 4>| id(&arm, &x, &qdd), &x);
         let (tn, jn) = num_dual::jacobian(|x: SVector<DualSVec64<4>, 4>| id(&arm, &x, &qdd), &x);
-        assert_eq!(ta, arm.inverse_dynamics(&q, &qd, &qdd, &th));
+        assert_eq!(ta, arm.inverse_dynamics(&q, &qd, &qdd, th));
         assert_eq!(ta, tn); // only + − × on both sides
         // Only + − × and sin/cos: the same operations in the same order, bit for bit.
         assert_eq!(ja, jn);
@@ -697,14 +697,14 @@ fn rk4_step_jacobians_match_num_dual() {
         let x = rng.vector::<4>(-2.0, 2.0);
         let u = rng.vector::<2>(-10.0, 10.0);
         let r = rng.vector::<4>(-2.0, 2.0);
-        let (a, b) = map.jacobians(&x, &u, &r, &th);
+        let (a, b) = map.jacobians(&x, &u, &r, th);
         let y = map.step(
             &ad::seed::<6, 4>(&x, 0),
             &ad::seed(&u, 4),
             &r,
             &th.iter().map(|&v| ArrayDual::from(v)).collect::<Vec<_>>(),
         );
-        assert_eq!(ad::values(&y), map.step(&x, &u, &r, &th));
+        assert_eq!(ad::values(&y), map.step(&x, &u, &r, th));
         w = w.max(jacobians_agree(&ad::partials::<6, 4, 4>(&y, 0), &a, 1e-12));
         w = w.max(jacobians_agree(&ad::partials::<6, 4, 2>(&y, 4), &b, 1e-12));
     }

@@ -283,7 +283,7 @@ fn paper(n: usize) -> Paper {
     let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
     let theta = nominal.parameters();
     let u0 = (0..n)
-        .map(|t| nominal.gravity(&reference.q(t), &theta))
+        .map(|t| nominal.gravity(&reference.q(t), theta))
         .collect();
     Paper {
         truth,

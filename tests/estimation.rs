@@ -61,8 +61,8 @@ impl Process for Linear {
     fn propagate<D: Scalar>(&self, x: &[D], t: usize, out: &mut [D]) {
         for (i, o) in out.iter_mut().enumerate() {
             let mut s = D::from(self.b[t][i]);
-            for j in 0..4 {
-                s += x[j] * self.a[(i, j)];
+            for (j, &xj) in x.iter().enumerate() {
+                s += xj * self.a[(i, j)];
             }
             *o = s;
         }

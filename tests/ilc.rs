@@ -46,7 +46,7 @@ fn dense_and_riccati_agree_on_the_arm() {
     let map = StepMap::new(&nominal, &servo, 0.01);
     let theta = nominal.parameters();
     let u: Vec<_> = (0..120)
-        .map(|t| arm.gravity(&reference.q(t), &theta))
+        .map(|t| arm.gravity(&reference.q(t), theta))
         .collect();
     // The "measurement" is the true arm's trial.
     let truth = StepMap::new(&arm, &servo, 0.01)
@@ -56,7 +56,7 @@ fn dense_and_riccati_agree_on_the_arm() {
         .map(|t| reference.state::<4>(t) - traj_state(&truth, t))
         .collect();
     let lin = map
-        .linearize(&reference, &truth.states, &u, &theta)
+        .linearize(&reference, &truth.states, &u, theta)
         .unwrap();
     for weights in [
         Weights::diagonal(1000.0, 0.0, 1.0),

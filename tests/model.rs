@@ -32,20 +32,20 @@ fn two_link_matches_independent_lagrangian_derivation() {
     let theta = arm.parameters();
     for s in samples {
         let (q, qd, tau) = (v2(&s["q"]), v2(&s["qd"]), v2(&s["tau"]));
-        let qdd = arm.forward_dynamics(&q, &qd, &tau, &theta);
+        let qdd = arm.forward_dynamics(&q, &qd, &tau, theta);
         let want = v2(&s["qdd"]);
         assert!(rel_diff(qdd.iter(), want.iter()) < 1e-12, "{qdd} vs {want}");
-        let m = arm.mass_matrix(&q, &theta);
+        let m = arm.mass_matrix(&q, theta);
         for i in 0..2 {
             for j in 0..2 {
                 let w = s["M"][i][j].as_f64().unwrap();
                 assert!((m[(i, j)] - w).abs() < 1e-12 * w.abs().max(1.0));
             }
         }
-        let bias = arm.bias(&q, &qd, &theta);
+        let bias = arm.bias(&q, &qd, theta);
         assert!(rel_diff(bias.iter(), v2(&s["bias"]).iter()) < 1e-12);
         // Inverse dynamics inverts forward dynamics.
-        let back = arm.inverse_dynamics(&q, &qd, &qdd, &theta);
+        let back = arm.inverse_dynamics(&q, &qd, &qdd, theta);
         assert!(rel_diff(back.iter(), tau.iter()) < 1e-11);
     }
 }
@@ -61,15 +61,15 @@ fn ad_step_jacobians_equal_central_differences() {
         let u = SVector::<f64, 2>::from_fn(|_, _| uniform(&mut r, -10.0, 10.0));
         let ref_t = reference.state::<4>(r.random_range(0..50));
         let theta = arm.parameters();
-        let (a, b) = map.jacobians(&x, &u, &ref_t, &theta);
-        let (afd, bfd) = map.jacobians_fd(&x, &u, &ref_t, &theta, 1e-6, Difference::Central);
+        let (a, b) = map.jacobians(&x, &u, &ref_t, theta);
+        let (afd, bfd) = map.jacobians_fd(&x, &u, &ref_t, theta, 1e-6, Difference::Central);
         let (ea, eb) = (
             rel_diff(a.iter(), afd.iter()),
             rel_diff(b.iter(), bfd.iter()),
         );
         assert!(ea < 1e-6 && eb < 1e-6, "A rel {ea:e}, B rel {eb:e}");
         // The forward scheme is a worse reference but must still be close.
-        let (afw, _) = map.jacobians_fd(&x, &u, &ref_t, &theta, 1e-7, Difference::Forward);
+        let (afw, _) = map.jacobians_fd(&x, &u, &ref_t, theta, 1e-7, Difference::Forward);
         assert!(rel_diff(a.iter(), afw.iter()) < 1e-4);
     }
 }
@@ -81,12 +81,12 @@ fn lifted_sensitivities_from_ad_equal_finite_difference_resimulation() {
     let map = StepMap::new(&nominal, &servo, 0.01);
     let theta = nominal.parameters();
     let u: Vec<SVector<f64, 2>> = (0..40)
-        .map(|t| arm.gravity(&reference.q(t), &theta))
+        .map(|t| arm.gravity(&reference.q(t), theta))
         .collect();
-    let traj = map.simulate(&reference, &u, &theta).unwrap();
-    let lin = map.linearize(&reference, &traj.states, &u, &theta).unwrap();
+    let traj = map.simulate(&reference, &u, theta).unwrap();
+    let lin = map.linearize(&reference, &traj.states, &u, theta).unwrap();
     let ad = lin.lifted().unwrap();
-    let fd = map.lifted_fd(&reference, &u, &theta, 1e-5).unwrap();
+    let fd = map.lifted_fd(&reference, &u, theta, 1e-5).unwrap();
     assert_eq!(ad.g.shape(), (80, 80));
     let (eg, eh) = (
         rel_diff(ad.g.iter(), fd.g.iter()),

@@ -48,11 +48,11 @@ fn two_link_urdf_reproduces_the_paper_arm() {
         let q = random_vec::<2>(&mut r, -3.0, 3.0);
         let qd = random_vec::<2>(&mut r, -4.0, 4.0);
         let tau = random_vec::<2>(&mut r, -20.0, 20.0);
-        let m_a = arm.mass_matrix(&q, &th_arm);
+        let m_a = arm.mass_matrix(&q, th_arm);
         let m_c = Manipulator::mass_matrix(&chain, &q, &th_chain);
-        let b_a = arm.bias(&q, &qd, &th_arm);
+        let b_a = arm.bias(&q, &qd, th_arm);
         let b_c = Manipulator::bias(&chain, &q, &qd, &th_chain);
-        let a_a = arm.forward_dynamics(&q, &qd, &tau, &th_arm);
+        let a_a = arm.forward_dynamics(&q, &qd, &tau, th_arm);
         let a_c = Manipulator::forward_dynamics(&chain, &q, &qd, &tau, &th_chain);
         worst[0] = worst[0].max(rel_diff(m_c.iter(), m_a.iter()));
         worst[1] = worst[1].max(rel_diff(b_c.iter(), b_a.iter()));
@@ -241,8 +241,8 @@ fn structured_jacobians_equal_full_ad_on_the_paper_arm_with_saturation() {
         let u = random_vec::<2>(&mut r, -10.0, 10.0);
         let rr = random_vec::<4>(&mut r, -2.0, 2.0);
         let th = arm.parameters();
-        let (a, b) = map.jacobians(&x, &u, &rr, &th);
-        let (aa, ba) = map.jacobians_full_ad(&x, &u, &rr, &th);
+        let (a, b) = map.jacobians(&x, &u, &rr, th);
+        let (aa, ba) = map.jacobians_full_ad(&x, &u, &rr, th);
         assert!((a - aa).abs().max() <= 1e-12 * aa.abs().max().max(1.0));
         assert!((b - ba).abs().max() <= 1e-12 * ba.abs().max().max(1.0));
         if b.column(0).norm() == 0.0 {

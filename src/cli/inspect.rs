@@ -66,8 +66,7 @@ pub(super) fn inspect(
         source: &source,
         states: states.as_ref(),
     };
-    dispatch(&source, task)?.map_err(Into::into)
-}
+    dispatch(&source, task)?}
 
 /// The inspection at the chain's size.
 struct Inspect<'a> {

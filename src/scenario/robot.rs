@@ -179,7 +179,10 @@ pub struct ResolvedRobot {
 /// `[robot]` table and the base directory): a changed `[robot]` resolves again. Never part of
 /// a scenario's equality, text or fingerprint.
 #[derive(Default)]
-pub struct RobotCache(Mutex<Option<(RobotSpec, Option<PathBuf>, Arc<ResolvedRobot>)>>);
+pub struct RobotCache(Mutex<Option<CachedRobot>>);
+
+/// The `[robot]` table and base directory a robot was resolved from, and the result.
+type CachedRobot = (RobotSpec, Option<PathBuf>, Arc<ResolvedRobot>);
 
 impl Clone for RobotCache {
     fn clone(&self) -> Self {

@@ -51,13 +51,13 @@ pub fn arm_step_case(nominal: [f64; 2], grid: &Grid) -> StepCase<2, 4> {
     let servo = Pd::diagonal([50.0; 2], [10.0; 2]);
     let theta = nominal.parameters();
     let u: Vec<_> = (0..grid.len())
-        .map(|t| nominal.gravity(&reference.q(t), &theta))
+        .map(|t| nominal.gravity(&reference.q(t), theta))
         .collect();
     let traj = StepMap::new(&truth, &servo, grid.dt())
         .simulate(&reference, &u, truth.parameters())
         .unwrap();
     let lin = StepMap::new(&nominal, &servo, grid.dt())
-        .linearize(&reference, &traj.states, &u, &theta)
+        .linearize(&reference, &traj.states, &u, theta)
         .unwrap();
     let xbar: Vec<_> = traj.states[1..].to_vec();
     let e = xbar

@@ -253,12 +253,12 @@ proptest! {
         let theta0 = nominal.parameters();
         let out = if ekf {
             no_panic("EKF estimator", &input, || {
-                JointEstimator::<Ekf, 2, 4>::new(Ekf::new(), &theta0, &prior, settings)
+                JointEstimator::<Ekf, 2, 4>::new(Ekf::new(), theta0, &prior, settings)
                     .and_then(|est| run(exp.estimator(est)))
             })?
         } else {
             no_panic("UKF estimator", &input, || {
-                JointEstimator::<Ukf, 2, 4>::new(ukf, &theta0, &prior, settings)
+                JointEstimator::<Ukf, 2, 4>::new(ukf, theta0, &prior, settings)
                     .and_then(|est| run(exp.estimator(est)))
             })?
         };

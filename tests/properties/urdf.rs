@@ -179,10 +179,10 @@ where
         }),
     ] {
         let m: SMatrix<f64, NQ, NQ> =
-            no_panic("mass_matrix", input, || chain.mass_matrix(&pose, &th))?;
+            no_panic("mass_matrix", input, || chain.mass_matrix(&pose, th))?;
         finite("M(q)", m.iter(), input)?;
         let b = no_panic("bias", input, || {
-            chain.bias(&pose, &SVector::from_element(0.5), &th)
+            chain.bias(&pose, &SVector::from_element(0.5), th)
         })?;
         finite("bias(q, q̇)", b.iter(), input)?;
     }

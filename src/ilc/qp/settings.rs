@@ -34,9 +34,9 @@ pub struct QpSettings {
     pub verbose: bool,
     /// Iterative refinement of each KKT solve to this relative and absolute tolerance (capped
     /// at a tenth of the tightest termination tolerance, floored at 1e-13), or `None` for none
-    /// (Clarabel `iterative_refinement_*`). Default `None`: measured on the 2-link constrained
-    /// step (applied box + rate 100, 20 and 10 N·m/s; an infeasible box) at N = 1000 and
-    /// 10 000, off took 40–60% less time than `Some(1e-10)` with the same iterations and
+    /// (Clarabel `iterative_refinement_*`). Default `None`: on the 2-link constrained step
+    /// (applied box + rate 100, 20 and 10 N·m/s; an infeasible box) at N = 1000 and 10 000,
+    /// refinement off saves the extra solves per iteration with the same iterations and
     /// statuses in every case, the objective within 1.7e-8 of a 1e-10 solve (refined:
     /// 3.9e-10). Turn it on for tighter answers at tolerances below 1e-8.
     pub refinement: Option<f64>,

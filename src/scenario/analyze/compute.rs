@@ -323,7 +323,7 @@ where
                     let worst = model_result(
                         &analyzer,
                         &lookup(&w.theta)?,
-                        w.theta.iter().copied().collect(),
+                        w.theta.to_vec(),
                         &first.e0,
                         options,
                         fast.is_none().then_some(w.analysis),
@@ -387,7 +387,7 @@ where
         joints: NQ,
         method,
         parameter_names: nominal.parameter_names().to_vec(),
-        nominal_parameters: nominal.parameters().iter().copied().collect(),
+        nominal_parameters: nominal.parameters().to_vec(),
         true_parameters: true_theta,
         parameter_box: parameter_box.map(|(_, b)| b),
         first_error: first.first_error,

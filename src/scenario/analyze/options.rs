@@ -258,8 +258,8 @@ pub(super) fn resolve_box(
     let points = bx.points(options.settings_for(s).get_seed())?.len();
     let summary = BoxSummary {
         percent,
-        lo: bx.lo().iter().copied().collect(),
-        hi: bx.hi().iter().copied().collect(),
+        lo: bx.lo().to_vec(),
+        hi: bx.hi().to_vec(),
         samples,
         points,
     };

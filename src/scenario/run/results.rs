@@ -288,7 +288,7 @@ where
         runs: out,
         joint_names: env.models.joint_names.clone(),
         parameter_names: env.models.nominal.parameter_names().to_vec(),
-        true_parameters: env.models.truth.parameters().iter().copied().collect(),
+        true_parameters: env.models.truth.parameters().to_vec(),
         reference: (0..=n)
             .map(|t| env.reference.q(t).iter().copied().collect())
             .collect(),

@@ -23,10 +23,8 @@
 //! frame, both in the root frame's axes, `[v; ω] = J q̇`. It comes from one forward-mode AD pass
 //! of `frame_pose` with [`ArrayDual<NQ>`](crate::ad::ArrayDual) (one lane per joint):
 //! `v`-column `j` is `∂p/∂q_j`, and `ω`-column `j` is `vee(∂R/∂q_j Rᵀ)` (`Ṙ Rᵀ = [ω]×`). That is
-//! exact to rounding, with no step to choose, and it is the cheapest of the exact ways through
-//! the generic code: measured on the Panda's TCP (7 lanes) at about 4 plain-float pose
-//! evaluations, against 14 for central differences (which are not exact); num-dual's
-//! `DualSVec64<7>` costs about the same at this lane count (see `crate::ad`). (The closed form
+//! exact to rounding, with no step to choose, and one pass of `NQ` lanes costs a few plain-float
+//! pose evaluations, where central differences need `2·NQ` (and are not exact). (The closed form
 //! `[a_i × (p − o_i); a_i]` would be cheaper still but is a second code path; the tests use it as
 //! a reference.)
 //!
