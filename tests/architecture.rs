@@ -116,8 +116,11 @@ fn the_design_notes_cited_live_in_the_repository() {
     }
     files.extend(["README.md", "docs/ARCHITECTURE.md"].map(|f| repo().join(f)));
     for file in files {
+        if file.ends_with("architecture.rs") {
+            continue; // this file names the patterns it looks for
+        }
         let text = std::fs::read_to_string(&file).unwrap();
-        if text.contains("DESIGN.md") && !file.ends_with("architecture.rs") {
+        if text.contains("DESIGN.md") {
             stale.push(file.display().to_string());
         }
         for (i, _) in text.match_indices("design.md#") {
