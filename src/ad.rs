@@ -96,20 +96,20 @@
 //!     &ad::seed::<6, 2>(&q, 0),
 //!     &ad::seed(&qd, 2),
 //!     &ad::seed(&tau, 4),
-//!     &theta.map(ArrayDual::from),
+//!     &theta.iter().map(|&v| ArrayDual::from(v)).collect::<Vec<_>>(),
 //! );
-//! assert_eq!(ad::values(&qdd), arm.forward_dynamics(&q, &qd, &tau, &theta)); // bit for bit
+//! assert_eq!(ad::values(&qdd), arm.forward_dynamics(&q, &qd, &tau, theta)); // bit for bit
 //! let full: SMatrix<f64, 2, 6> = ad::derivatives(&qdd); // [∂q̈/∂q, ∂q̈/∂q̇, ∂q̈/∂τ]
 //! let dtau: SMatrix<f64, 2, 2> = ad::partials(&qdd, 4);
 //! assert_eq!(dtau, full.fixed_columns::<2>(4));
-//! let m = arm.mass_matrix(&q, &theta);
+//! let m = arm.mass_matrix(&q, theta);
 //! assert!((dtau * m - SMatrix::<f64, 2, 2>::identity()).abs().max() < 1e-14);
 //!
 //! // The same with a closure over the stacked input, like `num_dual::jacobian`:
 //! let z = SVector::<f64, 6>::from([0.3, -0.7, 1.1, 0.4, 2.0, -1.0]);
 //! let (value, jac) = ad::jacobian(
 //!     |z: SVector<ArrayDual<6>, 6>| {
-//!         let th = theta.map(ArrayDual::from);
+//!         let th: Vec<_> = theta.iter().map(|&v| ArrayDual::from(v)).collect();
 //!         arm.forward_dynamics(&z.fixed_rows::<2>(0).into(), &z.fixed_rows::<2>(2).into(),
 //!                              &z.fixed_rows::<2>(4).into(), &th)
 //!     },

@@ -13,7 +13,7 @@
 
 use nalgebra::SVector;
 
-use crate::error::{Error, Result, check_finite, non_negative};
+use crate::error::{Error, Result, check_finite, non_negative, per_component};
 use crate::model::{Manipulator, Scalar};
 use crate::reference::{Reference, join, split};
 
@@ -37,8 +37,10 @@ impl<const NQ: usize> TorqueLimit<NQ> {
     pub fn validate(&self) -> Result<()> {
         for j in 0..NQ {
             if self.min[j].is_nan() || self.max[j].is_nan() || self.min[j] >= self.max[j] {
-                return Err(Error::InvalidParameter {
-                    name: "torque limit (min ≥ max or NaN)",
+                return Err(Error::InvalidComponent {
+                    name: "torque limit max − min",
+                    component: j.into(),
+                    state: false,
                     value: self.max[j] - self.min[j],
                     reason: "each joint needs min < max",
                 });
@@ -72,6 +74,9 @@ pub struct Pd<const NQ: usize> {
     pub kd: SVector<f64, NQ>,
     /// Actuator saturation, applied to the total torque.
     pub limit: Option<TorqueLimit<NQ>>,
+    /// Samples between a measurement and the torque computed from it (`0`: the servo acts on
+    /// the measurement of the same sample).
+    pub delay_samples: usize,
 }
 
 impl<const NQ: usize> Pd<NQ> {
@@ -81,6 +86,7 @@ impl<const NQ: usize> Pd<NQ> {
             kp: SVector::from(kp),
             kd: SVector::from(kd),
             limit: None,
+            delay_samples: 0,
         }
     }
 
@@ -95,12 +101,43 @@ impl<const NQ: usize> Pd<NQ> {
         self
     }
 
+    /// A servo that acts on the measurement of `samples` samples earlier
+    /// (docs/design.md#actuator-delay): `τ(t) = sat(u(t) + Kp(q_d(t) − y_q(t−d)) + Kd(q̇_d(t) −
+    /// y_q̇(t−d)))`, `y(s) = x0` for `s ≤ 0`. The feed-forward and the desired state are on
+    /// time; only the measurement path is late (a torque interface with `d` cycles of latency
+    /// on the state it reports).
+    ///
+    /// ```
+    /// use qilc::prelude::*;
+    /// let grid = Grid::new(0.01, 60)?;
+    /// let reference = Reference::cosine_swing(&grid, [0.5, 0.5]);
+    /// let arm = TwoLinkArm::paper();
+    /// let u = vec![nalgebra::SVector::<f64, 2>::zeros(); 60];
+    /// let on_time = Pd::diagonal([50.0; 2], [10.0; 2]);
+    /// let late = on_time.with_delay(1);
+    /// let a = StepMap::new(&arm, &on_time, grid.dt()).simulate(&reference, &u, arm.parameters())?;
+    /// let b = StepMap::new(&arm, &late, grid.dt()).simulate(&reference, &u, arm.parameters())?;
+    /// // The first torque sees x0 either way; later ones differ.
+    /// assert_eq!(a.torques[0], b.torques[0]);
+    /// assert_ne!(a.states[30], b.states[30]);
+    /// # Ok::<(), qilc::Error>(())
+    /// ```
+    pub fn with_delay(mut self, samples: usize) -> Self {
+        self.delay_samples = samples;
+        self
+    }
+
+    /// The state the servo sees at sample `t` out of the states `x(0..)` it has measured
+    /// (`seen[0] = x0`): `seen[t − d]`, or `x0` while `t < d`.
+    #[inline]
+    pub(crate) fn seen<'s, T>(&self, seen: &'s [T], t: usize) -> &'s T {
+        &seen[t.saturating_sub(self.delay_samples)]
+    }
+
     /// Check the gains are finite and non-negative and the limit is a valid box.
     pub fn validate(&self) -> Result<()> {
-        for j in 0..NQ {
-            non_negative("Kp", self.kp[j])?;
-            non_negative("Kd", self.kd[j])?;
-        }
+        per_component("Kp", false, self.kp.iter(), non_negative)?;
+        per_component("Kd", false, self.kd.iter(), non_negative)?;
         self.limit.as_ref().map_or(Ok(()), TorqueLimit::validate)
     }
 
@@ -142,20 +179,57 @@ impl<const NQ: usize> Pd<NQ> {
     }
 }
 
+/// The largest `dt·λ` of a velocity mode a sampled servo that acts on the measurement of `d`
+/// samples earlier stabilises: the roots of `z^{d+1} − z^d + κ = 0` stay inside the unit
+/// circle for `κ < 2 sin(π / (2(2d + 1)))` (2 without delay, 1 with one sample).
+pub fn delayed_servo_limit(delay: usize) -> f64 {
+    2.0 * (std::f64::consts::PI / (2.0 * (2.0 * delay as f64 + 1.0))).sin()
+}
+
+/// The velocity modes of `M⁻¹` scaled by `g^½`: the eigenvalues and eigenvectors of
+/// `diag(g)^½ M⁻¹ diag(g)^½`, the largest first.
+fn scaled_modes<const NQ: usize>(
+    inv: &nalgebra::SMatrix<f64, NQ, NQ>,
+    g: &SVector<f64, NQ>,
+) -> (f64, nalgebra::DVector<f64>) {
+    let s = g.map(f64::sqrt);
+    let a = nalgebra::DMatrix::from_fn(NQ, NQ, |i, j| s[i] * inv[(i, j)] * s[j]);
+    let eig = a.symmetric_eigen();
+    let k = eig.eigenvalues.imax();
+    (eig.eigenvalues[k], eig.eigenvectors.column(k).clone_owned())
+}
+
+/// The joints taking part in a mode (components of at least 30 % of the largest).
+fn mode_joints(v: &nalgebra::DVector<f64>) -> Vec<crate::error::JointId> {
+    let top = v.amax();
+    v.iter()
+        .enumerate()
+        .filter(|(_, c)| c.abs() >= 0.3 * top)
+        .map(|(j, _)| j.into())
+        .collect()
+}
+
 impl<const NQ: usize> Pd<NQ> {
-    /// Check that the sampled servo loop is stable along the reference. Over one sample the
-    /// velocity feedback held by the zero-order hold changes the velocity of each mode of
-    /// `M q̈ = −Kd q̇` by the factor `1 − dt·λ`, with `λ` an eigenvalue of `M⁻¹ Kd`, so
+    /// Check, at every sample of the reference, that the sampled closed loop is one the servo
+    /// stabilises and the integrator follows (refusing only what cannot work):
     ///
-    /// ```text
-    /// dt · λ_max(Kd^{1/2} M(q_d(t))⁻¹ Kd^{1/2}) < 2       at every sample t
-    /// ```
+    /// * **the servo** — over one sample the velocity feedback held by the zero-order hold
+    ///   changes each velocity mode of `M q̈ = −Kd q̇` by `1 − dt·λ`, `λ` an eigenvalue of
+    ///   `M⁻¹ Kd`, so `dt · λ_max(Kd^½ M(q_d)⁻¹ Kd^½) < 2` is needed (`M` with the model's
+    ///   armature and θ; the proportional term tightens this only by `Kp dt²/2`). This includes
+    ///   the per-joint `dt·Kd_j / M_jj < 2` and is stricter where joints are coupled. A servo
+    ///   acting on the measurement of `d` samples earlier (`delay_samples`) follows
+    ///   `v_{k+1} = v_k − κ v_{k−d}`, stable for `κ < 2 sin(π/(2(2d+1)))`
+    ///   ([`delayed_servo_limit`]: 1 for one sample). The joint friction inside the sample only
+    ///   helps and is not counted.
+    /// * **the damping and friction** — integrated inside the sample by RK4 with the model's
+    ///   sub-steps ([`Manipulator::substeps`]) of `h = dt/k`: each is stable on the fastest
+    ///   mode of `D^½ M⁻¹ D^½`, `D = diag(b + f_c/ε)` the friction's largest slope, for
+    ///   `h·λ_max < 2.785`.
     ///
-    /// is needed (`M` with the model's armature; the proportional term only tightens this by
-    /// `Kp dt²/2`, negligible at robot rates). This includes the per-joint test
-    /// `dt·Kd_j / M_jj < 2` and is stricter where joints are inertially coupled (a wrist near a
-    /// singular pose). Refuses with [`Error::UnstableServo`] at the sample of the worst ratio,
-    /// naming the joint that dominates that mode. (The Panda's vendor gain Kd₇ = 15 at
+    /// Refuses with [`Error::UnstableServo`] at the worst sample, naming the term, the mode's
+    /// joints, the number and what passes: for the servo the largest scaling of `Kd` (and the
+    /// `dt`) that would do, for the friction the `dt`. (The Panda's vendor gain Kd₇ = 15 at
     /// dt = 1 ms fails it with the URDF's inertias: M₇₇ ≈ 0.0067 kg·m².)
     ///
     /// ```
@@ -166,7 +240,7 @@ impl<const NQ: usize> Pd<NQ> {
     /// let stiff = Pd::diagonal([50.0; 2], [80.0; 2]);
     /// assert!(matches!(
     ///     stiff.check_sampled(&arm, &reference, arm.parameters()),
-    ///     Err(Error::UnstableServo { joint: 1, .. })
+    ///     Err(Error::UnstableServo { term: "servo", .. })
     /// ));
     /// # Ok::<(), qilc::Error>(())
     /// ```
@@ -180,8 +254,13 @@ impl<const NQ: usize> Pd<NQ> {
         M: Manipulator<NQ, NX>,
     {
         let dt = reference.grid().dt();
-        let sqrt_kd = nalgebra::SMatrix::<f64, NQ, NQ>::from_diagonal(&self.kd.map(f64::sqrt));
-        let mut worst = (0.0f64, 0, 0);
+        let h = dt / model.substeps(dt).max(1) as f64;
+        let slope = model.friction_slope();
+        let servo_limit = delayed_servo_limit(self.delay_samples);
+        const RK4_LIMIT: f64 = 2.785;
+        // (margin used, value, sample, mode vector) of the worst sample of each check.
+        let mut servo = (f64::NEG_INFINITY, 0.0, 0, nalgebra::DVector::zeros(NQ));
+        let mut friction = (f64::NEG_INFINITY, 0.0, 0, nalgebra::DVector::zeros(NQ));
         for t in 0..=reference.grid().len() {
             let m = model.mass_matrix(&reference.q(t), theta);
             let Some(inv) = m.cholesky().map(|c| c.inverse()) else {
@@ -190,23 +269,64 @@ impl<const NQ: usize> Pd<NQ> {
                     sample: t,
                 });
             };
-            let a = sqrt_kd * inv * sqrt_kd;
-            // Dynamic size for the eigen-solver (nalgebra's static one needs typenum bounds);
-            // this runs once per scenario, not per trial.
-            let eig = nalgebra::DMatrix::from_fn(NQ, NQ, |i, j| a[(i, j)]).symmetric_eigen();
-            let k = eig.eigenvalues.imax();
-            let ratio = dt * eig.eigenvalues[k];
-            if ratio >= worst.0 || ratio.is_nan() {
-                let joint = eig.eigenvectors.column(k).iamax();
-                worst = (ratio, joint, t);
+            let (lam, v) = scaled_modes(&inv, &self.kd);
+            let k = dt * lam;
+            if !(k / servo_limit < servo.0) {
+                servo = (k / servo_limit, k, t, v);
+            }
+            if slope.iter().any(|&d| d > 0.0) {
+                let (lam, v) = scaled_modes(&inv, &slope);
+                let k = h * lam;
+                if !(k / RK4_LIMIT < friction.0) {
+                    friction = (k / RK4_LIMIT, k, t, v);
+                }
             }
         }
-        let (ratio, joint, sample) = worst;
-        if ratio >= 2.0 || ratio.is_nan() {
+        let (margin, value, sample, v) = servo;
+        if !(margin < 1.0) {
+            let scale = 0.95 / margin;
             return Err(Error::UnstableServo {
-                joint,
+                term: if self.delay_samples == 0 {
+                    "servo"
+                } else {
+                    "delayed servo"
+                },
                 sample,
-                ratio,
+                joints: mode_joints(&v),
+                value,
+                limit: servo_limit,
+                advice: format!(
+                    "dt·λ_max(Kd^½ M⁻¹ Kd^½){}; passes with Kd scaled by ≤ {scale:.3}, or dt ≤ {:.4e} s, or the motors' armature modelled",
+                    if self.delay_samples == 0 {
+                        String::new()
+                    } else {
+                        format!(" with {} sample(s) of delay", self.delay_samples)
+                    },
+                    dt * scale
+                ),
+            });
+        }
+        let (margin, value, sample, v) = friction;
+        if !(margin < 1.0) {
+            // Which of the slope's two parts dominates the mode's joints.
+            let term = if (0..NQ)
+                .any(|j| v[j].abs() >= 0.3 * v.amax() && model.friction_slope_coulomb(j))
+            {
+                "friction"
+            } else {
+                "damping"
+            };
+            return Err(Error::UnstableServo {
+                term,
+                sample,
+                joints: mode_joints(&v),
+                value,
+                limit: RK4_LIMIT,
+                advice: format!(
+                    "h·λ_max(D^½ M⁻¹ D^½) per RK4 sub-step of h = dt/{}; passes with dt ≤ {:.4e} s at this sub-step count",
+                    model.substeps(dt).max(1),
+                    dt * 0.95 / margin
+                ),
             });
         }
         Ok(())
@@ -215,7 +335,8 @@ impl<const NQ: usize> Pd<NQ> {
 
 impl<const NQ: usize> Pd<NQ> {
     /// The torques the servo applied in a trial, reconstructed from the feed-forward `u(0..N−1)`
-    /// and the measured states `y(1..N)`: `τ(0)` from the exact `x0 = r(0)`, `τ(t)` from `y(t)`.
+    /// and the measured states `y(1..N)`: `τ(0)` from the exact `x0 = r(0)`, `τ(t)` from `y(t)`
+    /// (from `y(t − d)` with a delay, `x0` while `t ≤ d`).
     /// This is what a [`SimulatedPlant`](crate::plant::SimulatedPlant) reports, to the bit.
     ///
     /// Errors: `u` or the measurements of the wrong length or non-finite
@@ -238,15 +359,13 @@ impl<const NQ: usize> Pd<NQ> {
             });
         }
         check_finite("measured states", measured.iter())?;
+        let x0 = reference.state::<NX>(0);
         let torques: Vec<_> = u
             .iter()
             .enumerate()
             .map(|(t, ut)| {
-                let y = if t == 0 {
-                    reference.state::<NX>(0)
-                } else {
-                    measured[t - 1]
-                };
+                let s = t.saturating_sub(self.delay_samples);
+                let y = if s == 0 { x0 } else { measured[s - 1] };
                 self.applied(ut, &y, &reference.state::<NX>(t))
             })
             .collect();
@@ -274,16 +393,30 @@ pub struct StepMap<'a, M, const NQ: usize, const NX: usize> {
     model: &'a M,
     servo: &'a Pd<NQ>,
     dt: f64,
+    substeps: usize,
 }
 
 impl<'a, M, const NQ: usize, const NX: usize> StepMap<'a, M, NQ, NX>
 where
     M: Manipulator<NQ, NX>,
 {
-    /// The step map of `model` under `servo`, sampled at `dt`.
+    /// The step map of `model` under `servo`, sampled at `dt`, with the RK4 sub-steps the
+    /// model asks for at that period ([`Manipulator::substeps`]: 1 unless it has stiff
+    /// friction).
     pub fn new(model: &'a M, servo: &'a Pd<NQ>, dt: f64) -> Self {
         const { assert!(NX == 2 * NQ, "the state is [q; q̇]: NX must be 2·NQ") };
-        Self { model, servo, dt }
+        let substeps = model.substeps(dt).max(1);
+        Self {
+            model,
+            servo,
+            dt,
+            substeps,
+        }
+    }
+
+    /// The RK4 sub-steps per sample (`≥ 1`; the torque is held over all of them).
+    pub fn substeps(&self) -> usize {
+        self.substeps
     }
 
     /// The model.
@@ -314,7 +447,8 @@ where
     }
 
     /// `x(t+1) = F(x(t), u(t); θ)` with desired state `r = r(t)`: one RK4 step under the torque
-    /// `τ(t)` of the servo loop, held over the sample.
+    /// `τ(t)` of the servo loop, held over the sample. This is the map without delay (the servo
+    /// on `x(t)`); [`simulate`](Self::simulate) applies a servo's delay.
     pub fn step<D: Scalar>(
         &self,
         x: &SVector<D, NX>,
@@ -326,14 +460,34 @@ where
         self.rk4(x, &tau, theta)
     }
 
-    /// One RK4 step of the continuous dynamics under a constant torque.
+    /// One sample of the continuous dynamics under a constant torque: one classical RK4 step
+    /// of `dt`, or [`substeps`](Self::substeps) RK4 steps of `dt/k` each when the model's
+    /// friction is too stiff for one (the torque held over all of them).
     pub fn rk4<D: Scalar>(
         &self,
         x: &SVector<D, NX>,
         tau: &SVector<D, NQ>,
         theta: &[D],
     ) -> SVector<D, NX> {
-        let h = self.dt;
+        if self.substeps == 1 {
+            return self.rk4_step(x, tau, theta, self.dt);
+        }
+        let h = self.dt / self.substeps as f64;
+        let mut z = *x;
+        for _ in 0..self.substeps {
+            z = self.rk4_step(&z, tau, theta, h);
+        }
+        z
+    }
+
+    /// One classical RK4 step of length `h` under a constant torque.
+    pub(crate) fn rk4_step<D: Scalar>(
+        &self,
+        x: &SVector<D, NX>,
+        tau: &SVector<D, NQ>,
+        theta: &[D],
+        h: f64,
+    ) -> SVector<D, NX> {
         let k1 = self.derivative(x, tau, theta);
         let k2 = self.derivative(&(x + k1 * D::from(0.5 * h)), tau, theta);
         let k3 = self.derivative(&(x + k2 * D::from(0.5 * h)), tau, theta);
@@ -341,7 +495,8 @@ where
         x + (k1 + k2 * D::from(2.0) + k3 * D::from(2.0) + k4) * D::from(h / 6.0)
     }
 
-    /// Simulate one trial from `x0 = r(0)` under feed-forward `u(0..N−1)` with parameters `θ`.
+    /// Simulate one trial from `x0 = r(0)` under feed-forward `u(0..N−1)` with parameters `θ`
+    /// (the servo on `x(t − d)` with a delay, [`Pd::with_delay`]).
     ///
     /// Errors: `u` of the wrong length or non-finite ([`Error::LengthMismatch`],
     /// [`Error::NonFiniteInput`]); a state that goes non-finite
@@ -361,7 +516,7 @@ where
         states.push(x);
         for (t, ut) in u.iter().enumerate() {
             let r = reference.state::<NX>(t);
-            let tau = self.servo.applied(ut, &x, &r);
+            let tau = self.servo.applied(ut, self.servo.seen(&states, t), &r);
             x = self.rk4(&x, &tau, theta);
             if x.iter().any(|v| !v.is_finite()) {
                 return Err(Error::SimulationDiverged {

@@ -121,7 +121,10 @@ pub fn input_digest(u: &[Vec<f64>]) -> String {
 
 /// The first `(sample, joint, a, b)` where two inputs differ (`a` from `expected`), if any;
 /// a missing sample or joint reads as NaN.
-fn first_difference(expected: &[Vec<f64>], found: &[Vec<f64>]) -> Option<(usize, usize, f64, f64)> {
+fn first_difference(
+    expected: &[Vec<f64>],
+    found: &[Vec<f64>],
+) -> Option<(usize, crate::error::JointId, f64, f64)> {
     let rows = expected.len().max(found.len());
     (0..rows).find_map(|t| {
         let (a, b) = (expected.get(t), found.get(t));
@@ -129,7 +132,7 @@ fn first_difference(expected: &[Vec<f64>], found: &[Vec<f64>]) -> Option<(usize,
         (0..width).find_map(|j| {
             let x = a.and_then(|r| r.get(j)).copied().unwrap_or(f64::NAN);
             let y = b.and_then(|r| r.get(j)).copied().unwrap_or(f64::NAN);
-            (x.to_bits() != y.to_bits()).then_some((t, j + 1, x, y))
+            (x.to_bits() != y.to_bits()).then_some((t, j.into(), x, y))
         })
     })
 }
@@ -293,11 +296,15 @@ impl<'s> Stepper<'s> {
         let first = emitted
             .filter(|e| input_digest(e) == state.input_digest)
             .and_then(|e| first_difference(e, u));
-        Err(Error::InputMismatch {
+        let e = Error::InputMismatch {
             trial: state.trial,
             expected: state.input_digest.clone(),
             found,
             first_difference: first,
+        };
+        Err(match self.scenario.joint_names() {
+            Ok(names) => e.with_joint_names(&names),
+            Err(_) => e,
         })
     }
 

@@ -15,13 +15,31 @@ use crate::error::{Error, Result};
 use crate::model::Manipulator;
 use crate::reference::{Reference, join, split};
 
-/// The per-step Jacobians `A_t`, `B_t`, `t = 0..N−1`, of the step map along one trial.
+/// The per-step Jacobians `A_t`, `B_t`, `t = 0..N−1`, of the step map along one trial, and,
+/// for a servo that acts on a delayed measurement, `D_t`:
+///
+/// ```text
+/// δx(t+1) = A_t δx(t) + D_t δx(t−d) + B_t δu(t),   δx(s) = 0 for s ≤ 0
+/// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct Linearization<const NQ: usize, const NX: usize> {
-    /// `A_t = ∂F/∂x (x̄(t), u(t))`.
+    /// `A_t = ∂F/∂x(t) (x̄(t), u(t))` (without delay: the servo's feedback included).
     pub a: Vec<SMatrix<f64, NX, NX>>,
     /// `B_t = ∂F/∂u (x̄(t), u(t))`.
     pub b: Vec<SMatrix<f64, NX, NQ>>,
+    /// The servo's feedback through the measurement `d` samples old; `None` without delay.
+    pub delayed: Option<DelayedFeedback<NX>>,
+}
+
+/// `D_t = ∂F/∂x(t−d)`: the servo's feedback `−∂x⁺/∂τ diag(s) [Kp Kd]` through a measurement
+/// `d` samples old (docs/design.md#actuator-delay). `D_t = 0` for `t < d`, where the servo
+/// sees the fixed `x0`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DelayedFeedback<const NX: usize> {
+    /// The delay `d ≥ 1` in samples.
+    pub samples: usize,
+    /// `D_t`, `t = 0..N−1`.
+    pub d: Vec<SMatrix<f64, NX, NX>>,
 }
 
 /// The lifted (stacked) sensitivities of one trial: `δq = G δu`, `δq̇ = H δu`, each
@@ -114,14 +132,43 @@ where
             Some(l) => l.clip(&cmd),
             None => cmd,
         };
-        let Some(stages) = self.rk4_stages(x, &tau, theta) else {
+        let Some((ax, au)) = self.rk4_jacobians(x, &tau, theta, None) else {
             return (
                 SMatrix::from_element(f64::NAN),
                 SMatrix::from_element(f64::NAN),
             );
         };
-        let (ax, au) = self.combine_stages(&stages);
         through_servo(servo, &slope, &ax, &au)
+    }
+
+    /// `(A, D, B)` at one sample of a servo acting on the measurement `x_seen` of `d` samples
+    /// earlier: `x⁺ = RK4(x, sat(u + Kp(q_d − q_seen) + Kd(q̇_d − q̇_seen)))`, so
+    /// `A = ∂x⁺/∂x` (no feedback), `D = ∂x⁺/∂τ · ∂τ/∂x_seen = −∂x⁺/∂τ diag(s)[Kp Kd]`,
+    /// `B = ∂x⁺/∂τ diag(s)`. NaN matrices where a mass matrix is not positive definite.
+    pub fn jacobians_delayed(
+        &self,
+        x: &SVector<f64, NX>,
+        x_seen: &SVector<f64, NX>,
+        u: &SVector<f64, NQ>,
+        r: &SVector<f64, NX>,
+        theta: &[f64],
+    ) -> (
+        SMatrix<f64, NX, NX>,
+        SMatrix<f64, NX, NX>,
+        SMatrix<f64, NX, NQ>,
+    ) {
+        let servo = self.servo();
+        let (cmd, slope) = servo.command_and_slope(u, x_seen, r);
+        let tau = match &servo.limit {
+            Some(l) => l.clip(&cmd),
+            None => cmd,
+        };
+        let Some((ax, au)) = self.rk4_jacobians(x, &tau, theta, None) else {
+            let nan = SMatrix::from_element(f64::NAN);
+            return (nan, nan, SMatrix::from_element(f64::NAN));
+        };
+        let (with_feedback, b) = through_servo(servo, &slope, &ax, &au);
+        (ax, with_feedback - ax, b)
     }
 
     /// The derivatives of one RK4 step under a torque held constant over the sample,
@@ -143,11 +190,42 @@ where
         theta: &[f64],
         d_theta: Option<&mut [SVector<f64, NX>]>,
     ) -> Option<(SMatrix<f64, NX, NX>, SMatrix<f64, NX, NQ>)> {
-        let stages = self.rk4_stages(x, tau, theta)?;
-        if let Some(out) = d_theta {
-            self.parameter_chain(&stages, theta, out)?;
+        let k = self.substeps();
+        if k == 1 {
+            let h = self.dt();
+            let stages = self.rk4_stages(x, tau, theta, h)?;
+            if let Some(out) = d_theta {
+                self.parameter_chain(&stages, theta, out, h)?;
+            }
+            return Some(self.combine_stages(&stages, h));
         }
-        Some(self.combine_stages(&stages))
+        // Sub-steps: the chain rule through each, `J ← J_sub J`, `J_τ ← J_sub J_τ + J_τ,sub`,
+        // `J_θ ← J_sub J_θ + J_θ,sub`, along the sub-steps' own states.
+        let h = self.dt() / k as f64;
+        let np = theta.len();
+        let mut z = *x;
+        let mut jx = SMatrix::<f64, NX, NX>::identity();
+        let mut ju = SMatrix::<f64, NX, NQ>::zeros();
+        let mut d_theta = d_theta;
+        if let Some(out) = d_theta.as_deref_mut() {
+            out.iter_mut().for_each(|c| *c = SVector::zeros());
+        }
+        with_columns::<NX, _>(np, |sub_theta| {
+            for _ in 0..k {
+                let stages = self.rk4_stages(&z, tau, theta, h)?;
+                let (ax, au) = self.combine_stages(&stages, h);
+                if let Some(out) = d_theta.as_deref_mut() {
+                    self.parameter_chain(&stages, theta, sub_theta, h)?;
+                    for (total, sub) in out.iter_mut().zip(sub_theta.iter()) {
+                        *total = ax * *total + sub;
+                    }
+                }
+                jx = ax * jx;
+                ju = ax * ju + au;
+                z = self.rk4_step(&z, tau, theta, h);
+            }
+            Some((jx, ju))
+        })
     }
 
     /// The four RK4 stages of [`jacobians`](Self::jacobians): each stage's state, its
@@ -157,8 +235,8 @@ where
         x: &SVector<f64, NX>,
         tau: &SVector<f64, NQ>,
         theta: &[f64],
+        h: f64,
     ) -> Option<[Stage<NQ, NX>; 4]> {
-        let h = self.dt();
         let model = self.model();
         // One stage: its state derivative k and (dk/dx, dk/dτ) given (dX/dx, dX/dτ).
         let stage = |xs: SVector<f64, NX>,
@@ -212,8 +290,9 @@ where
     fn combine_stages(
         &self,
         [s1, s2, s3, s4]: &[Stage<NQ, NX>; 4],
+        h: f64,
     ) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NQ>) {
-        let w = self.dt() / 6.0;
+        let w = h / 6.0;
         let eye = SMatrix::<f64, NX, NX>::identity();
         let ax = eye + (s1.kx + (s2.kx + s3.kx) * 2.0 + s4.kx) * w;
         let au = (s1.ku + (s2.ku + s3.ku) * 2.0 + s4.ku) * w;
@@ -226,8 +305,8 @@ where
         stages: &[Stage<NQ, NX>; 4],
         theta: &[f64],
         out: &mut [SVector<f64, NX>],
+        h: f64,
     ) -> Option<()> {
-        let h = self.dt();
         let model = self.model();
         let np = theta.len();
         if out.len() != np {
@@ -353,24 +432,57 @@ where
         }
         crate::error::check_finite("linearization trajectory x̄", states[..n].iter())?;
         use rayon::prelude::*;
-        let pairs: Vec<_> = (0..n)
+        let delay = self.servo().delay_samples;
+        let not_pd = |t| Error::NotPositiveDefinite {
+            what: "mass matrix M(q) along the linearization trajectory",
+            sample: t,
+        };
+        let finite = |m: &[f64]| m.iter().all(|v| v.is_finite());
+        if delay == 0 {
+            let pairs: Vec<_> = (0..n)
+                .into_par_iter()
+                .with_min_len(64)
+                .map(|t| self.jacobians(&states[t], &u[t], &reference.state(t), theta))
+                .collect();
+            let (a, b): (Vec<_>, Vec<_>) = pairs.into_iter().unzip();
+            if let Some(t) = (0..n).find(|&t| !finite(a[t].as_slice()) || !finite(b[t].as_slice()))
+            {
+                return Err(not_pd(t));
+            }
+            return Ok(Linearization::new(a, b));
+        }
+        // The servo at t saw x̄(t − d) (x0 for t < d, which no input moves: D_t = 0 there).
+        let triples: Vec<_> = (0..n)
             .into_par_iter()
             .with_min_len(64)
-            .map(|t| self.jacobians(&states[t], &u[t], &reference.state(t), theta))
+            .map(|t| {
+                let seen = &states[t.saturating_sub(delay)];
+                let (a, d, b) =
+                    self.jacobians_delayed(&states[t], seen, &u[t], &reference.state(t), theta);
+                (a, if t < delay { SMatrix::zeros() } else { d }, b)
+            })
             .collect();
-        let (a, b): (Vec<_>, Vec<_>) = pairs.into_iter().unzip();
-        if let Some(t) = (0..n).find(|&t| a[t].iter().chain(b[t].iter()).any(|v| !v.is_finite())) {
-            return Err(Error::NotPositiveDefinite {
-                what: "mass matrix M(q) along the linearization trajectory",
-                sample: t,
-            });
+        let mut a = Vec::with_capacity(n);
+        let mut d = Vec::with_capacity(n);
+        let mut b = Vec::with_capacity(n);
+        for (t, (at, dt, bt)) in triples.into_iter().enumerate() {
+            if !finite(at.as_slice()) || !finite(dt.as_slice()) || !finite(bt.as_slice()) {
+                return Err(not_pd(t));
+            }
+            a.push(at);
+            d.push(dt);
+            b.push(bt);
         }
-        Ok(Linearization { a, b })
+        Ok(Linearization {
+            a,
+            b,
+            delayed: Some(DelayedFeedback { samples: delay, d }),
+        })
     }
 
     /// Finite-difference lifted sensitivities: perturb each input sample by `±h`, re-simulate
-    /// from that sample on, difference the outputs. `O(N²)` simulated steps per joint; a
-    /// reference for tests and benchmarks only.
+    /// the trial, difference the outputs. `O(N²)` simulated steps per joint; a reference for
+    /// tests and benchmarks only.
     pub fn lifted_fd(
         &self,
         reference: &Reference<NQ>,
@@ -378,31 +490,21 @@ where
         theta: &[f64],
         h: f64,
     ) -> Result<Lifted> {
-        let nominal = self.simulate(reference, u, theta)?;
+        self.simulate(reference, u, theta)?;
         let n = u.len();
         let mut g = DMatrix::zeros(n * NQ, n * NQ);
         let mut hv = DMatrix::zeros(n * NQ, n * NQ);
-        let run_from = |j: usize, uj: SVector<f64, NQ>| {
-            let mut out = Vec::with_capacity(n - j);
-            let mut x = nominal.states[j];
-            x = self.step(&x, &uj, &reference.state(j), theta);
-            out.push(x);
-            for (t, ut) in u.iter().enumerate().skip(j + 1) {
-                x = self.step(&x, ut, &reference.state(t), theta);
-                out.push(x);
-            }
-            out
+        // The whole trial re-simulated (with a delayed servo the step is not Markov in x).
+        let run = |j: usize, c: usize, delta: f64| -> Result<Vec<SVector<f64, NX>>> {
+            let mut up = u.to_vec();
+            up[j][c] += delta;
+            Ok(self.simulate(reference, &up, theta)?.states)
         };
         for j in 0..n {
             for c in 0..NQ {
-                let mut up = u[j];
-                up[c] += h;
-                let mut um = u[j];
-                um[c] -= h;
-                let (xp, xm) = (run_from(j, up), run_from(j, um));
-                for (k, (p, m)) in xp.iter().zip(&xm).enumerate() {
-                    let i = j + 1 + k; // output sample
-                    let d = (p - m) / (2.0 * h);
+                let (xp, xm) = (run(j, c, h)?, run(j, c, -h)?);
+                for i in (j + 1)..=n {
+                    let d = (xp[i] - xm[i]) / (2.0 * h);
                     for r in 0..NQ {
                         g[((i - 1) * NQ + r, j * NQ + c)] = d[r];
                         hv[((i - 1) * NQ + r, j * NQ + c)] = d[NQ + r];
@@ -415,6 +517,32 @@ where
 }
 
 impl<const NQ: usize, const NX: usize> Linearization<NQ, NX> {
+    /// The linearization of a servo without delay from its `A_t`, `B_t`.
+    pub fn new(a: Vec<SMatrix<f64, NX, NX>>, b: Vec<SMatrix<f64, NX, NQ>>) -> Self {
+        Self {
+            a,
+            b,
+            delayed: None,
+        }
+    }
+
+    /// The delay `d` of the servo's feedback (0 without).
+    pub fn delay(&self) -> usize {
+        self.delayed.as_ref().map_or(0, |d| d.samples)
+    }
+
+    /// `Ok` without delay; else [`Error::DelayNotSupported`] naming `what`, for the algorithms
+    /// that assume `δx(t+1) = A_t δx(t) + B_t δu(t)`.
+    pub fn require_undelayed(&self, what: &'static str) -> Result<()> {
+        match &self.delayed {
+            None => Ok(()),
+            Some(d) => Err(Error::DelayNotSupported {
+                what,
+                delay: d.samples,
+            }),
+        }
+    }
+
     /// Number of samples `N`.
     pub fn len(&self) -> usize {
         self.a.len()
@@ -425,8 +553,68 @@ impl<const NQ: usize, const NX: usize> Linearization<NQ, NX> {
         self.a.is_empty()
     }
 
+    /// The response of the linearized system to an input change, `V Δu`: one forward pass
+    /// `δx(t+1) = A_t δx(t) (+ D_t δx(t−d)) + B_t Δu(t)`, `δx(s) = 0` for `s ≤ 0`, returning
+    /// `δx(1..N)` (per sample `[δq; δq̇]`: the rows of `G` and `H` interleaved). `O(N)`, no
+    /// lifted matrix.
+    ///
+    /// ```
+    /// use nalgebra::{SMatrix, SVector};
+    /// use qilc::linearize::Linearization;
+    /// let lin = Linearization::<1, 2>::new(
+    ///     vec![SMatrix::identity(); 3],
+    ///     vec![SMatrix::from([[0.0, 1.0]]); 3],
+    /// );
+    /// let x = lin.response(&[SVector::from([1.0]); 3]);
+    /// assert_eq!(x[2], SVector::from([0.0, 3.0]));
+    /// ```
+    pub fn response(&self, du: &[SVector<f64, NQ>]) -> Vec<SVector<f64, NX>> {
+        let n = self.len().min(du.len());
+        // out[t − 1] = δx(t).
+        let mut out: Vec<SVector<f64, NX>> = Vec::with_capacity(n);
+        let mut x = SVector::<f64, NX>::zeros();
+        for (t, d) in du.iter().enumerate().take(n) {
+            let mut next = self.a[t] * x + self.b[t] * d;
+            if let Some(dl) = &self.delayed
+                && t > dl.samples
+            {
+                next += dl.d[t] * out[t - dl.samples - 1];
+            }
+            x = next;
+            out.push(x);
+        }
+        out
+    }
+
+    /// The adjoint of [`response`](Self::response), `Vᵀ y` for `y(1..N)` (per sample
+    /// `[y_q; y_q̇]`): `Gᵀ y_q + Hᵀ y_q̇` by one backward pass with the costate
+    /// `λ(t) = y(t) + A_tᵀ λ(t+1) (+ D_{t+d}ᵀ λ(t+d+1))`, `(Vᵀy)(t) = B_tᵀ λ(t+1)`. `O(N)`, no
+    /// lifted matrix.
+    pub fn adjoint_response(&self, y: &[SVector<f64, NX>]) -> Vec<SVector<f64, NQ>> {
+        let n = self.len().min(y.len());
+        let mut out = vec![SVector::<f64, NQ>::zeros(); n];
+        // lam[t] is the costate of δx(t), t = 1..N (lam[0] unused); lam[N + 1..] = 0.
+        let mut lam = vec![SVector::<f64, NX>::zeros(); n + 2];
+        for t in (0..n).rev() {
+            // λ(t+1) = y(t+1) + A_{t+1}ᵀ λ(t+2) + D_{t+1+d}ᵀ λ(t+2+d).
+            let s = t + 1;
+            let mut l = y[t];
+            if s < n {
+                l += self.a[s].tr_mul(&lam[s + 1]);
+            }
+            if let Some(dl) = &self.delayed
+                && s + dl.samples < n
+            {
+                l += dl.d[s + dl.samples].tr_mul(&lam[s + dl.samples + 1]);
+            }
+            lam[s] = l;
+            out[t] = self.b[t].tr_mul(&lam[s]);
+        }
+        out
+    }
+
     /// The lifted `G` and `H` by forward column propagation:
-    /// `S ← B_j; for i = j+1..N: block(i, j) = C S; S ← A_i S`. `O(N²)` small products and
+    /// `S_{j+1} ← B_j; for i = j+1..N: block(i, j) = C S_i; S_{i+1} ← A_i S_i (+ D_i S_{i−d})`. `O(N²)` small products and
     /// `2 (N·NQ)²` numbers of memory: refused with [`Error::OutOfMemory`] beyond the budget
     /// ([`crate::memory`]) before allocating.
     pub fn lifted(&self) -> Result<Lifted> {
@@ -438,9 +626,13 @@ impl<const NQ: usize, const NX: usize> Linearization<NQ, NX> {
         )?;
         let mut g = DMatrix::zeros(n * NQ, n * NQ);
         let mut h = DMatrix::zeros(n * NQ, n * NQ);
+        let mut column = vec![SMatrix::<f64, NX, NQ>::zeros(); n + 1];
         for j in 0..n {
-            let mut s = self.b[j];
+            // column[i] = ∂x(i)/∂u(j): zero up to j, B_j at j + 1, then the recursion.
+            column[..=j].iter_mut().for_each(|c| *c = SMatrix::zeros());
+            column[j + 1] = self.b[j];
             for i in (j + 1)..=n {
+                let s = column[i];
                 for c in 0..NQ {
                     for r in 0..NQ {
                         g[((i - 1) * NQ + r, j * NQ + c)] = s[(r, c)];
@@ -448,7 +640,13 @@ impl<const NQ: usize, const NX: usize> Linearization<NQ, NX> {
                     }
                 }
                 if i < n {
-                    s = self.a[i] * s;
+                    let mut next = self.a[i] * s;
+                    if let Some(dl) = &self.delayed
+                        && i >= dl.samples
+                    {
+                        next += dl.d[i] * column[i - dl.samples];
+                    }
+                    column[i + 1] = next;
                 }
             }
         }

@@ -38,7 +38,8 @@ pub trait Plant<const NQ: usize, const NX: usize> {
 ///
 /// As on a real robot, the servo loop acts on the *measured* state: at sample `t ≥ 1` the
 /// applied torque is `τ(t) = sat(u(t) + Kp(q_d − y_q(t)) + Kd(q̇_d − y_q̇(t)))`, so sensor noise
-/// enters the loop (at `t = 0` it sees the exact `x0`). The reported torques are therefore a
+/// enters the loop (at `t = 0` it sees the exact `x0`); a servo with a delay
+/// ([`Pd::with_delay`]) uses `y(t − d)` instead, `x0` while `t ≤ d`. The reported torques are therefore a
 /// function of `u` and the measurements alone ([`Pd::torques_from_measurements`]), which is what
 /// a learner on hardware can reconstruct.
 ///
@@ -78,9 +79,7 @@ where
 
     /// Gaussian measurement noise with standard deviation `sigma[i]` on state `i`.
     pub fn measurement_noise(mut self, sigma: [f64; NX]) -> Result<Self> {
-        for s in sigma {
-            non_negative("measurement noise σ", s)?;
-        }
+        crate::error::per_component("measurement noise σ", true, sigma.iter(), non_negative)?;
         self.noise = Some(SVector::from(sigma));
         Ok(self)
     }
@@ -112,13 +111,17 @@ where
         let map = StepMap::new(&self.model, &self.servo, reference.grid().dt());
         let theta = self.model.parameters();
         let mut x = reference.state::<NX>(0);
-        // The servo sees the exact x0 at t = 0 (identical initial condition), then the sensor.
-        let mut y = x;
+        // The servo sees the exact x0 at t = 0 (identical initial condition), then the sensor:
+        // seen[s] = y(s), seen[0] = x0; with a delay it acts on y(t − d).
+        let mut seen = Vec::with_capacity(n + 1);
+        seen.push(x);
         let mut truth = Vec::with_capacity(n);
         let mut measured = Vec::with_capacity(n);
         let mut torques = Vec::with_capacity(n);
         for (t, ut) in u.iter().enumerate() {
-            let tau = self.servo.applied(ut, &y, &reference.state::<NX>(t));
+            let tau = self
+                .servo
+                .applied(ut, self.servo.seen(&seen, t), &reference.state::<NX>(t));
             x = map.rk4(&x, &tau, theta);
             if x.iter().any(|v| !v.is_finite()) {
                 return Err(Error::SimulationDiverged {
@@ -126,7 +129,7 @@ where
                     sample: t + 1,
                 });
             }
-            y = match &self.noise {
+            let y = match &self.noise {
                 None => x,
                 Some(sigma) => {
                     x + SVector::<f64, NX>::from_fn(|i, _| {
@@ -138,6 +141,7 @@ where
             torques.push(tau);
             truth.push(x);
             measured.push(y);
+            seen.push(y);
         }
         Ok(TrialData {
             measured,

@@ -22,10 +22,10 @@ fn tight(method: Method) -> Settings {
 /// One joint, `q(t+1) = a q(t) + b u(t)`, `q̇(t+1) = c u(t)`: `G` is the lower-triangular
 /// Toeplitz matrix `G_ij = b a^{i−j}`, `H = c I`.
 fn lti1(n: usize, a: f64, b: f64, c: f64) -> Linearization<1, 2> {
-    Linearization {
-        a: vec![SMatrix::<f64, 2, 2>::new(a, 0.0, 0.0, 0.0); n],
-        b: vec![SMatrix::<f64, 2, 1>::new(b, c); n],
-    }
+    Linearization::new(
+        vec![SMatrix::<f64, 2, 2>::new(a, 0.0, 0.0, 0.0); n],
+        vec![SMatrix::<f64, 2, 1>::new(b, c); n],
+    )
 }
 
 fn toeplitz(n: usize, a: f64, b: f64) -> DMatrix<f64> {
@@ -804,10 +804,7 @@ fn bad_input_gives_typed_errors() {
             ..
         })
     ));
-    let empty = Linearization::<2, 4> {
-        a: vec![],
-        b: vec![],
-    };
+    let empty = Linearization::<2, 4>::new(vec![], vec![]);
     assert!(matches!(
         Analyzer::new(&empty, Law::Improved, w, s),
         Err(Error::InvalidParameter { name: "N", .. })
@@ -1152,11 +1149,15 @@ fn scenario_analysis_bad_input_gives_typed_errors() {
         other => panic!("{other:?}"),
     }
     match with("box_percent = -10.0") {
-        Err(Error::ScenarioInvalid { field, .. }) => assert_eq!(field, "analysis.box_percent"),
+        Err(e) if e.scenario_field().is_some() => {
+            assert_eq!(e.scenario_field(), Some("analysis.box_percent"), "{e}")
+        }
         other => panic!("{other:?}"),
     }
     match with("min = [0.1]") {
-        Err(Error::ScenarioInvalid { field, .. }) => assert_eq!(field, "analysis.max"),
+        Err(e) if e.scenario_field().is_some() => {
+            assert_eq!(e.scenario_field(), Some("analysis.max"), "{e}")
+        }
         other => panic!("{other:?}"),
     }
     assert!(matches!(

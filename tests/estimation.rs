@@ -4,6 +4,7 @@
 //! the reproduce studies' claims, and typed errors for bad input.
 
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
+use qilc::error::JointId;
 use qilc::estimate::{
     Ekf, Gaussian, GaussianFilter, InputModel, JointEstimator, JointProcess, JointSettings, Output,
     Parameterisation, Process, StateSpace, Ukf, chi2_average_band, chi2_quantile, nees, rts_smooth,
@@ -958,7 +959,12 @@ fn bad_noise_covariances_and_settings_are_rejected() {
     s.measurement_std[2] = 0.0;
     assert!(matches!(
         JointEstimator::<Ukf, 2, 4>::new(Ukf::new(), &[1.0, 1.0], &[1.0, 1.0], s.clone()),
-        Err(Error::InvalidParameter { .. })
+        Err(Error::InvalidComponent {
+            name: "measurement noise σ",
+            component: JointId { index: 2, .. },
+            state: true,
+            ..
+        })
     ));
     let s = JointSettings::<4>::new([DEG; 4]);
     assert!(
@@ -995,7 +1001,7 @@ fn non_finite_measurements_are_rejected() {
         Error::NonFiniteInput {
             what: "measured states",
             sample: 17,
-            component: 2
+            component: 2.into()
         }
     );
     assert_eq!(ukf.theta(), before, "belief unchanged on error");
@@ -1005,7 +1011,7 @@ fn non_finite_measurements_are_rejected() {
         Ekf::new().run(&model, &p0, &columns(&ys)),
         Err(Error::NonFiniteInput {
             sample: 2,
-            component: 1,
+            component: JointId { index: 1, .. },
             ..
         })
     ));

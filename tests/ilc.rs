@@ -5,6 +5,7 @@ mod common;
 
 use common::{Lti, arm_setup, random_ltv, rel_diff, rng};
 use nalgebra::SVector;
+use qilc::error::JointId;
 use qilc::prelude::*;
 
 fn flat(du: &[SVector<f64, 2>]) -> Vec<f64> {
@@ -55,9 +56,7 @@ fn dense_and_riccati_agree_on_the_arm() {
     let e: Vec<SVector<f64, 4>> = (1..=120)
         .map(|t| reference.state::<4>(t) - traj_state(&truth, t))
         .collect();
-    let lin = map
-        .linearize(&reference, &truth.states, &u, theta)
-        .unwrap();
+    let lin = map.linearize(&reference, &truth.states, &u, theta).unwrap();
     for weights in [
         Weights::diagonal(1000.0, 0.0, 1.0),
         Weights::diagonal(1000.0, 200.0, 1.0),
@@ -220,7 +219,7 @@ fn bad_input_is_an_error_not_a_panic() {
         Reference::from_samples(&grid, q, vec![SVector::zeros(); 21]),
         Err(Error::NonFiniteInput {
             sample: 7,
-            component: 1,
+            component: JointId { index: 1, .. },
             ..
         })
     ));
@@ -278,7 +277,7 @@ fn bad_input_is_an_error_not_a_panic() {
         match err {
             Error::InvalidWeight {
                 name: n, joint: j, ..
-            } => assert_eq!((n, j), (name, joint)),
+            } => assert_eq!((n, j.index), (name, joint)),
             other => panic!("expected InvalidWeight, got {other}"),
         }
     }
@@ -301,7 +300,11 @@ fn bad_input_is_an_error_not_a_panic() {
             QIlc::improved(Weights::diagonal(1.0, 1.0, 1.0))
         )
         .run(&mut plant),
-        Err(Error::InvalidParameter { name: "Kp", .. })
+        Err(Error::InvalidComponent {
+            name: "Kp",
+            component: JointId { index: 0, .. },
+            ..
+        })
     ));
 
     // Non-finite feed-forward.
@@ -311,7 +314,7 @@ fn bad_input_is_an_error_not_a_panic() {
         map.simulate(&reference, &u, arm.parameters()),
         Err(Error::NonFiniteInput {
             sample: 3,
-            component: 0,
+            component: JointId { index: 0, .. },
             ..
         })
     ));

@@ -5,6 +5,7 @@
 
 use clarabel::solver::SolverStatus;
 use nalgebra::{SMatrix, SVector};
+use qilc::error::JointId;
 use qilc::ilc::{Constraints, Interval, Ipm, IpmSettings, IpmStatus, Qp, QpSettings};
 use qilc::prelude::*;
 use rand::rngs::StdRng;
@@ -42,7 +43,7 @@ fn random_case<const NQ: usize, const NX: usize>(seed: u64, n: usize) -> Case<NQ
     let kp: [f64; NQ] = std::array::from_fn(|_| 1.0 + r(1.0).abs() * 2.0);
     let kd: [f64; NQ] = std::array::from_fn(|_| 0.2 + r(0.3).abs());
     Case {
-        lin: Linearization { a, b },
+        lin: Linearization::new(a, b),
         e,
         u,
         tau,
@@ -584,7 +585,10 @@ fn bad_input_is_a_typed_error() {
     ));
     assert!(matches!(
         Ipm::new(Constraints::<2>::new().torque_rate([1.0, 0.0], 0.01)),
-        Err(Error::InvalidConstraint { joint: 1, .. })
+        Err(Error::InvalidConstraint {
+            joint: JointId { index: 1, .. },
+            ..
+        })
     ));
     // Bad fallback settings surface when the fallback runs.
     let ipm = Ipm::new(c)

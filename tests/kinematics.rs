@@ -9,6 +9,7 @@ mod common;
 use common::{rng, uniform};
 use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector3};
 use qilc::Error;
+use qilc::error::JointId;
 use qilc::error::UrdfProblem;
 use qilc::model::serial::{Frame, IkSettings, JointKind, Pose, SerialChain, TaskMask};
 use rand::rngs::StdRng;
@@ -530,7 +531,7 @@ fn a_joint_limit_in_the_way_is_named() {
         } => {
             assert!(residual_mm > 50.0, "{residual_mm}");
             assert_eq!(residual_deg, 0.0); // orientation not controlled
-            assert_eq!(limiting_joint, Some((3, "elbow_flex".to_string())));
+            assert_eq!(limiting_joint, Some(JointId::named(2, "elbow_flex")));
         }
         other => panic!("{other:?}"),
     }
@@ -548,7 +549,7 @@ fn a_joint_limit_in_the_way_is_named() {
             ..
         }) => {
             assert!(residual_mm > 1.0, "{residual_mm}");
-            assert_eq!(limiting_joint, Some((4, "panda_joint4".to_string())));
+            assert_eq!(limiting_joint, Some(JointId::named(3, "panda_joint4")));
         }
         other => panic!("{other:?}"),
     }
@@ -698,7 +699,7 @@ fn bad_settings_seeds_and_poses_are_refused() {
         chain.inverse_kinematics(&frame, &target, &nan, &IkSettings::default()),
         Err(Error::NonFiniteInput {
             what: "IK seed q0",
-            component: 4,
+            component: JointId { index: 4, .. },
             ..
         })
     ));

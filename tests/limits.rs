@@ -183,7 +183,7 @@ fn scenario(
                 .into(),
             );
             if robot == Robot::TwoLinkUrdf {
-                s.robot.parameters = Some(qilc::scenario::ParameterKind::LinkMasses);
+                s.robot.parameters = Some(qilc::scenario::ParameterKind::LinkMasses.into());
                 s.robot.payload = None;
                 s.nominal.payload = None;
                 s.nominal.masses = Some(vec![1.2, 0.8]);

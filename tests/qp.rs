@@ -4,6 +4,7 @@
 
 use clarabel::solver::SolverStatus;
 use nalgebra::{SMatrix, SVector};
+use qilc::error::JointId;
 use qilc::ilc::{CondensedQp, Constraints, Interval, Qp, QpData, QpSolution};
 use qilc::prelude::*;
 use rand::rngs::StdRng;
@@ -34,7 +35,7 @@ fn random_case(seed: u64, n: usize) -> Case {
     let tau = (0..n).map(|_| V2::from_fn(|_, _| r(2.0))).collect();
     let xbar = (0..n).map(|_| V4::from_fn(|_, _| r(1.0))).collect();
     Case {
-        lin: Linearization { a, b },
+        lin: Linearization::new(a, b),
         e,
         u,
         tau,
@@ -345,19 +346,31 @@ fn malformed_constraints_are_rejected_before_solving() {
     let bad = |c: Constraints<2>| Qp::new(c).err();
     assert!(matches!(
         bad(Constraints::new().feedforward(Interval::new([1.0, -1.0], [0.0, 1.0]))),
-        Some(Error::InvalidConstraint { joint: 0, .. })
+        Some(Error::InvalidConstraint {
+            joint: JointId { index: 0, .. },
+            ..
+        })
     ));
     assert!(matches!(
         bad(Constraints::new().applied_torque(Interval::new([-1.0, f64::NAN], [1.0, 1.0]))),
-        Some(Error::InvalidConstraint { joint: 1, .. })
+        Some(Error::InvalidConstraint {
+            joint: JointId { index: 1, .. },
+            ..
+        })
     ));
     assert!(matches!(
         bad(Constraints::new().torque_rate([1.0, -2.0], 0.01)),
-        Some(Error::InvalidConstraint { joint: 1, .. })
+        Some(Error::InvalidConstraint {
+            joint: JointId { index: 1, .. },
+            ..
+        })
     ));
     assert!(matches!(
         bad(Constraints::new().torque_rate([1.0, 0.0], 0.01)),
-        Some(Error::InvalidConstraint { joint: 1, .. })
+        Some(Error::InvalidConstraint {
+            joint: JointId { index: 1, .. },
+            ..
+        })
     ));
     assert!(matches!(
         bad(Constraints::new().torque_rate([1.0, 1.0], 0.0)),
@@ -365,7 +378,10 @@ fn malformed_constraints_are_rejected_before_solving() {
     ));
     assert!(matches!(
         bad(Constraints::new().joint_velocities(Interval::new([2.0, 0.0], [2.0, 1.0]))),
-        Some(Error::InvalidConstraint { joint: 0, .. })
+        Some(Error::InvalidConstraint {
+            joint: JointId { index: 0, .. },
+            ..
+        })
     ));
     // Feed-forward and applied boxes that do not overlap: nothing meets t = 0.
     assert!(matches!(
@@ -373,7 +389,7 @@ fn malformed_constraints_are_rejected_before_solving() {
             .feedforward(Interval::new([0.0, 5.0], [1.0, 6.0]))
             .applied_torque(Interval::new([-1.0, -1.0], [1.0, 1.0]))),
         Some(Error::InfeasibleConstraints {
-            joint: 1,
+            joint: JointId { index: 1, .. },
             sample: 0,
             ..
         })
@@ -385,7 +401,7 @@ fn malformed_constraints_are_rejected_before_solving() {
     assert!(matches!(
         c.check_hold(&hold),
         Err(Error::InfeasibleConstraints {
-            joint: 1,
+            joint: JointId { index: 1, .. },
             sample: 0,
             ..
         })
@@ -394,7 +410,7 @@ fn malformed_constraints_are_rejected_before_solving() {
     assert!(matches!(
         c.check_hold(&hold),
         Err(Error::InfeasibleConstraints {
-            joint: 0,
+            joint: JointId { index: 0, .. },
             sample: 0,
             ..
         })

@@ -36,9 +36,9 @@ fn s(p: &Path) -> &str {
 }
 
 fn field_of(e: Error) -> String {
-    match e {
-        Error::ScenarioInvalid { field, .. } => field,
-        other => panic!("expected ScenarioInvalid, got {other:?}"),
+    match e.scenario_field() {
+        Some(field) => field.to_string(),
+        None => panic!("expected a scenario field error, got {e:?}"),
     }
 }
 
@@ -90,13 +90,19 @@ fn per_joint_fields_are_checked_with_the_field_named() {
     let mut s8 = base.clone();
     s8.robot.robot = Some("pandas".into());
     assert_eq!(field_of(s8.check().unwrap_err()), "robot.robot");
-    // Unstable sampled servo gains are refused before any trial, naming the joint.
+    // Unstable sampled servo gains are refused before any trial, naming the joint (1-based,
+    // with its name) of the mode.
     let mut s9 = base.clone();
     s9.servo.kd[6] = 15.0;
     match s9.check().unwrap_err() {
-        Error::ScenarioInvalid { field, reason } => {
+        Error::ScenarioField { field, source } => {
             assert_eq!(field, "servo.kd");
-            assert!(reason.contains("joint 6"), "{reason}");
+            let reason = source.to_string();
+            assert!(reason.contains("joint 7 (panda_joint7)"), "{reason}");
+            assert!(
+                matches!(*source, Error::UnstableServo { term: "servo", .. }),
+                "{reason}"
+            );
         }
         e => panic!("{e:?}"),
     }
@@ -111,7 +117,7 @@ fn references_outside_the_urdf_limits_are_refused_with_joint_and_time() {
     match p.check().unwrap_err() {
         Error::ScenarioInvalid { field, reason } => {
             assert_eq!(field, "reference");
-            assert!(reason.contains("joint 4 (`panda_joint4`)"), "{reason}");
+            assert!(reason.contains("joint 4 (panda_joint4)"), "{reason}");
             assert!(reason.contains("t = "), "{reason}");
         }
         e => panic!("{e:?}"),

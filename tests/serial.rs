@@ -612,14 +612,34 @@ fn panda_example_learns_tenfold_in_ten_trials() {
     servo
         .check_sampled(&nominal, &reference, nominal.parameters())
         .unwrap();
-    // The vendor's Kd₇ = 15 without armature is refused: dt·Kd/M₇₇ > 2.
+    // The vendor's Kd₇ = 15 without armature is refused; the advice's scaling of Kd passes.
     let mut vendor = servo;
     vendor.kd[6] = 15.0;
     let e = vendor.check_sampled(&nominal, &reference, nominal.parameters());
+    let Err(Error::UnstableServo {
+        term: "servo",
+        joints,
+        value,
+        limit,
+        ..
+    }) = &e
+    else {
+        panic!("{e:?}")
+    };
+    // The mode is the wrist's: joint 7 with joint 5, whose axis lines up with it at the swing's
+    // middle (the coupled criterion, stricter than dt·Kd₇/M₇₇ = 2.24 alone).
+    let numbers: Vec<_> = joints.iter().map(|j| j.number()).collect();
     assert!(
-        matches!(e, Err(Error::UnstableServo { joint: 6, .. })),
+        numbers.contains(&7) && numbers.iter().all(|n| [5, 7].contains(n)),
         "{e:?}"
     );
+    assert!(*value > *limit && *limit == 2.0, "{e:?}");
+    let scale = 0.95 * limit / value;
+    let mut scaled = vendor;
+    scaled.kd *= scale;
+    scaled
+        .check_sampled(&nominal, &reference, nominal.parameters())
+        .unwrap();
     let law = QIlc::improved(Weights::diagonal(1e6, 1e3, 1.0));
     let mut plant = SimulatedPlant::new(truth, servo);
     let run = Experiment::new(nominal, servo, reference, law)

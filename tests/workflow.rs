@@ -179,8 +179,8 @@ fn scenario_errors_name_the_line_and_field() {
     ] {
         assert!(good.contains(from), "{from}");
         match Scenario::from_toml(&good.replacen(from, to, 1)) {
-            Err(Error::ScenarioInvalid { field: f, .. }) => assert_eq!(f, field),
-            other => panic!("{to}: expected ScenarioInvalid, got {other:?}"),
+            Err(e) if e.scenario_field().is_some() => assert_eq!(e.scenario_field(), Some(field)),
+            other => panic!("{to}: expected a scenario field error, got {other:?}"),
         }
     }
     // And the command line reports it with the file name.

@@ -12,7 +12,7 @@ use std::any::Any;
 use std::sync::Arc;
 
 use qilc::discrete::StepMap;
-use qilc::model::serial::{ParsedUrdf, Payload, SerialChain};
+use qilc::model::serial::{Parameters, ParsedUrdf, SerialChain};
 use qilc::model::{Manipulator, TwoLinkArm};
 use qilc::robot::{Family, ModelSource, ModelTask, Models, dispatch};
 
@@ -20,16 +20,8 @@ use crate::arrays::{flat, flat_rows, samples, sv};
 use crate::reference::RefData;
 use crate::servo::ServoData;
 
-/// Which parameters θ a URDF chain exposes.
-#[derive(Debug, Clone, Copy)]
-pub(crate) enum Theta {
-    /// None (θ empty).
-    None,
-    /// A payload on the tip link (4 parameters).
-    Payload(Payload),
-    /// The moving bodies' masses (one per joint).
-    LinkMasses,
-}
+/// Which parameters θ a URDF chain exposes (`None`: θ empty).
+pub(crate) type Theta = Option<Parameters>;
 
 /// A URDF robot as the constructors gather it, before it is parsed.
 pub(crate) struct UrdfSpec {
@@ -125,10 +117,9 @@ impl ModelSource for RobotSource {
             // One value per joint, checked in `UrdfChain::parse`.
             chain = chain.with_armature(sv::<NQ>(a).into())?;
         }
-        let chain = match u.theta {
-            Theta::None => chain,
-            Theta::Payload(p) => chain.with_payload(p)?,
-            Theta::LinkMasses => chain.with_link_masses()?,
+        let chain = match &u.theta {
+            None => chain,
+            Some(p) => chain.with_parameters(p.clone())?,
         };
         Models::single(chain)
     }

@@ -92,7 +92,7 @@ impl SizeTask for CosineSwing<'_> {
                 return Err(qilc::Error::NonFiniteInput {
                     what,
                     sample: 0,
-                    component,
+                    component: component.into(),
                 });
             }
         }

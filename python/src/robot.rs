@@ -58,22 +58,54 @@ fn payload_of(d: &Bound<'_, PyAny>) -> PyResult<Payload> {
     })
 }
 
-fn theta_of(parameters: Option<&str>, payload: Option<&Bound<'_, PyAny>>) -> PyResult<Theta> {
+/// θ from `parameters` (None, one kind or a list of kinds) and the payload (for "payload").
+fn theta_of(
+    parameters: Option<&Bound<'_, PyAny>>,
+    payload: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Theta> {
+    use qilc::model::serial::Parameters;
+    const KINDS: &str = "\"payload\", \"link_masses\", \"armature\", \"viscous\", \"coulomb\"";
     let payload = payload.filter(|p| !p.is_none());
-    match (parameters, payload) {
-        (None, None) => Ok(Theta::None),
-        (Some("payload"), Some(p)) => Ok(Theta::Payload(payload_of(p)?)),
-        (Some("payload"), None) => Err(PyValueError::new_err(
-            "`parameters=\"payload\"` needs `payload={\"mass\": m, \"com\": [x, y, z]}`",
-        )),
-        (Some("link_masses"), None) => Ok(Theta::LinkMasses),
-        (Some("link_masses") | None, Some(_)) => Err(PyValueError::new_err(
-            "`payload` is only for `parameters=\"payload\"`",
-        )),
-        (Some(other), _) => Err(PyValueError::new_err(format!(
-            "`parameters`: expected None, \"payload\" or \"link_masses\", got {other:?}"
-        ))),
+    let kinds: Vec<String> = match parameters.filter(|p| !p.is_none()) {
+        None => Vec::new(),
+        Some(p) => match p.extract::<String>() {
+            Ok(one) => vec![one],
+            Err(_) => p.extract::<Vec<String>>().map_err(|_| {
+                PyValueError::new_err(format!(
+                    "`parameters`: expected None, a kind or a list of kinds ({KINDS})"
+                ))
+            })?,
+        },
+    };
+    let mut parts = Vec::new();
+    for k in &kinds {
+        parts.push(match k.as_str() {
+            "payload" => Parameters::Payload(payload_of(payload.ok_or_else(|| {
+                PyValueError::new_err(
+                    "`parameters` with \"payload\" needs `payload={\"mass\": m, \"com\": [x, y, z]}`",
+                )
+            })?)?),
+            "link_masses" => Parameters::LinkMasses,
+            "armature" => Parameters::Armature,
+            "viscous" => Parameters::Viscous,
+            "coulomb" => Parameters::Coulomb,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "`parameters`: unknown kind {other:?} (kinds: {KINDS})"
+                )));
+            }
+        });
     }
+    if payload.is_some() && !kinds.iter().any(|k| k == "payload") {
+        return Err(PyValueError::new_err(
+            "`payload` is only for `parameters` with \"payload\"",
+        ));
+    }
+    Ok(match parts.len() {
+        0 => None,
+        1 => parts.pop(),
+        _ => Some(Parameters::Several(parts)),
+    })
 }
 
 /// A robot manipulator's rigid-body model: the paper's 2-link arm or a serial chain from a
@@ -111,7 +143,7 @@ pub(crate) fn check_finite(what: &'static str, values: &[f64], width: usize) -> 
         Some(i) => Err(qilc::Error::NonFiniteInput {
             what,
             sample: i / width.max(1),
-            component: i % width.max(1),
+            component: (i % width.max(1)).into(),
         }),
         None => Ok(()),
     }
@@ -228,10 +260,13 @@ impl Robot {
     ///
     /// Load the serial chain from link `root` to link `tip` of a URDF file.
     ///
-    /// `parameters` chooses θ: None (θ empty, np = 0), "payload" (θ = [m, m·c_x, m·c_y, m·c_z]
-    /// of a payload on the tip link, np = 4; give `payload={"mass": kg, "com": [x, y, z],
-    /// "inertia": 3×3 about the centre of mass, optional}` in the tip link's frame) or
-    /// "link_masses" (θ = each moving body's mass, np = nq). `gravity` (3,) in the root frame
+    /// `parameters` chooses θ: None (θ empty, np = 0), one kind or a list of kinds, their
+    /// parameters concatenated in order: "payload" (θ = [m, m·c_x, m·c_y, m·c_z] of a payload
+    /// on the tip link, 4; give `payload={"mass": kg, "com": [x, y, z], "inertia": 3×3 about
+    /// the centre of mass, optional}` in the tip link's frame), "link_masses" (each moving
+    /// body's mass, nq), "armature", "viscous", "coulomb" (each joint's motor armature, viscous
+    /// and Coulomb friction, nq each, named `armature_<joint>`…; their values from `armature`
+    /// and the URDF's `<dynamics>`). `gravity` (3,) in the root frame
     /// (default [0, 0, -9.81]); `armature` (nq,) added to M's diagonal. Chains of 1 to 7
     /// actuated joints. Raises InputError for a malformed URDF, unknown links, a bad payload.
     #[staticmethod]
@@ -241,7 +276,7 @@ impl Robot {
         path: PathBuf,
         root: &str,
         tip: &str,
-        parameters: Option<&str>,
+        parameters: Option<&Bound<'_, PyAny>>,
         payload: Option<&Bound<'_, PyAny>>,
         gravity: Option<&Bound<'_, PyAny>>,
         armature: Option<&Bound<'_, PyAny>>,
@@ -282,7 +317,7 @@ impl Robot {
     fn builtin(
         py: Python<'_>,
         name: &str,
-        parameters: Option<&str>,
+        parameters: Option<&Bound<'_, PyAny>>,
         root: Option<&str>,
         tip: Option<&str>,
         payload: Option<&Bound<'_, PyAny>>,

@@ -11,7 +11,7 @@ use pyo3::types::PyDict;
 use qilc::model::serial::SerialChain;
 use qilc::robot::{SizeTask, at_size};
 use qilc::scenario::{
-    ParameterKind, ResolvedRobot, RobotKind, RunResult, Scenario as RustScenario, ScenarioResult,
+    ResolvedRobot, RobotKind, RunResult, Scenario as RustScenario, ScenarioResult,
 };
 
 use crate::arrays;
@@ -261,10 +261,12 @@ impl Scenario {
     ///
     /// * "robot": "urdf" or "paper_arm"; for a URDF robot "urdf" (the URDF text, str),
     ///   "urdf_file" (its path, or "robot:NAME" for a shipped robot), "root", "tip",
-    ///   "joint_names" (nq), "parameters" ("payload" or "link_masses"), "payload" (the true
-    ///   payload {"mass", "com" (3,), "inertia" (3, 3)} or None), "masses" (the true link
-    ///   masses (nq,), or None for the URDF's), "armature" ((nq,) or None), "gravity" ((3,),
-    ///   root frame; None for the paper arm, whose fields are None too);
+    ///   "joint_names" (nq), "parameters" (the θ kinds, e.g. ["payload", "armature"]),
+    ///   "payload" (the true payload {"mass", "com" (3,), "inertia" (3, 3)} or None), "masses"
+    ///   (the true link masses (nq,), or None for the URDF's), "armature", "viscous",
+    ///   "coulomb" (the true motor armature and friction (nq,), or None: no armature, the
+    ///   URDF's `<dynamics>`), "gravity" ((3,), root frame; None for the paper arm, whose
+    ///   fields are None too);
     /// * "kp", "kd" (nq,); "torque_limit": the plant's saturation (nq,) — `servo.torque_limit`,
     ///   else the URDF's effort limits (inf where a joint has none), else None;
     /// * "noise_sigma": (nx,) or None; "seed": int (`plant.seed`).
@@ -275,7 +277,7 @@ impl Scenario {
         let s = &self.inner;
         let (resolved, urdf) = guarded(py, || {
             let r = s.resolve_robot()?;
-            let urdf = match r.kind {
+            let urdf = match &r.kind {
                 RobotKind::PaperArm => None,
                 RobotKind::Urdf(_) => Some(at_size(r.nq, NamesEffort(&r))?),
             };
@@ -291,9 +293,8 @@ impl Scenario {
         d.set_item("urdf_file", is_urdf.then(|| resolved.file.clone()))?;
         d.set_item("root", is_urdf.then(|| resolved.root.clone()))?;
         d.set_item("tip", is_urdf.then(|| resolved.tip.clone()))?;
-        let parameters = match resolved.kind {
-            RobotKind::Urdf(ParameterKind::Payload) => Some("payload"),
-            RobotKind::Urdf(ParameterKind::LinkMasses) => Some("link_masses"),
+        let parameters: Option<Vec<&str>> = match &resolved.kind {
+            RobotKind::Urdf(sel) => Some(sel.kinds().iter().map(|k| k.name()).collect()),
             RobotKind::PaperArm => None,
         };
         d.set_item("parameters", parameters)?;
@@ -316,10 +317,13 @@ impl Scenario {
             v.clone().map(|v| arrays::vector(py, v)).transpose()
         };
         d.set_item("masses", opt_vec(&r.masses.clone().filter(|_| is_urdf))?)?;
-        d.set_item(
-            "armature",
-            opt_vec(&r.armature.clone().filter(|_| is_urdf))?,
-        )?;
+        for (key, v) in [
+            ("armature", &r.armature),
+            ("viscous", &r.viscous),
+            ("coulomb", &r.coulomb),
+        ] {
+            d.set_item(key, opt_vec(&v.clone().filter(|_| is_urdf))?)?;
+        }
         let gravity = is_urdf.then(|| r.gravity.unwrap_or([0.0, 0.0, -9.81]).to_vec());
         d.set_item("gravity", opt_vec(&gravity)?)?;
         let (names, effort) = urdf.unwrap_or_default();

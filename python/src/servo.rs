@@ -24,6 +24,7 @@ impl ServoData {
             kp: sv(&self.kp),
             kd: sv(&self.kd),
             limit: None,
+            delay_samples: 0,
         };
         if let Some(l) = &self.torque_limit {
             let max = sv::<NQ>(l);

@@ -62,7 +62,7 @@ pub(super) fn check_linearization<const NQ: usize, const NX: usize>(
             return Err(Error::NonFiniteInput {
                 what,
                 sample: t,
-                component,
+                component: component.into(),
             });
         }
     }
@@ -95,6 +95,7 @@ impl<'a, const NQ: usize, const NX: usize> Analyzer<'a, NQ, NX> {
         settings: Settings,
     ) -> Result<Self> {
         const { assert!(NX == 2 * NQ, "the state is [q; q̇]: NX must be 2·NQ") };
+        nominal.require_undelayed("the convergence analysis")?;
         settings.validate()?;
         let mut weights = weights;
         if law == Law::Original {
@@ -325,6 +326,7 @@ impl<'a, const NQ: usize, const NX: usize> Analyzer<'a, NQ, NX> {
 
     /// All three quantities and the verdict.
     pub fn analyze(&self, truth: &Linearization<NQ, NX>) -> Result<Analysis> {
+        truth.require_undelayed("the convergence analysis")?;
         let radius = self.spectral_radius(truth)?;
         let monotone = self.monotone_norm(truth)?;
         let full = self.error_map_norm(truth)?;

@@ -66,7 +66,8 @@ pub(super) fn inspect(
         source: &source,
         states: states.as_ref(),
     };
-    dispatch(&source, task)?}
+    dispatch(&source, task)?
+}
 
 /// The inspection at the chain's size.
 struct Inspect<'a> {

@@ -120,7 +120,7 @@ impl<P: Process> StateSpace<P> {
             return Err(Error::NonFiniteInput {
                 what: "measurement matrix H",
                 sample: 0,
-                component,
+                component: component.into(),
             });
         }
         Ok(Self { process, q, h, r })
@@ -230,7 +230,7 @@ pub trait GaussianFilter: Clone {
                 return Err(Error::NonFiniteInput {
                     what: "measurements y",
                     sample: t,
-                    component,
+                    component: component.into(),
                 });
             }
         }

@@ -44,7 +44,7 @@ use super::filter::{FilterRun, GaussianFilter, Process, StateSpace, rts_smooth};
 use super::gaussian::Gaussian;
 use super::{Estimate, Estimator};
 use crate::discrete::{Pd, StepMap};
-use crate::error::{Error, Result, non_negative, positive};
+use crate::error::{Error, Result, non_negative, per_component, positive};
 use crate::model::{Manipulator, Scalar, with_buffer};
 use crate::plant::TrialData;
 use crate::reference::Reference;
@@ -143,13 +143,26 @@ where
     M: Manipulator<NQ, NX>,
 {
     let map = StepMap::<M, NQ, NX>::new(model, servo, reference.grid().dt());
+    let delay = servo.delay_samples;
     let mut dx = SVector::<f64, NX>::zeros();
+    // δx(1..) for a delayed servo's feedback on δx(t − d).
+    let mut past: Vec<SVector<f64, NX>> = Vec::with_capacity(if delay > 0 { u.len() } else { 0 });
     let mut out = Vec::with_capacity(u.len());
     for t in 0..u.len() {
         let r = reference.state::<NX>(t);
-        let w = data.torques[t] - servo.applied(&u[t], &xs[t], &r);
-        let (a, b) = map.jacobians(&xs[t], &u[t], &r, theta);
-        dx = a * dx + b * w;
+        let seen = servo.seen(xs, t);
+        let w = data.torques[t] - servo.applied(&u[t], seen, &r);
+        if delay == 0 {
+            let (a, b) = map.jacobians(&xs[t], &u[t], &r, theta);
+            dx = a * dx + b * w;
+        } else {
+            let (a, d, b) = map.jacobians_delayed(&xs[t], seen, &u[t], &r, theta);
+            dx = a * dx + b * w;
+            if t > delay {
+                dx += d * past[t - delay - 1];
+            }
+            past.push(dx);
+        }
         let x = xs[t + 1] - dx;
         if x.iter().any(|v| !v.is_finite()) {
             return Err(Error::FilterDiverged { sample: t + 1 });
@@ -436,18 +449,26 @@ impl<const NX: usize> JointSettings<NX> {
 
     /// Check the values, and the per-parameter lists against `np` parameters.
     fn validate(&self, np: usize) -> Result<()> {
-        for &s in self.measurement_std.iter() {
-            positive("measurement noise σ", s)?;
-        }
-        for &s in self.initial_state_std.iter() {
-            positive("initial state σ", s)?;
-        }
-        for &s in self
-            .state_process_std
-            .iter()
-            .chain(self.parameter_process_std.iter())
-        {
-            non_negative("process noise σ", s)?;
+        per_component(
+            "measurement noise σ",
+            true,
+            self.measurement_std.iter(),
+            positive,
+        )?;
+        per_component(
+            "initial state σ",
+            true,
+            self.initial_state_std.iter(),
+            positive,
+        )?;
+        per_component(
+            "state process σ",
+            true,
+            self.state_process_std.iter(),
+            non_negative,
+        )?;
+        for &s in self.parameter_process_std.iter() {
+            non_negative("parameter process σ", s)?;
         }
         for (what, len) in [
             (
@@ -701,7 +722,15 @@ where
                 reconstructed = servo.torques_from_measurements(reference, u, &data.measured)?;
                 JointProcess::applied_torque(map, param, &reconstructed)
             }
-            InputModel::ServoOnEstimate => JointProcess::servo_loop(map, param, u, reference),
+            InputModel::ServoOnEstimate => {
+                if servo.delay_samples > 0 {
+                    return Err(Error::DelayNotSupported {
+                        what: "the joint estimator's ServoOnEstimate input model",
+                        delay: servo.delay_samples,
+                    });
+                }
+                JointProcess::servo_loop(map, param, u, reference)
+            }
         };
         let process = process.positive_parameters(&self.log);
         let (q, h, r) = self.noise();

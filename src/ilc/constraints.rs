@@ -80,7 +80,7 @@ impl<const NQ: usize> Interval<NQ> {
             if let Some(reason) = reason {
                 return Err(Error::InvalidConstraint {
                     what,
-                    joint: j,
+                    joint: j.into(),
                     value: hi - lo,
                     reason,
                 });
@@ -143,7 +143,7 @@ impl<const NQ: usize> RateLimit<NQ> {
         if !(self.dt.is_finite() && self.dt > 0.0) {
             return Err(Error::InvalidConstraint {
                 what: "torque-rate limit dt",
-                joint: 0,
+                joint: 0.into(),
                 value: self.dt,
                 reason: "the sampling period must be finite and > 0",
             });
@@ -153,7 +153,7 @@ impl<const NQ: usize> RateLimit<NQ> {
             if r.is_nan() || r <= 0.0 {
                 return Err(Error::InvalidConstraint {
                     what: "torque-rate limit ρ",
-                    joint: j,
+                    joint: j.into(),
                     value: r,
                     reason: "must be > 0 (+∞ for no limit)",
                 });
@@ -178,7 +178,7 @@ impl<const NQ: usize> RateLimit<NQ> {
 /// // A rate limit must be positive:
 /// assert!(matches!(
 ///     Constraints::<2>::new().torque_rate([0.0, 1.0], 0.01).validate(),
-///     Err(Error::InvalidConstraint { joint: 0, .. })
+///     Err(Error::InvalidConstraint { joint, .. }) if joint.index == 0
 /// ));
 /// # Ok::<(), qilc::Error>(())
 /// ```
@@ -291,7 +291,7 @@ impl<const NQ: usize> Constraints<NQ> {
             let both = ff.intersect(ap);
             if let Some(joint) = (0..NQ).find(|&j| both.min[j] > both.max[j]) {
                 return Err(Error::InfeasibleConstraints {
-                    joint,
+                    joint: joint.into(),
                     sample: 0,
                     reason: "the feed-forward and applied-torque boxes do not overlap (at t = 0 \
                              the applied torque is the feed-forward)",
@@ -313,7 +313,7 @@ impl<const NQ: usize> Constraints<NQ> {
     /// let arm = TwoLinkArm::paper();
     /// let hold = arm.gravity(&nalgebra::SVector::<f64, 2>::zeros(), &arm.parameters()); // ≈ [19.6, 4.9]
     /// let tight = Constraints::new().applied_torque(TorqueLimit::symmetric([15.0, 8.0]));
-    /// assert!(matches!(tight.check_hold(&hold), Err(Error::InfeasibleConstraints { joint: 0, sample: 0, .. })));
+    /// assert!(matches!(tight.check_hold(&hold), Err(Error::InfeasibleConstraints { joint, sample: 0, .. }) if joint.index == 0));
     /// let ok = Constraints::new().applied_torque(TorqueLimit::symmetric([25.0, 8.0]));
     /// assert!(ok.check_hold(&hold).is_ok());
     /// ```
@@ -334,7 +334,7 @@ impl<const NQ: usize> Constraints<NQ> {
                     (0..NQ).find(|&j| !(b.min[j] <= hold[j] && hold[j] <= b.max[j]))
             {
                 return Err(Error::InfeasibleConstraints {
-                    joint,
+                    joint: joint.into(),
                     sample: 0,
                     reason,
                 });

@@ -27,6 +27,7 @@ mod problem;
 mod qilc;
 mod qp;
 mod riccati;
+mod riccati_delayed;
 mod schedule;
 
 pub use clipped::Clipped;

@@ -42,7 +42,7 @@ impl<const NQ: usize> Weights<NQ> {
                 if !v.is_finite() || v < 0.0 {
                     return Err(Error::InvalidWeight {
                         name,
-                        joint: j,
+                        joint: j.into(),
                         value: v,
                         reason: "must be finite and ≥ 0",
                     });
@@ -51,7 +51,7 @@ impl<const NQ: usize> Weights<NQ> {
             if !self.r[j].is_finite() || self.r[j] <= 0.0 {
                 return Err(Error::InvalidWeight {
                     name: "R",
-                    joint: j,
+                    joint: j.into(),
                     value: self.r[j],
                     reason: "must be finite and > 0 (positive definite)",
                 });
@@ -60,7 +60,7 @@ impl<const NQ: usize> Weights<NQ> {
         if self.q.iter().chain(self.w.iter()).all(|&v| v == 0.0) {
             return Err(Error::InvalidWeight {
                 name: "Q",
-                joint: 0,
+                joint: 0.into(),
                 value: 0.0,
                 reason: "Q and W are both zero: nothing would be learned",
             });
@@ -193,14 +193,12 @@ impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
 
     /// The predicted error after a step, `e(t) − δx(t)`, `t = 1..N`, on the linear model.
     pub fn predicted_error(&self, du: &[SVector<f64, NQ>]) -> Vec<SVector<f64, NX>> {
-        let lin = self.linearization;
-        let mut dx = SVector::<f64, NX>::zeros();
-        let mut out = Vec::with_capacity(self.len());
-        for (t, (d, e)) in du.iter().zip(self.error).enumerate() {
-            dx = lin.a[t] * dx + lin.b[t] * d;
-            out.push(e - dx);
-        }
-        out
+        self.linearization
+            .response(du)
+            .iter()
+            .zip(self.error)
+            .map(|(dx, e)| e - dx)
+            .collect()
     }
 
     /// The objective `J(Δu)` above (without the ½), for comparing solvers by value.

@@ -7,6 +7,9 @@
 //!   (t ≥ 1)  P_t = Q̄ + AᵀP_{t+1}A_cl (symmetrised),  s_t = Q̄ e(t) + A_clᵀ s_{t+1}
 //! forward:  Δu(t) = −K_t δx(t) + k_t,  δx(t+1) = A_t δx(t) + B_t Δu(t),  δx(0) = 0
 //! ```
+//!
+//! A linearization with a delayed servo is solved on the augmented state instead
+//! (`riccati_delayed.rs`).
 
 use nalgebra::{SMatrix, SVector};
 
@@ -23,8 +26,11 @@ impl<const NQ: usize, const NX: usize> StepSolver<NQ, NX> for Riccati {
     }
 
     fn solve(&self, problem: &StepProblem<'_, NQ, NX>) -> Result<Vec<SVector<f64, NQ>>> {
-        let n = problem.len();
         let lin = problem.linearization();
+        if let Some(delayed) = &lin.delayed {
+            return super::riccati_delayed::solve(problem, delayed);
+        }
+        let n = problem.len();
         let e = problem.error();
         let qbar = SMatrix::<f64, NX, NX>::from_diagonal(&problem.weights().stage::<NX>());
         let r = SMatrix::<f64, NQ, NQ>::from_diagonal(&problem.weights().r);

@@ -115,6 +115,25 @@ pub trait Manipulator<const NQ: usize, const NX: usize>: Clone + Send + Sync {
         vec![true; self.parameters().len()]
     }
 
+    /// The RK4 sub-steps per sample of length `dt` this model needs: 1 (the default) unless it
+    /// has terms too stiff for one classical RK4 step of `dt` (a serial chain's joint friction
+    /// on a light joint). Fixed by the model instance and `dt` — never by the state or θ it is
+    /// evaluated at — so a step map stays smooth in both.
+    fn substeps(&self, _dt: f64) -> usize {
+        1
+    }
+
+    /// The largest slope `∂τ_friction/∂q̇` of the joint friction per joint, `b + f_c/ε` for
+    /// `b q̇ + f_c tanh(q̇/ε)` (the stability check's damping term). Default: none.
+    fn friction_slope(&self) -> SVector<f64, NQ> {
+        SVector::zeros()
+    }
+
+    /// Whether joint `j`'s friction slope is mostly Coulomb (`f_c/ε > b`), for messages.
+    fn friction_slope_coulomb(&self, _j: usize) -> bool {
+        false
+    }
+
     /// The number of parameters `NP = θ.len()`.
     fn parameter_count(&self) -> usize {
         self.parameters().len()

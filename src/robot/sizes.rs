@@ -28,15 +28,25 @@ pub fn at_size<T: SizeTask>(joints: usize, task: T) -> Result<T::Output> {
     }
 }
 
-/// Run `task` on the models `source` builds, at the source's family and joint count.
+/// Run `task` on the models `source` builds, at the source's family and joint count. The
+/// errors the task returns name joints with the robot's joint names
+/// ([`Error::with_joint_names`]).
 pub fn dispatch<S: ModelSource + ?Sized, T: ModelTask>(source: &S, task: T) -> Result<T::Output> {
+    macro_rules! run {
+        ($m:ty, $nq:literal, $nx:literal, $models:expr) => {{
+            let models = $models;
+            let names = models.joint_names.clone();
+            task.run::<$m, $nq, $nx>(models)
+                .map_err(|e| e.with_joint_names(&names))
+        }};
+    }
     macro_rules! chain {
         ($nq:literal, $nx:literal) => {
-            task.run::<SerialChain<$nq>, $nq, $nx>(source.chain_models::<$nq>()?)
+            run!(SerialChain<$nq>, $nq, $nx, source.chain_models::<$nq>()?)
         };
     }
     match source.family()? {
-        Family::PaperArm => task.run::<TwoLinkArm, 2, 4>(source.paper_models()?),
+        Family::PaperArm => run!(TwoLinkArm, 2, 4, source.paper_models()?),
         Family::Chain { joints } => match joints {
             1 => chain!(1, 2),
             2 => chain!(2, 4),

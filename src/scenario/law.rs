@@ -18,12 +18,12 @@ use crate::ilc::{
 use crate::model::Manipulator;
 use crate::model::serial::JointLimits;
 
-/// `ScenarioInvalid` naming `field`, with the underlying error's message.
+/// [`Error::ScenarioField`]: `field` and the error its value caused.
 pub(crate) fn invalid(field: impl Into<String>) -> impl FnOnce(Error) -> Error {
     let field = field.into();
-    move |e| Error::ScenarioInvalid {
+    move |e| Error::ScenarioField {
         field,
-        reason: e.to_string(),
+        source: Box::new(e),
     }
 }
 
@@ -60,6 +60,10 @@ pub struct RunSpec {
     /// Feed the law from a joint state/parameter estimator instead of the raw measurements.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub estimator: Option<EstimatorSpec>,
+    /// Whether the learner models the servo's delay (`servo.delay_samples`): `"modelled"`
+    /// (default) or `"ignored"` (the learner's step map acts on the undelayed measurement).
+    #[serde(default, skip_serializing_if = "DelayModel::is_modelled")]
+    pub delay: DelayModel,
 }
 
 /// The limits of the constrained learning step (all optional, symmetric per joint unless an
@@ -404,5 +408,22 @@ impl RunSpec {
             }
             (SolverSpec::Qp | SolverSpec::Clarabel, None) => unreachable!("checked above"),
         })
+    }
+}
+
+/// Whether a run's learner models the servo's measurement delay.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DelayModel {
+    /// The step map, linearization and torque reconstruction use `servo.delay_samples`.
+    #[default]
+    Modelled,
+    /// The learner believes the servo acts on the measurement of the same sample.
+    Ignored,
+}
+
+impl DelayModel {
+    fn is_modelled(&self) -> bool {
+        *self == DelayModel::Modelled
     }
 }

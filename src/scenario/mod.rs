@@ -209,4 +209,23 @@ impl Scenario {
     pub fn joint_count(&self) -> Result<usize> {
         Ok(self.resolve_robot()?.nq)
     }
+
+    /// The robot's joint names, in joint order (`joint1`, `joint2` for the paper arm).
+    pub fn joint_names(&self) -> Result<Vec<String>> {
+        struct Names;
+        impl crate::robot::ModelTask for Names {
+            type Output = Vec<String>;
+            fn run<
+                M: crate::model::Manipulator<NQ, NX> + 'static,
+                const NQ: usize,
+                const NX: usize,
+            >(
+                self,
+                models: crate::robot::Models<M, NQ>,
+            ) -> Result<Vec<String>> {
+                Ok(models.joint_names)
+            }
+        }
+        crate::robot::dispatch(self, Names)
+    }
 }

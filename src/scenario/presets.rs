@@ -23,6 +23,7 @@ impl RunSpec {
             clip_feedforward: None,
             constraints: None,
             estimator: None,
+            delay: DelayModel::Modelled,
         }
     }
 }
@@ -92,6 +93,7 @@ fn paper_setting(name: &str, description: &str, runs: Vec<RunSpec>) -> Scenario 
             kd: vec![10.0; 2],
             torque_limit: None,
             torque_rate_limit: None,
+            delay_samples: 0,
         },
         plant: PlantSpec::default(),
         monte_carlo: None,
@@ -298,7 +300,7 @@ fn panda_payload() -> Scenario {
         description: "Franka Panda, 1 kHz pick-and-place with a 1.5 kg payload believed 0.3 kg: raw vs UKF-fed vs UKF + QP with the URDF's limits".into(),
         robot: RobotSpec {
             robot: Some("panda".into()),
-            parameters: Some(ParameterKind::Payload),
+            parameters: Some(ParameterKind::Payload.into()),
             payload: Some(PayloadSpec {
                 mass: 1.5,
                 com: [0.05, 0.0, 0.0],
@@ -327,6 +329,7 @@ fn panda_payload() -> Scenario {
             kd: vec![50.0, 50.0, 50.0, 50.0, 30.0, 25.0, 5.0],
             torque_limit: None,
             torque_rate_limit: Some(vec![1000.0; 7]),
+            delay_samples: 0,
         },
         plant: PlantSpec {
             noise_sigma: Some(
@@ -374,7 +377,7 @@ fn ur5_swing() -> Scenario {
         description: "UR5, 500 Hz shoulder-and-elbow swing under gravity, 2 kg tool believed 1 kg: original vs improved Q-ILC".into(),
         robot: RobotSpec {
             robot: Some("ur5".into()),
-            parameters: Some(ParameterKind::Payload),
+            parameters: Some(ParameterKind::Payload.into()),
             payload: Some(PayloadSpec {
                 mass: 2.0,
                 com: [0.0, 0.0, 0.05],
@@ -403,6 +406,7 @@ fn ur5_swing() -> Scenario {
             kd: vec![150.0, 150.0, 80.0, 20.0, 20.0, 5.0],
             torque_limit: None,
             torque_rate_limit: None,
+            delay_samples: 0,
         },
         plant: PlantSpec::default(),
         monte_carlo: None,

@@ -103,9 +103,11 @@ impl Scenario {
                     return Err(Error::ScenarioInvalid {
                         field: "reference".into(),
                         reason: format!(
-                            "joint {} (`{}`) at t = {:.4} s (sample {t}): q_d = {:.6} rad is outside the URDF's position limits [{}, {}]",
-                            j + 1,
-                            joint_names[j],
+                            "joint {} at t = {:.4} s (sample {t}): q_d = {:.6} rad is outside the URDF's position limits [{}, {}]",
+                            crate::error::JointId {
+                                index: j,
+                                name: joint_names.get(j).cloned(),
+                            },
                             grid.time(t),
                             q[j],
                             limits.lower[j],

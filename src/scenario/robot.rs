@@ -48,9 +48,10 @@ pub struct RobotSpec {
     /// Tip link of the chain (default for shipped robots: theirs).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tip: Option<String>,
-    /// The uncertain parameters θ of a URDF robot.
+    /// The uncertain parameters θ of a URDF robot: one kind (`"payload"`) or a list
+    /// (`["payload", "armature", "viscous", "coulomb"]`), concatenated in that order.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub parameters: Option<ParameterKind>,
+    pub parameters: Option<ParameterSelection>,
     /// The true payload on the tip (with `parameters = "payload"`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub payload: Option<PayloadSpec>,
@@ -58,15 +59,25 @@ pub struct RobotSpec {
     /// URDF's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub masses: Option<Vec<f64>>,
-    /// Per-joint armature (reflected rotor inertia, kg·m²) added to M's diagonal.
+    /// Per-joint armature (reflected rotor inertia, kg·m²) added to M's diagonal: the truth
+    /// when `"armature"` is in `parameters` (default 0), else known to the model and the plant
+    /// alike.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub armature: Option<Vec<f64>>,
+    /// Per-joint viscous friction `b` (N·m·s/rad), overriding the URDF's `damping`: the truth
+    /// when `"viscous"` is in `parameters`, else known to both.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub viscous: Option<Vec<f64>>,
+    /// Per-joint Coulomb friction `f_c` (N·m), overriding the URDF's `friction`: the truth
+    /// when `"coulomb"` is in `parameters`, else known to both.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coulomb: Option<Vec<f64>>,
     /// Gravity in the root frame (m/s², default `[0, 0, −9.81]`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gravity: Option<[f64; 3]>,
 }
 
-/// Which inertial parameters of a URDF robot are uncertain.
+/// A kind of uncertain parameters of a URDF robot.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ParameterKind {
@@ -74,6 +85,65 @@ pub enum ParameterKind {
     Payload,
     /// Each moving body's mass (its inertia scaled with it), log masses.
     LinkMasses,
+    /// Each joint's armature (`armature_<joint>`), log coordinates.
+    Armature,
+    /// Each joint's viscous friction (`viscous_<joint>`), log coordinates.
+    Viscous,
+    /// Each joint's Coulomb friction (`coulomb_<joint>`), log coordinates.
+    Coulomb,
+}
+
+impl ParameterKind {
+    /// The name scenario files use.
+    pub fn name(self) -> &'static str {
+        match self {
+            ParameterKind::Payload => "payload",
+            ParameterKind::LinkMasses => "link_masses",
+            ParameterKind::Armature => "armature",
+            ParameterKind::Viscous => "viscous",
+            ParameterKind::Coulomb => "coulomb",
+        }
+    }
+}
+
+/// The uncertain parameters θ of a URDF robot: one kind, or several concatenated in order.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum ParameterSelection {
+    /// One kind (`parameters = "payload"`).
+    One(ParameterKind),
+    /// Several (`parameters = ["payload", "armature"]`), each at most once.
+    Several(Vec<ParameterKind>),
+}
+
+impl ParameterSelection {
+    /// The kinds, in θ's order.
+    pub fn kinds(&self) -> &[ParameterKind] {
+        match self {
+            ParameterSelection::One(k) => std::slice::from_ref(k),
+            ParameterSelection::Several(v) => v,
+        }
+    }
+
+    /// Whether `kind` is selected.
+    pub fn contains(&self, kind: ParameterKind) -> bool {
+        self.kinds().contains(&kind)
+    }
+
+    /// The names, comma separated (for messages).
+    pub fn names(&self) -> String {
+        self.kinds()
+            .iter()
+            .map(|k| k.name())
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+impl From<ParameterKind> for ParameterSelection {
+    fn from(kind: ParameterKind) -> Self {
+        ParameterSelection::One(kind)
+    }
 }
 
 /// A payload: mass, centre of mass (tip link frame) and optional rotational inertia about it.
@@ -103,6 +173,15 @@ pub struct NominalSpec {
     /// URDF robot with `parameters = "link_masses"`: the believed masses (default: the URDF's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub masses: Option<Vec<f64>>,
+    /// With `"armature"` in `parameters`: the believed armature per joint (required).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub armature: Option<Vec<f64>>,
+    /// With `"viscous"` in `parameters`: the believed viscous friction per joint (required).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub viscous: Option<Vec<f64>>,
+    /// With `"coulomb"` in `parameters`: the believed Coulomb friction per joint (required).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coulomb: Option<Vec<f64>>,
 }
 
 /// A robot shipped with qilc: name, URDF text, default root and tip.
@@ -146,12 +225,12 @@ pub const BUILTIN_ROBOTS: &[Builtin] = &[
 ];
 
 /// Which model family a scenario's robot is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub enum RobotKind {
     /// The paper's 2-link arm (`TwoLinkArm`, θ = `[I1, I2]`).
     PaperArm,
     /// A URDF chain with this θ selection.
-    Urdf(ParameterKind),
+    Urdf(ParameterSelection),
 }
 
 /// The robot of a scenario, resolved: its kind, joint count, and for URDF robots the text and
@@ -201,6 +280,11 @@ impl std::fmt::Debug for RobotCache {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str("RobotCache")
     }
+}
+
+/// The robot's name for joint `j` (0-based), for messages.
+fn joint_name(names: &[String], j: usize) -> &str {
+    names.get(j).map_or("?", String::as_str)
 }
 
 fn invalid(field: &str, reason: impl Into<String>) -> Error {
@@ -256,6 +340,8 @@ impl Scenario {
             ("robot.payload", r.payload.is_some()),
             ("robot.masses", r.masses.is_some()),
             ("robot.armature", r.armature.is_some()),
+            ("robot.viscous", r.viscous.is_some()),
+            ("robot.coulomb", r.coulomb.is_some()),
             ("robot.gravity", r.gravity.is_some()),
         ];
         let (text, file, root, tip) = match (&r.robot, &r.urdf) {
@@ -327,12 +413,29 @@ impl Scenario {
                 "only for the paper arm (not with `urdf`/`robot`)",
             ));
         }
-        let parameters = r.parameters.ok_or_else(|| {
+        let parameters = r.parameters.clone().ok_or_else(|| {
             invalid(
                 "robot.parameters",
-                "missing: choose the uncertain parameters θ (\"payload\" or \"link_masses\")",
+                "missing: choose the uncertain parameters θ (\"payload\", \"link_masses\", or a list of those and \"armature\", \"viscous\", \"coulomb\")",
             )
         })?;
+        let kinds = parameters.kinds();
+        if kinds.is_empty() {
+            return Err(invalid(
+                "robot.parameters",
+                "is empty: choose at least one kind",
+            ));
+        }
+        if let Some(k) = kinds
+            .iter()
+            .enumerate()
+            .find_map(|(i, k)| kinds[..i].contains(k).then_some(k))
+        {
+            return Err(invalid(
+                "robot.parameters",
+                format!("`{}` is listed twice", k.name()),
+            ));
+        }
         let parsed = ParsedUrdf::parse(&text, &file)?;
         let nq = parsed.joint_count(&root, &tip)?;
         Ok(ResolvedRobot {
@@ -377,7 +480,13 @@ impl Scenario {
             }
         }
         crate::error::non_negative("g", truth.g).map_err(|e| invalid("robot.g", e.to_string()))?;
-        if self.nominal.payload.is_some() || self.nominal.masses.is_some() {
+        let n = &self.nominal;
+        if n.payload.is_some()
+            || n.masses.is_some()
+            || n.armature.is_some()
+            || n.viscous.is_some()
+            || n.coulomb.is_some()
+        {
             return Err(invalid(
                 "nominal",
                 "the paper arm's nominal model is `inertia = [I1, I2]`",
@@ -417,16 +526,111 @@ impl Scenario {
                 .with_gravity(g)
                 .map_err(|e| invalid("robot.gravity", e.to_string()))?;
         }
-        if let Some(a) = &r.armature {
-            chain = chain
-                .with_armature(per_joint::<NQ>("robot.armature", a)?)
-                .map_err(|e| invalid("robot.armature", e.to_string()))?;
-        }
+        let RobotKind::Urdf(selection) = &robot.kind else {
+            return Err(invalid("robot", "not a URDF robot"));
+        };
         let limits = *chain.limits();
-        let joint_names = chain.joint_names().iter().map(|s| s.to_string()).collect();
+        let joint_names: Vec<String> = chain.joint_names().iter().map(|s| s.to_string()).collect();
+        // The motor terms: a selected kind's `[robot]` value is the truth and its `[nominal]`
+        // value (required) the belief; an unselected kind's `[robot]` value is known to both.
+        let mut truth = chain.clone();
+        let mut nominal = chain;
+        type Setter<const N: usize> = fn(SerialChain<N>, [f64; N]) -> Result<SerialChain<N>>;
+        let motor: [(
+            ParameterKind,
+            &str,
+            &Option<Vec<f64>>,
+            &Option<Vec<f64>>,
+            Setter<NQ>,
+        ); 3] = [
+            (
+                ParameterKind::Armature,
+                "armature",
+                &r.armature,
+                &self.nominal.armature,
+                |c, v| c.with_armature(v),
+            ),
+            (
+                ParameterKind::Viscous,
+                "viscous",
+                &r.viscous,
+                &self.nominal.viscous,
+                |c, v| {
+                    let (_, fc) = c.friction();
+                    c.with_friction(v, fc.into())
+                },
+            ),
+            (
+                ParameterKind::Coulomb,
+                "coulomb",
+                &r.coulomb,
+                &self.nominal.coulomb,
+                |c, v| {
+                    let (b, _) = c.friction();
+                    c.with_friction(b.into(), v)
+                },
+            ),
+        ];
+        for (kind, name, given, believed, set) in motor {
+            let field = format!("robot.{name}");
+            let nominal_field = format!("nominal.{name}");
+            let values = |f: &str, v: &[f64]| -> Result<[f64; NQ]> {
+                let v = per_joint::<NQ>(f, v)?;
+                crate::error::per_component(
+                    kind.name(),
+                    false,
+                    v.iter(),
+                    crate::error::non_negative,
+                )
+                .map_err(crate::scenario::law::invalid(f))?;
+                Ok(v)
+            };
+            if let Some(v) = given {
+                let v = values(&field, v)?;
+                truth = set(truth, v)?;
+                if !selection.contains(kind) {
+                    nominal = set(nominal, v)?;
+                }
+            }
+            match (selection.contains(kind), believed) {
+                (true, Some(v)) => {
+                    let v = values(&nominal_field, v)?;
+                    if let Some(j) = v.iter().position(|&x| x <= 0.0) {
+                        return Err(invalid(
+                            &nominal_field,
+                            format!(
+                                "joint {} ({}): {} must be > 0 (the estimators work in log coordinates)",
+                                j + 1,
+                                joint_name(&joint_names, j),
+                                v[j]
+                            ),
+                        ));
+                    }
+                    nominal = set(nominal, v)?;
+                }
+                (true, None) => {
+                    return Err(invalid(
+                        &nominal_field,
+                        format!(
+                            "missing: \"{name}\" is in robot.parameters, so the learner's belief is needed (one value > 0 per joint)"
+                        ),
+                    ));
+                }
+                (false, Some(_)) => {
+                    return Err(invalid(
+                        &nominal_field,
+                        format!(
+                            "only with \"{name}\" in robot.parameters (else `robot.{name}` is known to the model and the plant alike)"
+                        ),
+                    ));
+                }
+                (false, None) => {}
+            }
+        }
         let payload = |field: &str, p: &Option<PayloadSpec>| -> Result<Payload> {
-            let p =
-                p.ok_or_else(|| invalid(field, "missing: parameters = \"payload\" needs it"))?;
+            let p = p.ok_or_else(|| {
+                invalid(field, "missing: \"payload\" in robot.parameters needs it")
+            })?;
             let out = Payload {
                 mass: p.mass,
                 com: p.com,
@@ -440,50 +644,74 @@ impl Scenario {
             }
             Ok(out)
         };
-        let (truth, nominal) = match robot.kind {
-            RobotKind::Urdf(ParameterKind::Payload) => {
-                if r.masses.is_some() || self.nominal.masses.is_some() {
-                    return Err(invalid(
-                        "robot.masses",
-                        "only with parameters = \"link_masses\"",
-                    ));
-                }
-                let truth =
-                    chain
-                        .clone()
-                        .with_parameters(crate::model::serial::Parameters::payload(payload(
-                            "robot.payload",
-                            &r.payload,
-                        )?))?;
-                let nominal = chain.with_parameters(crate::model::serial::Parameters::payload(
-                    payload("nominal.payload", &self.nominal.payload)?,
-                ))?;
-                (truth, nominal)
+        let with_payload = selection.contains(ParameterKind::Payload);
+        let with_masses = selection.contains(ParameterKind::LinkMasses);
+        for (set, field, rule) in [
+            (
+                !with_payload && (r.payload.is_some() || self.nominal.payload.is_some()),
+                "robot.payload",
+                "only with \"payload\" in robot.parameters",
+            ),
+            (
+                !with_masses && (r.masses.is_some() || self.nominal.masses.is_some()),
+                "robot.masses",
+                "only with \"link_masses\" in robot.parameters",
+            ),
+        ] {
+            if set {
+                return Err(invalid(field, rule));
             }
-            RobotKind::Urdf(ParameterKind::LinkMasses) => {
-                if r.payload.is_some() || self.nominal.payload.is_some() {
-                    return Err(invalid(
-                        "robot.payload",
-                        "only with parameters = \"payload\"",
-                    ));
-                }
-                let base = chain.with_parameters(crate::model::serial::Parameters::link_masses())?;
-                let with = |field: &str, m: &Option<Vec<f64>>| -> Result<SerialChain<NQ>> {
-                    match m {
-                        None => Ok(base.clone()),
-                        Some(m) => base
-                            .clone()
-                            .with_theta(&per_joint::<NQ>(field, m)?)
-                            .map_err(|e| invalid(field, e.to_string())),
-                    }
-                };
-                (
-                    with("robot.masses", &r.masses)?,
-                    with("nominal.masses", &self.nominal.masses)?,
-                )
-            }
-            RobotKind::PaperArm => unreachable!("urdf_models is only called for URDF robots"),
+        }
+        // θ in the selection's order, for the truth and the belief.
+        let select = |payload_spec: Option<Payload>| -> crate::model::serial::Parameters {
+            use crate::model::serial::Parameters as P;
+            P::Several(
+                selection
+                    .kinds()
+                    .iter()
+                    .map(|k| match k {
+                        ParameterKind::Payload => P::Payload(payload_spec.expect("checked above")),
+                        ParameterKind::LinkMasses => P::LinkMasses,
+                        ParameterKind::Armature => P::Armature,
+                        ParameterKind::Viscous => P::Viscous,
+                        ParameterKind::Coulomb => P::Coulomb,
+                    })
+                    .collect(),
+            )
         };
+        let (truth_payload, nominal_payload) = if with_payload {
+            (
+                Some(payload("robot.payload", &r.payload)?),
+                Some(payload("nominal.payload", &self.nominal.payload)?),
+            )
+        } else {
+            (None, None)
+        };
+        let mut truth = truth.with_parameters(select(truth_payload))?;
+        let mut nominal = nominal.with_parameters(select(nominal_payload))?;
+        if with_masses {
+            // The link-mass block of θ: NQ entries after the kinds before it.
+            let offset: usize = selection
+                .kinds()
+                .iter()
+                .take_while(|k| **k != ParameterKind::LinkMasses)
+                .map(|k| if *k == ParameterKind::Payload { 4 } else { NQ })
+                .sum();
+            for (chain, field, m) in [
+                (&mut truth, "robot.masses", &r.masses),
+                (&mut nominal, "nominal.masses", &self.nominal.masses),
+            ] {
+                if let Some(m) = m {
+                    let m = per_joint::<NQ>(field, m)?;
+                    let mut theta = chain.theta().to_vec();
+                    theta[offset..offset + NQ].copy_from_slice(&m);
+                    *chain = chain
+                        .clone()
+                        .with_theta(&theta)
+                        .map_err(|e| invalid(field, e.to_string()))?;
+                }
+            }
+        }
         if self.nominal.inertia.is_some() {
             return Err(invalid("nominal.inertia", "only for the paper arm"));
         }
@@ -499,7 +727,7 @@ impl Scenario {
 impl ModelSource for Scenario {
     fn family(&self) -> Result<Family> {
         let robot = self.resolve_robot()?;
-        Ok(match robot.kind {
+        Ok(match &robot.kind {
             RobotKind::PaperArm => Family::PaperArm,
             RobotKind::Urdf(_) => Family::Chain { joints: robot.nq },
         })

@@ -28,16 +28,26 @@ pub struct ServoSpec {
     /// enforced by the plant; reported as a violation (`max_violation`) when exceeded.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub torque_rate_limit: Option<Vec<f64>>,
+    /// Samples between a measurement and the torque the servo computes from it (default 0):
+    /// the plant's servo acts on `y(t − d)` (docs/design.md#actuator-delay). The learner models
+    /// it unless a run says `delay = "ignored"`.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub delay_samples: usize,
+}
+
+fn is_zero(v: &usize) -> bool {
+    *v == 0
 }
 
 impl ServoSpec {
     /// The servo as the learner models it (no saturation): diagonal `Kp`, `Kd`, finite and
-    /// `≥ 0` (`servo.kp`, `servo.kd` named in errors).
+    /// `≥ 0` (`servo.kp`, `servo.kd` named in errors), with the plant's delay.
     pub(crate) fn servo<const NQ: usize>(&self) -> Result<Pd<NQ>> {
         let servo = Pd::diagonal(
             per_joint::<NQ>("servo.kp", &self.kp)?,
             per_joint::<NQ>("servo.kd", &self.kd)?,
-        );
+        )
+        .with_delay(self.delay_samples);
         servo.validate().map_err(invalid("servo"))?;
         Ok(servo)
     }

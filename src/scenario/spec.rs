@@ -14,9 +14,11 @@ use serde::{Deserialize, Serialize};
 
 pub use super::analyze::AnalysisSpec;
 pub use super::estimator::{EstimatorSpec, FilterSpec};
-pub use super::law::{ConstraintSpec, IntervalSpec, LawKind, RunSpec, ScheduleSpec, SolverSpec};
+pub use super::law::{
+    ConstraintSpec, DelayModel, IntervalSpec, LawKind, RunSpec, ScheduleSpec, SolverSpec,
+};
 pub use super::reference::ReferenceSpec;
-pub use super::robot::{NominalSpec, ParameterKind, PayloadSpec, RobotSpec};
+pub use super::robot::{NominalSpec, ParameterKind, ParameterSelection, PayloadSpec, RobotSpec};
 pub use super::servo::ServoSpec;
 pub use crate::estimate::Output;
 use crate::experiment::FirstInput;

@@ -52,7 +52,7 @@ pub fn random_ltv(rng: &mut StdRng, n: usize) -> (Linearization<2, 4>, Vec<SVect
         }));
         e.push(SVector::<f64, 4>::from_fn(|_, _| uniform(rng, -1.0, 1.0)));
     }
-    (Linearization { a, b }, e)
+    (Linearization::new(a, b), e)
 }
 
 /// Largest |a − b| over the largest |b|.

@@ -66,7 +66,7 @@ fn step_data() -> impl Strategy<Value = StepData> {
                 xbar.push(SVector::from_fn(|_, _| r()));
             }
             StepData {
-                lin: Linearization { a, b },
+                lin: Linearization::new(a, b),
                 e,
                 u,
                 tau,

@@ -386,6 +386,9 @@ impl<const NQ: usize> Ipm<NQ> {
         state: &mut State,
         problem: &StepProblem<'_, NQ, NX>,
     ) -> Result<(IpmReport, Vec<SVector<f64, NQ>>)> {
+        problem
+            .linearization()
+            .require_undelayed("the interior-point step (ipm)")?;
         const { assert!(NX == 2 * NQ, "the state is [q; q̇]: NX must be 2·NQ") };
         state.report = None;
         self.settings.validate()?;

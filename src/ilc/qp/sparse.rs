@@ -40,6 +40,9 @@ impl QpForm for SparseForm {
         problem: &StepProblem<'_, NQ, NX>,
     ) -> Result<QpData> {
         const { assert!(NX == 2 * NQ, "the state is [q; q̇]: NX must be 2·NQ") };
+        problem
+            .linearization()
+            .require_undelayed("the sparse QP step (qp; the condensed QP models it)")?;
         let d = data(c, problem, Self::NAME)?;
         let n = problem.len();
         let lin = problem.linearization();

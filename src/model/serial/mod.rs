@@ -31,6 +31,7 @@
 
 mod dynamics;
 mod kinematics;
+mod motor;
 mod parameters;
 pub mod spatial;
 mod urdf;
@@ -44,6 +45,8 @@ pub use parameters::{Parameters, Payload, StandardParameter};
 pub use urdf::{ChainInfo, JointInfo, JointKind, LinkInfo, LinkRole, ParsedUrdf};
 
 use dynamics::Tree;
+pub use motor::MAX_SUBSTEPS;
+use motor::MotorSlots;
 use parameters::Slot;
 use spatial::{SpatialInertia, Transform};
 
@@ -86,6 +89,10 @@ pub struct SerialChain<const NQ: usize> {
     coulomb: SVector<f64, NQ>,
     friction_eps: f64,
     armature: SVector<f64, NQ>,
+    /// Which motor terms of which joints are entries of θ (instead of the fixed values above).
+    motor: MotorSlots<NQ>,
+    /// RK4 sub-steps per sample asked for explicitly (`None`: chosen from the stiffness).
+    substeps: Option<usize>,
     limits: JointLimits<NQ>,
     info: Arc<ChainInfo>,
 }
@@ -151,6 +158,8 @@ impl<const NQ: usize> SerialChain<NQ> {
             coulomb: built.coulomb,
             friction_eps: 0.01,
             armature: SVector::zeros(),
+            motor: MotorSlots::default(),
+            substeps: None,
             limits: built.limits,
             info: Arc::new(built.info),
         };
@@ -163,7 +172,10 @@ impl<const NQ: usize> SerialChain<NQ> {
     /// Choose the uncertain parameters θ ([`Parameters`]), replacing any earlier choice.
     /// Errors: an unknown link, a payload with a non-positive mass ([`Error::Urdf`] with
     /// [`UrdfProblem::Parameters`]).
-    pub fn with_parameters(self, p: Parameters) -> Result<SerialChain<NQ>> {
+    pub fn with_parameters(mut self, p: Parameters) -> Result<SerialChain<NQ>> {
+        // The motor values in effect (θ's where they were parameters) become the fixed ones.
+        self.armature = self.armature();
+        (self.damping, self.coulomb) = self.friction();
         let bad = |reason: String| Error::Urdf {
             file: self.info.file.clone(),
             element: "parameter selection".into(),
@@ -174,71 +186,103 @@ impl<const NQ: usize> SerialChain<NQ> {
         let mut names = Vec::new();
         let mut positive = Vec::new();
         let mut theta = Vec::new();
-        match &p {
-            Parameters::Payload(pl) => {
-                if !(pl.mass.is_finite() && pl.mass > 0.0)
-                    || pl
-                        .com
-                        .iter()
-                        .chain(pl.inertia.iter().flatten())
-                        .any(|v| !v.is_finite())
-                {
-                    return Err(bad(format!(
-                        "a payload needs a finite mass > 0 and a finite centre of mass and inertia (mass {})",
-                        pl.mass
-                    )));
-                }
-                let body = NQ - 1;
-                let (rot, pos) = self.info.tip_frame.pose();
-                let ic = nalgebra::Matrix3::from_fn(|a, b| pl.inertia[a][b]);
-                slots.push(Slot::Payload {
-                    body,
-                    rot,
-                    pos,
-                    inertia_c: rot * ic * rot.transpose(),
-                });
-                slots.extend([
-                    Slot::PayloadMoment,
-                    Slot::PayloadMoment,
-                    Slot::PayloadMoment,
-                ]);
-                names.extend(
-                    ["payload_mass", "payload_mcx", "payload_mcy", "payload_mcz"].map(String::from),
-                );
-                positive.extend([true, false, false, false]);
-                theta.extend(pl.theta());
+        let mut motor = MotorSlots::<NQ>::default();
+        let parts = p.parts();
+        for (i, part) in parts.iter().enumerate() {
+            if parts[..i].iter().any(|q| q.same_kind(part)) {
+                return Err(bad(format!(
+                    "the parameter kind `{}` is selected twice",
+                    part.kind_name()
+                )));
             }
-            Parameters::LinkMasses => {
-                for (b, joint) in self.info.joints.iter().enumerate() {
-                    let nominal = self.nominal[b];
-                    fixed[b] = SpatialInertia::zero();
-                    slots.push(Slot::Scale {
-                        body: b,
-                        nominal_mass: nominal.m,
-                        nominal,
-                    });
-                    names.push(format!("{}_mass", joint.child));
-                    positive.push(true);
-                    theta.push(nominal.m);
-                }
-            }
-            Parameters::Standard(entries) => {
-                for (link, which) in entries {
-                    let Some((body, frame, inertia)) = self.info.link_in_body(link) else {
+        }
+        for part in parts {
+            match part {
+                Parameters::Payload(pl) => {
+                    if !(pl.mass.is_finite() && pl.mass > 0.0)
+                        || pl
+                            .com
+                            .iter()
+                            .chain(pl.inertia.iter().flatten())
+                            .any(|v| !v.is_finite())
+                    {
                         return Err(bad(format!(
-                            "link `{link}` does not move with the chain (moving links: {})",
-                            self.info.moving_links().join(", ")
+                            "a payload needs a finite mass > 0 and a finite centre of mass and inertia (mass {})",
+                            pl.mass
                         )));
-                    };
-                    let basis = parameters::to_body(&frame, &which.basis());
-                    let value = which.value(&inertia);
-                    // Remove the nominal value's share from the fixed part.
-                    fixed[body] += basis.scaled(-value);
-                    slots.push(Slot::Linear { body, basis });
-                    names.push(format!("{link}_{}", which.suffix()));
-                    positive.push(which.is_positive());
-                    theta.push(value);
+                    }
+                    let body = NQ - 1;
+                    let (rot, pos) = self.info.tip_frame.pose();
+                    let ic = nalgebra::Matrix3::from_fn(|a, b| pl.inertia[a][b]);
+                    slots.push(Slot::Payload {
+                        body,
+                        rot,
+                        pos,
+                        inertia_c: rot * ic * rot.transpose(),
+                    });
+                    slots.extend([
+                        Slot::PayloadMoment,
+                        Slot::PayloadMoment,
+                        Slot::PayloadMoment,
+                    ]);
+                    names.extend(
+                        ["payload_mass", "payload_mcx", "payload_mcy", "payload_mcz"]
+                            .map(String::from),
+                    );
+                    positive.extend([true, false, false, false]);
+                    theta.extend(pl.theta());
                 }
+                Parameters::LinkMasses => {
+                    for (b, joint) in self.info.joints.iter().enumerate() {
+                        let nominal = self.nominal[b];
+                        fixed[b] = SpatialInertia::zero();
+                        slots.push(Slot::Scale {
+                            body: b,
+                            nominal_mass: nominal.m,
+                            nominal,
+                        });
+                        names.push(format!("{}_mass", joint.child));
+                        positive.push(true);
+                        theta.push(nominal.m);
+                    }
+                }
+                Parameters::Standard(entries) => {
+                    for (link, which) in entries {
+                        let Some((body, frame, inertia)) = self.info.link_in_body(&link) else {
+                            return Err(bad(format!(
+                                "link `{link}` does not move with the chain (moving links: {})",
+                                self.info.moving_links().join(", ")
+                            )));
+                        };
+                        let basis = parameters::to_body(&frame, &which.basis());
+                        let value = which.value(&inertia);
+                        // Remove the nominal value's share from the fixed part.
+                        fixed[body] += basis.scaled(-value);
+                        slots.push(Slot::Linear { body, basis });
+                        names.push(format!("{link}_{}", which.suffix()));
+                        positive.push(which.is_positive());
+                        theta.push(value);
+                    }
+                }
+                Parameters::Armature | Parameters::Viscous | Parameters::Coulomb => {
+                    let (prefix, slots_of, value): (
+                        &str,
+                        &mut [Option<usize>; NQ],
+                        &SVector<f64, NQ>,
+                    ) = match part {
+                        Parameters::Armature => ("armature", &mut motor.armature, &self.armature),
+                        Parameters::Viscous => ("viscous", &mut motor.viscous, &self.damping),
+                        _ => ("coulomb", &mut motor.coulomb, &self.coulomb),
+                    };
+                    for (j, joint) in self.info.joints.iter().enumerate() {
+                        slots_of[j] = Some(theta.len());
+                        slots.push(Slot::Motor);
+                        names.push(format!("{prefix}_{}", joint.name));
+                        positive.push(true);
+                        theta.push(value[j]);
+                    }
+                }
+                Parameters::Several(_) => unreachable!("parts() flattens"),
             }
         }
         Ok(SerialChain {
@@ -255,6 +299,8 @@ impl<const NQ: usize> SerialChain<NQ> {
             coulomb: self.coulomb,
             friction_eps: self.friction_eps,
             armature: self.armature,
+            motor,
+            substeps: self.substeps,
             limits: self.limits,
             info: self.info,
         })
@@ -282,11 +328,12 @@ impl<const NQ: usize> SerialChain<NQ> {
             });
         }
         for (k, &v) in theta.iter().enumerate() {
-            if !v.is_finite() || (self.positive[k] && v <= 0.0) {
+            let motor = matches!(self.slots[k], Slot::Motor);
+            if !v.is_finite() || (motor && v < 0.0) || (!motor && self.positive[k] && v <= 0.0) {
                 return Err(Error::InvalidParameter {
                     name: "chain parameter θ",
                     value: v,
-                    reason: "must be finite, and > 0 for masses and principal inertias",
+                    reason: "must be finite, > 0 for masses and principal inertias, ≥ 0 for motor armature and friction",
                 });
             }
         }
@@ -298,38 +345,6 @@ impl<const NQ: usize> SerialChain<NQ> {
     pub fn with_gravity(mut self, g: [f64; 3]) -> Result<Self> {
         crate::error::check_finite("gravity", std::iter::once(&SVector::<f64, 3>::from(g)))?;
         self.gravity = Vector3::from(g);
-        Ok(self)
-    }
-
-    /// Per-joint armature (reflected rotor inertia, kg·m² or kg), added to M's diagonal.
-    pub fn with_armature(mut self, armature: [f64; NQ]) -> Result<Self> {
-        for a in armature {
-            crate::error::non_negative("armature", a)?;
-        }
-        self.armature = SVector::from(armature);
-        Ok(self)
-    }
-
-    /// Override the URDF's friction: viscous `b` (N·m·s/rad) and Coulomb `f_c` (N·m) per joint.
-    pub fn with_friction(mut self, damping: [f64; NQ], coulomb: [f64; NQ]) -> Result<Self> {
-        for v in damping.iter().chain(&coulomb) {
-            crate::error::non_negative("friction", *v)?;
-        }
-        self.damping = SVector::from(damping);
-        self.coulomb = SVector::from(coulomb);
-        Ok(self)
-    }
-
-    /// No friction at all.
-    pub fn without_friction(mut self) -> Self {
-        self.damping = SVector::zeros();
-        self.coulomb = SVector::zeros();
-        self
-    }
-
-    /// The smoothing velocity ε of the Coulomb term `f_c tanh(q̇/ε)` (default 0.01 rad/s).
-    pub fn with_friction_epsilon(mut self, eps: f64) -> Result<Self> {
-        self.friction_eps = crate::error::positive("friction ε", eps)?;
         Ok(self)
     }
 
@@ -353,14 +368,9 @@ impl<const NQ: usize> SerialChain<NQ> {
         self.gravity.into()
     }
 
-    /// The armature per joint.
-    pub fn armature(&self) -> SVector<f64, NQ> {
-        self.armature
-    }
-
-    /// Viscous and Coulomb friction per joint.
-    pub fn friction(&self) -> (SVector<f64, NQ>, SVector<f64, NQ>) {
-        (self.damping, self.coulomb)
+    /// The chain's θ (the same as [`Manipulator::parameters`], without naming the size).
+    pub fn theta(&self) -> &[f64] {
+        &self.theta
     }
 
     /// The bodies' spatial inertias at θ, in their frames.
@@ -373,17 +383,6 @@ impl<const NQ: usize> SerialChain<NQ> {
     /// The total mass the joints move at θ (kg).
     pub fn moving_mass(&self) -> f64 {
         self.inertias(&self.theta).iter().map(|i| i.m).sum()
-    }
-
-    fn friction_torque<D: Scalar>(&self, qd: &SVector<D, NQ>) -> SVector<D, NQ> {
-        let inv_eps = 1.0 / self.friction_eps;
-        SVector::from_fn(|j, _| {
-            let mut t = qd[j] * self.damping[j];
-            if self.coulomb[j] != 0.0 {
-                t += (qd[j] * inv_eps).tanh() * self.coulomb[j];
-            }
-            t
-        })
     }
 
     /// Rigid-body inverse dynamics by RNEA (no friction or armature): `M q̈ + C q̇ + g`.
@@ -469,8 +468,9 @@ impl<const NQ: usize> SerialChain<NQ> {
             inertia: &inertia,
         };
         let mut m = dynamics::crba(&t, q);
+        let armature = self.armature_at(theta);
         for j in 0..NQ {
-            m[(j, j)] += self.armature[j];
+            m[(j, j)] += armature[j];
         }
         m
     }
@@ -489,7 +489,7 @@ impl<const NQ: usize> SerialChain<NQ> {
             inertia: &inertia,
         };
         dynamics::rnea(t.tree, t.prismatic, t.inertia, q, qd, None, &self.gravity)
-            + self.friction_torque(qd)
+            + self.friction_torque(qd, &self.friction_at(theta))
     }
 
     /// Inverse dynamics `τ = M(q) q̈ + C(q, q̇) q̇ + g(q) + friction` by RNEA (with armature).
@@ -501,7 +501,10 @@ impl<const NQ: usize> SerialChain<NQ> {
         theta: &[D],
     ) -> SVector<D, NQ> {
         let rigid = self.rnea(q, qd, qdd, theta);
-        rigid + self.friction_torque(qd) + SVector::from_fn(|j, _| qdd[j] * self.armature[j])
+        let armature = self.armature_at(theta);
+        rigid
+            + self.friction_torque(qd, &self.friction_at(theta))
+            + SVector::from_fn(|j, _| qdd[j] * armature[j])
     }
 }
 
@@ -526,8 +529,10 @@ impl<const NQ: usize> SerialChain<NQ> {
             inertia: &inertia,
         };
         let mut m = dynamics::crba(&t, q);
+        let armature = self.armature_at(theta);
+        let friction = self.friction_at(theta);
         for j in 0..NQ {
-            m[(j, j)] += self.armature[j];
+            m[(j, j)] += armature[j];
         }
         let chol = m.cholesky()?;
         let bias = dynamics::rnea(
@@ -538,8 +543,12 @@ impl<const NQ: usize> SerialChain<NQ> {
             qd,
             None,
             &self.gravity,
-        ) + self.friction_torque(qd);
+        ) + self.friction_torque(qd, &friction);
         let qdd = chol.solve(&(tau - bias));
+        let dual_friction = (
+            friction.0.map(ArrayDual::<NX>::from),
+            friction.1.map(ArrayDual::<NX>::from),
+        );
         let x = crate::reference::join::<f64, NQ, NX>(q, qd);
         let (_, did) = crate::ad::jacobian(
             |xd: SVector<ArrayDual<NX>, NX>| {
@@ -553,8 +562,8 @@ impl<const NQ: usize> SerialChain<NQ> {
                     &qqd,
                     Some(&a),
                     &self.gravity,
-                ) + self.friction_torque(&qqd)
-                    + SVector::from_fn(|j, _| a[j] * self.armature[j])
+                ) + self.friction_torque(&qqd, &dual_friction)
+                    + SVector::from_fn(|j, _| a[j] * armature[j])
             },
             &x,
         );
@@ -583,6 +592,19 @@ impl Manipulator<$nq, $nx> for SerialChain<$nq> {
 
     fn positive_parameters(&self) -> Vec<bool> {
         self.positive.clone()
+    }
+
+    fn substeps(&self, dt: f64) -> usize {
+        self.substeps_for(dt)
+    }
+
+    fn friction_slope(&self) -> SVector<f64, $nq> {
+        self.friction_slope_at()
+    }
+
+    fn friction_slope_coulomb(&self, j: usize) -> bool {
+        let (b, fc) = self.friction();
+        fc[j] / self.friction_eps > b[j]
     }
 
     fn mass_matrix<D: Scalar>(&self, q: &SVector<D, $nq>, theta: &[D]) -> SMatrix<D, $nq, $nq> {

@@ -146,7 +146,24 @@ impl StandardParameter {
     }
 }
 
-/// Which inertial parameters of a chain are the uncertain θ (see the module docs).
+/// Which parameters of a chain are the uncertain θ (see the module docs): inertial ones of the
+/// links, and the motors' per-joint armature and friction, which URDFs lack or get wrong.
+/// Several kinds combine with [`and`](Self::and), their parameters concatenated in order.
+///
+/// ```
+/// use qilc::model::serial::{Parameters, Payload, SerialChain};
+/// use qilc::prelude::*;
+/// let urdf = include_str!("../../../robots/two_link.urdf");
+/// let chain = SerialChain::<2>::from_urdf_str(urdf, "world", "link2")?
+///     .with_armature([0.05, 0.02])?
+///     .with_parameters(
+///         Parameters::payload(Payload::point(0.5, [0.0; 3])).and(Parameters::Armature),
+///     )?;
+/// assert_eq!(chain.parameter_count(), 4 + 2);
+/// assert_eq!(chain.parameter_names()[4..], ["armature_joint1", "armature_joint2"]);
+/// assert_eq!(chain.parameters()[4..], [0.05, 0.02]);
+/// # Ok::<(), qilc::Error>(())
+/// ```
 #[derive(Debug, Clone, PartialEq)]
 pub enum Parameters {
     /// A payload on the tip link (4 parameters).
@@ -155,9 +172,52 @@ pub enum Parameters {
     LinkMasses,
     /// Literal standard parameters of named URDF links.
     Standard(Vec<(String, StandardParameter)>),
+    /// Each joint's armature, the motor's reflected rotor inertia added to `M`'s diagonal
+    /// (NQ parameters `armature_<joint>`, kg·m² or kg; positive: log coordinates in the
+    /// estimators).
+    Armature,
+    /// Each joint's viscous friction `b` (NQ parameters `viscous_<joint>`, N·m·s/rad).
+    Viscous,
+    /// Each joint's Coulomb friction `f_c` (NQ parameters `coulomb_<joint>`, N·m).
+    Coulomb,
+    /// Several kinds, their parameters in this order (each kind at most once).
+    Several(Vec<Parameters>),
 }
 
 impl Parameters {
+    /// This selection followed by `other`'s.
+    pub fn and(self, other: Parameters) -> Self {
+        let mut parts = self.parts();
+        parts.extend(other.parts());
+        Parameters::Several(parts)
+    }
+
+    /// The selection as a flat list of single kinds.
+    pub(crate) fn parts(&self) -> Vec<Parameters> {
+        match self {
+            Parameters::Several(v) => v.iter().flat_map(Parameters::parts).collect(),
+            one => vec![one.clone()],
+        }
+    }
+
+    /// Whether two single kinds are the same kind (whatever their data).
+    pub(crate) fn same_kind(&self, other: &Parameters) -> bool {
+        std::mem::discriminant(self) == std::mem::discriminant(other)
+    }
+
+    /// The kind's name, as scenario files spell it.
+    pub(crate) fn kind_name(&self) -> &'static str {
+        match self {
+            Parameters::Payload(_) => "payload",
+            Parameters::LinkMasses => "link_masses",
+            Parameters::Standard(_) => "standard",
+            Parameters::Armature => "armature",
+            Parameters::Viscous => "viscous",
+            Parameters::Coulomb => "coulomb",
+            Parameters::Several(_) => "several",
+        }
+    }
+
     /// A payload on the tip link, θ = `[m, m c]` (4 parameters).
     pub fn payload(payload: Payload) -> Self {
         Parameters::Payload(payload)
@@ -200,6 +260,8 @@ pub(crate) enum Slot {
     },
     /// Components 1..3 of the payload (handled with `Payload`).
     PayloadMoment,
+    /// A motor coefficient (armature or friction of a joint): no inertia of its own.
+    Motor,
 }
 
 /// Add the θ-dependent inertias to `inertia` (one per body).
@@ -233,7 +295,7 @@ pub(crate) fn add_parameter_inertias<D: Scalar, const N: usize>(
                 });
                 inertia[*body] += SpatialInertia { m, h, ibar };
             }
-            Slot::PayloadMoment => {}
+            Slot::PayloadMoment | Slot::Motor => {}
         }
     }
 }

@@ -3,7 +3,7 @@
 //! memory estimate the guard checks before anything is allocated.
 
 use super::super::Scenario;
-use super::super::law::invalid;
+use super::super::law::{DelayModel, invalid};
 use crate::discrete::{Pd, TorqueLimit};
 use crate::error::{Error, Result};
 use crate::experiment::Experiment;
@@ -153,9 +153,13 @@ impl Scenario {
             field: format!("run[{index}]"),
             reason: format!("the scenario has {} runs", self.runs.len()),
         })?;
+        let servo = match spec.delay {
+            DelayModel::Modelled => env.servo,
+            DelayModel::Ignored => env.servo.with_delay(0),
+        };
         let exp = Experiment::with_law(
             env.models.nominal.clone(),
-            env.servo,
+            servo,
             env.reference.clone(),
             spec.law::<M, NQ, NX>(index, env)?,
         )

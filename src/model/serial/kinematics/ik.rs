@@ -293,7 +293,7 @@ impl<const NQ: usize> SerialChain<NQ> {
             iterations: f.iterations,
             limiting_joint: f
                 .limiting
-                .map(|j| (j + 1, self.info.joints[j].name.clone())),
+                .map(|j| crate::error::JointId::named(j, self.info.joints[j].name.clone())),
         }
     }
 

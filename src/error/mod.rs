@@ -4,6 +4,12 @@
 //! and where (the trial, the sample, the joint or the field), so a user can find the offending
 //! value in their data without a debugger.
 
+mod checks;
+mod joint;
+
+pub(crate) use checks::*;
+pub use joint::JointId;
+
 /// Everything that can go wrong in qilc. New variants may be added in minor releases
 /// (`#[non_exhaustive]`): match on [`Error::category`] for a broad decision (is it the user's
 /// input, a solver, a divergence, a resource limit), on variants for details.
@@ -39,8 +45,24 @@ pub enum Error {
         what: &'static str,
         /// The sample index (0 for scalar fields).
         sample: usize,
+        /// The joint or state component (`[q; q̇]`: index `NQ + j` is joint `j`'s velocity).
+        component: JointId,
+    },
+
+    /// A per-joint (or per-state-component) setting is outside its valid range: a servo gain,
+    /// a torque limit, a noise σ.
+    #[error("invalid {name} for {} {component} = {value}: {reason}", if *state { "state component" } else { "joint" })]
+    InvalidComponent {
+        /// The setting (`Kd`, `measurement noise σ`, …).
+        name: &'static str,
         /// The joint or state component.
-        component: usize,
+        component: JointId,
+        /// Whether `component` indexes the state `[q; q̇]` rather than the joints.
+        state: bool,
+        /// The offending value.
+        value: f64,
+        /// What the valid range is.
+        reason: &'static str,
     },
 
     /// A weight matrix is not (semi-)definite as the law requires, or is not finite.
@@ -49,7 +71,7 @@ pub enum Error {
         /// `Q`, `W` or `R`.
         name: &'static str,
         /// The joint (diagonal entry).
-        joint: usize,
+        joint: JointId,
         /// The offending value.
         value: f64,
         /// What is required.
@@ -95,7 +117,7 @@ pub enum Error {
         /// Which constraint (e.g. `"feed-forward torque box"`, `"torque-rate limit ρ"`).
         what: &'static str,
         /// The joint.
-        joint: usize,
+        joint: JointId,
         /// The offending value (for a box: `max − min`, NaN if a bound is NaN).
         value: f64,
         /// What is required.
@@ -108,7 +130,7 @@ pub enum Error {
     #[error("constraints infeasible for joint {joint} at sample {sample}: {reason}")]
     InfeasibleConstraints {
         /// The joint.
-        joint: usize,
+        joint: JointId,
         /// The input sample (0..N−1).
         sample: usize,
         /// Why no input can meet them.
@@ -169,6 +191,19 @@ pub enum Error {
         field: String,
         /// What is wrong, with the underlying error.
         reason: String,
+    },
+
+    /// A scenario field's value was refused by the library code it feeds (a servo that is not
+    /// stable, weights, constraints, noise): the field and that error, kept as the
+    /// [`source`](std::error::Error::source) so its details (the joint, the sample) stay
+    /// matchable.
+    #[error("scenario field `{field}`: {source}")]
+    ScenarioField {
+        /// Dotted path of the field, e.g. `servo.kd` or `run[1].constraints`.
+        field: String,
+        /// The error the value caused.
+        #[source]
+        source: Box<Error>,
     },
 
     /// A data file (CSV, state file) is malformed: the file, the line (1-based) and the column.
@@ -253,19 +288,41 @@ pub enum Error {
         problem: UrdfProblem,
     },
 
-    /// The sampled servo loop is unstable along the reference: for joint `joint` at sample
-    /// `sample`, `dt·Kd_j / M_jj(q_d) = ratio ≥ 2` (the explicit velocity feedback of one
-    /// zero-order-hold sample overshoots; lower `Kd`, lower `dt`, or add armature).
+    /// The sampled closed loop along the reference is one the servo cannot stabilise or the
+    /// integrator cannot follow: for the velocity mode of `joints` at `sample`, the number
+    /// `value` of the term (`dt·λ_max(Kd^½ M⁻¹ Kd^½)` for the servo, with the tighter limit of a
+    /// delayed one; `h·λ_max(D^½ M⁻¹ D^½)` per RK4 sub-step for the damping or friction) is not
+    /// below `limit`; `advice` says what passes (the largest scaling of `Kd`, or the `dt`).
     #[error(
-        "servo unstable at joint {joint}, sample {sample}: dt·Kd/M_jj = {ratio:.3} ≥ 2 (lower Kd or dt, or model the motor's armature)"
+        "{term} unstable at sample {sample}, mode of joint{s} {}: {value:.3} ≥ {limit:.3} ({advice})",
+        joints.iter().map(ToString::to_string).collect::<Vec<_>>().join(", "),
+        s = if joints.len() > 1 { "s" } else { "" }
     )]
     UnstableServo {
-        /// The joint.
-        joint: usize,
+        /// `"servo"`, `"delayed servo"`, `"damping"` or `"friction"`.
+        term: &'static str,
         /// The reference sample where the margin is smallest.
         sample: usize,
-        /// `dt·Kd_j / M_jj` there.
-        ratio: f64,
+        /// The joints taking part in the mode (components of at least 30 % of its largest).
+        joints: Vec<JointId>,
+        /// The number computed.
+        value: f64,
+        /// The limit it must stay below.
+        limit: f64,
+        /// What passes.
+        advice: String,
+    },
+
+    /// An algorithm that assumes `δx(t+1) = A_t δx(t) + B_t δu(t)` was given the linearization
+    /// of a servo with a delay (docs/design.md#actuator-delay).
+    #[error(
+        "{what} does not model a servo delay yet (the linearization's servo acts on the measurement {delay} sample(s) old); the Riccati and dense steps do, or set servo.delay_samples = 0"
+    )]
+    DelayNotSupported {
+        /// What refused.
+        what: &'static str,
+        /// The delay in samples.
+        delay: usize,
     },
 
     /// A filter's propagated or updated estimate went non-finite (overflow in the model).
@@ -308,7 +365,7 @@ pub enum Error {
 
     /// The input given to a learning step is not the one the state emitted for that trial
     /// (e.g. the previous trial's file): both digests and, when the emitted input is at hand, the
-    /// first differing sample (0-based) and joint (1-based) with the two values.
+    /// first differing sample (0-based) and joint with the two values.
     #[error(
         "the input is not the one emitted for trial {trial} (digest {expected}, this file {found}){}; if the robot really ran this input, pass --input-applied (Stepper::step_applied)",
         match first_difference { Some((t, j, a, b)) => format!("; first difference at sample {t}, joint {j}: emitted {a}, given {b}"), None => String::new() }
@@ -321,7 +378,7 @@ pub enum Error {
         /// Digest of the given input.
         found: String,
         /// `(sample, joint, emitted, given)` of the first difference, if known.
-        first_difference: Option<(usize, usize, f64, f64)>,
+        first_difference: Option<(usize, JointId, f64, f64)>,
     },
 
     /// Another process holds the lock of a learning state (a second `qilc step` on the same
@@ -376,7 +433,7 @@ pub enum Error {
     #[error(
         "inverse kinematics{} did not converge after {iterations} iterations: residual {residual_mm:.4} mm, {residual_deg:.4} deg{}",
         match sample { Some(k) => format!(" at sample {k}"), None => String::new() },
-        match limiting_joint { Some((j, name)) => format!(" (joint {j} `{name}` is held at a position limit)"), None => String::new() }
+        match limiting_joint { Some(j) => format!(" (joint {j} is held at a position limit)"), None => String::new() }
     )]
     IkNotConverged {
         /// The path sample (0-based), `None` for a single pose.
@@ -387,8 +444,8 @@ pub enum Error {
         residual_deg: f64,
         /// Iterations spent.
         iterations: usize,
-        /// The joint at a position limit that blocks the solver: (1-based index, name).
-        limiting_joint: Option<(usize, String)>,
+        /// The joint at a position limit that blocks the solver.
+        limiting_joint: Option<JointId>,
     },
 
     /// A pose given to the kinematics is not a pose: a non-finite entry or a rotation that is
@@ -400,18 +457,6 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
-}
-
-/// Formatting of byte counts in messages (`1.5 GiB`).
-pub(crate) fn human_bytes(b: u128) -> String {
-    let units = ["B", "KiB", "MiB", "GiB", "TiB", "PiB", "EiB"];
-    let mut v = b as f64;
-    let mut k = 0;
-    while v >= 1024.0 && k + 1 < units.len() {
-        v /= 1024.0;
-        k += 1;
-    }
-    format!("{v:.1} {}", units[k])
 }
 
 /// What is wrong with a URDF description ([`Error::Urdf`]).
@@ -548,6 +593,66 @@ impl Category {
 }
 
 impl Error {
+    /// The same error with the robot's joint names filled into every joint it names
+    /// ([`JointId`]; names already there are kept). The scenario runner, the command line and
+    /// Python pass their errors through this, so their messages say
+    /// `joint 3 (panda_joint3)` where the library alone says `joint 3`.
+    ///
+    /// ```
+    /// use qilc::error::Error;
+    /// let e = Error::InvalidWeight { name: "Q", joint: 1.into(), value: -1.0, reason: "must be ≥ 0" };
+    /// let names = ["shoulder".to_string(), "elbow".to_string()];
+    /// assert_eq!(
+    ///     e.with_joint_names(&names).to_string(),
+    ///     "weight Q for joint 2 (elbow) is -1: must be ≥ 0"
+    /// );
+    /// ```
+    pub fn with_joint_names(mut self, names: &[String]) -> Self {
+        self.fill_joint_names(names);
+        self
+    }
+
+    fn fill_joint_names(&mut self, names: &[String]) {
+        use Error::*;
+        match self {
+            NonFiniteInput { component: j, .. }
+            | InvalidComponent { component: j, .. }
+            | InvalidWeight { joint: j, .. }
+            | InvalidConstraint { joint: j, .. }
+            | InfeasibleConstraints { joint: j, .. }
+            | InputMismatch {
+                first_difference: Some((_, j, _, _)),
+                ..
+            }
+            | IkNotConverged {
+                limiting_joint: Some(j),
+                ..
+            } => j.fill(names),
+            UnstableServo { joints, .. } => joints.iter_mut().for_each(|j| j.fill(names)),
+            ScenarioField { source, .. } => source.fill_joint_names(names),
+            _ => {}
+        }
+    }
+
+    /// The scenario field an error names ([`ScenarioInvalid`](Error::ScenarioInvalid) or
+    /// [`ScenarioField`](Error::ScenarioField)), if it is one.
+    pub fn scenario_field(&self) -> Option<&str> {
+        match self {
+            Error::ScenarioInvalid { field, .. } | Error::ScenarioField { field, .. } => {
+                Some(field)
+            }
+            _ => None,
+        }
+    }
+
+    /// The innermost error: the [`ScenarioField`](Error::ScenarioField) wrapping removed.
+    pub fn root(&self) -> &Error {
+        match self {
+            Error::ScenarioField { source, .. } => source.root(),
+            other => other,
+        }
+    }
+
     /// The error's [`Category`] (an exhaustive match: every variant has one).
     ///
     /// ```
@@ -562,15 +667,18 @@ impl Error {
             | LengthMismatch { .. }
             | NonFiniteInput { .. }
             | InvalidWeight { .. }
+            | InvalidComponent { .. }
             | InvalidConstraint { .. }
             | MissingContext { .. }
             | ScenarioParse { .. }
             | ScenarioInvalid { .. }
+            | ScenarioField { .. }
             | DataFile { .. }
             | Io { .. }
             | InvalidNoiseCovariance { .. }
             | Urdf { .. }
             | UnstableServo { .. }
+            | DelayNotSupported { .. }
             | InvalidParameterBox { .. }
             | InputMismatch { .. }
             | StateLocked { .. }
@@ -596,71 +704,3 @@ impl Error {
 
 /// Shorthand for `Result<T, qilc::Error>`.
 pub type Result<T> = std::result::Result<T, Error>;
-
-/// Check that a scalar setting is finite and strictly positive.
-pub(crate) fn positive(name: &'static str, value: f64) -> Result<f64> {
-    if value.is_finite() && value > 0.0 {
-        Ok(value)
-    } else {
-        Err(Error::InvalidParameter {
-            name,
-            value,
-            reason: "must be finite and > 0",
-        })
-    }
-}
-
-/// Check that a scalar setting is finite and non-negative.
-pub(crate) fn non_negative(name: &'static str, value: f64) -> Result<f64> {
-    if value.is_finite() && value >= 0.0 {
-        Ok(value)
-    } else {
-        Err(Error::InvalidParameter {
-            name,
-            value,
-            reason: "must be finite and ≥ 0",
-        })
-    }
-}
-
-/// Check that every entry of a sequence of vectors is finite.
-pub(crate) fn check_finite<'a, I, const N: usize>(what: &'static str, samples: I) -> Result<()>
-where
-    I: IntoIterator<Item = &'a nalgebra::SVector<f64, N>>,
-{
-    for (sample, v) in samples.into_iter().enumerate() {
-        if let Some(component) = v.iter().position(|x| !x.is_finite()) {
-            return Err(Error::NonFiniteInput {
-                what,
-                sample,
-                component,
-            });
-        }
-    }
-    Ok(())
-}
-
-/// Accept only an empty saved state (for schedules and estimators that keep none).
-pub(crate) fn no_state(name: &'static str, state: &[f64]) -> Result<()> {
-    if state.is_empty() {
-        Ok(())
-    } else {
-        Err(Error::InvalidParameter {
-            name,
-            value: state.len() as f64,
-            reason: "this keeps no state: the saved state must be empty",
-        })
-    }
-}
-
-/// Check that every entry of one vector (sample `sample` of `what`) is finite.
-pub(crate) fn check_finite_slice(what: &'static str, sample: usize, v: &[f64]) -> Result<()> {
-    match v.iter().position(|x| !x.is_finite()) {
-        Some(component) => Err(Error::NonFiniteInput {
-            what,
-            sample,
-            component,
-        }),
-        None => Ok(()),
-    }
-}
