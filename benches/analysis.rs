@@ -75,7 +75,7 @@ fn ltv7(n: usize, gain: f64) -> Linearization<7, 14> {
         a.push(at);
         b.push(bt);
     }
-    Linearization { a, b }
+    Linearization::new(a, b)
 }
 
 fn analysis_arm(c: &mut Criterion) {
