@@ -400,6 +400,24 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
+
+    // ---- law families (issue 21: PD-type, Q-filter, gradient, inversion, point-to-point) ----
+    /// A map a law must invert is singular along the trial: model-inversion ILC's `G`, whose
+    /// diagonal block at `sample` (0-based input sample) has the smallest-to-largest singular
+    /// value ratio `ratio`; `joint` (0-based) dominates the direction it does not move.
+    #[error(
+        "{what} is not invertible at input sample {sample}: joint {joint} (0-based) is barely moved (σ_min/σ_max = {ratio:.3e}); use a law that does not invert the model (Q-ILC, gradient, PD-type)"
+    )]
+    NotInvertible {
+        /// What is singular.
+        what: &'static str,
+        /// The input sample (0-based).
+        sample: usize,
+        /// The joint (0-based) dominating the null direction.
+        joint: usize,
+        /// `σ_min/σ_max` of the block.
+        ratio: f64,
+    },
 }
 
 /// Formatting of byte counts in messages (`1.5 GiB`).
@@ -585,7 +603,8 @@ impl Error {
             | CovarianceNotPositiveDefinite { .. }
             | NonPhysicalParameters { .. }
             | EigenNotConverged { .. }
-            | IkNotConverged { .. } => Category::Solver,
+            | IkNotConverged { .. }
+            | NotInvertible { .. } => Category::Solver,
             SimulationDiverged { .. } | TrialDiverged { .. } | FilterDiverged { .. } => {
                 Category::Divergence
             }

@@ -425,6 +425,46 @@ impl<const NQ: usize, const NX: usize> Linearization<NQ, NX> {
         self.a.is_empty()
     }
 
+    /// The response of the linearized system to an input change, `V Δu`: one forward pass
+    /// `δx(t+1) = A_t δx(t) + B_t Δu(t)`, `δx(0) = 0`, returning `δx(1..N)` (per sample
+    /// `[δq; δq̇]`: the rows of `G` and `H` interleaved). `O(N)`, no lifted matrix.
+    ///
+    /// ```
+    /// use nalgebra::{SMatrix, SVector};
+    /// use qilc::linearize::Linearization;
+    /// let lin = Linearization::<1, 2> {
+    ///     a: vec![SMatrix::identity(); 3],
+    ///     b: vec![SMatrix::from([[0.0, 1.0]]); 3],
+    /// };
+    /// let x = lin.response(&[SVector::from([1.0]); 3]);
+    /// assert_eq!(x[2], SVector::from([0.0, 3.0]));
+    /// ```
+    pub fn response(&self, du: &[SVector<f64, NQ>]) -> Vec<SVector<f64, NX>> {
+        let mut x = SVector::<f64, NX>::zeros();
+        let mut out = Vec::with_capacity(self.len());
+        for (t, d) in du.iter().enumerate().take(self.len()) {
+            x = self.a[t] * x + self.b[t] * d;
+            out.push(x);
+        }
+        out
+    }
+
+    /// The adjoint of [`response`](Self::response), `Vᵀ y` for `y(1..N)` (per sample
+    /// `[y_q; y_q̇]`): `Gᵀ y_q + Hᵀ y_q̇` by one backward pass with the costate
+    /// `λ(t) = y(t) + A_tᵀ λ(t+1)`, `(Vᵀy)(t) = B_tᵀ λ(t+1)`. `O(N)`, no lifted matrix.
+    pub fn adjoint_response(&self, y: &[SVector<f64, NX>]) -> Vec<SVector<f64, NQ>> {
+        let n = self.len().min(y.len());
+        let mut out = vec![SVector::<f64, NQ>::zeros(); n];
+        // `lam` is the costate of δx(t + 1) once the output at t + 1 is added.
+        let mut lam = SVector::<f64, NX>::zeros();
+        for t in (0..n).rev() {
+            lam += y[t];
+            out[t] = self.b[t].tr_mul(&lam);
+            lam = self.a[t].tr_mul(&lam);
+        }
+        out
+    }
+
     /// The lifted `G` and `H` by forward column propagation:
     /// `S ← B_j; for i = j+1..N: block(i, j) = C S; S ← A_i S`. `O(N²)` small products and
     /// `2 (N·NQ)²` numbers of memory: refused with [`Error::OutOfMemory`] beyond the budget

@@ -973,7 +973,8 @@ fn convergence_preset_is_flagged_convergent() {
         assert!((p[0] - e[0]).abs() < 1e-9 * e[0]);
         assert!(((p[1] - e[1]) / e[1]).abs() < 0.01, "{p:?} vs {e:?}");
         // The exact learning gain is within the paper's bound eq. 54.
-        assert!(run.gain.norm <= run.gain.bound);
+        let gain = run.gain.expect("Q-ILC has the paper's bounds");
+        assert!(gain.norm <= gain.bound);
     }
     // Improved beats original in the first step, as in the run.
     assert!(a.runs[1].truth.contraction < a.runs[0].truth.contraction);
@@ -1076,7 +1077,8 @@ fn panda_payload_gets_verdicts_matrix_free() {
         assert!(r.truth.contraction < 0.5);
         let p = &r.truth.predicted_e_theta;
         assert!(p.windows(2).all(|w| w[1] < w[0]), "{p:?}");
-        assert!(r.gain.norm <= r.gain.bound);
+        let gain = r.gain.expect("Q-ILC has the paper's bounds");
+        assert!(gain.norm <= gain.bound);
         assert_eq!(r.truth.eigenvalues.len(), 1, "the dominant one");
     }
     assert!(a.runs[1].notes.iter().any(|n| n.contains("θ̂")));

@@ -3,8 +3,9 @@
 //! `O(N²)` memory; the oracle for the matrix-free path and the default while `N·NQ` is small.
 
 use nalgebra::linalg::{SVD, Schur, SymmetricEigen};
-use nalgebra::{Complex, DMatrix, SVector};
+use nalgebra::{Complex, DMatrix, DVector, SVector};
 
+use super::operators::SampleScale;
 use crate::error::{Error, Result};
 use crate::linearize::Linearization;
 
@@ -16,11 +17,41 @@ pub(crate) struct Rows {
 }
 
 impl Rows {
-    pub(crate) fn new<const NX: usize>(n: usize, sqrt_q: &SVector<f64, NX>) -> Self {
-        let index: Vec<usize> = (0..n * NX).filter(|i| sqrt_q[i % NX] > 0.0).collect();
-        let sqrt_q = index.iter().map(|i| sqrt_q[i % NX]).collect();
+    pub(crate) fn new<const NX: usize>(n: usize, sqrt_q: &SampleScale<NX>) -> Self {
+        let at = |i: usize| sqrt_q.at(i / NX)[i % NX];
+        let index: Vec<usize> = (0..n * NX).filter(|&i| at(i) > 0.0).collect();
+        let sqrt_q = index.iter().map(|&i| at(i)).collect();
         Self { index, sqrt_q }
     }
+}
+
+/// `V = [G; H]` interleaved per sample (`N·NX × N·NQ`, rows as the stacked error), from the
+/// lifted `G`, `H`.
+pub(crate) fn full_v<const NQ: usize, const NX: usize>(
+    lin: &Linearization<NQ, NX>,
+) -> Result<DMatrix<f64>> {
+    let lifted = lin.lifted()?;
+    let nu = lin.len() * NQ;
+    Ok(DMatrix::from_fn(lin.len() * NX, nu, |row, j| {
+        let (sample, c) = (row / NX, row % NX);
+        if c < NQ {
+            lifted.g[(sample * NQ + c, j)]
+        } else {
+            lifted.h[(sample * NQ + c - NQ, j)]
+        }
+    }))
+}
+
+/// The matrix of a linear map on `n` stacked numbers, by applying it to each unit vector.
+pub(crate) fn matrix_of(n: usize, m: usize, f: impl Fn(&DVector<f64>) -> DVector<f64>) -> DMatrix<f64> {
+    let mut out = DMatrix::zeros(m, n);
+    let mut unit = DVector::zeros(n);
+    for j in 0..n {
+        unit[j] = 1.0;
+        out.set_column(j, &f(&unit));
+        unit[j] = 0.0;
+    }
+    out
 }
 
 /// `Ṽ = Q̄^{1/2} V` restricted to the weighted rows (`m_z × N·NQ`), from the lifted `G`, `H`.
@@ -42,19 +73,45 @@ pub(crate) fn weighted_v<const NQ: usize, const NX: usize>(
     }))
 }
 
-/// The nominal side in dense form: `P = ṼᵀṼ + R` and `L̃ = P⁻¹Ṽᵀ`.
+/// The nominal side in dense form: `P = ṼᵀṼ + R` and `L̃ = P⁻¹Ṽᵀ` for the norm-optimal map
+/// (`γ L̃` with a gain); for any other map `L̃ = L Q̄^{-1/2}` on the weighted rows, the whole
+/// `L` (on every error component) and no `P`; and the Q-filter's matrix if the law has one.
 #[derive(Debug, Clone)]
 pub(crate) struct DenseNominal {
     pub rows: Rows,
-    pub p: DMatrix<f64>,
+    pub p: Option<DMatrix<f64>>,
     pub l: DMatrix<f64>,
+    /// `L` on every error component (`N·NQ × N·NX`), for maps that see unweighted errors.
+    pub l_full: Option<DMatrix<f64>>,
+    /// The Q-filter `Q` (`N·NQ × N·NQ`).
+    pub filter: Option<DMatrix<f64>>,
 }
 
 impl DenseNominal {
+    /// Any map: `L̃` from the whole `L` (whose columns are the error components).
+    pub(crate) fn general<const NX: usize>(
+        n: usize,
+        sqrt_q: &SampleScale<NX>,
+        l_full: DMatrix<f64>,
+    ) -> Self {
+        let rows = Rows::new(n, sqrt_q);
+        let l = DMatrix::from_fn(l_full.nrows(), rows.index.len(), |i, k| {
+            l_full[(i, rows.index[k])] / rows.sqrt_q[k]
+        });
+        Self {
+            rows,
+            p: None,
+            l,
+            l_full: Some(l_full),
+            filter: None,
+        }
+    }
+
     pub(crate) fn new<const NQ: usize, const NX: usize>(
         lin: &Linearization<NQ, NX>,
-        sqrt_q: &SVector<f64, NX>,
+        sqrt_q: &SampleScale<NX>,
         r: &SVector<f64, NQ>,
+        gain: f64,
     ) -> Result<Self> {
         let rows = Rows::new(lin.len(), sqrt_q);
         let v = weighted_v(lin, &rows)?;
@@ -67,7 +124,14 @@ impl DenseNominal {
             sample: 0,
         })?;
         let l = chol.solve(&v.transpose());
-        Ok(Self { rows, p, l })
+        let l = if gain == 1.0 { l } else { l * gain };
+        Ok(Self {
+            rows,
+            p: Some(p),
+            l,
+            l_full: None,
+            filter: None,
+        })
     }
 }
 
@@ -124,24 +188,43 @@ pub(crate) fn smallest_symmetric_eigenvalue(
     Ok(eig.eigenvalues.min())
 }
 
-/// The input map `E = I − L̃ Ṽ_true` (paper eq. 40).
-pub(crate) fn input_map(nominal: &DenseNominal, v_true: &DMatrix<f64>) -> DMatrix<f64> {
+/// The input map `E = I − L̃ Ṽ_true` (paper eq. 40); `I − L V_true` with the whole `L` of a
+/// map that sees unweighted errors (`v_full` the true `V` on every component); `Q(…)` with a
+/// Q-filter.
+pub(crate) fn input_map(
+    nominal: &DenseNominal,
+    v_true: &DMatrix<f64>,
+    v_full: Option<&DMatrix<f64>>,
+) -> DMatrix<f64> {
     let nu = nominal.l.nrows();
-    DMatrix::identity(nu, nu) - &nominal.l * v_true
+    let e = match (&nominal.l_full, v_full) {
+        (Some(l), Some(v)) => DMatrix::identity(nu, nu) - l * v,
+        _ => DMatrix::identity(nu, nu) - &nominal.l * v_true,
+    };
+    match &nominal.filter {
+        Some(q) => q * e,
+        None => e,
+    }
 }
 
-/// The error map `I − Ṽ_true L̃` on the weighted errors (paper eq. 36).
+/// The error map `I − Ṽ_true L̃` on the weighted errors (paper eq. 36); `I − Ṽ_true Q L̃`
+/// with a Q-filter.
 pub(crate) fn error_map(nominal: &DenseNominal, v_true: &DMatrix<f64>) -> DMatrix<f64> {
     let mz = v_true.nrows();
-    DMatrix::identity(mz, mz) - v_true * &nominal.l
+    match &nominal.filter {
+        Some(q) => DMatrix::identity(mz, mz) - v_true * (q * &nominal.l),
+        None => DMatrix::identity(mz, mz) - v_true * &nominal.l,
+    }
 }
 
 /// The error map restricted to the errors the plant can produce, `range(Ṽ_true)`, in an
-/// orthonormal basis: with `Ṽ_true = Q R` (thin QR), `Qᵀ(I − Ṽ_true L̃)Q = I − R L̃ Q`.
+/// orthonormal basis: with `Ṽ_true = Q R` (thin QR), `Qᵀ(I − Ṽ_true L̃)Q = I − R L̃ Q`; for a
+/// general input map `E` (`input`), `R E R⁻¹`.
 pub(crate) fn restricted_error_map(
     nominal: &DenseNominal,
     v_true: &DMatrix<f64>,
     nq: usize,
+    input: Option<DMatrix<f64>>,
 ) -> Result<DMatrix<f64>> {
     let nu = v_true.ncols();
     if v_true.nrows() < nu {
@@ -159,5 +242,19 @@ pub(crate) fn restricted_error_map(
             sample: j / nq.max(1),
         });
     }
-    Ok(DMatrix::identity(nu, nu) - r * (&nominal.l * q))
+    match input {
+        None => Ok(DMatrix::identity(nu, nu) - r * (&nominal.l * q)),
+        Some(e) => {
+            // (R E) R⁻¹ = Yᵀ with Rᵀ Y = (R E)ᵀ.
+            let re = &r * e;
+            let y = r
+                .transpose()
+                .solve_lower_triangular(&re.transpose())
+                .ok_or(Error::NotPositiveDefinite {
+                    what: "true weighted sensitivity VᵀQ̄V (an input that moves no weighted output)",
+                    sample: 0,
+                })?;
+            Ok(y.transpose())
+        }
+    }
 }

@@ -136,6 +136,7 @@
 mod analyzer;
 mod dense;
 mod krylov;
+mod law_map;
 mod models;
 mod operators;
 mod results;

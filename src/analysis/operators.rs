@@ -33,10 +33,48 @@ pub(crate) fn set<const K: usize>(v: &mut DVector<f64>, t: usize, x: &SVector<f6
     v.as_mut_slice()[t * K..(t + 1) * K].copy_from_slice(x.as_slice());
 }
 
+/// A diagonal weight (or mask) on the output samples `δx(1..N)`: the same at every sample, or
+/// one per sample (point-to-point weights; index `t − 1` for sample `t`).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) enum SampleScale<const NX: usize> {
+    /// The same diagonal at every sample.
+    Constant(SVector<f64, NX>),
+    /// One diagonal per output sample.
+    PerSample(Vec<SVector<f64, NX>>),
+}
+
+impl<const NX: usize> SampleScale<NX> {
+    /// The diagonal of output sample `t + 1` (0-based index `t`).
+    #[inline]
+    pub(crate) fn at(&self, t: usize) -> SVector<f64, NX> {
+        match self {
+            SampleScale::Constant(s) => *s,
+            SampleScale::PerSample(v) => v[t],
+        }
+    }
+
+    /// Every entry mapped by `f`.
+    pub(crate) fn map(&self, f: impl Fn(f64) -> f64 + Copy) -> Self {
+        match self {
+            SampleScale::Constant(s) => SampleScale::Constant(s.map(f)),
+            SampleScale::PerSample(v) => SampleScale::PerSample(v.iter().map(|s| s.map(f)).collect()),
+        }
+    }
+}
+
 /// Multiply each output sample componentwise by `scale` (a diagonal weight or a mask).
-pub(crate) fn scale_samples<const NX: usize>(y: &mut DVector<f64>, scale: &SVector<f64, NX>) {
-    for (i, v) in y.iter_mut().enumerate() {
-        *v *= scale[i % NX];
+pub(crate) fn scale_samples<const NX: usize>(y: &mut DVector<f64>, scale: &SampleScale<NX>) {
+    match scale {
+        SampleScale::Constant(scale) => {
+            for (i, v) in y.iter_mut().enumerate() {
+                *v *= scale[i % NX];
+            }
+        }
+        SampleScale::PerSample(s) => {
+            for (i, v) in y.iter_mut().enumerate() {
+                *v *= s[i / NX][i % NX];
+            }
+        }
     }
 }
 
@@ -44,14 +82,14 @@ pub(crate) fn scale_samples<const NX: usize>(y: &mut DVector<f64>, scale: &SVect
 pub(crate) fn sensitivity<const NQ: usize, const NX: usize>(
     lin: &Linearization<NQ, NX>,
     u: &DVector<f64>,
-    scale: &SVector<f64, NX>,
+    scale: &SampleScale<NX>,
 ) -> DVector<f64> {
     let n = lin.len();
     let mut out = DVector::zeros(n * NX);
     let mut x = SVector::<f64, NX>::zeros();
     for t in 0..n {
         x = lin.a[t] * x + lin.b[t] * get::<NQ>(u, t);
-        set(&mut out, t, &x.component_mul(scale));
+        set(&mut out, t, &x.component_mul(&scale.at(t)));
     }
     out
 }
@@ -60,14 +98,14 @@ pub(crate) fn sensitivity<const NQ: usize, const NX: usize>(
 pub(crate) fn sensitivity_adjoint<const NQ: usize, const NX: usize>(
     lin: &Linearization<NQ, NX>,
     y: &DVector<f64>,
-    scale: &SVector<f64, NX>,
+    scale: &SampleScale<NX>,
 ) -> DVector<f64> {
     let n = lin.len();
     let mut out = DVector::zeros(n * NQ);
     // `lam` is the costate of δx(t + 1) once the output at t + 1 is added.
     let mut lam = SVector::<f64, NX>::zeros();
     for t in (0..n).rev() {
-        lam += get::<NX>(y, t).component_mul(scale);
+        lam += get::<NX>(y, t).component_mul(&scale.at(t));
         set(&mut out, t, &lin.b[t].tr_mul(&lam));
         lam = lin.a[t].tr_mul(&lam);
     }
@@ -86,22 +124,23 @@ pub(crate) struct Factor<const NQ: usize, const NX: usize> {
 }
 
 impl<const NQ: usize, const NX: usize> Factor<NQ, NX> {
-    /// Factor `VᵀQ̄V + R` for the stage weight `qbar` (diagonal of `Q̄`) and input weight `r`
-    /// (diagonal, may be zero). Fails with [`Error::NotPositiveDefinite`] naming the sample
-    /// whose `S_t` is not positive definite.
+    /// Factor `VᵀQ̄V + R` for the stage weight `qbar` (diagonal of `Q̄`, per sample) and input
+    /// weight `r` (diagonal, may be zero). Fails with [`Error::NotPositiveDefinite`] naming the
+    /// sample whose `S_t` is not positive definite.
     pub(crate) fn new(
         lin: &Linearization<NQ, NX>,
-        qbar: &SVector<f64, NX>,
+        qbar: &SampleScale<NX>,
         r: &SVector<f64, NQ>,
         what: &'static str,
     ) -> Result<Self> {
         let n = lin.len();
-        let q = SMatrix::<f64, NX, NX>::from_diagonal(qbar);
+        // Q̄(t) of output sample t (t = 1..N).
+        let q = |t: usize| SMatrix::<f64, NX, NX>::from_diagonal(&qbar.at(t - 1));
         let rm = SMatrix::<f64, NQ, NQ>::from_diagonal(r);
         let mut k = vec![SMatrix::<f64, NQ, NX>::zeros(); n];
         let mut l = vec![SMatrix::<f64, NQ, NQ>::zeros(); n];
         let mut l_inv = vec![SMatrix::<f64, NQ, NQ>::zeros(); n];
-        let mut p = q;
+        let mut p = q(n);
         for t in (0..n).rev() {
             let (a, b) = (&lin.a[t], &lin.b[t]);
             let bt_p = b.transpose() * p;
@@ -116,7 +155,7 @@ impl<const NQ: usize, const NX: usize> Factor<NQ, NX> {
                 .solve_lower_triangular(&SMatrix::<f64, NQ, NQ>::identity())
                 .ok_or(Error::NotPositiveDefinite { what, sample: t })?;
             if t >= 1 {
-                let p_new = q + a.transpose() * p * (a - b * kt);
+                let p_new = q(t) + a.transpose() * p * (a - b * kt);
                 p = (p_new + p_new.transpose()) * 0.5;
             }
             k[t] = kt;
@@ -189,26 +228,32 @@ impl<const NQ: usize, const NX: usize> Factor<NQ, NX> {
     }
 }
 
-/// The nominal model's learning operator `L = H^{Q*}` and the pieces it is made of.
+/// The nominal model's learning operator `L = γ H^{Q*}` and the pieces it is made of.
 #[derive(Debug, Clone)]
 pub(crate) struct LearningOperator<'a, const NQ: usize, const NX: usize> {
     pub lin: &'a Linearization<NQ, NX>,
     pub factor: Factor<NQ, NX>,
-    /// `√q̄` per state component (zero where the law does not weigh the error).
-    pub sqrt_q: SVector<f64, NX>,
+    /// `√q̄` per output sample and state component (zero where the law does not weigh the
+    /// error).
+    pub sqrt_q: SampleScale<NX>,
+    /// The scale `γ` of the step (1 for Q-ILC).
+    pub gain: f64,
 }
 
 impl<'a, const NQ: usize, const NX: usize> LearningOperator<'a, NQ, NX> {
-    /// `L̃ z = P⁻¹ Ṽᵀ z` on weighted errors `z = Q̄^{1/2} e` (`Ṽ = Q̄^{1/2} V`).
+    /// `L̃ z = γ P⁻¹ Ṽᵀ z` on weighted errors `z = Q̄^{1/2} e` (`Ṽ = Q̄^{1/2} V`).
     pub fn apply_z(&self, z: &DVector<f64>) -> DVector<f64> {
         let g = sensitivity_adjoint(self.lin, z, &self.sqrt_q);
-        self.factor
-            .solve(self.lin, &self.factor.solve_adjoint(self.lin, &g))
+        let out = self
+            .factor
+            .solve(self.lin, &self.factor.solve_adjoint(self.lin, &g));
+        if self.gain == 1.0 { out } else { out * self.gain }
     }
 
-    /// `L̃ᵀ u = Ṽ P⁻¹ u` (`P⁻¹` is symmetric).
+    /// `L̃ᵀ u = γ Ṽ P⁻¹ u` (`P⁻¹` is symmetric).
     pub fn adjoint_z(&self, u: &DVector<f64>) -> DVector<f64> {
-        sensitivity(self.lin, &self.p_inverse(u), &self.sqrt_q)
+        let out = sensitivity(self.lin, &self.p_inverse(u), &self.sqrt_q);
+        if self.gain == 1.0 { out } else { out * self.gain }
     }
 
     /// `P⁻¹ u = F⁻¹ F⁻ᵀ u`.

@@ -1,4 +1,5 @@
-//! The paper's dense formula, `Δu = (GᵀQG + HᵀWH + R)⁻¹ (GᵀQ e_θ + HᵀW e_v)`, by Cholesky.
+//! The paper's dense formula, `Δu = (GᵀQG + HᵀWH + R)⁻¹ (GᵀQ e_θ + HᵀW e_v)`, by Cholesky
+//! (`Q`, `W` lifted per sample: `I_N ⊗ Q`, or `blockdiag Q(t)` with per-sample stage weights).
 //! `O(N³)`: the oracle in tests, usable for N up to a few hundred. Sizes whose matrices would
 //! not fit are refused before allocating ([`Error::OutOfMemory`]).
 
@@ -29,8 +30,8 @@ impl<const NQ: usize, const NX: usize> StepSolver<NQ, NX> for Dense {
         let w = problem.weights();
         let e = problem.error();
         // Stacked weights and errors, sample-major then joint.
-        let qd = DVector::from_fn(m, |i, _| w.q[i % NQ]);
-        let wd = DVector::from_fn(m, |i, _| w.w[i % NQ]);
+        let qd = DVector::from_fn(m, |i, _| problem.stage_weight(i / NQ + 1)[i % NQ]);
+        let wd = DVector::from_fn(m, |i, _| problem.stage_weight(i / NQ + 1)[NQ + i % NQ]);
         let e_theta = DVector::from_fn(m, |i, _| e[i / NQ][i % NQ]);
         let e_v = DVector::from_fn(m, |i, _| e[i / NQ][NQ + i % NQ]);
         let qg = scale_rows(&lifted.g, &qd);

@@ -12,9 +12,11 @@
 //! Q-ILC (original and improved, paper eq. 8–9 and 24–27) is one implementation,
 //! [`QIlc`](super::QIlc). `docs/ARCHITECTURE.md` has the recipe for adding another.
 
+use std::sync::Arc;
+
 use nalgebra::SVector;
 
-use super::{Law, StepStatus, TrialContext, Weights};
+use super::{StepStatus, TimeWindows, TrialContext, Weights, ZeroPhaseFilter};
 use crate::error::Result;
 use crate::linearize::Linearization;
 
@@ -93,16 +95,131 @@ impl Phase {
 }
 
 /// The linear map a law applies to the error in one [`Phase`], in the form the convergence
-/// analysis ([`crate::analysis`]) studies.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct AnalysedMap<const NQ: usize> {
+/// analysis ([`crate::analysis`]) studies: `Δu = L e` along the nominal linearization, and
+/// the Q-filter if the law has one (`u_{k+1} = Q(u_k + L e_k)`: the input map is
+/// `Q(I − L V)`).
+#[derive(Debug, Clone)]
+pub struct AnalysedMap<const NQ: usize, const NX: usize> {
     /// Which part of the run.
     pub phase: Phase,
-    /// The norm-optimal map `L = (GᵀQG + HᵀWH + R)⁻¹ [GᵀQ, HᵀW]` of this law (original:
-    /// `W = 0`) with these weights.
-    pub law: Law,
-    /// The weights of the phase.
-    pub weights: Weights<NQ>,
+    /// The map `e ↦ Δu`.
+    pub map: LinearMap<NQ, NX>,
+    /// The Q-filter on the learned input, if any.
+    pub filter: Option<ZeroPhaseFilter>,
+}
+
+impl<const NQ: usize, const NX: usize> AnalysedMap<NQ, NX> {
+    /// A description that identifies the map and its filter (runs whose maps describe alike
+    /// share one analysis).
+    pub fn describe(&self) -> String {
+        let mut out = self.map.describe();
+        if let Some(f) = &self.filter {
+            out.push_str(&format!(
+                ", Q-filter order {} at {} Hz",
+                f.order(),
+                f.cutoff_hz()
+            ));
+        }
+        out
+    }
+}
+
+/// A law's map `Δu = L e` of the error, linearized along a trial.
+#[derive(Debug, Clone)]
+pub enum LinearMap<const NQ: usize, const NX: usize> {
+    /// Q-ILC's norm-optimal map `L = γ (VᵀQ̄V + R)⁻¹ VᵀQ̄` (`V = [G; H]`, `Q̄ = diag(Q, W)`; the
+    /// original law: `W = 0`), with the stage weights of `windows` where it has them
+    /// (point-to-point ILC) and the scale `gain = γ` (1 for Q-ILC).
+    NormOptimal {
+        /// The weights of the phase (`W = 0` for the original law).
+        weights: Weights<NQ>,
+        /// Per-sample stage weights, if any.
+        windows: Option<TimeWindows<NQ>>,
+        /// The scale `γ` of the step.
+        gain: f64,
+    },
+    /// Model inversion `Δu = γ G⁻¹ e_θ`, as the norm-optimal map with `Q = 1`, `W = 0` and
+    /// `R = ε·s` along the linearization ([`Inversion`](super::Inversion)).
+    Inversion {
+        /// The scale `γ`.
+        gain: f64,
+        /// The relative regularisation `ε`.
+        regularization: f64,
+    },
+    /// Any other linear map, applied matrix-free by its own operator.
+    Operator(Arc<dyn LinearOperator<NQ, NX>>),
+}
+
+impl<const NQ: usize, const NX: usize> LinearMap<NQ, NX> {
+    /// What the map is, with its settings.
+    pub fn describe(&self) -> String {
+        match self {
+            LinearMap::NormOptimal {
+                weights,
+                windows,
+                gain,
+            } => {
+                let list = |v: &SVector<f64, NQ>| {
+                    v.iter()
+                        .map(|x| format!("{x}"))
+                        .collect::<Vec<_>>()
+                        .join(";")
+                };
+                let mut out = format!(
+                    "norm-optimal Q {} W {} R {}",
+                    list(&weights.q),
+                    list(&weights.w),
+                    list(&weights.r)
+                );
+                if *gain != 1.0 {
+                    out.push_str(&format!(" × {gain}"));
+                }
+                if let Some(w) = windows {
+                    for win in w.windows() {
+                        out.push_str(&format!(
+                            ", window {}..{} Q {} W {}",
+                            win.from,
+                            win.to,
+                            list(&win.q),
+                            list(&win.w)
+                        ));
+                    }
+                }
+                out
+            }
+            LinearMap::Inversion {
+                gain,
+                regularization,
+            } => format!("inversion γ {gain} ε {regularization}"),
+            LinearMap::Operator(op) => op.describe(),
+        }
+    }
+}
+
+/// A linear map of the error `Δu = L e` that a law applies along the linearization of a
+/// trial, applied matrix-free for the convergence analysis (which also forms it densely, by
+/// applying it to unit vectors, while the trial is short).
+///
+/// The analysis measures the error in the weighted norm `‖Q̄^{1/2} e‖` with the diagonal
+/// weights [`norm`](Self::norm); it studies the map on the errors that norm weighs (the
+/// components of zero weight set to zero).
+pub trait LinearOperator<const NQ: usize, const NX: usize>: Send + Sync + std::fmt::Debug {
+    /// What the map is, with its settings (runs whose maps describe alike share one analysis).
+    fn describe(&self) -> String;
+
+    /// The diagonal `diag(Q, W)` of the norm the analysis measures the error in.
+    fn norm(&self) -> SVector<f64, NX>;
+
+    /// `L e` along the nominal linearization `lin`, for the error `e(1..N)`.
+    fn apply(&self, lin: &Linearization<NQ, NX>, e: &[SVector<f64, NX>])
+    -> Vec<SVector<f64, NQ>>;
+
+    /// The adjoint `Lᵀ Δu` along `lin` (`⟨L e, Δu⟩ = ⟨e, Lᵀ Δu⟩`).
+    fn adjoint(
+        &self,
+        lin: &Linearization<NQ, NX>,
+        du: &[SVector<f64, NQ>],
+    ) -> Vec<SVector<f64, NX>>;
 }
 
 /// A learning law (see the module docs).
@@ -142,7 +259,7 @@ pub trait LearningLaw<const NQ: usize, const NX: usize>: Send {
     /// The linear maps the convergence analysis studies, one per phase of the law's weights;
     /// empty when the law is not analysable (the analysis then says so instead of guessing).
     /// Default: not analysable.
-    fn analysis(&self) -> Vec<AnalysedMap<NQ>> {
+    fn analysis(&self) -> Vec<AnalysedMap<NQ, NX>> {
         Vec::new()
     }
 }

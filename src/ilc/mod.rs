@@ -1,5 +1,8 @@
 //! The learning laws: the [`LearningLaw`] seam, original and improved Q-ILC ([`QIlc`]), their
-//! weights and schedules, and the interchangeable solvers of one learning step.
+//! weights, schedules and point-to-point windows ([`TimeWindows`]), the other families —
+//! PD-type ([`PdType`]), gradient ([`Gradient`]), model inversion ([`Inversion`]) and a
+//! Q-filter on any of them ([`QFiltered`]) — and the interchangeable solvers of one learning
+//! step.
 //!
 //! One learning step minimises (paper eq. 10, written with the linearized error dynamics)
 //!
@@ -21,19 +24,30 @@
 mod clipped;
 mod constraints;
 mod dense;
+mod gradient;
+mod inversion;
 mod ipm;
 mod law;
+mod pd_type;
 mod problem;
+mod q_filter;
 mod qilc;
 mod qp;
 mod riccati;
 mod schedule;
+mod windows;
 
 pub use clipped::Clipped;
 pub use constraints::{Constraints, Interval, RateLimit};
 pub use dense::Dense;
 pub use ipm::{Ipm, IpmReport, IpmSettings, IpmSolution, IpmStatus};
-pub use law::{AnalysedMap, LawUpdate, LearningLaw, Needs, Phase, TrialInput};
+pub use gradient::{Gradient, StepSize};
+pub use inversion::{DEFAULT_INVERSION_REGULARIZATION, Inversion};
+pub use law::{
+    AnalysedMap, LawUpdate, LearningLaw, LinearMap, LinearOperator, Needs, Phase, TrialInput,
+};
+pub use pd_type::PdType;
+pub use q_filter::{MAX_FILTER_ORDER, QFiltered, ZeroPhaseFilter};
 pub use problem::{StepProblem, StepSolver, StepStatus, TrialContext, Weights};
 pub use qilc::{Law, QIlc};
 pub use qp::{
@@ -42,3 +56,4 @@ pub use qp::{
 };
 pub use riccati::Riccati;
 pub use schedule::{Constant, Schedule, SwitchR};
+pub use windows::{TimeWindows, Window};

@@ -37,6 +37,21 @@ impl<const NQ: usize> Weights<NQ> {
     /// `Q` and `W` must be finite and ≥ 0 with some error weighted, `R` finite and > 0 (so the
     /// step's normal matrix is positive definite).
     pub fn validate(&self) -> Result<()> {
+        self.validate_entries()?;
+        if self.q.iter().chain(self.w.iter()).all(|&v| v == 0.0) {
+            return Err(Error::InvalidWeight {
+                name: "Q",
+                joint: 0,
+                value: 0.0,
+                reason: "Q and W are both zero: nothing would be learned",
+            });
+        }
+        Ok(())
+    }
+
+    /// [`validate`](Self::validate) without the check that some error is weighted (for
+    /// weights that per-sample stage weights replace where the task cares).
+    pub(crate) fn validate_entries(&self) -> Result<()> {
         for j in 0..NQ {
             for (name, v) in [("Q", self.q[j]), ("W", self.w[j])] {
                 if !v.is_finite() || v < 0.0 {
@@ -56,14 +71,6 @@ impl<const NQ: usize> Weights<NQ> {
                     reason: "must be finite and > 0 (positive definite)",
                 });
             }
-        }
-        if self.q.iter().chain(self.w.iter()).all(|&v| v == 0.0) {
-            return Err(Error::InvalidWeight {
-                name: "Q",
-                joint: 0,
-                value: 0.0,
-                reason: "Q and W are both zero: nothing would be learned",
-            });
         }
         Ok(())
     }
@@ -89,13 +96,18 @@ pub struct TrialContext<'a, const NQ: usize, const NX: usize> {
 }
 
 /// The data of one learning step: the linearization along the last trial, its error
-/// `e(t) = r(t) − x(t)` for `t = 1..N`, the weights in force, and optionally the trial context.
+/// `e(t) = r(t) − x(t)` for `t = 1..N`, the weights in force, optionally per-sample stage
+/// weights (point-to-point ILC: [`with_stage_weights`](Self::with_stage_weights)), and
+/// optionally the trial context.
 #[derive(Debug, Clone, Copy)]
 pub struct StepProblem<'a, const NQ: usize, const NX: usize> {
     linearization: &'a Linearization<NQ, NX>,
     error: &'a [SVector<f64, NX>],
     weights: Weights<NQ>,
     context: Option<TrialContext<'a, NQ, NX>>,
+    /// Per-sample diagonal stage weights `Q̄(t)`, `t = 1..N` (index `t − 1`); `None`: the
+    /// weights' `diag(Q, W)` at every sample.
+    stage: Option<&'a [SVector<f64, NX>]>,
 }
 
 impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
@@ -107,6 +119,15 @@ impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
         weights: Weights<NQ>,
     ) -> Result<Self> {
         weights.validate()?;
+        Self::checked(linearization, error, weights)
+    }
+
+    /// The checks of [`new`](Self::new) but the weights'.
+    fn checked(
+        linearization: &'a Linearization<NQ, NX>,
+        error: &'a [SVector<f64, NX>],
+        weights: Weights<NQ>,
+    ) -> Result<Self> {
         let n = linearization.len();
         if n == 0 {
             return Err(Error::InvalidParameter {
@@ -135,7 +156,95 @@ impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
             error,
             weights,
             context: None,
+            stage: None,
         })
+    }
+
+    /// A step whose stage weight varies over the trial (point-to-point ILC): `stage[t − 1]` is
+    /// the diagonal of `Q̄(t) = diag(Q(t), W(t))` for `t = 1..N`, replacing `diag(Q, W)` of
+    /// `weights` (whose `R` is used; its `Q`, `W` may then be zero). The step objective becomes
+    /// `Σ_t (e(t) − δx(t))ᵀ Q̄(t) (e(t) − δx(t)) + Σ_t Δu(t)ᵀ R Δu(t)`, which every solver
+    /// (dense, Riccati, the QP and the interior point) minimises.
+    ///
+    /// Errors: as [`new`](Self::new) (without the check that `Q`, `W` weigh something), and
+    /// stage weights of the wrong length, negative or non-finite
+    /// ([`Error::LengthMismatch`], [`Error::InvalidWeight`]) or all zero.
+    ///
+    /// ```
+    /// use nalgebra::{SMatrix, SVector};
+    /// use qilc::ilc::{Riccati, StepProblem, StepSolver, Weights};
+    /// use qilc::linearize::Linearization;
+    /// let lin = Linearization::<1, 2> {
+    ///     a: vec![SMatrix::from([[1.0, 0.0], [0.1, 1.0]]); 4],
+    ///     b: vec![SMatrix::from([[0.005, 0.1]]); 4],
+    /// };
+    /// let e = vec![SVector::from([1.0, 0.0]); 4];
+    /// // Only the last sample counts.
+    /// let mut stage = vec![SVector::zeros(); 4];
+    /// stage[3] = SVector::from([100.0, 0.0]);
+    /// let base = Weights::per_joint([0.0], [0.0], [1e-3]);
+    /// let p = StepProblem::new_time_varying(&lin, &e, base, &stage)?;
+    /// let du = Riccati.solve(&p)?;
+    /// assert!(p.predicted_error(&du)[3][0].abs() < 0.01);
+    /// # Ok::<(), qilc::Error>(())
+    /// ```
+    pub fn new_time_varying(
+        linearization: &'a Linearization<NQ, NX>,
+        error: &'a [SVector<f64, NX>],
+        weights: Weights<NQ>,
+        stage: &'a [SVector<f64, NX>],
+    ) -> Result<Self> {
+        weights.validate_entries()?;
+        Self::checked(linearization, error, weights)?.with_stage_weights(stage)
+    }
+
+    /// Replace the stage weight by per-sample weights `stage[t − 1] = diag(Q(t), W(t))`,
+    /// `t = 1..N` (see [`new_time_varying`](Self::new_time_varying)).
+    pub fn with_stage_weights(mut self, stage: &'a [SVector<f64, NX>]) -> Result<Self> {
+        if stage.len() != self.len() {
+            return Err(Error::LengthMismatch {
+                what: "per-sample stage weights",
+                expected: self.len(),
+                found: stage.len(),
+            });
+        }
+        for s in stage {
+            for (i, &v) in s.iter().enumerate() {
+                if !v.is_finite() || v < 0.0 {
+                    return Err(Error::InvalidWeight {
+                        name: if i < NQ { "Q(t)" } else { "W(t)" },
+                        joint: i % NQ,
+                        value: v,
+                        reason: "per-sample stage weights must be finite and ≥ 0",
+                    });
+                }
+            }
+        }
+        if stage.iter().all(|s| s.iter().all(|&v| v == 0.0)) {
+            return Err(Error::InvalidWeight {
+                name: "Q(t)",
+                joint: 0,
+                value: 0.0,
+                reason: "every per-sample stage weight is zero: nothing would be learned",
+            });
+        }
+        self.stage = Some(stage);
+        Ok(self)
+    }
+
+    /// The diagonal of the stage weight `Q̄(t)` at output sample `t` (`1..=N`): the per-sample
+    /// weight if one was given, else `diag(Q, W)` of the weights.
+    #[inline]
+    pub fn stage_weight(&self, t: usize) -> SVector<f64, NX> {
+        match self.stage {
+            Some(s) => s[t - 1],
+            None => self.weights.stage::<NX>(),
+        }
+    }
+
+    /// The per-sample stage weights, if the step has them.
+    pub fn stage_weights(&self) -> Option<&'a [SVector<f64, NX>]> {
+        self.stage
     }
 
     /// Attach the last trial's context (checked: every sequence has `N` samples, all finite).
@@ -205,11 +314,11 @@ impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
 
     /// The objective `J(Δu)` above (without the ½), for comparing solvers by value.
     pub fn objective(&self, du: &[SVector<f64, NQ>]) -> f64 {
-        let qbar = self.weights.stage::<NX>();
         let tracking: f64 = self
             .predicted_error(du)
             .iter()
-            .map(|e| e.component_mul(e).dot(&qbar))
+            .enumerate()
+            .map(|(t, e)| e.component_mul(e).dot(&self.stage_weight(t + 1)))
             .sum();
         let effort: f64 = du
             .iter()

@@ -4,9 +4,10 @@
 
 use nalgebra::SVector;
 
-use super::law::{AnalysedMap, LawUpdate, LearningLaw, Needs, TrialInput};
+use super::law::{AnalysedMap, LawUpdate, LearningLaw, LinearMap, Needs, TrialInput};
 use super::{
-    Constant, Riccati, Schedule, StepProblem, StepSolver, StepStatus, TrialContext, Weights,
+    Constant, Riccati, Schedule, StepProblem, StepSolver, StepStatus, TimeWindows, TrialContext,
+    Weights,
 };
 use crate::error::Result;
 use crate::linearize::Linearization;
@@ -46,6 +47,7 @@ pub struct QIlc<const NQ: usize, const NX: usize> {
     weights: Weights<NQ>,
     schedule: Box<dyn Schedule<NQ>>,
     solver: Box<dyn StepSolver<NQ, NX>>,
+    windows: Option<TimeWindows<NQ>>,
 }
 
 impl<const NQ: usize, const NX: usize> std::fmt::Debug for QIlc<NQ, NX> {
@@ -55,6 +57,7 @@ impl<const NQ: usize, const NX: usize> std::fmt::Debug for QIlc<NQ, NX> {
             .field("weights", &self.weights)
             .field("schedule", &self.schedule.name())
             .field("solver", &self.solver.name())
+            .field("windows", &self.windows)
             .finish()
     }
 }
@@ -67,7 +70,34 @@ impl<const NQ: usize, const NX: usize> QIlc<NQ, NX> {
             weights,
             schedule: Box::new(Constant),
             solver: Box::new(Riccati),
+            windows: None,
         }
+    }
+
+    /// Point-to-point ILC: weigh the error by the windows' `Q`, `W` inside them and by the
+    /// law's own (scheduled) `Q`, `W` elsewhere (see [`TimeWindows`]).
+    ///
+    /// ```
+    /// use nalgebra::SVector;
+    /// use qilc::prelude::*;
+    /// use qilc::ilc::{TimeWindows, Window};
+    /// let place = Window { from: 90, to: 100, q: SVector::from([1e4; 2]), w: SVector::from([0.0; 2]) };
+    /// let law: QIlc<2, 4> = QIlc::original(Weights::diagonal(0.0, 0.0, 1.0))
+    ///     .windows(TimeWindows::new(vec![place])?);
+    /// assert!(law.validate().is_ok());
+    /// # Ok::<(), qilc::Error>(())
+    /// ```
+    pub fn windows(mut self, windows: TimeWindows<NQ>) -> Self {
+        self.windows = Some(windows);
+        self
+    }
+
+    /// The point-to-point windows, if any (`W = 0` in them for the original law).
+    pub fn time_windows(&self) -> Option<TimeWindows<NQ>> {
+        self.windows.as_ref().map(|w| match self.law {
+            Law::Original => w.without_velocity(),
+            Law::Improved => w.clone(),
+        })
     }
 
     /// Original Q-ILC (angle error only).
@@ -150,7 +180,14 @@ impl<const NQ: usize, const NX: usize> QIlc<NQ, NX> {
         context: Option<TrialContext<'_, NQ, NX>>,
     ) -> Result<(Vec<SVector<f64, NQ>>, Weights<NQ>)> {
         let weights = self.weights_for(error_norm);
-        let mut problem = StepProblem::new(linearization, error, weights)?;
+        let stage = match self.time_windows() {
+            Some(w) => Some(w.stage::<NX>(&weights, linearization.len())?),
+            None => None,
+        };
+        let mut problem = match &stage {
+            Some(stage) => StepProblem::new_time_varying(linearization, error, weights, stage)?,
+            None => StepProblem::new(linearization, error, weights)?,
+        };
         if let Some(ctx) = context {
             problem = problem.with_context(ctx)?;
         }
@@ -167,13 +204,17 @@ impl<const NQ: usize, const NX: usize> QIlc<NQ, NX> {
         self.schedule.restore(state)
     }
 
-    /// Check the base weights (called by the experiment before any trial runs).
+    /// Check the base weights (called by the experiment before any trial runs): with
+    /// point-to-point windows the base `Q`, `W` may be zero if a window weighs something.
     pub fn validate(&self) -> Result<()> {
         let mut w = self.weights;
         if self.law == Law::Original {
             w.w = SVector::zeros();
         }
-        w.validate()
+        match self.time_windows() {
+            Some(windows) if windows.weighs_something() => w.validate_entries(),
+            _ => w.validate(),
+        }
     }
 }
 
@@ -220,18 +261,23 @@ impl<const NQ: usize, const NX: usize> LearningLaw<NQ, NX> for QIlc<NQ, NX> {
         self.restore_schedule(state)
     }
 
-    fn analysis(&self) -> Vec<AnalysedMap<NQ>> {
+    fn analysis(&self) -> Vec<AnalysedMap<NQ, NX>> {
         let mut base = self.weights;
         if self.law == Law::Original {
             base.w = SVector::zeros();
         }
+        let windows = self.time_windows();
         self.schedule
             .phases(&base)
             .into_iter()
             .map(|(phase, weights)| AnalysedMap {
                 phase,
-                law: self.law,
-                weights,
+                map: LinearMap::NormOptimal {
+                    weights,
+                    windows: windows.clone(),
+                    gain: 1.0,
+                },
+                filter: None,
             })
             .collect()
     }

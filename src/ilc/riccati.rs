@@ -1,5 +1,6 @@
 //! The learning step as LQ tracking of the linearized error dynamics, solved by a backward
 //! Riccati recursion and a forward pass: `O(N·n³)`, no `G` or `H` formed (docs/design.md#learning-laws-and-solvers).
+//! With per-sample stage weights (point-to-point ILC) `Q̄` below is `Q̄(t)`.
 //!
 //! ```text
 //! P_N = Q̄,  s_N = Q̄ e(N);  for t = N−1 … 0:
@@ -26,12 +27,13 @@ impl<const NQ: usize, const NX: usize> StepSolver<NQ, NX> for Riccati {
         let n = problem.len();
         let lin = problem.linearization();
         let e = problem.error();
-        let qbar = SMatrix::<f64, NX, NX>::from_diagonal(&problem.weights().stage::<NX>());
+        // Q̄(t) per output sample (the same matrix at every sample without per-sample weights).
+        let qbar = |t: usize| SMatrix::<f64, NX, NX>::from_diagonal(&problem.stage_weight(t));
         let r = SMatrix::<f64, NQ, NQ>::from_diagonal(&problem.weights().r);
         // Gains in backward order (t = N−1 first); the forward pass walks them in reverse.
         let mut gains: Vec<(SMatrix<f64, NQ, NX>, SVector<f64, NQ>)> = Vec::with_capacity(n);
-        let mut p = qbar;
-        let mut s = qbar * e[n - 1];
+        let mut p = qbar(n);
+        let mut s = p * e[n - 1];
         for t in (0..n).rev() {
             let (a, b) = (&lin.a[t], &lin.b[t]);
             let bt_p = b.transpose() * p;
@@ -44,9 +46,10 @@ impl<const NQ: usize, const NX: usize> StepSolver<NQ, NX> for Riccati {
             let k_ff = chol.solve(&(b.transpose() * s));
             if t >= 1 {
                 let a_cl = a - b * k_fb;
-                let p_new = qbar + a.transpose() * p * a_cl;
+                let q_t = qbar(t);
+                let p_new = q_t + a.transpose() * p * a_cl;
                 p = (p_new + p_new.transpose()) * 0.5;
-                s = qbar * e[t - 1] + a_cl.transpose() * s;
+                s = q_t * e[t - 1] + a_cl.transpose() * s;
             }
             gains.push((k_fb, k_ff));
         }

@@ -7,13 +7,14 @@ use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
 use super::estimator::EstimatorSpec;
+use super::families::{GradientSpec, InversionSpec, PdTypeSpec, QFilterSpec, WindowSpec, windows};
 
 use super::robot::per_joint;
 use super::run::Env;
 use crate::error::{Error, Result};
 use crate::ilc::{
-    Clipped, Constant, Constraints, Dense, Interval, Ipm, Law, LearningLaw, QIlc, Qp, Riccati,
-    Schedule, StepSolver, SwitchR, Weights,
+    Clipped, Constant, Constraints, Dense, Interval, Ipm, Law, LearningLaw, QFiltered, QIlc, Qp,
+    Riccati, Schedule, StepSolver, SwitchR, Weights,
 };
 use crate::model::Manipulator;
 use crate::model::serial::JointLimits;
@@ -36,13 +37,17 @@ pub struct RunSpec {
     /// Figure group (runs of one group share a plot); empty: one plot for all.
     #[serde(default, skip_serializing_if = "String::is_empty")]
     pub group: String,
-    /// Which law (`law = "original"` or `"improved"`: Q-ILC).
+    /// Which law (`law = "original"` or `"improved"`: Q-ILC; `"pd_type"`, `"gradient"`,
+    /// `"inversion"`: the other families, with their tables).
     pub law: LawKind,
-    /// Angle-error weight `Q` per joint.
+    /// Angle-error weight `Q` per joint (Q-ILC; gradient ILC's `Q̄`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub q: Vec<f64>,
     /// Velocity-error weight `W` per joint (ignored by the original law).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub w: Vec<f64>,
-    /// Input-change weight `R` per joint.
+    /// Input-change weight `R` per joint (Q-ILC).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub r: Vec<f64>,
     /// Weight schedule.
     #[serde(default)]
@@ -60,6 +65,21 @@ pub struct RunSpec {
     /// Feed the law from a joint state/parameter estimator instead of the raw measurements.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub estimator: Option<EstimatorSpec>,
+    /// PD-type learning gains and lead (`law = "pd_type"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pd_type: Option<PdTypeSpec>,
+    /// Gradient ILC's step size (`law = "gradient"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gradient: Option<GradientSpec>,
+    /// Model inversion's scale and regularisation (`law = "inversion"`, optional).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inversion: Option<InversionSpec>,
+    /// A zero-phase Q-filter on the learned input, for any law.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub q_filter: Option<QFilterSpec>,
+    /// Point-to-point ILC (Q-ILC): windows of the trial weighted by their own `q`, `w`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub windows: Vec<WindowSpec>,
 }
 
 /// The limits of the constrained learning step (all optional, symmetric per joint unless an
@@ -144,9 +164,28 @@ pub enum SolverSpec {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LawKind {
-    /// Q-ILC (paper eq. 8–9 and 24–27), with the run's `q`, `w`, `r`, schedule and solver.
+    /// PD-type (Arimoto) ILC with the run's `[run.pd_type]` (model-free).
+    PdType,
+    /// Gradient ILC on the run's `q`, `w`, with `[run.gradient]`.
+    Gradient,
+    /// Model-inversion ILC, with the optional `[run.inversion]`.
+    Inversion,
+    /// Q-ILC (paper eq. 8–9 and 24–27), with the run's `q`, `w`, `r`, schedule, solver and
+    /// point-to-point windows.
     #[serde(untagged)]
     QIlc(Law),
+}
+
+impl LawKind {
+    /// The name in scenario files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            LawKind::PdType => "pd_type",
+            LawKind::Gradient => "gradient",
+            LawKind::Inversion => "inversion",
+            LawKind::QIlc(l) => l.name(),
+        }
+    }
 }
 
 impl From<Law> for LawKind {
@@ -289,10 +328,58 @@ impl RunSpec {
         if self.law == LawKind::QIlc(Law::Original) {
             weights.w = SVector::zeros();
         }
-        weights
-            .validate()
-            .map_err(invalid(format!("run[{index}]")))?;
+        // With point-to-point windows the weights outside them may be zero.
+        let checked = if self.windows.is_empty() {
+            weights.validate()
+        } else {
+            weights.validate_entries()
+        };
+        checked.map_err(invalid(format!("run[{index}]")))?;
         Ok(weights)
+    }
+
+    /// Refuse settings that belong to another law family than the run's (they would be
+    /// silently ignored).
+    fn check_family(&self, index: usize) -> Result<()> {
+        let field = |f: &str| format!("run[{index}].{f}");
+        let qilc = matches!(self.law, LawKind::QIlc(_));
+        let tables = [
+            ("pd_type", self.pd_type.is_some(), LawKind::PdType),
+            ("gradient", self.gradient.is_some(), LawKind::Gradient),
+            ("inversion", self.inversion.is_some(), LawKind::Inversion),
+        ];
+        for (name, given, kind) in tables {
+            if given && self.law != kind {
+                return Err(Error::ScenarioInvalid {
+                    field: field(name),
+                    reason: format!(
+                        "[run.{name}] is for law = \"{name}\", not \"{}\"",
+                        self.law.name()
+                    ),
+                });
+            }
+        }
+        if !qilc {
+            let q_ilc_only = [
+                ("schedule", self.schedule != ScheduleSpec::Constant),
+                ("solver", self.solver != SolverSpec::Riccati),
+                ("clip_feedforward", self.clip_feedforward.is_some()),
+                ("constraints", self.constraints.is_some()),
+                ("windows", !self.windows.is_empty()),
+            ];
+            for (name, given) in q_ilc_only {
+                if given {
+                    return Err(Error::ScenarioInvalid {
+                        field: field(name),
+                        reason: format!(
+                            "{name} is a Q-ILC setting; law = \"{}\" does not use it",
+                            self.law.name()
+                        ),
+                    });
+                }
+            }
+        }
+        Ok(())
     }
 
     /// The run's learning law: Q-ILC with the run's weights, schedule and step solver (the
@@ -307,18 +394,61 @@ impl RunSpec {
         M: Manipulator<NQ, NX> + 'static,
     {
         let field = |f: &str| format!("run[{index}].{f}");
-        match self.law {
+        self.check_family(index)?;
+        let dt = env.reference.grid().dt();
+        let law: Box<dyn LearningLaw<NQ, NX>> = match self.law {
             LawKind::QIlc(law) => {
                 let weights = self.weights::<NQ>(index)?;
                 let schedule = self.schedule.schedule::<NQ>(&field("schedule"))?;
                 let solver = self.solver::<M, NQ, NX>(index, env)?;
-                Ok(Box::new(
-                    QIlc::new(law, weights)
-                        .schedule_boxed(schedule)
-                        .solver_boxed(solver),
-                ))
+                let mut q = QIlc::new(law, weights)
+                    .schedule_boxed(schedule)
+                    .solver_boxed(solver);
+                if !self.windows.is_empty() {
+                    let n = env.reference.grid().len();
+                    q = q.windows(windows::<NQ>(&self.windows, &field("windows"), dt, n)?);
+                    q.validate().map_err(invalid(field("windows")))?;
+                }
+                Box::new(q)
             }
-        }
+            LawKind::PdType => {
+                let spec = self.pd_type.as_ref().ok_or(Error::ScenarioInvalid {
+                    field: field("pd_type"),
+                    reason: "law = \"pd_type\" needs a [run.pd_type] table (kp, kd, lead)".into(),
+                })?;
+                Box::new(spec.law::<NQ>(&field("pd_type"))?)
+            }
+            LawKind::Gradient => {
+                let spec = self.gradient.as_ref().ok_or(Error::ScenarioInvalid {
+                    field: field("gradient"),
+                    reason: "law = \"gradient\" needs a [run.gradient] table (gain or line_search)"
+                        .into(),
+                })?;
+                let mut weights = Weights::per_joint(
+                    per_joint::<NQ>(&field("q"), &self.q)?,
+                    per_joint::<NQ>(&field("w"), &self.w)?,
+                    [1.0; NQ],
+                );
+                weights.validate().map_err(invalid(format!("run[{index}]")))?;
+                if !self.r.is_empty() {
+                    weights.r = SVector::from(per_joint::<NQ>(&field("r"), &self.r)?);
+                }
+                Box::new(spec.law::<NQ>(&field("gradient"), weights)?)
+            }
+            LawKind::Inversion => Box::new(
+                self.inversion
+                    .clone()
+                    .unwrap_or_default()
+                    .law(&field("inversion"))?,
+            ),
+        };
+        Ok(match &self.q_filter {
+            Some(f) => Box::new(
+                QFiltered::new(law, f.filter(&field("q_filter"), dt)?)
+                    .map_err(invalid(field("q_filter")))?,
+            ),
+            None => law,
+        })
     }
 
     /// The step solver: Riccati or the dense formula (optionally clipped), or the QP with the

@@ -29,6 +29,7 @@
 
 pub mod analyze;
 mod estimator;
+mod families;
 mod law;
 mod presets;
 pub mod reference;

@@ -23,6 +23,11 @@ impl RunSpec {
             clip_feedforward: None,
             constraints: None,
             estimator: None,
+            pd_type: None,
+            gradient: None,
+            inversion: None,
+            q_filter: None,
+            windows: Vec::new(),
         }
     }
 }

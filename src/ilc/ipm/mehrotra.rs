@@ -70,6 +70,7 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
             b: &lin.b,
             e: problem.error(),
             qbar: w.stage::<NX>(),
+            stage: problem.stage_weights(),
             r: w.r,
             kpd: self.kpd,
         };
@@ -77,7 +78,8 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
         let mut eps = set.regularization;
         self.qe_norm =
             p.e.iter()
-                .fold(0.0f64, |m, e| m.max(max_abs(&e.component_mul(&p.qbar))));
+                .enumerate()
+                .fold(0.0f64, |m, (t, e)| m.max(max_abs(&e.component_mul(&p.q(t + 1)))));
 
         let mut report = IpmReport {
             status: IpmStatus::NumericalError,
@@ -195,7 +197,7 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
         let mut j = 0.0;
         for t in 0..self.n {
             let de = p.e[t] - self.x[t + 1];
-            j += de.component_mul(&de).dot(&p.qbar)
+            j += de.component_mul(&de).dot(&p.q(t + 1))
                 + self.du[t].component_mul(&self.du[t]).dot(&p.r);
         }
         report.objective = j;
@@ -216,7 +218,8 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
         let mut f = 0.0;
         for t in 0..self.n {
             let x = &self.x[t + 1];
-            f += 0.5 * x.component_mul(x).dot(&p.qbar) - x.component_mul(&p.e[t]).dot(&p.qbar)
+            let q = p.q(t + 1);
+            f += 0.5 * x.component_mul(x).dot(&q) - x.component_mul(&p.e[t]).dot(&q)
                 + 0.5 * self.du[t].component_mul(&self.du[t]).dot(&p.r);
         }
         f
@@ -249,7 +252,7 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
         // c1 = −g: H v = −g on the dynamics.
         self.c1x[0] = V::zeros();
         for t in 1..=self.n {
-            self.c1x[t] = p.qbar.component_mul(&p.e[t - 1]);
+            self.c1x[t] = p.q(t).component_mul(&p.e[t - 1]);
         }
         self.c1u.iter_mut().for_each(|v| *v = V::zeros());
         self.solve_once(p, false);
@@ -297,8 +300,9 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
             let mut cx = V::<NX>::zeros();
             if t >= 1 {
                 let x = &self.x[t];
-                let qx = p.qbar.component_mul(x);
-                let qe = p.qbar.component_mul(&p.e[t - 1]);
+                let q = p.q(t);
+                let qx = q.component_mul(x);
+                let qe = q.component_mul(&p.e[t - 1]);
                 hv_norm = hv_norm.max(max_abs(&qx));
                 f += x.dot(&(qx * 0.5 - qe));
                 cx = qe - qx;

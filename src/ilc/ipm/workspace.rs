@@ -29,10 +29,25 @@ pub(super) struct Data<'a, const NQ: usize, const NX: usize> {
     pub(super) e: &'a [V<NX>],
     /// The stage weight `Q̄ = diag(Q, W)`.
     pub(super) qbar: V<NX>,
+    /// Per-sample stage weights `Q̄(t)`, `t = 1..N` (index `t − 1`), replacing `qbar`.
+    pub(super) stage: Option<&'a [V<NX>]>,
     /// The input weight `R`.
     pub(super) r: V<NQ>,
     /// The servo gains `K = [diag Kp, diag Kd]`.
     pub(super) kpd: M<NQ, NX>,
+}
+
+impl<const NQ: usize, const NX: usize> Data<'_, NQ, NX> {
+    /// The stage weight of `δx(t)`: `Q̄(t)` with per-sample weights (zero at `t = 0`, where
+    /// `δx(0) = 0`), else `Q̄`.
+    #[inline]
+    pub(super) fn q(&self, t: usize) -> V<NX> {
+        match self.stage {
+            Some(s) if t >= 1 => s[t - 1],
+            Some(_) => V::zeros(),
+            None => self.qbar,
+        }
+    }
 }
 
 /// Riccati factors per stage.

@@ -55,8 +55,8 @@ impl QpForm for CondensedForm {
         let (g, h) = (&lifted.g, &lifted.h);
         let w = problem.weights();
         let e = problem.error();
-        let qd = DVector::from_fn(nv, |i, _| w.q[i % NQ]);
-        let wd = DVector::from_fn(nv, |i, _| w.w[i % NQ]);
+        let qd = DVector::from_fn(nv, |i, _| problem.stage_weight(i / NQ + 1)[i % NQ]);
+        let wd = DVector::from_fn(nv, |i, _| problem.stage_weight(i / NQ + 1)[NQ + i % NQ]);
         let e_theta = DVector::from_fn(nv, |i, _| e[i / NQ][i % NQ]);
         let e_v = DVector::from_fn(nv, |i, _| e[i / NQ][NQ + i % NQ]);
         let mut qg = g.clone();

@@ -299,11 +299,11 @@ impl CscBuilder {
 
 /// `Σ e(t)ᵀ Q̄ e(t)`, the constant of `J` that the QP leaves out.
 pub(super) fn constant<const NQ: usize, const NX: usize>(problem: &StepProblem<'_, NQ, NX>) -> f64 {
-    let qbar = problem.weights().stage::<NX>();
     problem
         .error()
         .iter()
-        .map(|e| e.component_mul(e).dot(&qbar))
+        .enumerate()
+        .map(|(t, e)| e.component_mul(e).dot(&problem.stage_weight(t + 1)))
         .sum()
 }
 

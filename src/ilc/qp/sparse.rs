@@ -45,7 +45,6 @@ impl QpForm for SparseForm {
         let lin = problem.linearization();
         let e = problem.error();
         let w = problem.weights();
-        let qbar = w.stage::<NX>();
         let n_du = n * NQ;
         let n_var = n_du + n * NX;
         let n_eq = n * NX;
@@ -58,7 +57,8 @@ impl QpForm for SparseForm {
             let v = if col < n_du {
                 w.r[col % NQ]
             } else {
-                qbar[(col - n_du) % NX]
+                let k = col - n_du; // δx(k / NX + 1), component k % NX
+                problem.stage_weight(k / NX + 1)[k % NX]
             };
             if v != 0.0 {
                 p.push(col, v);
@@ -67,6 +67,7 @@ impl QpForm for SparseForm {
         }
         let mut q = vec![0.0; n_var];
         for (t, et) in e.iter().enumerate() {
+            let qbar = problem.stage_weight(t + 1);
             for i in 0..NX {
                 q[n_du + t * NX + i] = -qbar[i] * et[i];
             }

@@ -8,10 +8,10 @@ use nalgebra::SVector;
 use rayon::prelude::*;
 
 use super::options::{resolve_box, selected_runs};
-use super::{AnalyzeOptions, ModelResult, Phase, RunAnalysis, ScenarioAnalysis};
+use super::{AnalyzeOptions, ModelResult, RunAnalysis, ScenarioAnalysis};
 use crate::analysis::{Analysis, Analyzer, LearningGain, Method, Setup, Verdict};
 use crate::error::Result;
-use crate::ilc::{Interval, Law, Weights};
+use crate::ilc::{AnalysedMap, Interval};
 use crate::linearize::Linearization;
 use crate::model::Manipulator;
 use crate::robot::Models;
@@ -44,7 +44,7 @@ fn model_result<const NQ: usize, const NX: usize>(
     analyzer: &Analyzer<'_, NQ, NX>,
     lin: &Linearization<NQ, NX>,
     theta: Vec<f64>,
-    e0: &[SVector<f64, NX>],
+    (e0, u0): (&[SVector<f64, NX>], &[SVector<f64, NQ>]),
     options: &AnalyzeOptions,
     known: Option<Analysis>,
 ) -> Result<ModelResult> {
@@ -52,7 +52,7 @@ fn model_result<const NQ: usize, const NX: usize>(
         Some(a) => a,
         None => analyzer.analyze(lin)?,
     };
-    let prediction = analyzer.predict(lin, e0, options.predicted_trials)?;
+    let prediction = analyzer.predict_from(lin, e0, Some(u0), options.predicted_trials)?;
     let eigenvalues = if options.spectra && analyzer.method() == Method::Dense {
         analyzer.input_map_eigenvalues(lin)?
     } else {
@@ -87,9 +87,10 @@ fn worst_point(points: &[crate::analysis::SweepPoint]) -> usize {
         .unwrap_or(0)
 }
 
-/// What one (law, weights) pair gives; shared by the runs and phases that use it.
+/// What one analysed map gives; shared by the runs and phases that use it.
 struct Core {
-    gain: LearningGain,
+    gain: Option<LearningGain>,
+    weights: (Vec<f64>, Vec<f64>, Vec<f64>),
     truth: ModelResult,
     worst: Option<ModelResult>,
     box_verdict: Option<Verdict>,
@@ -104,10 +105,10 @@ pub(super) struct FirstTrial<M, const NQ: usize, const NX: usize> {
     pub(super) lin_truth: Linearization<NQ, NX>,
     pub(super) e0: Vec<SVector<f64, NX>>,
     pub(super) first_error: f64,
-    /// `(run index, phase, law, weights)` per analysed run and phase.
-    pub(super) entries: Vec<(usize, Phase, Law, Weights<NQ>)>,
-    /// The distinct `(law, weights)` among the entries.
-    pub(super) distinct: Vec<(Law, Weights<NQ>)>,
+    /// `(run index, law name, map)` per analysed run and phase.
+    pub(super) entries: Vec<(usize, &'static str, AnalysedMap<NQ, NX>)>,
+    /// The distinct maps among the entries, with their descriptions.
+    pub(super) distinct: Vec<(String, AnalysedMap<NQ, NX>)>,
     /// `(run, law)` of the selected runs whose law has no linear map to analyse.
     pub(super) not_analysable: Vec<(String, &'static str)>,
     /// The largest excess of trial 0's servo command over the actuator limit (N·m, ≥ 0).
@@ -134,7 +135,7 @@ where
                 not_analysable.push((s.runs[i].name.clone(), exp.law().name()));
             }
             for m in maps {
-                entries.push((i, m.phase, m.law, m.weights));
+                entries.push((i, exp.law().name(), m));
             }
         }
         // Trial 0 as the plant runs it (saturating at its limit), linearized with the learner's
@@ -171,10 +172,11 @@ where
             .sum();
         let lin_nominal = setup.linearize(nominal, nominal.parameters())?;
         let lin_truth = setup.linearize(truth, truth.parameters())?;
-        let mut distinct: Vec<(Law, Weights<NQ>)> = Vec::new();
-        for (_, _, law, w) in &entries {
-            if !distinct.contains(&(*law, *w)) {
-                distinct.push((*law, *w));
+        let mut distinct: Vec<(String, AnalysedMap<NQ, NX>)> = Vec::new();
+        for (_, _, m) in &entries {
+            let key = m.describe();
+            if !distinct.iter().any(|(k, _)| *k == key) {
+                distinct.push((key, m.clone()));
             }
         }
         Ok(Self {
@@ -190,12 +192,18 @@ where
         })
     }
 
-    /// Which of the distinct `(law, weights)` an entry uses.
-    pub(super) fn core_of(&self, law: Law, weights: &Weights<NQ>) -> usize {
+    /// Which of the distinct maps an entry uses.
+    pub(super) fn core_of(&self, map: &AnalysedMap<NQ, NX>) -> usize {
+        let key = map.describe();
         self.distinct
             .iter()
-            .position(|d| *d == (law, *weights))
-            .expect("every entry's weights are among the distinct ones")
+            .position(|(k, _)| *k == key)
+            .expect("every entry's map is among the distinct ones")
+    }
+
+    /// Trial 0's input `u_0` and error `e_0`.
+    pub(super) fn start(&self) -> (&[SVector<f64, NX>], &[SVector<f64, NQ>]) {
+        (&self.e0, self.setup.input())
     }
 
     /// Where the analysis of run `i` is of a simpler law than the run's, or misses part of
@@ -219,6 +227,14 @@ where
             notes.push(
                 "the run learns from the estimator's states and linearizes with its θ̂ (updated \
                  after every trial); this is the law with the nominal θ"
+                    .into(),
+            );
+        }
+        if !spec.windows.is_empty() && spec.q.iter().chain(&spec.w).all(|&v| v == 0.0) {
+            notes.push(
+                "the run weighs the error in its windows only: inputs that move no weighted \
+                 output stay as they are (eigenvalue 1 of the input map), and the monotone norm \
+                 is not defined (the weighted norm does not see them)"
                     .into(),
             );
         }
@@ -291,15 +307,30 @@ where
     let cores: Vec<Core> = first
         .distinct
         .par_iter()
-        .map(|&(law, weights)| -> Result<Core> {
+        .map(|(_, map)| -> Result<Core> {
             let t = Instant::now();
-            let analyzer = Analyzer::new(&first.lin_nominal, law, weights, settings)?;
-            let gain = analyzer.learning_gain()?;
+            let analyzer = Analyzer::for_map(&first.lin_nominal, map, settings)?;
+            let gain = if analyzer.is_norm_optimal() {
+                Some(analyzer.learning_gain()?)
+            } else {
+                None
+            };
+            let w = analyzer.weights();
+            let list = |v: &SVector<f64, NQ>| v.iter().copied().collect::<Vec<f64>>();
+            let weights = (
+                list(&w.q),
+                list(&w.w),
+                if analyzer.is_norm_optimal() {
+                    list(&w.r)
+                } else {
+                    Vec::new()
+                },
+            );
             let truth = model_result(
                 &analyzer,
                 &first.lin_truth,
                 true_theta.clone(),
-                &first.e0,
+                first.start(),
                 options,
                 None,
             )?;
@@ -309,10 +340,9 @@ where
                     // verdicts: `benches/analysis.rs`); its worst point again with the true
                     // model's method.
                     let fast = match analyzer.method() {
-                        Method::Dense => Some(Analyzer::new(
+                        Method::Dense => Some(Analyzer::for_map(
                             &first.lin_nominal,
-                            law,
-                            weights,
+                            map,
                             settings.method(Method::MatrixFree),
                         )?),
                         _ => None,
@@ -324,7 +354,7 @@ where
                         &analyzer,
                         &lookup(&w.theta)?,
                         w.theta.to_vec(),
-                        &first.e0,
+                        first.start(),
                         options,
                         fast.is_none().then_some(w.analysis),
                     )?;
@@ -348,6 +378,7 @@ where
             };
             Ok(Core {
                 gain,
+                weights,
                 truth,
                 worst,
                 box_verdict,
@@ -359,15 +390,17 @@ where
     let runs = first
         .entries
         .iter()
-        .map(|&(i, phase, law, weights)| {
-            let core = &cores[first.core_of(law, &weights)];
+        .map(|(i, law, map)| {
+            let (i, k) = (*i, first.core_of(map));
+            let core = &cores[k];
             RunAnalysis {
                 run: s.runs[i].name.clone(),
                 law,
-                phase,
-                q: weights.q.iter().copied().collect(),
-                w: weights.w.iter().copied().collect(),
-                r: weights.r.iter().copied().collect(),
+                map: first.distinct[k].0.clone(),
+                phase: map.phase,
+                q: core.weights.0.clone(),
+                w: core.weights.1.clone(),
+                r: core.weights.2.clone(),
                 gain: core.gain,
                 truth: core.truth.clone(),
                 worst: core.worst.clone(),

@@ -48,7 +48,6 @@ pub use predict::{FirstTrialPrediction, TrialPrediction};
 use std::time::Duration;
 
 use crate::analysis::{Analysis, Complex, LearningGain, Method, Verdict};
-use crate::ilc::Law;
 use render::label;
 
 /// The law against one model.
@@ -72,18 +71,22 @@ pub struct ModelResult {
 pub struct RunAnalysis {
     /// The run's name.
     pub run: String,
-    /// Its law.
-    pub law: Law,
+    /// Its law's name ([`LearningLaw::name`](crate::ilc::LearningLaw::name)).
+    pub law: &'static str,
+    /// The analysed map, described ([`AnalysedMap::describe`](crate::ilc::AnalysedMap::describe)).
+    pub map: String,
     /// Which weights of the run.
     pub phase: Phase,
-    /// The weights analysed (`W = 0` for the original law), per joint.
+    /// The weights analysed (`W = 0` for the original law), per joint; for a law that is not
+    /// Q-ILC, the `Q`, `W` of the norm the error is measured in (outside any point-to-point
+    /// windows: the run's own).
     pub q: Vec<f64>,
     /// Velocity-error weights.
     pub w: Vec<f64>,
-    /// Input-change weights `R`.
+    /// Input-change weights `R` (empty for a law that is not Q-ILC).
     pub r: Vec<f64>,
-    /// `‖H^{Q*}‖₂` and the paper's bounds eq. 54–55.
-    pub gain: LearningGain,
+    /// `‖H^{Q*}‖₂` and the paper's bounds eq. 54–55 (Q-ILC's norm-optimal map only).
+    pub gain: Option<LearningGain>,
     /// Against the scenario's true model.
     pub truth: ModelResult,
     /// Against the box's worst point, with a box: the worst verdict and, among the points

@@ -87,39 +87,45 @@ where
     let first = FirstTrial::new(s, &env, &selected)?;
     let settings = Settings::default();
     let dense = first.lin_nominal.len() * NQ <= settings.get_dense_limit();
-    type Core = (f64, Vec<f64>, Option<(f64, f64, Verdict)>);
+    type Core = (f64, Vec<f64>, Option<(f64, f64, Verdict)>, Vec<f64>);
     let cores: Vec<Core> = first
         .distinct
         .par_iter()
-        .map(|&(law, weights)| -> Result<Core> {
+        .map(|(_, map)| -> Result<Core> {
             let method = if dense {
                 Method::Dense
             } else {
                 Method::MatrixFree
             };
-            let analyzer =
-                Analyzer::new(&first.lin_nominal, law, weights, settings.method(method))?;
-            let p = analyzer.predict(&first.lin_truth, &first.e0, trials)?;
+            let analyzer = Analyzer::for_map(&first.lin_nominal, map, settings.method(method))?;
+            let (e0, u0) = first.start();
+            let p = analyzer.predict_from(&first.lin_truth, e0, Some(u0), trials)?;
             let spectra = if dense {
                 let radius = analyzer.spectral_radius(&first.lin_truth)?.value;
-                let norm = analyzer.monotone_norm(&first.lin_truth)?.value;
+                let norm = analyzer.monotone_norm_or_nan(&first.lin_truth)?;
                 let verdict = Verdict::classify(radius, norm, settings.get_margin());
                 Some((radius, norm, verdict))
             } else {
                 None
             };
-            Ok((p.ratio, p.e_theta_sums, spectra))
+            let r = if analyzer.is_norm_optimal() {
+                analyzer.weights().r.iter().copied().collect()
+            } else {
+                Vec::new()
+            };
+            Ok((p.ratio, p.e_theta_sums, spectra, r))
         })
         .collect::<Result<_>>()?;
     let runs = first
         .entries
         .iter()
-        .map(|&(i, phase, law, weights)| {
-            let (ratio, sums, spectra) = &cores[first.core_of(law, &weights)];
+        .map(|(i, _, map)| {
+            let i = *i;
+            let (ratio, sums, spectra, r) = &cores[first.core_of(map)];
             TrialPrediction {
                 run: s.runs[i].name.clone(),
-                phase,
-                r: weights.r.iter().copied().collect(),
+                phase: map.phase,
+                r: r.clone(),
                 contraction: *ratio,
                 predicted_e_theta: sums.clone(),
                 spectral_radius: spectra.map(|x| x.0),

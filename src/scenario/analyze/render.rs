@@ -107,8 +107,8 @@ impl ScenarioAnalysis {
                     (
                         r.run.as_str(),
                         r.r_label(),
-                        format!("{:.4}", r.gain.norm),
-                        format!("{:.4}", r.gain.bound),
+                        r.gain.map_or("–".into(), |g| format!("{:.4}", g.norm)),
+                        r.gain.map_or("–".into(), |g| format!("{:.4}", g.bound)),
                     )
                 } else {
                     ("", String::new(), String::new(), String::new())
@@ -127,12 +127,10 @@ impl ScenarioAnalysis {
         for r in &self.runs {
             let _ = write!(
                 out,
-                "{} ({} law, Q {} W {} R {}, {}): {}",
+                "{} ({} law: {}; {}): {}",
                 r.run,
-                r.law.name(),
-                label(&r.q),
-                label(&r.w),
-                r.r_label(),
+                r.law,
+                r.map,
                 r.phase.describe(),
                 r.truth.analysis.verdict
             );
@@ -157,15 +155,23 @@ impl ScenarioAnalysis {
                     .collect::<Vec<_>>()
                     .join(" → ")
             );
-            let _ = write!(
-                out,
-                "  learning gain ‖H^{{Q*}}‖₂ {:.4} ≤ eq. 54 bound {:.4} ≤ eq. 55 bound {:.4}",
-                r.gain.norm, r.gain.bound, r.gain.bound_r
-            );
-            if let Some(inf) = r.gain.norm_inf {
-                let _ = write!(out, " (max row sum ‖·‖∞ {inf:.4})");
+            if let Some(gain) = &r.gain {
+                let _ = write!(
+                    out,
+                    "  learning gain ‖H^{{Q*}}‖₂ {:.4} ≤ eq. 54 bound {:.4} ≤ eq. 55 bound {:.4}",
+                    gain.norm, gain.bound, gain.bound_r
+                );
+                if let Some(inf) = gain.norm_inf {
+                    let _ = write!(out, " (max row sum ‖·‖∞ {inf:.4})");
+                }
+                out.push('\n');
             }
-            out.push('\n');
+            if r.truth.analysis.monotone_norm.is_nan() {
+                let _ = writeln!(
+                    out,
+                    "  monotone norm: not defined (the weighted norm does not see every input)"
+                );
+            }
             for n in &r.notes {
                 let _ = writeln!(out, "  note: {n}");
             }
