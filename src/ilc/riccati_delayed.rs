@@ -54,9 +54,9 @@ pub(super) fn solve<const NQ: usize, const NX: usize>(
         m
     };
     // Q_z(t) = diag(Q̄(t), 0, …) and Q_z e_z(t), e_z = [e(t); 0; …].
-    let q_z = |_t: usize| {
+    let q_z = |t: usize| {
         let mut m = DMatrix::<f64>::zeros(nz, nz);
-        let w = problem.weights().stage::<NX>();
+        let w = problem.stage_weight(t);
         for i in 0..NX {
             m[(i, i)] = w[i];
         }
@@ -64,7 +64,7 @@ pub(super) fn solve<const NQ: usize, const NX: usize>(
     };
     let qe_z = |t: usize| {
         let mut v = DVector::<f64>::zeros(nz);
-        let w = problem.weights().stage::<NX>();
+        let w = problem.stage_weight(t);
         for i in 0..NX {
             v[i] = w[i] * e[t - 1][i];
         }

@@ -24,6 +24,11 @@ impl RunSpec {
             constraints: None,
             estimator: None,
             delay: DelayModel::Modelled,
+            pd_type: None,
+            gradient: None,
+            inversion: None,
+            q_filter: None,
+            windows: Vec::new(),
         }
     }
 }
