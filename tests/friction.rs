@@ -99,9 +99,15 @@ fn stiff_friction_trial_agrees_with_a_fine_step_reference() {
 
 #[test]
 fn the_stiff_arm_learns_at_one_millisecond() {
+    // 150 samples of the swing: its amplitude scaled to what 0.15 s allows (the file's swing
+    // over 0.15 s would need ~440 rad/s² and saturate at the 320 N·m effort limits, which the
+    // learner's model does not have).
     let mut s = scenario();
     s.grid.samples = 150;
     s.learning.trials = 2;
+    if let qilc::scenario::spec::ReferenceSpec::CosineSwing { amplitude, .. } = &mut s.reference {
+        amplitude.iter_mut().for_each(|a| *a *= 0.05);
+    }
     let start = Instant::now();
     let result = s.run(|_, _| {}).unwrap();
     let run = &result.runs[0];
@@ -111,7 +117,9 @@ fn the_stiff_arm_learns_at_one_millisecond() {
         start.elapsed(),
         run.trials.iter().map(|t| t.update_time).collect::<Vec<_>>()
     );
-    assert!(e[2] < 0.5 * e[0], "{e:?}");
+    let peak = run.trials.iter().map(|t| t.peak_torque).fold(0.0, f64::max);
+    assert!(peak < 300.0, "saturated: {peak}");
+    assert!(e[1] < e[0] && e[2] < 0.2 * e[0], "{e:?}");
 }
 
 #[test]

@@ -154,6 +154,7 @@ kp = [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0]
 kd = [30.0, 30.0, 30.0, 30.0, 10.0, 10.0, 3.0]
 [learning]
 trials = 1
+first_input = "gravity_compensation"
 [[run]]
 name = "raw"
 law = "improved"

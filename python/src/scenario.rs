@@ -176,8 +176,9 @@ impl Scenario {
     /// servo() -> Servo
     /// --
     ///
-    /// The servo loop as the learner models it: the scenario's kp, kd, without saturation
-    /// (the simulated plant saturates at `servo.torque_limit` or the URDF's effort limits).
+    /// The servo loop as the learner models it: the scenario's kp, kd and delay_samples,
+    /// without saturation (the simulated plant saturates at `servo.torque_limit` or the URDF's
+    /// effort limits).
     fn servo(&self) -> Servo {
         let s = &self.inner.servo;
         Servo {
@@ -185,6 +186,7 @@ impl Scenario {
                 kp: s.kp.clone(),
                 kd: s.kd.clone(),
                 torque_limit: None,
+                delay_samples: s.delay_samples,
             },
         }
     }
@@ -269,6 +271,7 @@ impl Scenario {
     ///   fields are None too);
     /// * "kp", "kd" (nq,); "torque_limit": the plant's saturation (nq,) — `servo.torque_limit`,
     ///   else the URDF's effort limits (inf where a joint has none), else None;
+    ///   "delay_samples": int (`servo.delay_samples`);
     /// * "noise_sigma": (nx,) or None; "seed": int (`plant.seed`).
     ///
     /// Raises InputError if the robot cannot be resolved (an unknown shipped robot, a URDF
@@ -337,6 +340,7 @@ impl Scenario {
             None => None,
         };
         d.set_item("torque_limit", opt_vec(&limit)?)?;
+        d.set_item("delay_samples", s.servo.delay_samples)?;
         d.set_item("noise_sigma", opt_vec(&s.plant.noise_sigma)?)?;
         d.set_item("seed", s.plant.seed)?;
         Ok(d)

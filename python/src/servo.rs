@@ -15,6 +15,8 @@ pub(crate) struct ServoData {
     pub kp: Vec<f64>,
     pub kd: Vec<f64>,
     pub torque_limit: Option<Vec<f64>>,
+    /// The servo acts on the measurement of this many samples earlier.
+    pub delay_samples: usize,
 }
 
 impl ServoData {
@@ -24,7 +26,7 @@ impl ServoData {
             kp: sv(&self.kp),
             kd: sv(&self.kd),
             limit: None,
-            delay_samples: 0,
+            delay_samples: self.delay_samples,
         };
         if let Some(l) = &self.torque_limit {
             let max = sv::<NQ>(l);
@@ -35,12 +37,13 @@ impl ServoData {
     }
 }
 
-/// The inner servo loop: τ = sat(u + Kp (q_d − q) + Kd (q̇_d − q̇)).
+/// The inner servo loop: τ(t) = sat(u(t) + Kp (q_d(t) − y_q(t−d)) + Kd (q̇_d(t) − y_q̇(t−d))).
 ///
-/// Servo(kp, kd, torque_limit=None): diagonal gains kp, kd (nq,) (N·m/rad, N·m·s/rad, ≥ 0)
-/// and an optional symmetric actuator limit |τ_j| ≤ torque_limit_j (nq,), (N·m, > 0). Wherever
-/// a servo is taken, a dict with the same keys is accepted too (the `[servo]` table of a
-/// scenario file).
+/// Servo(kp, kd, torque_limit=None, delay_samples=0): diagonal gains kp, kd (nq,) (N·m/rad,
+/// N·m·s/rad, ≥ 0), an optional symmetric actuator limit |τ_j| ≤ torque_limit_j (nq,), (N·m,
+/// > 0), and the delay d of the measurement the servo acts on (samples, ≥ 0; y(s) = x0 for
+/// s ≤ 0). Wherever a servo is taken, a dict with the same keys is accepted too (the `[servo]`
+/// table of a scenario file).
 #[pyclass(name = "Servo", module = "qilc", frozen)]
 #[derive(Clone)]
 pub(crate) struct Servo {
@@ -53,6 +56,7 @@ impl Servo {
         kp: &Bound<'_, PyAny>,
         kd: &Bound<'_, PyAny>,
         torque_limit: Option<&Bound<'_, PyAny>>,
+        delay_samples: usize,
     ) -> PyResult<Self> {
         let kp = arrays::joint_vector(kp, "kp")?;
         let nq = kp.len();
@@ -88,6 +92,7 @@ impl Servo {
                 kp,
                 kd,
                 torque_limit,
+                delay_samples,
             },
         })
     }
@@ -99,9 +104,9 @@ impl Servo {
         } else if let Ok(d) = obj.cast::<PyDict>() {
             for key in d.keys() {
                 let k: String = key.extract()?;
-                if !["kp", "kd", "torque_limit"].contains(&k.as_str()) {
+                if !["kp", "kd", "torque_limit", "delay_samples"].contains(&k.as_str()) {
                     return Err(PyValueError::new_err(format!(
-                        "`servo`: unknown key `{k}` (keys: kp, kd, torque_limit)"
+                        "`servo`: unknown key `{k}` (keys: kp, kd, torque_limit, delay_samples)"
                     )));
                 }
             }
@@ -110,7 +115,13 @@ impl Servo {
                     .ok_or_else(|| PyValueError::new_err(format!("`servo`: missing `{k}`")))
             };
             let limit = d.get_item("torque_limit")?;
-            Self::from_parts(py, &get("kp")?, &get("kd")?, limit.as_ref())?.data
+            let delay = match d.get_item("delay_samples")? {
+                None => 0,
+                Some(v) => v.extract::<usize>().map_err(|_| {
+                    PyValueError::new_err("`servo`: `delay_samples` must be an int ≥ 0")
+                })?,
+            };
+            Self::from_parts(py, &get("kp")?, &get("kd")?, limit.as_ref(), delay)?.data
         } else {
             return Err(PyValueError::new_err(
                 "`servo`: expected a qilc.Servo or a dict {\"kp\": (nq,), \"kd\": (nq,), \"torque_limit\": (nq,) or None}",
@@ -129,14 +140,21 @@ impl Servo {
 #[pymethods]
 impl Servo {
     #[new]
-    #[pyo3(signature = (kp, kd, torque_limit=None))]
+    #[pyo3(signature = (kp, kd, torque_limit=None, delay_samples=0))]
     fn py_new(
         py: Python<'_>,
         kp: &Bound<'_, PyAny>,
         kd: &Bound<'_, PyAny>,
         torque_limit: Option<&Bound<'_, PyAny>>,
+        delay_samples: usize,
     ) -> PyResult<Self> {
-        Self::from_parts(py, kp, kd, torque_limit)
+        Self::from_parts(py, kp, kd, torque_limit, delay_samples)
+    }
+
+    /// The delay d of the measurement the servo acts on (samples).
+    #[getter]
+    fn delay_samples(&self) -> usize {
+        self.data.delay_samples
     }
 
     /// Proportional gains Kp, (nq,).
@@ -169,8 +187,8 @@ impl Servo {
 
     fn __repr__(&self) -> String {
         format!(
-            "Servo(kp={:?}, kd={:?}, torque_limit={:?})",
-            self.data.kp, self.data.kd, self.data.torque_limit
+            "Servo(kp={:?}, kd={:?}, torque_limit={:?}, delay_samples={})",
+            self.data.kp, self.data.kd, self.data.torque_limit, self.data.delay_samples
         )
     }
 }

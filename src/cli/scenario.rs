@@ -8,7 +8,11 @@ use super::Res;
 /// Print the preset `name` as TOML (the estimation study included), or, without a name, the
 /// list of presets.
 pub(super) fn print_scenario(name: Option<&str>) -> Res<()> {
-    let names = format!("{}, estimation", Scenario::preset_names().join(", "));
+    let names = format!(
+        "{}, estimation, {}",
+        Scenario::preset_names().join(", "),
+        Scenario::extra_preset_names().join(", ")
+    );
     match name {
         None => {
             println!("{names}");

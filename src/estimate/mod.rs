@@ -20,6 +20,7 @@ mod consistency;
 mod filter;
 mod gaussian;
 mod joint;
+mod output;
 
 pub use consistency::{chi2_average_band, chi2_quantile, nees, normal_quantile};
 pub use filter::{
@@ -28,9 +29,10 @@ pub use filter::{
 };
 pub use gaussian::{Gaussian, symmetrize};
 pub use joint::{
-    InputModel, JointEstimator, JointProcess, JointSettings, JointTrial, Output, Parameterisation,
+    InputModel, JointEstimator, JointProcess, JointSettings, JointTrial, Parameterisation,
     TwoLinkEstimator,
 };
+pub use output::Output;
 
 use nalgebra::{DMatrix, SVector};
 

@@ -32,6 +32,7 @@ mod estimator;
 mod families;
 mod law;
 mod presets;
+mod real_arm;
 pub mod reference;
 pub mod robot;
 pub mod run;

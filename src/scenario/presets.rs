@@ -47,9 +47,18 @@ impl Scenario {
         ]
     }
 
-    /// A built-in preset by name.
+    /// Built-in presets that `qilc reproduce` does not run (`qilc scenario NAME` prints them,
+    /// `qilc run` takes the file): real arm dynamics (motor terms, actuator delay).
+    pub fn extra_preset_names() -> &'static [&'static str] {
+        &["panda-motor", "panda-delay"]
+    }
+
+    /// A built-in preset by name (of [`preset_names`](Self::preset_names) or
+    /// [`extra_preset_names`](Self::extra_preset_names)).
     pub fn preset(name: &str) -> Option<Self> {
         match name {
+            "panda-motor" => Some(super::real_arm::panda_motor()),
+            "panda-delay" => Some(super::real_arm::panda_delay()),
             "convergence" => Some(convergence()),
             "weights" => Some(weights()),
             "constrained" => Some(constrained()),

@@ -154,13 +154,19 @@ class ServoDict(TypedDict, total=False):
     kp: ArrayLike
     kd: ArrayLike
     torque_limit: Optional[ArrayLike]
+    delay_samples: int
 
 class Servo:
-    """τ = sat(u + Kp (q_d − q) + Kd (q̇_d − q̇)); gains (nq,) ≥ 0, optional symmetric
-    actuator limit (nq,) > 0. Wherever a Servo is taken, a dict with the same keys works."""
+    """τ(t) = sat(u(t) + Kp (q_d(t) − y_q(t−d)) + Kd (q̇_d(t) − y_q̇(t−d))); gains (nq,) ≥ 0,
+    optional symmetric actuator limit (nq,) > 0, measurement delay d = delay_samples ≥ 0
+    (y(s) = x0 for s ≤ 0). Wherever a Servo is taken, a dict with the same keys works."""
 
     def __init__(
-        self, kp: ArrayLike, kd: ArrayLike, torque_limit: Optional[ArrayLike] = None
+        self,
+        kp: ArrayLike,
+        kd: ArrayLike,
+        torque_limit: Optional[ArrayLike] = None,
+        delay_samples: int = 0,
     ) -> None: ...
     @property
     def kp(self) -> F64: ...
@@ -168,6 +174,8 @@ class Servo:
     def kd(self) -> F64: ...
     @property
     def torque_limit(self) -> Optional[F64]: ...
+    @property
+    def delay_samples(self) -> int: ...
     @property
     def nq(self) -> int: ...
 
