@@ -400,6 +400,103 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
+
+    /// A Cartesian reference (`kind = "cartesian_waypoints"`, [`crate::task`]) cannot become a
+    /// joint reference: where (a waypoint, or a grid sample between two) and why (out of
+    /// reach, with the residual in mm and degrees; over a joint's velocity limit; a joint
+    /// path that is not smooth).
+    #[error("Cartesian reference, {at}: {problem}")]
+    CartesianReference {
+        /// Where on the path.
+        at: CartesianAt,
+        /// What is wrong there.
+        problem: CartesianProblem,
+    },
+}
+
+/// Where on a Cartesian path a problem is ([`Error::CartesianReference`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CartesianAt {
+    /// A waypoint (0-based: `reference.poses[index]`) at its time.
+    Waypoint {
+        /// The waypoint.
+        index: usize,
+        /// Its time (s).
+        time: f64,
+    },
+    /// A grid sample of the path.
+    Sample {
+        /// The sample (`t = sample·dt`).
+        sample: usize,
+        /// Its time (s).
+        time: f64,
+        /// The segment it is on (from waypoint `k` to `k + 1`); `None` at rest at a waypoint.
+        segment: Option<usize>,
+    },
+}
+
+impl std::fmt::Display for CartesianAt {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            CartesianAt::Waypoint { index, time } => {
+                write!(f, "waypoint poses[{index}] (t = {time:.4} s)")
+            }
+            CartesianAt::Sample {
+                sample,
+                time,
+                segment,
+            } => {
+                write!(f, "sample {sample} (t = {time:.4} s")?;
+                match segment {
+                    Some(k) => write!(f, ", between waypoints poses[{k}] and poses[{}])", k + 1),
+                    None => write!(f, ", at rest at a waypoint)"),
+                }
+            }
+        }
+    }
+}
+
+/// What is wrong with a Cartesian reference ([`Error::CartesianReference`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CartesianProblem {
+    /// Inverse kinematics did not reach the pose: the residual of the required components.
+    #[error(
+        "out of reach: residual {residual_mm:.3} mm, {residual_deg:.3} deg{}",
+        match limiting_joint { Some((j, name)) => format!(" (joint {j} `{name}` is held at a position limit)"), None => String::new() }
+    )]
+    Unreachable {
+        /// Position residual (mm).
+        residual_mm: f64,
+        /// Orientation residual of the required components (degrees).
+        residual_deg: f64,
+        /// The joint (1-based, name) at a position limit in the way, if one is.
+        limiting_joint: Option<(usize, String)>,
+    },
+    /// A joint's velocity `q̇_d` exceeds the URDF's velocity limit (slow the segment down).
+    #[error(
+        "joint {joint} (`{name}`) needs q̇_d = {velocity:.4}, beyond its velocity limit {limit} (lengthen the segment)"
+    )]
+    VelocityLimit {
+        /// The joint (1-based).
+        joint: usize,
+        /// Its name.
+        name: String,
+        /// The reference's velocity (rad/s or m/s).
+        velocity: f64,
+        /// The limit.
+        limit: f64,
+    },
+    /// The differenced joint path misses `J q̇ = ẋ` by more than 1 % of the path's peak speed:
+    /// the inverse kinematics jumped between branches or the path passes a singularity.
+    #[error(
+        "the joint path is not smooth: ‖J q̇_d − ẋ_d‖ = {position:.3e} m/s, {orientation:.3e} rad/s (the IK changed branch or the path passes near a singularity; move the waypoints)"
+    )]
+    NotSmooth {
+        /// The position part (m/s).
+        position: f64,
+        /// The orientation part (rad/s).
+        orientation: f64,
+    },
 }
 
 /// Formatting of byte counts in messages (`1.5 GiB`).
@@ -576,7 +673,8 @@ impl Error {
             | StateLocked { .. }
             | UnsupportedJointCount { .. }
             | Log(_)
-            | InvalidPose { .. } => Category::Input,
+            | InvalidPose { .. }
+            | CartesianReference { .. } => Category::Input,
             NotPositiveDefinite { .. }
             | InfeasibleConstraints { .. }
             | QpInfeasible { .. }

@@ -3,7 +3,7 @@
 
 use std::time::{Duration, Instant};
 
-use nalgebra::SVector;
+use nalgebra::{SMatrix, SVector};
 
 use crate::discrete::{Pd, StepMap, check_input};
 use crate::error::{Error, Result};
@@ -137,6 +137,11 @@ fn score<const NQ: usize, const NX: usize>(
 /// An observer called after every trial (progress bars, logging).
 pub type Observer<'o, const NQ: usize> = Box<dyn FnMut(&TrialRecord<NQ>) + 'o>;
 
+/// Per-sample stage weights of the learning step from the trial's states `x̄(1..N)` (measured
+/// or estimated): `Q̄_t`, `t = 1..N` (see [`Experiment::stage_weights`]).
+pub type StageWeighting<'o, const NX: usize> =
+    Box<dyn Fn(&[SVector<f64, NX>]) -> Result<Vec<SMatrix<f64, NX, NX>>> + Send + 'o>;
+
 /// One ILC experiment: a nominal model (what we believe), its servo loop, the reference, the
 /// law, and the loop settings. Run it on any [`Plant`].
 ///
@@ -169,6 +174,7 @@ pub struct Experiment<'o, M, const NQ: usize, const NX: usize> {
     observers: Vec<Observer<'o, NQ>>,
     estimator: Option<Box<dyn Estimator<M, NQ, NX> + 'o>>,
     theta: Vec<f64>,
+    stage_weighting: Option<StageWeighting<'o, NX>>,
 }
 
 impl<'o, M, const NQ: usize, const NX: usize> Experiment<'o, M, NQ, NX>
@@ -208,7 +214,20 @@ where
             observers: Vec::new(),
             estimator: None,
             theta,
+            stage_weighting: None,
         }
+    }
+
+    /// Hand the law per-sample stage weights `Q̄_t = f(x̄)(t − 1)` computed along each trial's
+    /// states `x̄(1..N)` (measured, or estimated with an estimator) where the trial is
+    /// linearized ([`TrialInput::stage_weights`]): task-space weighting, e.g. a tool's
+    /// `Jᵀ Q_x J` ([`crate::task::TaskWeights`]), without the law seeing the robot.
+    pub fn stage_weights(
+        mut self,
+        f: impl Fn(&[SVector<f64, NX>]) -> Result<Vec<SMatrix<f64, NX, NX>>> + Send + 'o,
+    ) -> Self {
+        self.stage_weighting = Some(Box::new(f));
+        self
     }
 
     /// Feed the law from an estimator (observer-based Q-ILC, paper eq. 28): the error is
@@ -423,12 +442,17 @@ where
             states,
             servo: &self.servo,
         };
+        let stage = match (&self.stage_weighting, self.law.needs()) {
+            (Some(f), Needs::Linearization) => Some(f(states)?),
+            _ => None,
+        };
         let update = self.law.update(&TrialInput {
             error: &error,
             error_norm,
             linearization: lin.as_ref(),
             context,
             dt: self.reference.grid().dt(),
+            stage_weights: stage.as_deref(),
         })?;
         crate::discrete::check_input(&update.du, n)?;
         let next = u.iter().zip(&update.du).map(|(a, b)| a + b).collect();

@@ -473,6 +473,53 @@ pub fn torques(path: &Path, title: &str, result: &ScenarioResult) -> Result<()> 
     draw(path, title, &panels, columns(nq))
 }
 
+/// The `[task]` frame's error per trial (log scale), one line per run: the largest and the RMS
+/// position error (mm, with the 1 mm line) and the largest orientation error (degrees).
+pub fn tool_errors(path: &Path, title: &str, result: &ScenarioResult) -> Result<()> {
+    type Pick = fn(&crate::task::ToolError) -> f64;
+    let panel = |title: &str, y_label: &'static str, pick: Pick, hlines| Panel {
+        title: title.to_string(),
+        x_label: "trial",
+        y_label,
+        log_y: true,
+        series: result
+            .runs
+            .iter()
+            .map(|run| Series {
+                label: &run.name,
+                points: run
+                    .trials
+                    .iter()
+                    .filter_map(|t| t.tool.as_ref().map(|e| (t.index as f64, pick(e))))
+                    .collect(),
+                band: vec![],
+            })
+            .collect(),
+        hlines,
+    };
+    let panels = [
+        panel(
+            "largest position error",
+            "max ‖p − p_d‖ (mm)",
+            |e| e.pos_max_mm,
+            vec![("1 mm", 1.0)],
+        ),
+        panel(
+            "RMS position error",
+            "RMS ‖p − p_d‖ (mm)",
+            |e| e.pos_rms_mm,
+            vec![],
+        ),
+        panel(
+            "largest orientation error",
+            "max ‖log(R_d Rᵀ)‖ (deg)",
+            |e| e.rot_max_deg,
+            vec![],
+        ),
+    ];
+    draw(path, title, &panels, 3)
+}
+
 /// The eigenvalues of each analysed run's input map `I − L V` in the complex plane against
 /// the unit circle (inside it: that direction of the input converges), one panel per run (and
 /// per `R` of an R-switching run): the true model's eigenvalues and, with a box, its worst

@@ -70,6 +70,7 @@ pub mod robot;
 pub mod scenario;
 pub mod studies;
 pub mod table;
+pub mod task;
 
 pub use error::{Error, Result};
 

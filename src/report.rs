@@ -29,8 +29,9 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> Error {
 
 /// The per-trial CSV of a scenario's runs: `law,trial,e_theta_j1..jn,e_v_j1..jn,du_norm,
 /// peak_torque,update_ms`, then `max_violation` when the robot has limits, `step_solver` when a
-/// run's solver can fall back, and `estimator` with one `<parameter>_hat` column per parameter
-/// when a run estimates.
+/// run's solver can fall back, `estimator` with one `<parameter>_hat` column per parameter
+/// when a run estimates, and `tool_pos_rms_mm, tool_pos_max_mm, tool_rot_max_deg` (the `[task]`
+/// frame's error) when the scenario has a `[task]` table.
 ///
 /// ```
 /// use qilc::scenario::Scenario;
@@ -70,6 +71,13 @@ pub fn trials_csv(result: &ScenarioResult) -> String {
         header.push("estimator".into());
         header.extend(result.parameter_names.iter().map(|p| format!("{p}_hat")));
     }
+    let tool = result
+        .runs
+        .iter()
+        .any(|r| r.trials.iter().any(|t| t.tool.is_some()));
+    if tool {
+        header.extend(TOOL_COLUMNS.map(String::from));
+    }
     let mut rows = vec![header];
     for run in &result.runs {
         for rec in &run.trials {
@@ -99,11 +107,22 @@ pub fn trials_csv(result: &ScenarioResult) -> String {
                     None => row.extend(result.parameter_names.iter().map(|_| String::new())),
                 }
             }
+            if tool {
+                match &rec.tool {
+                    Some(e) => row.extend(
+                        [e.pos_rms_mm, e.pos_max_mm, e.rot_max_deg].map(|v| format!("{v:.9e}")),
+                    ),
+                    None => row.extend(TOOL_COLUMNS.map(|_| String::new())),
+                }
+            }
             rows.push(row);
         }
     }
     csv_text(rows)
 }
+
+/// The tool-error columns of `trials.csv` (with a `[task]` table).
+pub const TOOL_COLUMNS: [&str; 3] = ["tool_pos_rms_mm", "tool_pos_max_mm", "tool_rot_max_deg"];
 
 /// Rows of fields as CSV text (the `csv` crate: `\n` line ends, fields quoted only where a
 /// comma, quote or line break needs it — a run named `a,b` stays one field).
@@ -306,12 +325,49 @@ pub fn write_scenario(dir: &Path, scenario: &Scenario, result: &ScenarioResult) 
         }
         md.push('\n');
     }
+    if let Some(task) = &scenario.task
+        && result
+            .runs
+            .iter()
+            .all(|r| r.trials.iter().all(|t| t.tool.is_some()))
+    {
+        let title = format!("{}: error of `{}` per trial", scenario.name, task.frame);
+        crate::figures::tool_errors(&base.join("tool_errors.svg"), &title, result)?;
+        let _ = writeln!(md, "![{title}]({}/tool_errors.svg)\n", scenario.name);
+        md.push_str(&tool_table(result));
+    }
     for r in &result.runs {
         if let Some(e) = &r.diverged {
             let _ = writeln!(md, "Run `{}` ended early: {e}.\n", r.name);
         }
     }
     Ok(md)
+}
+
+/// The report's table of the `[task]` frame's error: trial 0 and the last trial, and the
+/// first trial whose largest position error is below 1 mm.
+#[cfg(feature = "cli")]
+fn tool_table(result: &ScenarioResult) -> String {
+    let mut md = String::from(
+        "| run | tool max trial 0 (mm) | tool max last (mm) | tool RMS last (mm) | tool rotation max last (deg) | first trial < 1 mm |\n|---|---:|---:|---:|---:|---:|\n",
+    );
+    for r in &result.runs {
+        let (Some(first), Some(last)) = (r.trials[0].tool, r.last().tool) else {
+            continue;
+        };
+        let below = r
+            .trials
+            .iter()
+            .find(|t| t.tool.is_some_and(|e| e.pos_max_mm < 1.0))
+            .map_or("–".into(), |t| t.index.to_string());
+        let _ = writeln!(
+            md,
+            "| {} | {:.3} | {:.4} | {:.4} | {:.4} | {below} |",
+            r.name, first.pos_max_mm, last.pos_max_mm, last.pos_rms_mm, last.rot_max_deg
+        );
+    }
+    md.push('\n');
+    md
 }
 
 /// The raw Monte-Carlo values of a slice of seeds as CSV (`seed,law,trial,e_theta_sum`,

@@ -12,7 +12,7 @@ use std::any::Any;
 use std::sync::Arc;
 
 use qilc::discrete::StepMap;
-use qilc::model::serial::{ParsedUrdf, Payload, SerialChain};
+use qilc::model::serial::{Frame, IkSettings, ParsedUrdf, Payload, Pose, SerialChain, TaskMask};
 use qilc::model::{Manipulator, TwoLinkArm};
 use qilc::robot::{Family, ModelSource, ModelTask, Models, dispatch};
 
@@ -202,6 +202,20 @@ pub(crate) trait Dyn: Send + Sync {
         u: &[f64],
         theta: &[f64],
     ) -> qilc::Result<(Vec<f64>, Vec<f64>)>;
+    /// The link frame `name` of a URDF chain (errors: the paper arm, an unknown link).
+    fn frame(&self, name: &str) -> qilc::Result<Frame>;
+    /// The frame's 4 × 4 homogeneous pose at `q`, row-major (`frame` from [`Dyn::frame`]).
+    fn frame_pose(&self, frame: &Frame, q: &[f64]) -> Vec<f64>;
+    /// The frame's Jacobian at `q`, 6 × nq row-major, rows `[v; ω]`.
+    fn frame_jacobian(&self, frame: &Frame, q: &[f64]) -> Vec<f64>;
+    /// Joint positions putting `frame` at the pose `target` (4 × 4 row-major) from `q0`.
+    fn inverse_kinematics(
+        &self,
+        frame: &Frame,
+        target: &[f64],
+        q0: &[f64],
+        mask: Option<TaskMask>,
+    ) -> qilc::Result<Vec<f64>>;
     /// `x(t+1) = F(x, u, t; θ)`.
     fn step_map(
         &self,
@@ -236,6 +250,20 @@ impl ModelTask for Erase {
 struct Typed<M, const NQ: usize, const NX: usize> {
     model: M,
     about: About,
+}
+
+impl<M: 'static, const NQ: usize, const NX: usize> Typed<M, NQ, NX> {
+    /// The model as a serial chain, for its kinematics (the paper arm has no URDF frames).
+    fn chain(&self) -> qilc::Result<&SerialChain<NQ>> {
+        let model: &dyn Any = &self.model;
+        model
+            .downcast_ref::<SerialChain<NQ>>()
+            .ok_or(qilc::Error::InvalidParameter {
+                name: "robot family",
+                value: 0.0,
+                reason: "the paper's 2-link arm has no URDF frames: use Robot.builtin(\"two_link\") for the same arm with its kinematics",
+            })
+    }
 }
 
 impl<M, const NQ: usize, const NX: usize> Dyn for Typed<M, NQ, NX>
@@ -319,6 +347,60 @@ where
         let map = StepMap::<M, NQ, NX>::new(&self.model, &servo, reference.grid().dt());
         let traj = map.simulate(&reference, &samples::<NQ>(u), theta)?;
         Ok((flat(&traj.states), flat(&traj.torques)))
+    }
+
+    fn frame(&self, name: &str) -> qilc::Result<Frame> {
+        self.chain()?.frame(name)
+    }
+
+    fn frame_pose(&self, frame: &Frame, q: &[f64]) -> Vec<f64> {
+        match self.chain() {
+            Ok(c) => {
+                let t = c.forward_kinematics(frame, &sv::<NQ>(q)).homogeneous();
+                t.transpose().iter().copied().collect()
+            }
+            Err(_) => vec![f64::NAN; 16],
+        }
+    }
+
+    fn frame_jacobian(&self, frame: &Frame, q: &[f64]) -> Vec<f64> {
+        match self.chain() {
+            Ok(c) => {
+                let (_, j) = c.frame_jacobian(frame, &sv::<NQ>(q));
+                j.transpose().iter().copied().collect()
+            }
+            Err(_) => vec![f64::NAN; 6 * NQ],
+        }
+    }
+
+    fn inverse_kinematics(
+        &self,
+        frame: &Frame,
+        target: &[f64],
+        q0: &[f64],
+        mask: Option<TaskMask>,
+    ) -> qilc::Result<Vec<f64>> {
+        let chain = self.chain()?;
+        let t = nalgebra::Matrix4::from_row_slice(target);
+        let bottom = [t[(3, 0)], t[(3, 1)], t[(3, 2)], t[(3, 3)]];
+        if bottom != [0.0, 0.0, 0.0, 1.0] {
+            return Err(qilc::Error::InvalidPose {
+                sample: None,
+                reason: format!(
+                    "the last row of a homogeneous pose must be [0, 0, 0, 1], not {bottom:?}"
+                ),
+            });
+        }
+        let pose = Pose::new(
+            t.fixed_view::<3, 3>(0, 0).into_owned(),
+            t.fixed_view::<3, 1>(0, 3).into_owned(),
+        )?;
+        let mut settings = IkSettings::<NQ>::default();
+        if let Some(m) = mask {
+            settings = settings.with_mask(m);
+        }
+        let sol = chain.inverse_kinematics(frame, &pose, &sv::<NQ>(q0), &settings)?;
+        Ok(sol.q.iter().copied().collect())
     }
 
     fn step_map(

@@ -13,7 +13,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use qilc::model::TwoLinkArm;
-use qilc::model::serial::Payload;
+use qilc::model::serial::{Payload, TaskMask};
 use qilc::scenario::BUILTIN_ROBOTS;
 
 use crate::arrays::{self, Dim};
@@ -573,6 +573,97 @@ impl Robot {
             |a, th| self.model.inverse_dynamics(a[0], a[1], a[2], th),
             false,
         )
+    }
+
+    /// fk(q, frame) -> ndarray
+    /// --
+    ///
+    /// The pose of link frame `frame` (any link of the URDF connected to the root: a TCP, a
+    /// flange, a finger) in the root frame, as the 4 × 4 homogeneous transform `[R p; 0 1]`:
+    /// q (nq,) → (4, 4), or a batch q (K, nq) → (K, 4, 4). Raises InputError for the paper
+    /// arm (no URDF frames) or an unknown link.
+    fn fk<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        frame: &str,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let frame = guarded(py, || self.model.frame(frame))?;
+        self.batched(
+            py,
+            &[("q", q)],
+            &[4, 4],
+            None,
+            |a, _| self.model.frame_pose(&frame, a[0]),
+            false,
+        )
+    }
+
+    /// jacobian(q, frame) -> ndarray
+    /// --
+    ///
+    /// The geometric Jacobian of link frame `frame`, rows `[v; ω]` (the velocity of the
+    /// frame's origin and the frame's angular velocity, root-frame axes: `[v; ω] = J q̇`), by
+    /// forward-mode AD of the forward kinematics: q (nq,) → (6, nq), or (K, nq) → (K, 6, nq).
+    fn jacobian<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        frame: &str,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let frame = guarded(py, || self.model.frame(frame))?;
+        let nq = self.nq_();
+        self.batched(
+            py,
+            &[("q", q)],
+            &[6, nq],
+            None,
+            |a, _| self.model.frame_jacobian(&frame, a[0]),
+            false,
+        )
+    }
+
+    /// ik(pose, frame, q0, *, orientation=None) -> ndarray
+    /// --
+    ///
+    /// Joint positions (nq,) that put link frame `frame` at `pose`, a 4 × 4 homogeneous
+    /// transform in the root frame, by damped least squares from the seed `q0` (nq,) with the
+    /// URDF's position limits (a local method: seed it near the answer). `orientation`:
+    /// "required" (all six components; the default with six or more joints), "best_effort"
+    /// (the position exactly, the orientation as far as the joints allow; the default below
+    /// six) or "free" (the position only). Raises SolverError when the pose is not reached
+    /// (the message gives the residual in mm and degrees and the joint held at a limit),
+    /// InputError for a pose that is not one or the paper arm.
+    #[pyo3(signature = (pose, frame, q0, *, orientation=None))]
+    fn ik<'py>(
+        &self,
+        py: Python<'py>,
+        pose: &Bound<'py, PyAny>,
+        frame: &str,
+        q0: &Bound<'py, PyAny>,
+        orientation: Option<&str>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let nq = self.nq_();
+        let target = arrays::read(pose, "pose", &[Dim(4, "4"), Dim(4, "4")])?;
+        let q0 = arrays::read(q0, "q0", &[Dim(nq, "nq")])?;
+        let mask = match orientation {
+            None => None,
+            Some("required") => Some(TaskMask::full()),
+            Some("best_effort") => Some(TaskMask::position_then_orientation()),
+            Some("free") => Some(TaskMask::position()),
+            Some(other) => {
+                return Err(PyValueError::new_err(format!(
+                    "`orientation`: expected None, \"required\", \"best_effort\" or \"free\", got {other:?}"
+                )));
+            }
+        };
+        let q = guarded(py, || {
+            check_finite("pose", &target, 16)?;
+            check_finite("q0", &q0, nq)?;
+            let frame = self.model.frame(frame)?;
+            self.model.inverse_kinematics(&frame, &target, &q0, mask)
+        })?;
+        arrays::vector(py, q)
     }
 
     fn __repr__(&self) -> String {

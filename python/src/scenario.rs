@@ -220,7 +220,10 @@ impl Scenario {
     ///   (N·m), "update_time" (K,) (s, the learning step that produced the trial's input),
     ///   "theta_hat" (K, np) or None (the estimate after each trial; NaN in a row without
     ///   one), "max_violation" (K,) or None (N·m, when the robot has limits), "step_solver"
-    ///   list[str | None] (K) or None; and the last trial's "last_input" u (N, nq),
+    ///   list[str | None] (K) or None, "tool_pos_rms_mm", "tool_pos_max_mm",
+    ///   "tool_rot_max_deg" (K,) or None (the `[task]` frame's error over each trial, from the
+    ///   true states: RMS and largest position error in mm, largest orientation error in
+    ///   degrees; None without a `[task]` table); and the last trial's "last_input" u (N, nq),
     ///   "last_torques" τ (N, nq), "last_command" τ̃ before saturation (N, nq),
     ///   "last_states" x(1..N) (N, nx).
     ///
@@ -400,6 +403,22 @@ fn run_dict<'py>(
         None
     };
     d.set_item("max_violation", violation)?;
+    // The `[task]` frame's error per trial (mm, mm, deg), or None without a `[task]` table.
+    let tool = run.trials.iter().any(|t| t.tool.is_some());
+    type Pick = fn(&qilc::task::ToolError) -> f64;
+    let picks: [(&str, Pick); 3] = [
+        ("tool_pos_rms_mm", |e| e.pos_rms_mm),
+        ("tool_pos_max_mm", |e| e.pos_max_mm),
+        ("tool_rot_max_deg", |e| e.rot_max_deg),
+    ];
+    for (key, pick) in picks {
+        let v = if tool {
+            Some(scalar(&|t| t.tool.as_ref().map_or(f64::NAN, pick))?)
+        } else {
+            None
+        };
+        d.set_item(key, v)?;
+    }
     let solvers: Option<Vec<Option<&str>>> = run
         .trials
         .iter()

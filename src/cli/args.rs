@@ -77,6 +77,11 @@ pub(super) enum Command {
         /// Gravity in the root frame, `x,y,z` (m/s²).
         #[arg(long, default_value = "0,0,-9.81", allow_hyphen_values = true)]
         gravity: String,
+        /// A link frame (a TCP, a flange): with `--states`, each JSON line adds its pose
+        /// `frame_pose` (4 × 4, in the root frame) and Jacobian `frame_jacobian` (6 × NQ,
+        /// rows `[v; ω]`).
+        #[arg(long)]
+        frame: Option<String>,
     },
     /// Turn criterion's measurements into the benchmark table (and splice it into a README).
     BenchReport {

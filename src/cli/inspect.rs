@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use nalgebra::SVector;
-use qilc::model::serial::{ChainInfo, LinkRole, ParsedUrdf};
+use qilc::model::serial::{ChainInfo, Frame, LinkRole, ParsedUrdf};
 use qilc::model::{Manipulator, SerialChain};
 use qilc::robot::{Family, ModelSource, ModelTask, Models, dispatch};
 
@@ -41,6 +41,7 @@ pub(super) fn inspect(
     tip: &str,
     states: Option<&Path>,
     gravity: &str,
+    frame: Option<&str>,
 ) -> Res<()> {
     let text = read(urdf)?;
     let file = urdf.display().to_string();
@@ -65,13 +66,16 @@ pub(super) fn inspect(
     let task = Inspect {
         source: &source,
         states: states.as_ref(),
+        frame,
     };
-    dispatch(&source, task)?}
+    dispatch(&source, task)?
+}
 
 /// The inspection at the chain's size.
 struct Inspect<'a> {
     source: &'a Inspected<'a>,
     states: Option<&'a (String, String)>,
+    frame: Option<&'a str>,
 }
 
 impl ModelTask for Inspect<'_> {
@@ -81,26 +85,31 @@ impl ModelTask for Inspect<'_> {
         self,
         models: Models<M, NQ>,
     ) -> qilc::Result<Res<()>> {
-        let info =
-            SerialChain::<NQ>::from_parsed(&self.source.urdf, self.source.root, self.source.tip)?
-                .info()
-                .clone();
+        let chain =
+            SerialChain::<NQ>::from_parsed(&self.source.urdf, self.source.root, self.source.tip)?;
+        let frame = match self.frame {
+            Some(name) => Some(chain.frame(name)?),
+            None => None,
+        };
+        let kinematics = frame.as_ref().map(|f| (&chain, f));
         Ok(inspect_chain::<M, NQ, NX>(
             self.source,
-            &info,
+            chain.info(),
             &models,
             self.states,
+            kinematics,
         ))
     }
 }
 
 /// Print the chain's description, or (with `states`) M(q), the bias C q̇ + g + friction, g(q)
-/// and q̈ at every row of the states file as JSON.
+/// and q̈ at every row of the states file as JSON, and with a frame its pose and Jacobian.
 fn inspect_chain<M: Manipulator<NQ, NX>, const NQ: usize, const NX: usize>(
     source: &Inspected<'_>,
     info: &ChainInfo,
     models: &Models<M, NQ>,
     states: Option<&(String, String)>,
+    kinematics: Option<(&SerialChain<NQ>, &Frame)>,
 ) -> Res<()> {
     let (file, root, tip, gravity) = (source.urdf.file(), source.root, source.tip, source.gravity);
     let chain = &models.nominal;
@@ -163,6 +172,20 @@ fn inspect_chain<M: Manipulator<NQ, NX>, const NQ: usize, const NX: usize>(
                 .collect::<Vec<_>>()
                 .join(", ")
         );
+        if let Some((chain, frame)) = kinematics {
+            let p = chain.forward_kinematics(frame, &SVector::zeros()).position;
+            let body = match frame.body() {
+                Some(b) => format!("moves with joint {}", b + 1),
+                None => "fixed to the root".into(),
+            };
+            println!(
+                "frame `{}` ({body}) at q = 0: origin [{:.6}, {:.6}, {:.6}] m",
+                frame.name(),
+                p[0],
+                p[1],
+                p[2]
+            );
+        }
         return Ok(());
     };
     let names: Vec<String> = ["q", "qd", "tau"]
@@ -186,8 +209,26 @@ fn inspect_chain<M: Manipulator<NQ, NX>, const NQ: usize, const NX: usize>(
         let bias = chain.bias(&q, &qd, th);
         let grav = chain.gravity(&q, th);
         let qdd = chain.forward_dynamics(&q, &qd, &tau, th);
+        let frame = match kinematics {
+            Some((kin, frame)) => {
+                let (pose, jac) = kin.frame_jacobian(frame, &q);
+                let t = pose.homogeneous();
+                let t_rows: Vec<String> = (0..4)
+                    .map(|i| json(&(0..4).map(|j| t[(i, j)]).collect::<Vec<_>>()))
+                    .collect();
+                let j_rows: Vec<String> = (0..6)
+                    .map(|i| json(&(0..NQ).map(|j| jac[(i, j)]).collect::<Vec<_>>()))
+                    .collect();
+                format!(
+                    ", \"frame_pose\": [{}], \"frame_jacobian\": [{}]",
+                    t_rows.join(","),
+                    j_rows.join(",")
+                )
+            }
+            None => String::new(),
+        };
         println!(
-            "{{\"m\": [{}], \"bias\": {}, \"gravity\": {}, \"qdd\": {}}}",
+            "{{\"m\": [{}], \"bias\": {}, \"gravity\": {}, \"qdd\": {}{frame}}}",
             rows_m.join(","),
             json(bias.as_slice()),
             json(grav.as_slice()),

@@ -39,7 +39,15 @@ pub fn main() -> ExitCode {
             tip,
             states,
             gravity,
-        } => inspect::inspect(&urdf, &root, &tip, states.as_deref(), &gravity),
+            frame,
+        } => inspect::inspect(
+            &urdf,
+            &root,
+            &tip,
+            states.as_deref(),
+            &gravity,
+            frame.as_deref(),
+        ),
         Command::BenchReport {
             criterion,
             figure,

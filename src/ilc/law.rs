@@ -12,7 +12,7 @@
 //! Q-ILC (original and improved, paper eq. 8–9 and 24–27) is one implementation,
 //! [`QIlc`](super::QIlc). `docs/ARCHITECTURE.md` has the recipe for adding another.
 
-use nalgebra::SVector;
+use nalgebra::{SMatrix, SVector};
 
 use super::{Law, StepStatus, TrialContext, Weights};
 use crate::error::Result;
@@ -44,6 +44,11 @@ pub struct TrialInput<'a, const NQ: usize, const NX: usize> {
     pub context: TrialContext<'a, NQ, NX>,
     /// The sampling period (s).
     pub dt: f64,
+    /// Per-sample stage weights `Q̄_t` (`t = 1..N`, index `t − 1`) computed where the trial
+    /// was linearized (e.g. a tool's task-space weight `Jᵀ Q_x J` along the trial), for laws
+    /// that weigh the error per sample ([`StepProblem::with_stage_weights`](super::StepProblem::with_stage_weights));
+    /// `None`: the law's own weights.
+    pub stage_weights: Option<&'a [SMatrix<f64, NX, NX>]>,
 }
 
 /// One learning update: the input change and how it was obtained.

@@ -2,7 +2,7 @@
 //! [`StepProblem`] (linearization, error, weights, trial context), and [`StepSolver`], which the
 //! dense, Riccati, QP and interior-point solvers implement.
 
-use nalgebra::SVector;
+use nalgebra::{SMatrix, SVector};
 
 use crate::discrete::Pd;
 use crate::error::{Error, Result, check_finite};
@@ -89,13 +89,15 @@ pub struct TrialContext<'a, const NQ: usize, const NX: usize> {
 }
 
 /// The data of one learning step: the linearization along the last trial, its error
-/// `e(t) = r(t) − x(t)` for `t = 1..N`, the weights in force, and optionally the trial context.
+/// `e(t) = r(t) − x(t)` for `t = 1..N`, the weights in force, and optionally the trial context
+/// and per-sample stage weights.
 #[derive(Debug, Clone, Copy)]
 pub struct StepProblem<'a, const NQ: usize, const NX: usize> {
     linearization: &'a Linearization<NQ, NX>,
     error: &'a [SVector<f64, NX>],
     weights: Weights<NQ>,
     context: Option<TrialContext<'a, NQ, NX>>,
+    stage: Option<&'a [SMatrix<f64, NX, NX>]>,
 }
 
 impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
@@ -135,6 +137,7 @@ impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
             error,
             weights,
             context: None,
+            stage: None,
         })
     }
 
@@ -159,6 +162,57 @@ impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
         check_finite("trial context: states", context.states.iter())?;
         self.context = Some(context);
         Ok(self)
+    }
+
+    /// Per-sample stage weights: `stage[t − 1]` is the full (symmetric, positive
+    /// semi-definite) weight `Q̄_t` on the predicted error `e(t) − δx(t)`, `t = 1..N`, in place
+    /// of `diag(Q, W)` (the weights' `R` stays). For weights that vary over the trial or couple
+    /// the joints, e.g. a tool's error `Jᵀ Q_x J` along the trial. Checked: `N` matrices, each
+    /// finite, symmetric (to 1e-9 of its largest entry) and positive semi-definite (a
+    /// Cholesky factor of `Q̄_t + 1e-12 (1 + tr Q̄_t) I`); errors name the sample (1-based `t`).
+    /// Without them every solver uses `diag(Q, W)` exactly as before.
+    pub fn with_stage_weights(mut self, stage: &'a [SMatrix<f64, NX, NX>]) -> Result<Self> {
+        if stage.len() != self.len() {
+            return Err(Error::LengthMismatch {
+                what: "stage weights Q̄_t",
+                expected: self.len(),
+                found: stage.len(),
+            });
+        }
+        for (i, q) in stage.iter().enumerate() {
+            if let Some(c) = q.iter().position(|v| !v.is_finite()) {
+                return Err(Error::NonFiniteInput {
+                    what: "stage weights Q̄_t",
+                    sample: i + 1,
+                    component: c,
+                });
+            }
+            let scale = q.amax();
+            let asym = (q - q.transpose()).amax();
+            let shifted = q + SMatrix::<f64, NX, NX>::identity() * (1e-12 * (1.0 + q.trace()));
+            if asym > 1e-9 * scale || shifted.cholesky().is_none() {
+                return Err(Error::NotPositiveDefinite {
+                    what: "stage weight Q̄_t (must be symmetric positive semi-definite)",
+                    sample: i + 1,
+                });
+            }
+        }
+        self.stage = Some(stage);
+        Ok(self)
+    }
+
+    /// The per-sample stage weights, if attached ([`with_stage_weights`](Self::with_stage_weights)).
+    pub fn stage_weights(&self) -> Option<&'a [SMatrix<f64, NX, NX>]> {
+        self.stage
+    }
+
+    /// The stage weight `Q̄_t` of sample `t = 1..N` as a matrix: the attached one, or
+    /// `diag(Q, W)`.
+    pub fn stage_weight(&self, t: usize) -> SMatrix<f64, NX, NX> {
+        match self.stage {
+            Some(s) => s[t - 1],
+            None => SMatrix::from_diagonal(&self.weights.stage::<NX>()),
+        }
     }
 
     /// The trial context, if attached.
@@ -206,11 +260,14 @@ impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
     /// The objective `J(Δu)` above (without the ½), for comparing solvers by value.
     pub fn objective(&self, du: &[SVector<f64, NQ>]) -> f64 {
         let qbar = self.weights.stage::<NX>();
-        let tracking: f64 = self
-            .predicted_error(du)
-            .iter()
-            .map(|e| e.component_mul(e).dot(&qbar))
-            .sum();
+        let predicted = self.predicted_error(du);
+        let tracking: f64 = match self.stage {
+            None => predicted
+                .iter()
+                .map(|e| e.component_mul(e).dot(&qbar))
+                .sum(),
+            Some(s) => predicted.iter().zip(s).map(|(e, q)| e.dot(&(q * e))).sum(),
+        };
         let effort: f64 = du
             .iter()
             .map(|d| d.component_mul(d).dot(&self.weights.r))

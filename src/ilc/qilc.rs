@@ -2,7 +2,7 @@
 //! velocity error, eq. 24–27), each step solved by any [`StepSolver`], with a weight
 //! [`Schedule`]. Implements [`LearningLaw`].
 
-use nalgebra::SVector;
+use nalgebra::{SMatrix, SVector};
 
 use super::law::{AnalysedMap, LawUpdate, LearningLaw, Needs, TrialInput};
 use super::{
@@ -149,10 +149,26 @@ impl<const NQ: usize, const NX: usize> QIlc<NQ, NX> {
         error_norm: f64,
         context: Option<TrialContext<'_, NQ, NX>>,
     ) -> Result<(Vec<SVector<f64, NQ>>, Weights<NQ>)> {
+        self.step_weighted(linearization, error, error_norm, context, None)
+    }
+
+    /// [`step`](Self::step) with per-sample stage weights `Q̄_t` in place of `diag(Q, W)`
+    /// ([`StepProblem::with_stage_weights`]; the schedule's `R` stays), when given.
+    pub fn step_weighted(
+        &mut self,
+        linearization: &Linearization<NQ, NX>,
+        error: &[SVector<f64, NX>],
+        error_norm: f64,
+        context: Option<TrialContext<'_, NQ, NX>>,
+        stage: Option<&[SMatrix<f64, NX, NX>]>,
+    ) -> Result<(Vec<SVector<f64, NQ>>, Weights<NQ>)> {
         let weights = self.weights_for(error_norm);
         let mut problem = StepProblem::new(linearization, error, weights)?;
         if let Some(ctx) = context {
             problem = problem.with_context(ctx)?;
+        }
+        if let Some(stage) = stage {
+            problem = problem.with_stage_weights(stage)?;
         }
         Ok((self.solver.solve(&problem)?, weights))
     }
@@ -198,11 +214,12 @@ impl<const NQ: usize, const NX: usize> LearningLaw<NQ, NX> for QIlc<NQ, NX> {
             value: 0.0,
             reason: "Q-ILC needs the trial's linearization (Needs::Linearization)",
         })?;
-        let (du, weights) = self.step(
+        let (du, weights) = self.step_weighted(
             linearization,
             trial.error,
             trial.error_norm,
             Some(trial.context),
+            trial.stage_weights,
         )?;
         Ok(LawUpdate {
             du,

@@ -60,6 +60,10 @@ pub struct RunSpec {
     /// Feed the law from a joint state/parameter estimator instead of the raw measurements.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub estimator: Option<EstimatorSpec>,
+    /// Weigh the `[task]` frame's error along each trial (`Jᵀ Q_x J`, Q-ILC), beside the
+    /// joint weights `q`, `w`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub task_weights: Option<super::task::TaskWeightSpec>,
 }
 
 /// The limits of the constrained learning step (all optional, symmetric per joint unless an

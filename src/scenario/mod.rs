@@ -36,6 +36,7 @@ pub mod robot;
 pub mod run;
 mod servo;
 pub mod spec;
+mod task;
 
 use std::path::{Path, PathBuf};
 
@@ -84,6 +85,9 @@ pub struct Scenario {
     /// The parameter box of the convergence analysis (`qilc analyze`), if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub analysis: Option<AnalysisSpec>,
+    /// The task frame whose error every trial's record reports (`[task]`), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub task: Option<TaskSpec>,
     /// The directory relative paths (`robot.urdf`, a CSV reference) are taken from: the
     /// scenario file's (set by [`from_file`](Self::from_file)), else the current directory.
     #[serde(skip)]

@@ -23,6 +23,7 @@ impl RunSpec {
             clip_feedforward: None,
             constraints: None,
             estimator: None,
+            task_weights: None,
         }
     }
 }
@@ -38,6 +39,7 @@ impl Scenario {
             "robustness-mc",
             "panda-payload",
             "ur5-swing",
+            "panda-pick-place",
         ]
     }
 
@@ -51,6 +53,7 @@ impl Scenario {
             "robustness-mc" => Some(robustness_mc()),
             "panda-payload" => Some(panda_payload()),
             "ur5-swing" => Some(ur5_swing()),
+            "panda-pick-place" => Some(panda_pick_place()),
             _ => None,
         }
     }
@@ -103,6 +106,7 @@ fn paper_setting(name: &str, description: &str, runs: Vec<RunSpec>) -> Scenario 
         },
         runs,
         analysis: None,
+        task: None,
         base_dir: None,
         robot_cache: Default::default(),
     }
@@ -359,6 +363,7 @@ fn panda_payload() -> Scenario {
             },
         ],
         analysis: None,
+        task: None,
         base_dir: None,
         robot_cache: Default::default(),
     }
@@ -417,6 +422,107 @@ fn ur5_swing() -> Scenario {
             law("improved", Law::Improved),
         ],
         analysis: None,
+        task: None,
+        base_dir: None,
+        robot_cache: Default::default(),
+    }
+}
+
+/// A Franka Panda at 1 kHz moving its tool centre point `panda_hand_tcp` through a Cartesian
+/// pick-and-place (docs/design.md#task-space): above the pick → down 15 cm → up → across 40 cm
+/// turning the tool 45° about the vertical → down → up, 0.5 s per vertical move and 1 s across,
+/// the tool pointing down; the joint reference by inverse kinematics from the home pose. A 1 kg
+/// payload 10 cm beyond the flange, believed 0.5 kg; half the PD gains of `panda-payload` (with
+/// the arm reaching down to the pick, its full `Kd` breaks the sampled loop's bound at 1 kHz);
+/// sensors with σ = 0.01° and 0.1°/s. The tool's error is scored in every trial (`[task]`).
+/// Runs: improved Q-ILC with joint weights (`joint`), and the same with the weight on the
+/// tool's position error instead, `Jᵀ Q_x J` along each trial, of the same trace (`task`).
+/// 10 trials: the tool is within 1 mm after 3 (docs/studies.md).
+fn panda_pick_place() -> Scenario {
+    let deg = PI / 180.0;
+    let down = |x: f64, y: f64, z: f64, yaw: f64| PoseSpec {
+        position: [x, y, z],
+        rpy: Some([PI, 0.0, yaw]),
+        quaternion: None,
+    };
+    let (high, low) = (0.35, 0.20);
+    let (pick, place) = ((0.45, -0.20, 0.0), (0.45, 0.20, PI / 4.0));
+    let law = |name: &str| RunSpec::new(name, "", Law::Improved, 7, 1e6, 1e3, 1.0);
+    Scenario {
+        name: "panda-pick-place".into(),
+        description: "Franka Panda, 1 kHz Cartesian pick-and-place of its TCP (1 kg payload believed 0.5 kg): the tool's error in mm, joint vs task-space weights".into(),
+        robot: RobotSpec {
+            robot: Some("panda".into()),
+            parameters: Some(ParameterKind::Payload),
+            payload: Some(PayloadSpec {
+                mass: 1.0,
+                com: [0.0, 0.0, 0.1],
+                inertia: None,
+            }),
+            ..RobotSpec::default()
+        },
+        nominal: NominalSpec {
+            payload: Some(PayloadSpec {
+                mass: 0.5,
+                com: [0.0, 0.0, 0.1],
+                inertia: None,
+            }),
+            ..NominalSpec::default()
+        },
+        grid: GridSpec {
+            dt: 0.001,
+            samples: 3000,
+        },
+        reference: ReferenceSpec::CartesianWaypoints {
+            frame: "panda_hand_tcp".into(),
+            poses: vec![
+                down(pick.0, pick.1, high, pick.2),
+                down(pick.0, pick.1, low, pick.2),
+                down(pick.0, pick.1, high, pick.2),
+                down(place.0, place.1, high, place.2),
+                down(place.0, place.1, low, place.2),
+                down(place.0, place.1, high, place.2),
+            ],
+            durations: vec![0.5, 0.5, 1.0, 0.5, 0.5],
+            home: Some(PANDA_HOME.to_vec()),
+            orientation: None,
+        },
+        servo: ServoSpec {
+            kp: vec![300.0, 300.0, 300.0, 300.0, 120.0, 80.0, 30.0],
+            kd: vec![25.0, 25.0, 25.0, 25.0, 15.0, 12.0, 3.0],
+            torque_limit: None,
+            torque_rate_limit: None,
+        },
+        plant: PlantSpec {
+            noise_sigma: Some([vec![0.01 * deg; 7], vec![0.1 * deg; 7]].concat()),
+            seed: 5,
+        },
+        monte_carlo: None,
+        learning: LearningSpec {
+            trials: 10,
+            first_input: FirstInputSpec::GravityCompensation,
+            linearize_along: LinearizeAlong::Measured,
+            keep_diverged: false,
+        },
+        runs: vec![
+            law("joint"),
+            RunSpec {
+                q: vec![0.0; 7],
+                task_weights: Some(TaskWeightSpec {
+                    // The trace of the joint run's Q along the reference: 7·10⁶ rad⁻² over the
+                    // mean ‖J_v‖_F² = 1.10 m² (tests/task_space.rs).
+                    position: 6.4e6,
+                    orientation: 0.0,
+                    velocity: 0.0,
+                    angular_velocity: 0.0,
+                }),
+                ..law("task")
+            },
+        ],
+        analysis: None,
+        task: Some(TaskSpec {
+            frame: "panda_hand_tcp".into(),
+        }),
         base_dir: None,
         robot_cache: Default::default(),
     }

@@ -38,6 +38,28 @@ pub enum ReferenceSpec {
         /// The file.
         file: String,
     },
+    /// Poses of a URDF frame (a tool, a flange) through waypoints with durations: minimum-jerk
+    /// in position, the same quintic time scaling about each segment's rotation axis in
+    /// orientation, turned into joints by inverse kinematics sample to sample from `home`
+    /// with velocities and accelerations by differences, checked against `J q̇ = ẋ` and the
+    /// URDF's limits ([`crate::task`], `Scenario::joint_path_for`). A URDF robot only.
+    CartesianWaypoints {
+        /// The frame: a link of the URDF connected to the chain's root.
+        frame: String,
+        /// The waypoints (`[[reference.poses]]`: `position` in m and `rpy` or `quaternion`);
+        /// the first is the start.
+        poses: Vec<super::task::PoseSpec>,
+        /// Duration of each segment (s): one fewer than the poses; their sum ≤ N·dt.
+        durations: Vec<f64>,
+        /// The joint pose the first waypoint's IK starts from and is pulled toward in the
+        /// task's null space (rad per joint); default: the middle of the position limits.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        home: Option<Vec<f64>>,
+        /// Which orientation components are followed (`"required"`, `"best_effort"`,
+        /// `"free"`); default: required with six or more joints, best effort below.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        orientation: Option<super::task::OrientationMode>,
+    },
 }
 
 impl Scenario {
@@ -85,6 +107,7 @@ impl Scenario {
                 })?;
                 reference_from_csv(&grid, &name, &text)
             }
+            ReferenceSpec::CartesianWaypoints { .. } => Ok(self.joint_path_for::<NQ>()?.reference),
         }
     }
 

@@ -18,6 +18,7 @@ pub use super::law::{ConstraintSpec, IntervalSpec, LawKind, RunSpec, ScheduleSpe
 pub use super::reference::ReferenceSpec;
 pub use super::robot::{NominalSpec, ParameterKind, PayloadSpec, RobotSpec};
 pub use super::servo::ServoSpec;
+pub use super::task::{OrientationMode, PoseSpec, TaskSpec, TaskWeightSpec};
 pub use crate::estimate::Output;
 use crate::experiment::FirstInput;
 pub use crate::experiment::LinearizeAlong;

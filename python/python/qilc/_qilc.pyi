@@ -149,6 +149,23 @@ class Robot:
         self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike, theta: Optional[ArrayLike] = None
     ) -> F64:
         """τ = M q̈ + bias: (nq,) → (nq,); (K, nq) → (K, nq)."""
+    def fk(self, q: ArrayLike, frame: str) -> F64:
+        """The pose of link `frame` in the root frame as a 4 × 4 homogeneous transform:
+        q (nq,) → (4, 4); (K, nq) → (K, 4, 4). InputError for the paper arm or an unknown
+        link."""
+    def jacobian(self, q: ArrayLike, frame: str) -> F64:
+        """The frame's Jacobian, rows [v; ω] (origin velocity, angular velocity; root axes):
+        q (nq,) → (6, nq); (K, nq) → (K, 6, nq)."""
+    def ik(
+        self,
+        pose: ArrayLike,
+        frame: str,
+        q0: ArrayLike,
+        *,
+        orientation: Optional[Literal["required", "best_effort", "free"]] = None,
+    ) -> F64:
+        """q (nq,) putting `frame` at `pose` (4, 4), from the seed q0 (nq,), inside the
+        position limits. SolverError (residual in mm and deg) when not reached."""
 
 class ServoDict(TypedDict, total=False):
     kp: ArrayLike
@@ -281,6 +298,12 @@ class RunRecords(TypedDict):
     max_violation: Optional[F64]
     """(K,) worst excess over the actuator or rate limit (N·m), or None."""
     step_solver: Optional[list[Optional[str]]]
+    tool_pos_rms_mm: Optional[F64]
+    """(K,) RMS position error of the `[task]` frame (mm), or None without `[task]`."""
+    tool_pos_max_mm: Optional[F64]
+    """(K,) its largest position error (mm), or None."""
+    tool_rot_max_deg: Optional[F64]
+    """(K,) its largest orientation error (deg), or None."""
     last_input: F64
     """(N, nq) the last trial's feed-forward."""
     last_torques: F64

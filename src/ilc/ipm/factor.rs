@@ -106,7 +106,7 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
         let sigma = |w: &Self, k: usize, i: usize| -> V<NQ> { w.sig[k][0][i] + w.sig[k][1][i] };
         // Stage Hessian blocks of (δx(t), w(t), Δu(t)).
         let hess = |w: &Self, t: usize| {
-            let mut hxx = M::<NX, NX>::from_diagonal(&p.qbar);
+            let mut hxx = p.q_mat(t);
             let mut hww = M::<NQ, NQ>::zeros();
             let mut huu = M::<NQ, NQ>::from_diagonal(&p.r.add_scalar(eps_p));
             let mut hux = M::<NQ, NX>::zeros();
@@ -219,7 +219,7 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
         let mut nu = V::<NX>::zeros();
         for t in (0..=n).rev() {
             let mut rx = if t >= 1 {
-                p.qbar.component_mul(&self.ddx[t]) - self.c1x[t]
+                p.q_mul(t, &self.ddx[t]) - self.c1x[t]
             } else {
                 V::zeros()
             };

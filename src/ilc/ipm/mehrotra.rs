@@ -70,14 +70,21 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
             b: &lin.b,
             e: problem.error(),
             qbar: w.stage::<NX>(),
+            stage: problem.stage_weights(),
             r: w.r,
             kpd: self.kpd,
         };
         let rmax = max_abs(&p.r).max(f64::MIN_POSITIVE);
         let mut eps = set.regularization;
-        self.qe_norm =
-            p.e.iter()
-                .fold(0.0f64, |m, e| m.max(max_abs(&e.component_mul(&p.qbar))));
+        self.qe_norm = match p.stage {
+            None => {
+                p.e.iter()
+                    .fold(0.0f64, |m, e| m.max(max_abs(&e.component_mul(&p.qbar))))
+            }
+            Some(_) => {
+                (1..=p.e.len()).fold(0.0f64, |m, t| m.max(max_abs(&p.q_mul(t, &p.e[t - 1]))))
+            }
+        };
 
         let mut report = IpmReport {
             status: IpmStatus::NumericalError,
@@ -195,8 +202,7 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
         let mut j = 0.0;
         for t in 0..self.n {
             let de = p.e[t] - self.x[t + 1];
-            j += de.component_mul(&de).dot(&p.qbar)
-                + self.du[t].component_mul(&self.du[t]).dot(&p.r);
+            j += p.q_dot(t + 1, &de, &de) + self.du[t].component_mul(&self.du[t]).dot(&p.r);
         }
         report.objective = j;
         report.refinements = self.refinements;
@@ -216,7 +222,7 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
         let mut f = 0.0;
         for t in 0..self.n {
             let x = &self.x[t + 1];
-            f += 0.5 * x.component_mul(x).dot(&p.qbar) - x.component_mul(&p.e[t]).dot(&p.qbar)
+            f += 0.5 * p.q_dot(t + 1, x, x) - p.q_dot(t + 1, x, &p.e[t])
                 + 0.5 * self.du[t].component_mul(&self.du[t]).dot(&p.r);
         }
         f
@@ -249,7 +255,7 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
         // c1 = −g: H v = −g on the dynamics.
         self.c1x[0] = V::zeros();
         for t in 1..=self.n {
-            self.c1x[t] = p.qbar.component_mul(&p.e[t - 1]);
+            self.c1x[t] = p.q_mul(t, &p.e[t - 1]);
         }
         self.c1u.iter_mut().for_each(|v| *v = V::zeros());
         self.solve_once(p, false);
@@ -297,8 +303,8 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
             let mut cx = V::<NX>::zeros();
             if t >= 1 {
                 let x = &self.x[t];
-                let qx = p.qbar.component_mul(x);
-                let qe = p.qbar.component_mul(&p.e[t - 1]);
+                let qx = p.q_mul(t, x);
+                let qe = p.q_mul(t, &p.e[t - 1]);
                 hv_norm = hv_norm.max(max_abs(&qx));
                 f += x.dot(&(qx * 0.5 - qe));
                 cx = qe - qx;

@@ -29,10 +29,40 @@ pub(super) struct Data<'a, const NQ: usize, const NX: usize> {
     pub(super) e: &'a [V<NX>],
     /// The stage weight `Q̄ = diag(Q, W)`.
     pub(super) qbar: V<NX>,
+    /// Per-sample stage weights `Q̄_t` (index `t − 1`) in place of `qbar`, when the problem
+    /// has them ([`StepProblem::with_stage_weights`]).
+    pub(super) stage: Option<&'a [M<NX, NX>]>,
     /// The input weight `R`.
     pub(super) r: V<NQ>,
     /// The servo gains `K = [diag Kp, diag Kd]`.
     pub(super) kpd: M<NQ, NX>,
+}
+
+impl<const NQ: usize, const NX: usize> Data<'_, NQ, NX> {
+    /// `Q̄_t v` for sample `t = 1..N` (the diagonal case as the element-wise product).
+    pub(super) fn q_mul(&self, t: usize, v: &V<NX>) -> V<NX> {
+        match self.stage {
+            None => self.qbar.component_mul(v),
+            Some(s) => s[t - 1] * v,
+        }
+    }
+
+    /// `xᵀ Q̄_t y` for sample `t = 1..N`.
+    pub(super) fn q_dot(&self, t: usize, x: &V<NX>, y: &V<NX>) -> f64 {
+        match self.stage {
+            None => x.component_mul(y).dot(&self.qbar),
+            Some(s) => x.dot(&(s[t - 1] * y)),
+        }
+    }
+
+    /// `Q̄_t` as a matrix for sample `t` (`t = 0`, where `δx(0) = 0`: `diag(Q, W)` or zero).
+    pub(super) fn q_mat(&self, t: usize) -> M<NX, NX> {
+        match self.stage {
+            None => M::from_diagonal(&self.qbar),
+            Some(_) if t == 0 => M::zeros(),
+            Some(s) => s[t - 1],
+        }
+    }
 }
 
 /// Riccati factors per stage.

@@ -44,6 +44,13 @@ impl QpForm for CondensedForm {
     ) -> Result<QpData> {
         const { assert!(NX == 2 * NQ, "the state is [q; q̇]: NX must be 2·NQ") };
         let d = data(c, problem, Self::NAME)?;
+        if problem.stage_weights().is_some() {
+            return Err(crate::Error::InvalidParameter {
+                name: "condensed QP stage weights",
+                value: 0.0,
+                reason: "the condensed form (a test oracle) takes diagonal weights only; the sparse QP and the interior point take per-sample stage weights",
+            });
+        }
         let n = problem.len();
         let nv = n * NQ;
         let nn = nv as u128;

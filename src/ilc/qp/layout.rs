@@ -297,14 +297,22 @@ impl CscBuilder {
     }
 }
 
-/// `Σ e(t)ᵀ Q̄ e(t)`, the constant of `J` that the QP leaves out.
+/// `Σ e(t)ᵀ Q̄_t e(t)`, the constant of `J` that the QP leaves out.
 pub(super) fn constant<const NQ: usize, const NX: usize>(problem: &StepProblem<'_, NQ, NX>) -> f64 {
     let qbar = problem.weights().stage::<NX>();
-    problem
-        .error()
-        .iter()
-        .map(|e| e.component_mul(e).dot(&qbar))
-        .sum()
+    match problem.stage_weights() {
+        None => problem
+            .error()
+            .iter()
+            .map(|e| e.component_mul(e).dot(&qbar))
+            .sum(),
+        Some(s) => problem
+            .error()
+            .iter()
+            .zip(s)
+            .map(|(e, q)| e.dot(&(q * e)))
+            .sum(),
+    }
 }
 
 /// `ZeroConeT(n_eq)` then `NonnegativeConeT(n_ineq)`, each only if non-empty.

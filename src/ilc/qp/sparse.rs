@@ -52,25 +52,54 @@ impl QpForm for SparseForm {
         let layout = Layout::new(c, n, n_eq);
         let m = layout.end;
 
-        // P: diagonal blockdiag(R, Q̄).
-        let mut p = CscBuilder::new(n_var, n_var, n_var);
-        for col in 0..n_var {
-            let v = if col < n_du {
-                w.r[col % NQ]
-            } else {
-                qbar[(col - n_du) % NX]
-            };
-            if v != 0.0 {
-                p.push(col, v);
-            }
-            p.end_column();
-        }
         let mut q = vec![0.0; n_var];
-        for (t, et) in e.iter().enumerate() {
-            for i in 0..NX {
-                q[n_du + t * NX + i] = -qbar[i] * et[i];
+        let p = match problem.stage_weights() {
+            // P: diagonal blockdiag(R, Q̄).
+            None => {
+                let mut p = CscBuilder::new(n_var, n_var, n_var);
+                for col in 0..n_var {
+                    let v = if col < n_du {
+                        w.r[col % NQ]
+                    } else {
+                        qbar[(col - n_du) % NX]
+                    };
+                    if v != 0.0 {
+                        p.push(col, v);
+                    }
+                    p.end_column();
+                }
+                for (t, et) in e.iter().enumerate() {
+                    for i in 0..NX {
+                        q[n_du + t * NX + i] = -qbar[i] * et[i];
+                    }
+                }
+                p
             }
-        }
+            // P: blockdiag(R, Q̄_1, …, Q̄_N), the upper triangle of each full block.
+            Some(stage) => {
+                let mut p = CscBuilder::new(n_var, n_var, n_du + n * NX * (NX + 1) / 2);
+                for col in 0..n_du {
+                    p.push(col, w.r[col % NQ]);
+                    p.end_column();
+                }
+                for (t, qt) in stage.iter().enumerate() {
+                    let base = n_du + t * NX;
+                    for j in 0..NX {
+                        for i in 0..=j {
+                            if qt[(i, j)] != 0.0 {
+                                p.push(base + i, qt[(i, j)]);
+                            }
+                        }
+                        p.end_column();
+                    }
+                    let qe = qt * e[t];
+                    for i in 0..NX {
+                        q[base + i] = -qe[i];
+                    }
+                }
+                p
+            }
+        };
 
         // A, column by column (row indices increasing within each column).
         let nnz = n_du * (NX + 8) + n * NX * (NX + 5);

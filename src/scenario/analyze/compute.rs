@@ -129,9 +129,20 @@ where
         for &i in selected {
             let exp = s.experiment_in::<M, NQ, NX>(env, i)?;
             u0 = exp.initial_input()?;
-            let maps = exp.law().analysis();
+            // Task-space weights vary along each trial: not the constant weights analysed here.
+            let task_weighted = s.runs[i].task_weights.is_some();
+            let maps = if task_weighted {
+                Vec::new()
+            } else {
+                exp.law().analysis()
+            };
             if maps.is_empty() {
-                not_analysable.push((s.runs[i].name.clone(), exp.law().name()));
+                let law = if task_weighted {
+                    "task-weighted Q-ILC"
+                } else {
+                    exp.law().name()
+                };
+                not_analysable.push((s.runs[i].name.clone(), law));
             }
             for m in maps {
                 entries.push((i, m.phase, m.law, m.weights));

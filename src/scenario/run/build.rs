@@ -93,6 +93,14 @@ impl Scenario {
             + trials * (4 * nq + np + 32) // records
             + n * (nx * nx + nx * nq + nx) // linearization and the trajectory along it
             + n * (nq * nx + 2 * nq); // Riccati gains and the step
+        // The [task] frame's desired poses (12 numbers a sample), and a task-weighted run's
+        // stage weights along the trial (NX² a sample).
+        if self.task.is_some() {
+            per_run += n * 12;
+        }
+        if self.runs.iter().any(|r| r.task_weights.is_some()) {
+            per_run += n * nx * nx;
+        }
         let mut worst_solver = 0u128;
         let mut estimator = 0u128;
         for r in &self.runs {
@@ -163,6 +171,13 @@ impl Scenario {
         .linearize_along(self.learning.linearize_along)
         .keep_diverged(self.learning.keep_diverged)
         .trials(self.learning.trials);
+        let exp = match &spec.task_weights {
+            Some(tw) => {
+                let weights = self.task_weights_for::<NQ>(index, tw)?;
+                exp.stage_weights(move |x| Ok(weights.along(x)))
+            }
+            None => exp,
+        };
         Ok(match &spec.estimator {
             Some(e) => exp.estimator_boxed(e.estimator(&format!("run[{index}].estimator"), env)?),
             None => exp,

@@ -15,6 +15,7 @@ use crate::model::Manipulator;
 use crate::plant::{Plant, TrialData};
 use crate::reference::Reference;
 use crate::robot::Models;
+use crate::task::{ToolError, ToolScore};
 
 /// One trial of one run, with per-joint vectors of any length.
 #[derive(Debug, Clone, PartialEq)]
@@ -44,6 +45,9 @@ pub struct TrialRow {
     /// The worst excess of the servo's command over the actuator limit or of a feed-forward
     /// step over the rate limit (N·m), when the robot has limits.
     pub max_violation: Option<f64>,
+    /// The `[task]` frame's error over the trial (from the true states where known), when the
+    /// scenario has a `[task]` table.
+    pub tool: Option<ToolError>,
 }
 
 impl TrialRow {
@@ -66,6 +70,7 @@ impl TrialRow {
             step_solver: r.step_solver,
             theta_hat: r.theta_hat.clone(),
             max_violation: None,
+            tool: None,
         }
     }
 }
@@ -162,6 +167,9 @@ struct Recording<'e, P, const NQ: usize, const NX: usize> {
     dt: f64,
     violations: Vec<f64>,
     last_command: Vec<SVector<f64, NQ>>,
+    /// The `[task]` frame's score, and each trial's tool error.
+    tool: Option<&'e ToolScore<NQ>>,
+    tool_errors: Vec<ToolError>,
 }
 
 impl<P: Plant<NQ, NX>, const NQ: usize, const NX: usize> Plant<NQ, NX>
@@ -181,6 +189,10 @@ impl<P: Plant<NQ, NX>, const NQ: usize, const NX: usize> Plant<NQ, NX>
                 .push(violation(self.limit, self.rate, self.dt, u, &command));
         }
         self.last_command = command;
+        if let Some(score) = self.tool {
+            let states = data.truth.as_ref().unwrap_or(&data.measured);
+            self.tool_errors.push(score.score(states)?);
+        }
         Ok(data)
     }
 }
@@ -197,6 +209,7 @@ where
         s.experiment_in::<M, NQ, NX>(&env, i)?.initial_input()?;
     }
     s.plant_in::<M, NQ, NX>(&env)?;
+    s.tool_score_for::<NQ>(&env.reference)?;
     s.check_analysis_box(env.models.nominal.parameters())?;
     Ok(())
 }
@@ -245,6 +258,7 @@ where
     M: Manipulator<NQ, NX> + 'static,
 {
     let env = s.env::<M, NQ, NX>(models)?;
+    let tool = s.tool_score_for::<NQ>(&env.reference)?;
     let mut out = Vec::with_capacity(s.runs.len());
     for (i, spec) in s.runs.iter().enumerate() {
         let mut plant = Recording {
@@ -255,6 +269,8 @@ where
             dt: s.grid.dt,
             violations: Vec::new(),
             last_command: Vec::new(),
+            tool: tool.as_ref(),
+            tool_errors: Vec::new(),
         };
         let run: Run<NQ, NX> = s
             .experiment_in::<M, NQ, NX>(&env, i)?
@@ -263,6 +279,9 @@ where
         let mut trials: Vec<TrialRow> = run.trials.iter().map(TrialRow::from_record).collect();
         for (row, v) in trials.iter_mut().zip(&plant.violations) {
             row.max_violation = Some(*v);
+        }
+        for (row, e) in trials.iter_mut().zip(&plant.tool_errors) {
+            row.tool = Some(*e);
         }
         let last_command = plant.last_command;
         let states = run
