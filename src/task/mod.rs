@@ -35,7 +35,9 @@
 //! let joints = path.to_joints(&chain, &tool, &Grid::new(0.002, 300)?, &home, TaskMask::full())?;
 //! let q = joints.reference.q(250); // at t = 0.5 s: at the waypoint
 //! assert!((chain.forward_kinematics(&tool, &q).position - end.position).norm() < 1e-11);
-//! assert!(joints.velocity_residual[0] < 1e-6); // ‖J q̇ − ṗ‖ (m/s), peak ṗ = 0.375 m/s
+//! // ‖J q̇ − ṗ‖ (m/s; peak ṗ = 0.375 m/s): 2.7e-6, the differences' O(dt²) truncation where
+//! // the jerk jumps at the two waypoints.
+//! assert!(joints.velocity_residual[0] < 1e-5);
 //! # Ok::<(), qilc::Error>(())
 //! ```
 

@@ -82,7 +82,7 @@
 //!
 //! // The planar 2-link arm (l1 = l2 = 1 m; its base is turned +90° about x, so it moves in the
 //! // x–z plane of `world`), with a tool frame lumped into link 2 at its end.
-//! let urdf = include_str!("../../../robots/two_link.urdf").replace(
+//! let urdf = include_str!("../../../../robots/two_link.urdf").replace(
 //!     "</robot>",
 //!     r#"<link name="tool"/><joint name="tool_joint" type="fixed"><parent link="link2"/>
 //!        <child link="tool"/><origin xyz="1 0 0" rpy="0 0 0"/></joint></robot>"#,
