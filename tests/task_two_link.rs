@@ -197,7 +197,10 @@ fn cartesian_waypoints_put_the_tool_on_them_by_the_closed_form() {
     // the speed σ̇(½)·|Δp| = (15/8)/T·|Δp| of the minimum-jerk profile.
     let q = r.q(450);
     let got = tool_xz([q[0], q[1]]);
-    let mid = [0.5 * (points[1][0] + points[2][0]), 0.5 * (points[1][1] + points[2][1])];
+    let mid = [
+        0.5 * (points[1][0] + points[2][0]),
+        0.5 * (points[1][1] + points[2][1]),
+    ];
     assert!((got[0] - mid[0]).hypot(got[1] - mid[1]) < 1e-10);
     let v = tool_velocity([q[0], q[1]], [r.qd(450)[0], r.qd(450)[1]]);
     let k = 15.0 / 8.0 / 0.6;

@@ -26,6 +26,19 @@ fn shrink(s: &mut Scenario) {
                 *d *= scale;
             }
         }
+        // A Cartesian path scaled that much would outrun the joints: its first segment only,
+        // within the shrunk trial.
+        if let ReferenceSpec::CartesianWaypoints {
+            poses, durations, ..
+        } = &mut s.reference
+        {
+            poses.truncate(2);
+            durations.truncate(1);
+            let end = s.grid.dt * 200.0;
+            for d in durations.iter_mut() {
+                *d = d.min(end);
+            }
+        }
     }
     s.learning.trials = s.learning.trials.min(2);
     if let Some(mc) = &mut s.monte_carlo {
@@ -54,6 +67,13 @@ fn check_result(
             }
             if let Some(v) = row.max_violation {
                 finite("max_violation", &[v], input)?;
+            }
+            if let Some(t) = &row.tool {
+                finite(
+                    "tool error",
+                    &[t.pos_rms_mm, t.pos_max_mm, t.rot_max_deg],
+                    input,
+                )?;
             }
         }
         for (what, rows) in [
