@@ -200,7 +200,8 @@ pub fn torques_csv(result: &ScenarioResult, max: &[f64]) -> String {
 /// Write a scenario's results under `dir/<name>/`: `trials.csv`, one `input_<run>.csv` per
 /// run (the last trial's feed-forward), `torques.csv` when the robot has an actuator limit,
 /// and the figures `error_norms*.svg` (one per figure group), `tracking.svg`, `torques.svg`
-/// and `parameters.svg` (when a run estimates). Returns the Markdown section of `report.md`.
+/// and `parameters.svg` (when a run estimates), and with a `[task]` table `tool_errors.svg` and
+/// a table of the tool's error. Returns the Markdown section of `report.md`.
 pub fn write_scenario(dir: &Path, scenario: &Scenario, result: &ScenarioResult) -> Result<String> {
     let base = dir.join(&scenario.name);
     let trials = base.join("trials.csv");

@@ -391,6 +391,24 @@ fn every_trial_records_the_tools_error_from_the_true_states() {
     assert!((e.pos_rms_mm - rms * 1e3).abs() < 1e-9 * (1.0 + rms * 1e3));
     assert!((e.pos_max_mm - pmax * 1e3).abs() < 1e-9 * (1.0 + pmax * 1e3));
     assert!((e.rot_max_deg - rmax.to_degrees()).abs() < 1e-9);
+    // The report: the figure, and the table's row with trial 0's and the last trial's numbers.
+    let dir = std::env::temp_dir().join(format!("qilc-tool-report-{}", std::process::id()));
+    let md = qilc::report::write_scenario(&dir, &s, &result).unwrap();
+    let svg = std::fs::read_to_string(dir.join(&s.name).join("tool_errors.svg")).unwrap();
+    assert!(svg.contains("largest position error"), "{}", &svg[..200]);
+    let row = format!(
+        "| {} | {:.3} | {:.4} | {:.4} | {:.4} |",
+        run.name,
+        run.trials[0].tool.unwrap().pos_max_mm,
+        e.pos_max_mm,
+        e.pos_rms_mm,
+        e.rot_max_deg
+    );
+    assert!(
+        md.contains("first trial < 1 mm") && md.contains(&row),
+        "{row}\n{md}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
     // Without a [task] table there are none.
     let mut plain = pick_only(0);
     plain.task = None;
