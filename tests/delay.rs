@@ -218,8 +218,14 @@ fn a_learner_that_models_the_delay_learns_and_one_that_ignores_it_is_worse() {
     let modelled = run(2, 2);
     let ignored = run(2, 0);
     println!("no delay {:.4} → {:.5}", none[0], none[12]);
-    println!("delay 2 (20 ms) modelled {:.4} → {:.5}", modelled[0], modelled[12]);
-    println!("delay 2 (20 ms) ignored {:.4} → {:.5}", ignored[0], ignored[12]);
+    println!(
+        "delay 2 (20 ms) modelled {:.4} → {:.5}",
+        modelled[0], modelled[12]
+    );
+    println!(
+        "delay 2 (20 ms) ignored {:.4} → {:.5}",
+        ignored[0], ignored[12]
+    );
     assert!(modelled[12] < 0.05 * modelled[0], "{modelled:?}");
     assert!(
         modelled[12] < 2.0 * none[12].max(1e-3),

@@ -73,4 +73,3 @@ where
     }
     Ok(out)
 }
-

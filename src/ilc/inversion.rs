@@ -101,7 +101,7 @@ impl Inversion {
                 return Err(Error::NotInvertible {
                     what: "the lifted angle sensitivity G (its diagonal block C_q B_t)",
                     sample: t,
-                    joint,
+                    joint: joint.into(),
                     ratio: if smax > 0.0 { smin / smax } else { 0.0 },
                 });
             }

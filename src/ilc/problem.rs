@@ -2,7 +2,7 @@
 //! [`StepProblem`] (linearization, error, weights, trial context), and [`StepSolver`], which the
 //! dense, Riccati, QP and interior-point solvers implement.
 
-use nalgebra::SVector;
+use nalgebra::{SMatrix, SVector};
 
 use crate::discrete::Pd;
 use crate::error::{Error, Result, check_finite};
@@ -96,18 +96,15 @@ pub struct TrialContext<'a, const NQ: usize, const NX: usize> {
 }
 
 /// The data of one learning step: the linearization along the last trial, its error
-/// `e(t) = r(t) − x(t)` for `t = 1..N`, the weights in force, optionally per-sample stage
-/// weights (point-to-point ILC: [`with_stage_weights`](Self::with_stage_weights)), and
-/// optionally the trial context.
+/// `e(t) = r(t) − x(t)` for `t = 1..N`, the weights in force, and optionally the trial context
+/// and per-sample stage weights.
 #[derive(Debug, Clone, Copy)]
 pub struct StepProblem<'a, const NQ: usize, const NX: usize> {
     linearization: &'a Linearization<NQ, NX>,
     error: &'a [SVector<f64, NX>],
     weights: Weights<NQ>,
     context: Option<TrialContext<'a, NQ, NX>>,
-    /// Per-sample diagonal stage weights `Q̄(t)`, `t = 1..N` (index `t − 1`); `None`: the
-    /// weights' `diag(Q, W)` at every sample.
-    stage: Option<&'a [SVector<f64, NX>]>,
+    stage: Option<&'a [SMatrix<f64, NX, NX>]>,
 }
 
 impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
@@ -120,6 +117,51 @@ impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
     ) -> Result<Self> {
         weights.validate()?;
         Self::checked(linearization, error, weights)
+    }
+
+    /// A step whose stage weight varies over the trial (point-to-point ILC): `stage[t − 1]` is
+    /// `Q̄(t)` for `t = 1..N`, replacing `diag(Q, W)` of `weights` (whose `R` is used; its `Q`,
+    /// `W` may then be zero), as [`with_stage_weights`](Self::with_stage_weights). The step
+    /// objective becomes `Σ_t (e(t) − δx(t))ᵀ Q̄(t) (e(t) − δx(t)) + Σ_t Δu(t)ᵀ R Δu(t)`.
+    ///
+    /// Errors: as [`new`](Self::new) (without the check that `Q`, `W` weigh something) and
+    /// [`with_stage_weights`](Self::with_stage_weights), and stage weights that are all zero
+    /// ([`Error::InvalidWeight`]).
+    ///
+    /// ```
+    /// use nalgebra::{SMatrix, SVector};
+    /// use qilc::ilc::{Riccati, StepProblem, StepSolver, Weights};
+    /// use qilc::linearize::Linearization;
+    /// let lin = Linearization::<1, 2>::new(
+    ///     vec![SMatrix::from([[1.0, 0.0], [0.1, 1.0]]); 4],
+    ///     vec![SMatrix::from([[0.005, 0.1]]); 4],
+    /// );
+    /// let e = vec![SVector::from([1.0, 0.0]); 4];
+    /// // Only the last sample counts.
+    /// let mut stage = vec![SMatrix::zeros(); 4];
+    /// stage[3] = SMatrix::from_diagonal(&SVector::from([100.0, 0.0]));
+    /// let base = Weights::per_joint([0.0], [0.0], [1e-3]);
+    /// let p = StepProblem::new_time_varying(&lin, &e, base, &stage)?;
+    /// let du = Riccati.solve(&p)?;
+    /// assert!(p.predicted_error(&du)[3][0].abs() < 0.01);
+    /// # Ok::<(), qilc::Error>(())
+    /// ```
+    pub fn new_time_varying(
+        linearization: &'a Linearization<NQ, NX>,
+        error: &'a [SVector<f64, NX>],
+        weights: Weights<NQ>,
+        stage: &'a [SMatrix<f64, NX, NX>],
+    ) -> Result<Self> {
+        weights.validate_entries()?;
+        if stage.iter().all(|s| s.iter().all(|&v| v == 0.0)) {
+            return Err(Error::InvalidWeight {
+                name: "Q(t)",
+                joint: 0.into(),
+                value: 0.0,
+                reason: "every per-sample stage weight is zero: nothing would be learned",
+            });
+        }
+        Self::checked(linearization, error, weights)?.with_stage_weights(stage)
     }
 
     /// The checks of [`new`](Self::new) but the weights'.
@@ -160,93 +202,6 @@ impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
         })
     }
 
-    /// A step whose stage weight varies over the trial (point-to-point ILC): `stage[t − 1]` is
-    /// the diagonal of `Q̄(t) = diag(Q(t), W(t))` for `t = 1..N`, replacing `diag(Q, W)` of
-    /// `weights` (whose `R` is used; its `Q`, `W` may then be zero). The step objective becomes
-    /// `Σ_t (e(t) − δx(t))ᵀ Q̄(t) (e(t) − δx(t)) + Σ_t Δu(t)ᵀ R Δu(t)`, which every solver
-    /// (dense, Riccati, the QP and the interior point) minimises.
-    ///
-    /// Errors: as [`new`](Self::new) (without the check that `Q`, `W` weigh something), and
-    /// stage weights of the wrong length, negative or non-finite
-    /// ([`Error::LengthMismatch`], [`Error::InvalidWeight`]) or all zero.
-    ///
-    /// ```
-    /// use nalgebra::{SMatrix, SVector};
-    /// use qilc::ilc::{Riccati, StepProblem, StepSolver, Weights};
-    /// use qilc::linearize::Linearization;
-    /// let lin = Linearization::<1, 2> {
-    ///     a: vec![SMatrix::from([[1.0, 0.0], [0.1, 1.0]]); 4],
-    ///     b: vec![SMatrix::from([[0.005, 0.1]]); 4],
-    /// };
-    /// let e = vec![SVector::from([1.0, 0.0]); 4];
-    /// // Only the last sample counts.
-    /// let mut stage = vec![SVector::zeros(); 4];
-    /// stage[3] = SVector::from([100.0, 0.0]);
-    /// let base = Weights::per_joint([0.0], [0.0], [1e-3]);
-    /// let p = StepProblem::new_time_varying(&lin, &e, base, &stage)?;
-    /// let du = Riccati.solve(&p)?;
-    /// assert!(p.predicted_error(&du)[3][0].abs() < 0.01);
-    /// # Ok::<(), qilc::Error>(())
-    /// ```
-    pub fn new_time_varying(
-        linearization: &'a Linearization<NQ, NX>,
-        error: &'a [SVector<f64, NX>],
-        weights: Weights<NQ>,
-        stage: &'a [SVector<f64, NX>],
-    ) -> Result<Self> {
-        weights.validate_entries()?;
-        Self::checked(linearization, error, weights)?.with_stage_weights(stage)
-    }
-
-    /// Replace the stage weight by per-sample weights `stage[t − 1] = diag(Q(t), W(t))`,
-    /// `t = 1..N` (see [`new_time_varying`](Self::new_time_varying)).
-    pub fn with_stage_weights(mut self, stage: &'a [SVector<f64, NX>]) -> Result<Self> {
-        if stage.len() != self.len() {
-            return Err(Error::LengthMismatch {
-                what: "per-sample stage weights",
-                expected: self.len(),
-                found: stage.len(),
-            });
-        }
-        for s in stage {
-            for (i, &v) in s.iter().enumerate() {
-                if !v.is_finite() || v < 0.0 {
-                    return Err(Error::InvalidWeight {
-                        name: if i < NQ { "Q(t)" } else { "W(t)" },
-                        joint: (i % NQ).into(),
-                        value: v,
-                        reason: "per-sample stage weights must be finite and ≥ 0",
-                    });
-                }
-            }
-        }
-        if stage.iter().all(|s| s.iter().all(|&v| v == 0.0)) {
-            return Err(Error::InvalidWeight {
-                name: "Q(t)",
-                joint: 0.into(),
-                value: 0.0,
-                reason: "every per-sample stage weight is zero: nothing would be learned",
-            });
-        }
-        self.stage = Some(stage);
-        Ok(self)
-    }
-
-    /// The diagonal of the stage weight `Q̄(t)` at output sample `t` (`1..=N`): the per-sample
-    /// weight if one was given, else `diag(Q, W)` of the weights.
-    #[inline]
-    pub fn stage_weight(&self, t: usize) -> SVector<f64, NX> {
-        match self.stage {
-            Some(s) => s[t - 1],
-            None => self.weights.stage::<NX>(),
-        }
-    }
-
-    /// The per-sample stage weights, if the step has them.
-    pub fn stage_weights(&self) -> Option<&'a [SVector<f64, NX>]> {
-        self.stage
-    }
-
     /// Attach the last trial's context (checked: every sequence has `N` samples, all finite).
     pub fn with_context(mut self, context: TrialContext<'a, NQ, NX>) -> Result<Self> {
         let n = self.len();
@@ -268,6 +223,57 @@ impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
         check_finite("trial context: states", context.states.iter())?;
         self.context = Some(context);
         Ok(self)
+    }
+
+    /// Per-sample stage weights: `stage[t − 1]` is the full (symmetric, positive
+    /// semi-definite) weight `Q̄_t` on the predicted error `e(t) − δx(t)`, `t = 1..N`, in place
+    /// of `diag(Q, W)` (the weights' `R` stays). For weights that vary over the trial or couple
+    /// the joints, e.g. a tool's error `Jᵀ Q_x J` along the trial. Checked: `N` matrices, each
+    /// finite, symmetric (to 1e-9 of its largest entry) and positive semi-definite (a
+    /// Cholesky factor of `Q̄_t + 1e-12 (1 + tr Q̄_t) I`); errors name the sample (1-based `t`).
+    /// Without them every solver uses `diag(Q, W)` exactly as before.
+    pub fn with_stage_weights(mut self, stage: &'a [SMatrix<f64, NX, NX>]) -> Result<Self> {
+        if stage.len() != self.len() {
+            return Err(Error::LengthMismatch {
+                what: "stage weights Q̄_t",
+                expected: self.len(),
+                found: stage.len(),
+            });
+        }
+        for (i, q) in stage.iter().enumerate() {
+            if let Some(c) = q.iter().position(|v| !v.is_finite()) {
+                return Err(Error::NonFiniteInput {
+                    what: "stage weights Q̄_t",
+                    sample: i + 1,
+                    component: c.into(),
+                });
+            }
+            let scale = q.amax();
+            let asym = (q - q.transpose()).amax();
+            let shifted = q + SMatrix::<f64, NX, NX>::identity() * (1e-12 * (1.0 + q.trace()));
+            if asym > 1e-9 * scale || shifted.cholesky().is_none() {
+                return Err(Error::NotPositiveDefinite {
+                    what: "stage weight Q̄_t (must be symmetric positive semi-definite)",
+                    sample: i + 1,
+                });
+            }
+        }
+        self.stage = Some(stage);
+        Ok(self)
+    }
+
+    /// The per-sample stage weights, if attached ([`with_stage_weights`](Self::with_stage_weights)).
+    pub fn stage_weights(&self) -> Option<&'a [SMatrix<f64, NX, NX>]> {
+        self.stage
+    }
+
+    /// The stage weight `Q̄_t` of sample `t = 1..N` as a matrix: the attached one, or
+    /// `diag(Q, W)`.
+    pub fn stage_weight(&self, t: usize) -> SMatrix<f64, NX, NX> {
+        match self.stage {
+            Some(s) => s[t - 1],
+            None => SMatrix::from_diagonal(&self.weights.stage::<NX>()),
+        }
     }
 
     /// The trial context, if attached.
@@ -312,12 +318,15 @@ impl<'a, const NQ: usize, const NX: usize> StepProblem<'a, NQ, NX> {
 
     /// The objective `J(Δu)` above (without the ½), for comparing solvers by value.
     pub fn objective(&self, du: &[SVector<f64, NQ>]) -> f64 {
-        let tracking: f64 = self
-            .predicted_error(du)
-            .iter()
-            .enumerate()
-            .map(|(t, e)| e.component_mul(e).dot(&self.stage_weight(t + 1)))
-            .sum();
+        let qbar = self.weights.stage::<NX>();
+        let predicted = self.predicted_error(du);
+        let tracking: f64 = match self.stage {
+            None => predicted
+                .iter()
+                .map(|e| e.component_mul(e).dot(&qbar))
+                .sum(),
+            Some(s) => predicted.iter().zip(s).map(|(e, q)| e.dot(&(q * e))).sum(),
+        };
         let effort: f64 = du
             .iter()
             .map(|d| d.component_mul(d).dot(&self.weights.r))

@@ -2,14 +2,14 @@
 //! velocity error, eq. 24–27), each step solved by any [`StepSolver`], with a weight
 //! [`Schedule`]. Implements [`LearningLaw`].
 
-use nalgebra::SVector;
+use nalgebra::{SMatrix, SVector};
 
 use super::law::{AnalysedMap, LawUpdate, LearningLaw, LinearMap, Needs, TrialInput};
 use super::{
     Constant, Riccati, Schedule, StepProblem, StepSolver, StepStatus, TimeWindows, TrialContext,
     Weights,
 };
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::linearize::Linearization;
 
 /// Which error the Q-ILC law weighs (`"original"` or `"improved"` in scenario files).
@@ -179,14 +179,44 @@ impl<const NQ: usize, const NX: usize> QIlc<NQ, NX> {
         error_norm: f64,
         context: Option<TrialContext<'_, NQ, NX>>,
     ) -> Result<(Vec<SVector<f64, NQ>>, Weights<NQ>)> {
+        self.step_weighted(linearization, error, error_norm, context, None)
+    }
+
+    /// [`step`](Self::step) with per-sample stage weights `Q̄_t` in place of `diag(Q, W)`
+    /// ([`StepProblem::with_stage_weights`]; the schedule's `R` stays), when given.
+    pub fn step_weighted(
+        &mut self,
+        linearization: &Linearization<NQ, NX>,
+        error: &[SVector<f64, NX>],
+        error_norm: f64,
+        context: Option<TrialContext<'_, NQ, NX>>,
+        stage: Option<&[SMatrix<f64, NX, NX>]>,
+    ) -> Result<(Vec<SVector<f64, NQ>>, Weights<NQ>)> {
         let weights = self.weights_for(error_norm);
-        let stage = match self.time_windows() {
-            Some(w) => Some(w.stage::<NX>(&weights, linearization.len())?),
+        // Point-to-point windows give diagonal per-sample weights; task-space weighting gives
+        // full ones. Not both (yet).
+        let windows: Option<Vec<SMatrix<f64, NX, NX>>> = match self.time_windows() {
+            Some(w) => Some(
+                w.stage::<NX>(&weights, linearization.len())?
+                    .iter()
+                    .map(SMatrix::from_diagonal)
+                    .collect(),
+            ),
             None => None,
         };
-        let mut problem = match &stage {
-            Some(stage) => StepProblem::new_time_varying(linearization, error, weights, stage)?,
-            None => StepProblem::new(linearization, error, weights)?,
+        if windows.is_some() && stage.is_some() {
+            return Err(Error::InvalidParameter {
+                name: "stage weights",
+                value: 0.0,
+                reason: "point-to-point windows and task-space weights cannot be combined in one law yet",
+            });
+        }
+        let mut problem = match (windows.as_deref(), stage) {
+            (Some(w), _) => StepProblem::new_time_varying(linearization, error, weights, w)?,
+            (None, Some(s)) => {
+                StepProblem::new(linearization, error, weights)?.with_stage_weights(s)?
+            }
+            (None, None) => StepProblem::new(linearization, error, weights)?,
         };
         if let Some(ctx) = context {
             problem = problem.with_context(ctx)?;
@@ -239,11 +269,12 @@ impl<const NQ: usize, const NX: usize> LearningLaw<NQ, NX> for QIlc<NQ, NX> {
             value: 0.0,
             reason: "Q-ILC needs the trial's linearization (Needs::Linearization)",
         })?;
-        let (du, weights) = self.step(
+        let (du, weights) = self.step_weighted(
             linearization,
             trial.error,
             trial.error_norm,
             Some(trial.context),
+            trial.stage_weights,
         )?;
         Ok(LawUpdate {
             du,

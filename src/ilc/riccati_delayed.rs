@@ -56,18 +56,14 @@ pub(super) fn solve<const NQ: usize, const NX: usize>(
     // Q_z(t) = diag(Q̄(t), 0, …) and Q_z e_z(t), e_z = [e(t); 0; …].
     let q_z = |t: usize| {
         let mut m = DMatrix::<f64>::zeros(nz, nz);
-        let w = problem.stage_weight(t);
-        for i in 0..NX {
-            m[(i, i)] = w[i];
-        }
+        m.view_mut((0, 0), (NX, NX))
+            .copy_from(&problem.stage_weight(t));
         m
     };
     let qe_z = |t: usize| {
         let mut v = DVector::<f64>::zeros(nz);
-        let w = problem.stage_weight(t);
-        for i in 0..NX {
-            v[i] = w[i] * e[t - 1][i];
-        }
+        v.rows_mut(0, NX)
+            .copy_from(&(problem.stage_weight(t) * e[t - 1]));
         v
     };
     let r =

@@ -84,6 +84,10 @@ pub struct RunSpec {
     /// Point-to-point ILC (Q-ILC): windows of the trial weighted by their own `q`, `w`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub windows: Vec<WindowSpec>,
+    /// Weigh the `[task]` frame's error along each trial (`Jᵀ Q_x J`, Q-ILC), beside the
+    /// joint weights `q`, `w`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub task_weights: Option<super::task::TaskWeightSpec>,
 }
 
 /// The limits of the constrained learning step (all optional, symmetric per joint unless an

@@ -21,6 +21,7 @@ pub use super::law::{
 pub use super::reference::ReferenceSpec;
 pub use super::robot::{NominalSpec, ParameterKind, ParameterSelection, PayloadSpec, RobotSpec};
 pub use super::servo::ServoSpec;
+pub use super::task::{OrientationMode, PoseSpec, TaskSpec, TaskWeightSpec};
 pub use crate::estimate::Output;
 use crate::experiment::FirstInput;
 pub use crate::experiment::LinearizeAlong;
