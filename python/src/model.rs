@@ -12,9 +12,7 @@ use std::any::Any;
 use std::sync::Arc;
 
 use qilc::discrete::StepMap;
-use qilc::model::serial::{
-    Frame, IkSettings, Parameters, ParsedUrdf, Payload, Pose, SerialChain, TaskMask,
-};
+use qilc::model::serial::{Frame, IkSettings, Parameters, ParsedUrdf, Pose, SerialChain, TaskMask};
 use qilc::model::{Manipulator, TwoLinkArm};
 use qilc::robot::{Family, ModelSource, ModelTask, Models, dispatch};
 
