@@ -13,13 +13,14 @@ use super::spec::*;
 /// defaults), Coulomb friction 0.3 N·m (our choice; the Menagerie model has none).
 pub(crate) const MOTOR_TRUTH: (f64, f64, f64) = (0.1, 1.0, 0.3);
 
-/// The panda-payload setting (1.5 kg payload believed 0.3 kg, 4 s pick-and-place at 1 kHz,
-/// σ = 0.01° and 0.1°/s), shortened to 2 s.
+/// The panda-payload setting (1.5 kg payload believed 0.3 kg, 1 kHz, σ = 0.01° and 0.1°/s),
+/// a 2 s home → pick → home motion that moves every joint (a joint that stays still leaves its
+/// motor terms unobservable).
 fn panda_setting(name: &str, description: &str) -> Scenario {
     let mut s = Scenario::preset("panda-payload").expect("a built-in preset");
     s.name = name.into();
     s.description = description.into();
-    let pick = vec![0.4, -0.5, 0.0, -2.4, 0.0, 1.9, 1.2];
+    let pick = vec![0.4, -0.5, 0.4, -2.4, 0.4, 1.9, 1.2];
     s.reference = ReferenceSpec::Waypoints {
         points: vec![PANDA_HOME.to_vec(), pick, PANDA_HOME.to_vec()],
         durations: vec![1.0, 1.0],
@@ -87,14 +88,20 @@ pub(super) fn panda_motor() -> Scenario {
     s
 }
 
-/// `panda-delay`: the panda-payload arm (shortened to 2 s) behind a servo that acts on the
-/// measurement one sample (1 ms) late. Runs: the improved law modelling the delay
-/// (`modelled`) and ignoring it (`ignored`).
+/// `panda-delay`: the panda-motor arm, its motor terms known to the model (θ = the payload),
+/// behind a servo that acts on the measurement one sample (1 ms) late. (Without the drives'
+/// armature the Panda's wrist cannot take its servo gains with a delay: the sampled-stability
+/// check refuses the mode of joints 5 and 7 at 1.18 ≥ 1.) Runs: the improved law modelling the
+/// delay (`modelled`) and ignoring it (`ignored`).
 pub(super) fn panda_delay() -> Scenario {
     let mut s = panda_setting(
         "panda-delay",
-        "Franka Panda with a 1.5 kg payload believed 0.3 kg behind a servo acting on the measurement one sample (1 ms) late: the improved law modelling the delay vs ignoring it",
+        "Franka Panda with its drives' armature and friction, a 1.5 kg payload believed 0.3 kg, behind a servo acting on the measurement one sample (1 ms) late: the improved law modelling the delay vs ignoring it",
     );
+    let (a, b, fc) = MOTOR_TRUTH;
+    s.robot.armature = Some(vec![a; 7]);
+    s.robot.viscous = Some(vec![b; 7]);
+    s.robot.coulomb = Some(vec![fc; 7]);
     s.servo.delay_samples = 1;
     let law = |name: &str| RunSpec::new(name, "", Law::Improved, 7, 1e6, 1e3, 1.0);
     s.runs = vec![
