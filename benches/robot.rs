@@ -93,9 +93,7 @@ fn linearize(c: &mut Criterion) {
     let n = 4000;
     let grid = Grid::new(1e-3, n).unwrap();
     let reference = Reference::cosine_swing_about(&grid, HOME, [0.4, 0.3, 0.4, 0.4, 0.5, 0.5, 0.6]);
-    let u: Vec<_> = (0..n)
-        .map(|t| chain.gravity(&reference.q(t), th))
-        .collect();
+    let u: Vec<_> = (0..n).map(|t| chain.gravity(&reference.q(t), th)).collect();
     let map = StepMap::new(&chain, &servo, 1e-3);
     let states = map.simulate(&reference, &u, th).unwrap().states;
     let mut g = c.benchmark_group("panda_linearize");
@@ -141,9 +139,7 @@ fn trial(n: usize) -> Trial {
     let grid = Grid::new(1e-3, n).unwrap();
     let reference = Reference::cosine_swing_about(&grid, HOME, [0.4, 0.3, 0.4, 0.4, 0.5, 0.5, 0.6]);
     let th = chain.parameters();
-    let u: Vec<_> = (0..n)
-        .map(|t| chain.gravity(&reference.q(t), th))
-        .collect();
+    let u: Vec<_> = (0..n).map(|t| chain.gravity(&reference.q(t), th)).collect();
     let deg = PI / 180.0;
     let sigma: [f64; 14] = std::array::from_fn(|i| if i < 7 { 0.01 * deg } else { 0.1 * deg });
     let data = SimulatedPlant::new(truth.clone(), servo)

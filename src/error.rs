@@ -400,6 +400,56 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
+
+    // ---- reliability (issue 22): learning states, measured data ----
+    /// The scenario changed, since the learning state was written, in sections the run's
+    /// learning depends on ([`hardware::learning_sections`](crate::hardware::learning_sections)
+    /// lists them and what may change).
+    #[error(
+        "the scenario changed since this learning state was written, in what run `{run}` learns with: {} (the state's digests of {} differ); a description, other runs, [analysis], [monte_carlo], [measurement], plant.seed and learning.trials may change, these may not — restore {} or start a new learning state with --init (learning restarts from trial 0)",
+        sections.join(", "),
+        if sections.len() == 1 { "it" } else { "them" },
+        if sections.len() == 1 { "it" } else { "them" }
+    )]
+    ScenarioChanged {
+        /// The run.
+        run: String,
+        /// The sections whose digests differ (`robot`, `servo`, `run`, …).
+        sections: Vec<String>,
+    },
+
+    /// A learning state whose contents do not match the digest it was written with: edited by
+    /// hand (or damaged) since.
+    #[error(
+        "{}: the state was edited or damaged since qilc wrote it; qilc never learns from a hand-edited state — restore the file qilc wrote (or start a new state with --init)",
+        if expected.is_empty() { format!("has per-section digests but its `digest` line is missing (its contents give {found})") } else { format!("contents give digest {found}, not the {expected} it was written with") }
+    )]
+    StateEdited {
+        /// The digest the state carries (empty: its line was removed).
+        expected: String,
+        /// The digest of its contents.
+        found: String,
+    },
+
+    /// Measured data that the robot cannot have produced: a joint far outside its position
+    /// limits, or a jump between consecutive samples (or a velocity) no joint makes at its
+    /// velocity limit — a sensor or logging glitch, refused before it is learned from
+    /// ([`hardware::check_plausible`](crate::hardware::check_plausible)).
+    #[error(
+        "sample {sample} (t = {time} s), joint {joint} `{name}`: {reason}; if the robot really measured this, accept it with --accept-implausible (Python: Stepper.step(..., accept_implausible=True))"
+    )]
+    ImplausibleMeasurement {
+        /// The sample, 1-based (`t = sample·dt`, the file's row `sample`).
+        sample: usize,
+        /// Its time (s).
+        time: f64,
+        /// The joint, 1-based.
+        joint: usize,
+        /// The joint's name.
+        name: String,
+        /// What is impossible about it, with the value and the bound.
+        reason: String,
+    },
 }
 
 /// Formatting of byte counts in messages (`1.5 GiB`).
@@ -576,7 +626,10 @@ impl Error {
             | StateLocked { .. }
             | UnsupportedJointCount { .. }
             | Log(_)
-            | InvalidPose { .. } => Category::Input,
+            | InvalidPose { .. }
+            | ScenarioChanged { .. }
+            | StateEdited { .. }
+            | ImplausibleMeasurement { .. } => Category::Input,
             NotPositiveDefinite { .. }
             | InfeasibleConstraints { .. }
             | QpInfeasible { .. }

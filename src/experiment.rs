@@ -78,6 +78,11 @@ impl<const NQ: usize> TrialRecord<NQ> {
     }
 }
 
+/// The error norm Σ_j ‖e_θ,j‖₂ (rad) below which no trial counts as diverged, whatever trial
+/// 0's norm: a first input that tracks exactly (trial 0's norm 0, e.g. a grid of one sample)
+/// would otherwise make a round-off of 10⁻¹⁷ a "divergence".
+pub const DIVERGENCE_FLOOR: f64 = 1e-9;
+
 /// What an experiment returns.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Run<const NQ: usize, const NX: usize> {
@@ -289,7 +294,9 @@ where
         self
     }
 
-    /// Stop with [`Error::TrialDiverged`] when a trial's error norm exceeds `factor` × trial 0's.
+    /// Stop with [`Error::TrialDiverged`] when a trial's error norm exceeds `factor` × trial 0's
+    /// (and [`DIVERGENCE_FLOOR`]: a trial 0 that tracks exactly does not make round-off a
+    /// divergence).
     pub fn divergence_factor(mut self, factor: f64) -> Self {
         self.divergence_factor = factor;
         self
@@ -525,7 +532,7 @@ where
             records.push(record);
             if k == 0 {
                 limit = self.divergence_factor * norm;
-            } else if norm.is_nan() || norm > limit {
+            } else if norm.is_nan() || norm > limit.max(DIVERGENCE_FLOOR) {
                 let e = Error::TrialDiverged {
                     trial: k,
                     norm,

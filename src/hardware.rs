@@ -18,6 +18,15 @@
 //! learner sees the same data a simulated run gives it: a sequence of steps driven by the
 //! simulated plant reproduces `qilc run` to the bit.
 
+mod paths;
+mod plausible;
+mod sections;
+
+pub use paths::{resolve, same_file};
+pub use plausible::{Plausibility, check_plausible};
+pub use sections::{LEGACY_NOTE, learning_sections, legacy_fingerprint, sections_fingerprint};
+
+use std::collections::BTreeMap;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -37,8 +46,10 @@ use crate::scenario::{Models, Scenario};
 pub struct LearningState {
     /// The scenario's name.
     pub scenario: String,
-    /// FNV-1a hash of the scenario's canonical TOML: a state from another scenario (or an
-    /// edited one) is refused.
+    /// The fingerprint of what the run's learning depends on: the digest of
+    /// [`sections`](Self::sections) ([`sections_fingerprint`]; in states written before
+    /// those, [`legacy_fingerprint`]). A state whose scenario changed there is refused, naming
+    /// the sections.
     pub fingerprint: String,
     /// The run of the scenario this state learns for.
     pub run: String,
@@ -63,12 +74,25 @@ pub struct LearningState {
     /// sample when another input is given.
     #[serde(default)]
     pub input_file: String,
+    /// The digest of every other field ([`LearningState::contents_digest`]), written by
+    /// [`to_toml`](Self::to_toml) and checked by [`from_toml`](Self::from_toml): a state
+    /// edited by hand (a changed trial index, a deleted `input_digest`) is refused. Empty in
+    /// states written before it ([`LearningState::is_legacy`]), which still load.
+    #[serde(default)]
+    pub digest: String,
+    /// The digests of the scenario's sections the run's learning depends on
+    /// ([`learning_sections`]), so that a refusal names the section that changed.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub sections: BTreeMap<String, String>,
 }
 
 impl LearningState {
-    /// Parse a state file; errors name the line and field.
+    /// Parse a state file; errors name the line and field. A state with a
+    /// [`digest`](Self::digest) must match it ([`Error::StateEdited`]); one with per-section
+    /// digests must have one; a state with neither was written by an earlier version and
+    /// loads ([`is_legacy`](Self::is_legacy)).
     pub fn from_toml(text: &str) -> Result<Self> {
-        toml::from_str(text).map_err(|e| {
+        let state: Self = toml::from_str(text).map_err(|e| {
             let line = e
                 .span()
                 .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
@@ -78,24 +102,28 @@ impl LearningState {
                 line,
                 reason: e.message().to_string(),
             }
-        })
+        })?;
+        if state.digest.is_empty() && !state.sections.is_empty() {
+            return Err(Error::StateEdited {
+                expected: String::new(),
+                found: state.contents_digest(),
+            });
+        }
+        if !state.digest.is_empty() && state.digest != state.contents_digest() {
+            return Err(Error::StateEdited {
+                expected: state.digest.clone(),
+                found: state.contents_digest(),
+            });
+        }
+        Ok(state)
     }
 
-    /// Render as TOML.
+    /// Render as TOML, with a fresh [`digest`](Self::digest) of the contents.
     pub fn to_toml(&self) -> String {
-        toml::to_string(self).expect("a learning state always serialises")
+        let mut sealed = self.clone();
+        sealed.digest = self.contents_digest();
+        toml::to_string(&sealed).expect("a learning state always serialises")
     }
-}
-
-/// FNV-1a (64 bit) of a scenario's canonical TOML and the robot description and reference
-/// file it reads, as 16 hex digits.
-pub fn fingerprint(scenario: &Scenario) -> Result<String> {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in scenario.fingerprint_material()? {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    Ok(format!("{h:016x}"))
 }
 
 /// FNV-1a (64 bit) of an input's sample count, widths and the bit patterns of its values, as
@@ -147,7 +175,13 @@ pub struct StateLock {
 
 impl StateLock {
     /// Take the lock of the state file `state`, or fail at once if another process holds it.
+    /// The lock sits beside the file `state` resolves to ([`resolve`]: a state reached through
+    /// a symbolic link or `..` is locked beside its target), so two names of one state share
+    /// one lock.
     pub fn acquire(state: &Path) -> Result<Self> {
+        let given = state;
+        let resolved = resolve(state)?;
+        let state = resolved.as_path();
         let dir = state
             .parent()
             .filter(|d| !d.as_os_str().is_empty())
@@ -170,7 +204,7 @@ impl StateLock {
         match file.try_lock() {
             Ok(()) => Ok(Self { _file: file, path }),
             Err(std::fs::TryLockError::WouldBlock) => Err(Error::StateLocked {
-                state: state.display().to_string(),
+                state: given.display().to_string(),
                 lock: path.display().to_string(),
             }),
             Err(std::fs::TryLockError::Error(e)) => Err(io(e)),
@@ -188,6 +222,7 @@ impl StateLock {
 pub struct Stepper<'s> {
     scenario: &'s Scenario,
     run: usize,
+    accept_implausible: bool,
 }
 
 impl<'s> Stepper<'s> {
@@ -229,7 +264,24 @@ impl<'s> Stepper<'s> {
         Ok(Self {
             scenario,
             run: index,
+            accept_implausible: false,
         })
+    }
+
+    /// Learn also from measurements the plausibility check refuses (far outside the joint
+    /// limits, jumps no joint can make: [`check_plausible`]) — when the robot really measured
+    /// them. Default `false`.
+    pub fn accept_implausible(mut self, accept: bool) -> Self {
+        self.accept_implausible = accept;
+        self
+    }
+
+    /// The bounds the step checks measurements against ([`check_plausible`]): the URDF's
+    /// position and velocity limits, the reference's peak velocity where a joint has no
+    /// velocity limit, widened by the measurement noise the run declares (its estimator's
+    /// `measurement_std`, else `plant.noise_sigma`).
+    pub fn plausibility(&self) -> Result<Plausibility> {
+        on_robot!(self.scenario, plausibility_typed -> Plausibility, run: usize = self.run)
     }
 
     /// The robot's joint count (the width of the `u` and `y` files).
@@ -237,20 +289,31 @@ impl<'s> Stepper<'s> {
         self.scenario.joint_count()
     }
 
+    /// The robot's joint names, in the chain's order (the names a bag's `JointState`
+    /// messages are mapped to).
+    pub fn joint_names(&self) -> Result<Vec<String>> {
+        on_robot!(self.scenario, names_typed -> Vec<String>)
+    }
+
     /// The first trial's input `u(0..N−1)` (per sample, per joint) and the initial state.
     pub fn init(&self) -> Result<(Vec<Vec<f64>>, LearningState)> {
         on_robot!(self.scenario, init_typed -> (Vec<Vec<f64>>, LearningState), run: usize = self.run)
     }
 
-    /// Check a state belongs to this scenario and run.
+    /// Check a state belongs to this scenario and run: its name, run and grid, and the
+    /// digests of the sections its learning depends on ([`learning_sections`]; a changed one
+    /// is [`Error::ScenarioChanged`] naming it). A state written before per-section digests
+    /// ([`LearningState::is_legacy`]) must match the scenario's [`legacy_fingerprint`] and
+    /// carry its input digest.
     pub fn check_state(&self, state: &LearningState) -> Result<()> {
         let mismatch = |reason: String| Error::DataFile {
             file: "learning state".into(),
             line: 0,
             reason,
         };
-        let fp = fingerprint(self.scenario)?;
-        if state.scenario != self.scenario.name || state.fingerprint != fp {
+        let sections = learning_sections(self.scenario, self.run)?;
+        let fp = sections_fingerprint(&sections);
+        if state.scenario != self.scenario.name {
             return Err(mismatch(format!(
                 "belongs to scenario `{}` (fingerprint {}), not to `{}` (fingerprint {fp}); \
                  start a new state with --init",
@@ -263,6 +326,40 @@ impl<'s> Stepper<'s> {
                 "belongs to run `{}`, not `{run}`",
                 state.run
             )));
+        }
+        if state.is_legacy() {
+            let legacy = legacy_fingerprint(self.scenario)?;
+            if state.fingerprint != legacy {
+                return Err(mismatch(format!(
+                    "has fingerprint {}, the scenario `{}` {legacy}: the scenario (or its URDF \
+                     or reference file) changed since this state was written, and a state \
+                     written by an earlier qilc has no per-section digests to say where; \
+                     restore the scenario or start a new state with --init",
+                    state.fingerprint, self.scenario.name
+                )));
+            }
+            if state.input_digest.is_empty() {
+                return Err(mismatch(
+                    "has no input_digest (every state qilc writes has one): it was edited by \
+                     hand; restore the file qilc wrote or start a new state with --init"
+                        .into(),
+                ));
+            }
+        } else {
+            let changed = sections::changed_sections(&state.sections, &sections);
+            if !changed.is_empty() {
+                return Err(Error::ScenarioChanged {
+                    run: run.clone(),
+                    sections: changed,
+                });
+            }
+            if state.fingerprint != fp {
+                return Err(mismatch(format!(
+                    "has fingerprint {}, but its sections give {fp} (the scenario's): the state \
+                     is damaged; start a new state with --init",
+                    state.fingerprint
+                )));
+            }
         }
         if state.samples != self.scenario.grid.samples {
             return Err(mismatch(format!(
@@ -321,7 +418,8 @@ impl<'s> Stepper<'s> {
             run: usize = self.run,
             state: &'t LearningState = state,
             u: &'t [Vec<f64>] = u,
-            measured: &'t [Vec<f64>] = measured
+            measured: &'t [Vec<f64>] = measured,
+            check: bool = !self.accept_implausible
         )
     }
 
@@ -340,7 +438,8 @@ impl<'s> Stepper<'s> {
             run: usize = self.run,
             state: &'t LearningState = state,
             u: &'t [Vec<f64>] = u,
-            measured: &'t [Vec<f64>] = measured
+            measured: &'t [Vec<f64>] = measured,
+            check: bool = !self.accept_implausible
         )
     }
 }
@@ -387,9 +486,10 @@ where
         .iter()
         .map(|v| v.iter().copied().collect())
         .collect();
+    let sections = learning_sections(s, run)?;
     let state = LearningState {
         scenario: s.name.clone(),
-        fingerprint: fingerprint(s)?,
+        fingerprint: sections_fingerprint(&sections),
         run: s.runs[run].name.clone(),
         trial: 0,
         samples: s.grid.samples,
@@ -398,8 +498,71 @@ where
         estimator: exp.estimator_state(),
         input_digest: input_digest(&u),
         input_file: String::new(),
+        digest: String::new(),
+        sections,
     };
     Ok((u, state))
+}
+
+fn names_typed<M, const NQ: usize, const NX: usize>(
+    _s: &Scenario,
+    models: Models<M, NQ>,
+) -> Result<Vec<String>>
+where
+    M: Manipulator<NQ, NX> + 'static,
+{
+    Ok(models.joint_names)
+}
+
+fn plausibility_typed<M, const NQ: usize, const NX: usize>(
+    s: &Scenario,
+    models: Models<M, NQ>,
+    run: usize,
+) -> Result<Plausibility>
+where
+    M: Manipulator<NQ, NX> + 'static,
+{
+    let env = s.env::<M, NQ, NX>(models)?;
+    Ok(plausibility_of(s, run, &env))
+}
+
+/// The plausibility bounds of run `run`: the URDF's limits, the reference's peak velocity and
+/// the measurement noise the run declares (its estimator's `measurement_std`, else the plant's
+/// `noise_sigma`).
+fn plausibility_of<M, const NQ: usize, const NX: usize>(
+    s: &Scenario,
+    run: usize,
+    env: &crate::scenario::run::Env<M, NQ, NX>,
+) -> Plausibility {
+    let declared = s.runs[run]
+        .estimator
+        .as_ref()
+        .and_then(|e| e.measurement_std.clone())
+        .or_else(|| env.noise.map(|n| n.to_vec()))
+        .unwrap_or_default();
+    let r = &env.reference;
+    let peak = (0..=r.grid().len()).fold(0.0f64, |m, t| r.qd(t).amax().max(m));
+    let (lower, upper, velocity) = match &env.models.limits {
+        Some(l) => (
+            l.lower.iter().copied().collect(),
+            l.upper.iter().copied().collect(),
+            l.velocity.iter().copied().collect(),
+        ),
+        None => (
+            vec![f64::NEG_INFINITY; NQ],
+            vec![f64::INFINITY; NQ],
+            vec![f64::INFINITY; NQ],
+        ),
+    };
+    Plausibility::new(
+        env.models.joint_names.clone(),
+        &lower,
+        &upper,
+        &velocity,
+        peak,
+        r.grid().dt(),
+    )
+    .with_noise(&declared)
 }
 
 fn step_typed<M, const NQ: usize, const NX: usize>(
@@ -409,6 +572,7 @@ fn step_typed<M, const NQ: usize, const NX: usize>(
     state: &LearningState,
     u: &[Vec<f64>],
     measured: &[Vec<f64>],
+    check: bool,
 ) -> Result<(Vec<Vec<f64>>, LearningState)>
 where
     M: Manipulator<NQ, NX> + 'static,
@@ -437,7 +601,11 @@ where
     exp.restore_estimator(&state.estimator).map_err(contents)?;
     exp.set_theta(&state.theta).map_err(contents)?;
     let u = vectors::<NQ>("feed-forward input u", u)?;
+    let rows = measured;
     let measured = vectors::<NX>("measured states", measured)?;
+    if check {
+        check_plausible(rows, &plausibility_of(s, run, &env))?;
+    }
     // The robot's servo, saturating at its actuator limit: the torques the motors applied
     // (what `qilc run` hands the estimator).
     let torques = env
@@ -461,6 +629,10 @@ where
         estimator: exp.estimator_state(),
         input_digest: input_digest(&next_input),
         input_file: String::new(),
+        // A state from an earlier version is carried over to this one's digests.
+        fingerprint: sections_fingerprint(&learning_sections(s, run)?),
+        sections: learning_sections(s, run)?,
+        digest: String::new(),
         ..state.clone()
     };
     Ok((next_input, next))
@@ -475,6 +647,11 @@ pub fn read_input(file: &str, text: &str, nq: usize, dt: f64, n: usize) -> Resul
 
 /// Read a measurement file `t,q1..qn,qd1..qdn` of `n` rows on the grid `t = k·dt`,
 /// `k = 1..n` (errors name the file, line and column).
+///
+/// Refused besides values that do not parse: a file without a header row, a column of a joint
+/// past `nq` (`q3` for two joints), and a file that does not end with a newline — it was cut
+/// while being written, maybe inside its last number (the rule of the timestamped logs,
+/// [`crate::logs::parse_table`]).
 pub fn read_measured(
     file: &str,
     text: &str,
@@ -498,7 +675,24 @@ fn read_on_grid(
     first: usize,
 ) -> Result<Vec<Vec<f64>>> {
     let names: Vec<&str> = cols.iter().map(String::as_str).collect();
+    let nq = if first == 0 {
+        cols.len()
+    } else {
+        cols.len() / 2
+    };
+    let prefixes: &[&str] = if first == 0 { &["u"] } else { &["q", "qd"] };
+    crate::table::check_joint_columns(file, text, prefixes, nq)?;
     let rows = crate::table::read_columns(file, text, &names, true)?;
+    if !text.is_empty() && !text.ends_with('\n') {
+        return Err(Error::DataFile {
+            file: file.to_string(),
+            line: text.lines().count(),
+            reason: "the file does not end with a newline: it was cut while being written (its \
+                     last number may be cut short); if the file is complete, end it with a \
+                     newline"
+                .into(),
+        });
+    }
     if rows.len() != n {
         return Err(Error::DataFile {
             file: file.to_string(),
@@ -539,11 +733,17 @@ static ATOMIC_WRITES: AtomicUsize = AtomicUsize::new(0);
 /// error after writing and syncing its temporary file and before the rename — the moment a
 /// crash would hurt most. `qilc step` writes the next input first and the state second, so
 /// `K = 2` fails the state's replacement.
+///
+/// `path` is [`resolve`]d first: through a symbolic link the link's target is replaced and the
+/// link stays a link.
 pub fn write_atomically(path: &Path, contents: &str) -> Result<()> {
+    let given = path;
     let io = |e: std::io::Error| Error::Io {
-        path: path.display().to_string(),
+        path: given.display().to_string(),
         reason: e.to_string(),
     };
+    let resolved = resolve(path)?;
+    let path = resolved.as_path();
     let dir = path
         .parent()
         .filter(|d| !d.as_os_str().is_empty())

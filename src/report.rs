@@ -183,20 +183,36 @@ pub fn torques_csv(result: &ScenarioResult, max: &[f64]) -> String {
 /// and the figures `error_norms*.svg` (one per figure group), `tracking.svg`, `torques.svg`
 /// and `parameters.svg` (when a run estimates). Returns the Markdown section of `report.md`.
 pub fn write_scenario(dir: &Path, scenario: &Scenario, result: &ScenarioResult) -> Result<String> {
+    write_scenario_files(dir, scenario, result).map(|(md, _)| md)
+}
+
+#[cfg(feature = "cli")]
+/// [`write_scenario`], also returning the files written (for the manifest `qilc run` keeps of
+/// what it wrote, so that a later run removes what it no longer writes).
+pub fn write_scenario_files(
+    dir: &Path,
+    scenario: &Scenario,
+    result: &ScenarioResult,
+) -> Result<(String, Vec<std::path::PathBuf>)> {
     let base = dir.join(&scenario.name);
+    let mut written = Vec::new();
     let trials = base.join("trials.csv");
     write_file(&trials, &trials_csv(result)).map_err(io(&trials))?;
+    written.push(trials);
     let mut torque_figure = None;
     if let Some(max) = &result.torque_limit {
         let p = base.join("torques.csv");
         write_file(&p, &torques_csv(result, max)).map_err(io(&p))?;
+        written.push(p);
         let title = format!("{}: applied torque vs the actuator limit", scenario.name);
         crate::figures::torques(&base.join("torques.svg"), &title, result)?;
+        written.push(base.join("torques.svg"));
         torque_figure = Some(title);
     }
     for r in &result.runs {
         let p = base.join(format!("input_{}.csv", r.name));
         write_file(&p, &input_csv(&r.last_input, result.dt)).map_err(io(&p))?;
+        written.push(p);
     }
     let mut groups: Vec<&str> = Vec::new();
     for r in &result.runs {
@@ -220,6 +236,7 @@ pub fn write_scenario(dir: &Path, scenario: &Scenario, result: &ScenarioResult) 
             format!("{} ({g}): tracking-error norm per trial", scenario.name)
         };
         crate::figures::error_norms(&base.join(&file), &title, result, &members)?;
+        written.push(base.join(&file));
         let _ = writeln!(md, "![{title}]({}/{file})\n", scenario.name);
     }
     crate::figures::tracking(
@@ -227,6 +244,7 @@ pub fn write_scenario(dir: &Path, scenario: &Scenario, result: &ScenarioResult) 
         &format!("{}: last trial vs reference", scenario.name),
         result,
     )?;
+    written.push(base.join("tracking.svg"));
     let _ = writeln!(
         md,
         "![last trial vs reference]({}/tracking.svg)\n",
@@ -238,6 +256,7 @@ pub fn write_scenario(dir: &Path, scenario: &Scenario, result: &ScenarioResult) 
     if result.runs.iter().any(|r| r.estimator.is_some()) {
         let title = format!("{}: parameter estimates per trial", scenario.name);
         crate::figures::parameters(&base.join("parameters.svg"), &title, result)?;
+        written.push(base.join("parameters.svg"));
         let _ = writeln!(md, "![{title}]({}/parameters.svg)\n", scenario.name);
     }
     md.push_str(
@@ -311,7 +330,7 @@ pub fn write_scenario(dir: &Path, scenario: &Scenario, result: &ScenarioResult) 
             let _ = writeln!(md, "Run `{}` ended early: {e}.\n", r.name);
         }
     }
-    Ok(md)
+    Ok((md, written))
 }
 
 /// The raw Monte-Carlo values of a slice of seeds as CSV (`seed,law,trial,e_theta_sum`,

@@ -40,6 +40,21 @@ pub fn read_columns(
         return Err(bad(0, "the file is empty (no header row)".into()));
     }
     let names: Vec<&str> = header.iter().collect();
+    if names.iter().all(|n| n.parse::<f64>().is_ok()) {
+        return Err(bad(
+            1,
+            format!(
+                "line 1 holds numbers (`{}`), not column names: the file needs a header row \
+                 naming its columns ({})",
+                names.join(","),
+                std::iter::once(with_t.then_some("t"))
+                    .flatten()
+                    .chain(columns.iter().copied())
+                    .collect::<Vec<_>>()
+                    .join(",")
+            ),
+        ));
+    }
     for (i, n) in names.iter().enumerate() {
         if names[..i].contains(n) {
             return Err(bad(1, format!("column `{n}` appears twice in the header")));
@@ -99,4 +114,42 @@ pub fn read_columns(
 
 fn csv_line(e: &csv::Error) -> Option<usize> {
     e.position().map(|p| p.line() as usize)
+}
+
+/// Refuse a header with a joint column past the robot's `nq` joints (`q3` for a 2-joint robot,
+/// or `q0`): for each of `prefixes` (`q`, `qd`, `u`, …), a column named `<prefix><k>` with `k`
+/// not in `1..=nq`. Such a file was written for another robot; its extra column would be
+/// ignored silently.
+///
+/// ```
+/// let e = qilc::table::check_joint_columns("r.csv", "t,q1,q2,q3\n0,0,0,0\n", &["q", "qd"], 2)
+///     .unwrap_err();
+/// assert!(e.to_string().contains("column `q3`"), "{e}");
+/// assert!(qilc::table::check_joint_columns("r.csv", "t,q1,q2,extra\n", &["q"], 2).is_ok());
+/// ```
+pub fn check_joint_columns(file: &str, text: &str, prefixes: &[&str], nq: usize) -> Result<()> {
+    let header = text.lines().next().unwrap_or("");
+    for name in header.split(',').map(|c| c.trim().trim_matches('"')) {
+        for p in prefixes {
+            let Some(k) = name.strip_prefix(p) else {
+                continue;
+            };
+            if k.is_empty() || !k.bytes().all(|b| b.is_ascii_digit()) {
+                continue;
+            }
+            let k: usize = k.parse().unwrap_or(usize::MAX);
+            if k == 0 || k > nq {
+                return Err(Error::DataFile {
+                    file: file.to_string(),
+                    line: 1,
+                    reason: format!(
+                        "column `{name}`: the robot has {nq} joint{} ({p}1..{p}{nq}); this file \
+                         has a column for joint {k} (written for another robot?)",
+                        if nq == 1 { "" } else { "s" }
+                    ),
+                });
+            }
+        }
+    }
+    Ok(())
 }

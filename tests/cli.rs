@@ -1,5 +1,7 @@
 //! `qilc reproduce` end to end: the files it writes and the numbers in them.
 
+mod common;
+
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -82,17 +84,14 @@ fn qilc(args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
-/// `qilc inspect` on the shared Panda: the chain summary, and with `--states` one JSON object
+/// `qilc inspect` on the shipped Panda: the chain summary, and with `--states` one JSON object
 /// per row whose numbers equal the library's to the last printed digit.
 #[test]
 fn inspect_prints_the_chain_and_the_dynamics_at_given_states() {
     use nalgebra::SVector;
     use qilc::model::Manipulator;
     use qilc::model::serial::SerialChain;
-    let urdf = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../shared/data/robots/panda.urdf"
-    );
+    let urdf = concat!(env!("CARGO_MANIFEST_DIR"), "/robots/panda.urdf");
     let out = qilc(&[
         "inspect",
         urdf,
@@ -360,4 +359,37 @@ fn runs_too_big_for_memory_are_refused_at_once_with_the_estimate() {
         );
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Where the team's shared copy of the Panda is beside the repository, `qilc inspect` prints
+/// the same chain for it as for the shipped one (skipped, with a line, on a clone without it).
+#[test]
+fn inspect_of_the_shared_panda_equals_the_shipped_one() {
+    let Some(shared) = common::shared_data("inspect of ../shared/data/robots/panda.urdf") else {
+        return;
+    };
+    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/robots/panda.urdf");
+    let shared = shared.join("robots/panda.urdf");
+    let summary = |urdf: &str| {
+        let out = qilc(&[
+            "inspect",
+            urdf,
+            "--root",
+            "panda_link0",
+            "--tip",
+            "panda_link8",
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        // The first line names the file; the chain below it must be the same.
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .skip(1)
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    assert_eq!(summary(shipped), summary(shared.to_str().unwrap()));
 }

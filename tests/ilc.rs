@@ -55,9 +55,7 @@ fn dense_and_riccati_agree_on_the_arm() {
     let e: Vec<SVector<f64, 4>> = (1..=120)
         .map(|t| reference.state::<4>(t) - traj_state(&truth, t))
         .collect();
-    let lin = map
-        .linearize(&reference, &truth.states, &u, theta)
-        .unwrap();
+    let lin = map.linearize(&reference, &truth.states, &u, theta).unwrap();
     for weights in [
         Weights::diagonal(1000.0, 0.0, 1.0),
         Weights::diagonal(1000.0, 200.0, 1.0),

@@ -364,8 +364,17 @@ fn a_log_cut_inside_its_last_line_is_refused() {
         matches!(log(&err), LogError { place: LogPlace::Line(81), problem: LogProblem::NotANumber { column, cell }, .. } if column == "actual_q_1" && cell == "abc"),
         "{err:?}"
     );
-    // A complete last line without a final newline is accepted.
+    // A last line without a final newline is refused even when all its fields parse (a cut
+    // inside its last number cannot be told from a complete line), naming the line.
     let (_dir, path) = edited("rtde_on_grid.txt", |l| l.join("\n"));
+    let err = read_table(&path, &rtde_spec(true), 3, DT, N).unwrap_err();
+    let lines = std::fs::read_to_string(&path).unwrap().lines().count();
+    assert!(
+        matches!(log(&err), LogError { place: LogPlace::Line(l), problem: LogProblem::Truncated { found: 9, expected: 9, reason }, .. } if *l == lines && reason.contains("no final newline")),
+        "{err:?}"
+    );
+    // With the newline added, the same file is accepted.
+    let (_dir, path) = edited("rtde_on_grid.txt", |l| l.join("\n") + "\n");
     assert!(read_table(&path, &rtde_spec(true), 3, DT, N).is_ok());
 }
 

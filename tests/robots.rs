@@ -171,7 +171,24 @@ fn csv_references_are_read_checked_and_equal_the_waypoints() {
             csv.replacen(lines[9].split(',').nth(2).unwrap(), "1,5", 1),
             "line 10",
         ),
-        (csv.replace("q7", "q8"), "missing column `q7`"),
+        (
+            csv.replace("q7", "q8"),
+            "column `q8`: the robot has 7 joints",
+        ),
+        // An extra joint column beside the robot's seven: written for another robot.
+        (
+            csv.lines()
+                .enumerate()
+                .map(|(k, l)| {
+                    if k == 0 {
+                        format!("{l},q8\n")
+                    } else {
+                        format!("{l},0\n")
+                    }
+                })
+                .collect(),
+            "column `q8`: the robot has 7 joints",
+        ),
         ("".into(), "empty"),
     ];
     for (text, want) in cases {
@@ -190,10 +207,7 @@ fn csv_references_are_read_checked_and_equal_the_waypoints() {
 fn a_user_urdf_file_next_to_the_scenario_is_used() {
     let dir = tmp("userurdf");
     std::fs::copy(
-        concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../shared/data/robots/ur5.urdf"
-        ),
+        concat!(env!("CARGO_MANIFEST_DIR"), "/robots/ur5.urdf"),
         dir.join("my_arm.urdf"),
     )
     .unwrap();

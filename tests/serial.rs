@@ -13,7 +13,6 @@ use qilc::prelude::*;
 use rand::rngs::StdRng;
 
 const ROBOTS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/robots");
-const SHARED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/robots");
 
 fn robot(name: &str) -> String {
     std::fs::read_to_string(format!("{ROBOTS}/{name}.urdf")).unwrap()
@@ -255,11 +254,20 @@ fn structured_jacobians_equal_full_ad_on_the_paper_arm_with_saturation() {
     );
 }
 
+/// The shipped robots, and the team's shared copies where `../shared` is beside the
+/// repository (skipped with a line otherwise), load with their joints, limits and masses.
 #[test]
-fn shared_robots_load_with_their_joints_limits_and_masses() {
+fn robots_load_with_their_joints_limits_and_masses() {
+    robots_in(ROBOTS);
+    if let Some(shared) = common::shared_data("the shared robots (../shared/data/robots)") {
+        robots_in(shared.join("robots").to_str().unwrap());
+    }
+}
+
+fn robots_in(dir: &str) {
     // (file, root, tip, joints, first joint's limits, effort of the last, moving mass, static mass)
     let panda =
-        SerialChain::<7>::from_urdf(format!("{SHARED}/panda.urdf"), "panda_link0", "panda_link8")
+        SerialChain::<7>::from_urdf(format!("{dir}/panda.urdf"), "panda_link0", "panda_link8")
             .unwrap();
     assert_eq!(
         panda.joint_names(),
@@ -292,7 +300,7 @@ fn shared_robots_load_with_their_joints_limits_and_masses() {
     assert_eq!(finger.role, LinkRole::Lumped { body: 6 });
 
     let ur5 =
-        SerialChain::<6>::from_urdf(format!("{SHARED}/ur5.urdf"), "base_link", "ee_link").unwrap();
+        SerialChain::<6>::from_urdf(format!("{dir}/ur5.urdf"), "base_link", "ee_link").unwrap();
     assert_eq!(
         ur5.joint_names(),
         [
@@ -317,9 +325,8 @@ fn shared_robots_load_with_their_joints_limits_and_masses() {
     );
     assert!((ur5.info().static_mass() - 4.0).abs() < 1e-12);
 
-    let so =
-        SerialChain::<5>::from_urdf(format!("{SHARED}/so101.urdf"), "base_link", "gripper_link")
-            .unwrap();
+    let so = SerialChain::<5>::from_urdf(format!("{dir}/so101.urdf"), "base_link", "gripper_link")
+        .unwrap();
     assert_eq!(
         so.joint_names(),
         [

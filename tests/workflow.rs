@@ -400,17 +400,26 @@ fn qilc_step_refuses_bad_input_and_leaves_every_file_untouched() {
     std::fs::copy(&other_state, dir.join("other_state.toml")).unwrap();
 
     let lines: Vec<&str> = good_y.lines().collect();
-    let short_y = lines[..lines.len() - 1].join("\n");
+    let short_y = lines[..lines.len() - 1].join("\n") + "\n";
     let nan_y = good_y.replacen(&lines[5].split(',').nth(2).unwrap().to_string(), "NaN", 1);
     let no_col = good_y
         .lines()
         .map(|l| l.rsplit_once(',').unwrap().0)
         .collect::<Vec<_>>()
-        .join("\n");
+        .join("\n")
+        + "\n";
+    // The good file cut inside its last number while it was being written (no final newline):
+    // refused, not learned from.
+    let cut_y = good_y[..good_y.trim_end().len() - 3].to_string();
     let cases: Vec<(&str, String, &str)> = vec![
         ("short.csv", short_y, "rows: a trial has N = 200 samples"),
         ("nan.csv", nan_y, "is not finite"),
         ("nocol.csv", no_col, "missing column `qd2`"),
+        (
+            "cut.csv",
+            cut_y,
+            "line 201: the file does not end with a newline: it was cut while being written",
+        ),
     ];
     for (name, contents, _) in &cases {
         std::fs::write(dir.join(name), contents).unwrap();
@@ -434,7 +443,7 @@ fn qilc_step_refuses_bad_input_and_leaves_every_file_untouched() {
     let u_text = std::fs::read_to_string(&u0).unwrap();
     std::fs::write(
         &short_u,
-        u_text.lines().take(50).collect::<Vec<_>>().join("\n"),
+        u_text.lines().take(50).collect::<Vec<_>>().join("\n") + "\n",
     )
     .unwrap();
     let before = snapshot(&dir);
@@ -452,7 +461,7 @@ fn qilc_step_refuses_bad_input_and_leaves_every_file_untouched() {
         "{err}"
     );
     assert_eq!(snapshot(&dir), before);
-    // A state from another scenario.
+    // A state of the scenario with another run's weights: the section that changed named.
     let out = qilc(&step_args(
         s(&file),
         s(&dir.join("other_state.toml")),
@@ -463,7 +472,8 @@ fn qilc_step_refuses_bad_input_and_leaves_every_file_untouched() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("belongs to scenario") && err.contains("fingerprint"),
+        err.contains("the scenario changed since this learning state was written")
+            && err.contains("learns with: run (the state's digests of it differ)"),
         "{err}"
     );
     assert_eq!(snapshot(&dir), before);
@@ -634,7 +644,11 @@ fn monte_carlo_slices_merged_equal_one_run_to_the_bit() {
     ]));
     let out = qilc(&["merge", s(&a), s(&c), "--out", s(&merged)]);
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("seed 3 appears in two slices"));
+    let err = stderr(&out);
+    assert!(
+        err.contains("(seeds 0..4) and ") && err.contains("(seeds 3..5) overlap"),
+        "{err}"
+    );
     let out = qilc(&["run", s(&file), "--seeds", "5..5", "--out", s(&c)]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--seeds"));
@@ -968,6 +982,7 @@ fn numerical_faults_leave_the_state_at_the_last_good_trial_and_say_how_to_resume
             .map(|(i, l)| if i + 1 == line { f(l) } else { l.to_string() })
             .collect::<Vec<_>>()
             .join("\n")
+            + "\n"
     };
     // Measurements that go non-finite mid-trial (sample 100 of 200 is on line 101).
     let inf_y = dir.join("inf.csv");
@@ -995,19 +1010,31 @@ fn numerical_faults_leave_the_state_at_the_last_good_trial_and_say_how_to_resume
             }
         })
         .collect();
-    std::fs::write(&wild_y, wild.join("\n")).unwrap();
+    std::fs::write(&wild_y, wild.join("\n") + "\n").unwrap();
     let before = snapshot(&dir);
-    for (y, want) in [
+    for (y, accept, want) in [
         (
             &inf_y,
+            false,
             "inf.csv, line 101: column `qd1`: `inf` is not finite",
         ),
-        (&wild_y, "not positive definite at sample"),
+        // The plausibility check refuses the glitch first, naming its sample and joint …
+        (&wild_y, false, "wild.csv: sample 101 (t = "),
+        // … and accepted anyway, the learning fails cleanly.
+        (&wild_y, true, "not positive definite at sample"),
     ] {
-        let out = qilc(&step_args(s(&file), s(&state), s(&u0), s(y), s(&u1)));
+        let mut args = step_args(s(&file), s(&state), s(&u0), s(y), s(&u1)).to_vec();
+        if accept {
+            args.push("--accept-implausible");
+        }
+        let out = qilc(&args);
         assert!(!out.status.success(), "{} must be refused", y.display());
         let err = stderr(&out);
         assert!(err.contains(want), "{err}");
+        if y == &wild_y && !accept {
+            assert!(err.contains("joint 1 `joint1`: q jumps by"), "{err}");
+            assert!(err.contains("--accept-implausible"), "{err}");
+        }
         if y == &wild_y {
             assert!(
                 err.contains("wild.csv"),

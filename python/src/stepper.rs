@@ -115,13 +115,19 @@ impl Stepper {
     ///
     /// `u` must be the input the last step returned (InputError kind "InputMismatch"
     /// otherwise); pass `input_applied=True` when the robot really ran another one.
-    #[pyo3(signature = (u, y, input_applied = false))]
+    ///
+    /// Measurements no robot produces (a joint outside its URDF position limits by more than
+    /// 10 % of the range, a jump between samples more than 10× its velocity limit allows,
+    /// beyond the declared noise) raise InputError kind "ImplausibleMeasurement" naming the
+    /// sample and joint; pass `accept_implausible=True` when the robot really measured them.
+    #[pyo3(signature = (u, y, input_applied = false, accept_implausible = false))]
     fn step<'py>(
         &self,
         py: Python<'py>,
         u: &Bound<'py, PyAny>,
         y: &Bound<'py, PyAny>,
         input_applied: bool,
+        accept_implausible: bool,
     ) -> PyResult<Bound<'py, PyAny>> {
         let (nq, n) = (self.nq, self.scenario.grid.samples);
         let u = arrays::read(u, "u", &[Dim(n, "N"), Dim(nq, "nq")])?;
@@ -133,7 +139,7 @@ impl Stepper {
         // them (the inner result); writing the state names its file already (the outer one).
         let learned = detached(py, || {
             let _lock = StateLock::acquire(&self.path)?;
-            let stepper = self.stepper()?;
+            let stepper = self.stepper()?.accept_implausible(accept_implausible);
             let stepped = if input_applied {
                 stepper.step_applied(&state, &u, &y)
             } else {

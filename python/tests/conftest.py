@@ -14,8 +14,10 @@ PYTHON_DIR = Path(__file__).resolve().parents[1]
 REPO = PYTHON_DIR.parent
 
 
-def shared_data() -> Path:
-    """`../shared/data` next to the repository (the tests may read it, docs/design.md#serial-chains-from-urdf)."""
+def shared_data() -> Path | None:
+    """`../shared/data` next to the repository (the team's reference data,
+    docs/design.md#serial-chains-from-urdf), or None: a user's clone has no `../shared`, and the
+    suite must pass on the repository alone (the comparisons with it are then skipped)."""
     env = os.environ.get("QILC_SHARED_DATA")
     candidates = [Path(env)] if env else []
     candidates += [REPO.parent / "shared" / "data", REPO / ".." / "shared" / "data"]
@@ -34,7 +36,7 @@ def shared_data() -> Path:
     for c in candidates:
         if (c / "robots" / "panda.urdf").exists():
             return c.resolve()
-    pytest.fail(f"shared test data not found (tried {', '.join(map(str, candidates))})")
+    return None
 
 
 def _cli_command() -> list[str]:
@@ -65,9 +67,16 @@ def qilc_cli(*args: str, cwd: Path | None = None, env: dict | None = None) -> st
 
 @pytest.fixture(scope="session")
 def shared() -> Path:
-    return shared_data()
+    """The shared reference data; the test is skipped (with its reason printed by pytest -rs)
+    where `../shared` is not beside the repository."""
+    found = shared_data()
+    if found is None:
+        print("skipped: no ../shared/data beside the repository")
+        pytest.skip("no ../shared/data beside the repository (a comparison with the team's shared copies)")
+    return found
 
 
 @pytest.fixture(scope="session")
-def panda_urdf(shared: Path) -> Path:
-    return shared / "robots" / "panda.urdf"
+def panda_urdf() -> Path:
+    """The shipped Panda (robots/panda.urdf)."""
+    return REPO / "robots" / "panda.urdf"

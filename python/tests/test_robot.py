@@ -67,8 +67,9 @@ def test_panda_matches_inspect_table(panda_urdf):
     np.testing.assert_allclose(robot.gravity(np.zeros(7)), g0, atol=5e-7)
 
 
-def test_paper_arm_matches_lagrange(shared):
-    data = json.loads((shared / "two_link_lagrange.json").read_text())
+def test_paper_arm_matches_lagrange():
+    # The independent Lagrangian derivation, committed in tests/data (the shared copy's twin).
+    data = json.loads((REPO / "tests" / "data" / "two_link_lagrange.json").read_text())
     p = data["params"]
     robot = qilc.Robot.paper_arm([p["I1"], p["I2"]], m=[p["m1"], p["m2"]], l1=p["l1"], lc=[p["lc1"], p["lc2"]], g=p["g"])
     assert robot.parameter_names == ["I1", "I2"] and robot.joint_names == ["joint1", "joint2"]
@@ -88,12 +89,17 @@ def test_two_link_urdf_is_the_paper_arm():
     np.testing.assert_allclose(urdf.forward_dynamics(q, qd, tau), arm.forward_dynamics(q, qd, tau), atol=1e-10)
 
 
-def test_builtin_panda_is_the_shared_one(panda_urdf):
-    shipped = qilc.Robot.from_urdf(REPO / "robots" / "panda.urdf", *PANDA)
+def test_builtin_panda_is_the_shipped_one(panda_urdf):
+    shipped = qilc.Robot.from_urdf(panda_urdf, *PANDA)
     builtin = qilc.Robot.builtin("panda")
     q = np.linspace(-0.5, 0.5, 7)
     assert np.array_equal(shipped.mass_matrix(q), builtin.mass_matrix(q))
-    shared = qilc.Robot.from_urdf(panda_urdf, *PANDA)
+
+
+def test_builtin_panda_is_the_shared_one(shared):
+    builtin = qilc.Robot.builtin("panda")
+    q = np.linspace(-0.5, 0.5, 7)
+    shared = qilc.Robot.from_urdf(shared / "robots" / "panda.urdf", *PANDA)
     np.testing.assert_allclose(shared.mass_matrix(q), builtin.mass_matrix(q), rtol=1e-9, atol=1e-12)
 
 

@@ -147,4 +147,4 @@ pub use models::{ModelAnalysis, ModelReport, Setup, analyze_models};
 pub use nalgebra::Complex;
 pub use results::{Analysis, Estimate, LearningGain, Prediction, Verdict};
 pub use settings::{Method, Settings};
-pub use sweep::{ParameterBox, SweepPoint, SweepReport};
+pub use sweep::{BOX_MEMORY, ParameterBox, SweepPoint, SweepReport};

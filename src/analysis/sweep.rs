@@ -13,6 +13,10 @@ use crate::linearize::Linearization;
 /// Most corners a sweep visits (`2^12`); a box with more free dimensions must use samples.
 const MAX_CORNERS: usize = 4096;
 
+/// What the memory guard of a sweep names.
+pub const BOX_MEMORY: &str =
+    "the parameter box's points (analysis.samples in the scenario, or qilc analyze --samples)";
+
 /// A box `lo ≤ θ ≤ hi` of uncertain parameters and how to sample it.
 ///
 /// ```
@@ -101,22 +105,43 @@ impl ParameterBox {
         self.lo.is_empty()
     }
 
+    /// How many points a sweep visits ([`points`](Self::points)), without making them.
+    pub fn point_count(&self) -> Result<usize> {
+        let corners = if self.corners {
+            let free = (0..self.len()).filter(|&j| self.lo[j] < self.hi[j]).count();
+            if free >= usize::BITS as usize || (1usize << free) > MAX_CORNERS {
+                return Err(Error::InvalidParameter {
+                    name: "parameter box corners",
+                    value: free as f64,
+                    reason: "more than 2^12 corners: turn corners off and use samples",
+                });
+            }
+            1usize << free
+        } else {
+            0
+        };
+        Ok(corners.saturating_add(self.samples).max(1))
+    }
+
+    /// An upper estimate of the bytes a sweep over the box keeps (bytes): per point its `θ`
+    /// (twice: the point and its copy in the report) and its [`SweepPoint`].
+    pub fn memory_needed(&self) -> Result<u128> {
+        let per_point = std::mem::size_of::<SweepPoint>() + 2 * (24 + 8 * self.len());
+        Ok(crate::memory::bytes(self.point_count()? as u128, per_point))
+    }
+
     /// The points a sweep visits: the distinct corners (components with `lo = hi` add none),
     /// then the seeded samples; the centre alone if neither is asked for. More than 4096
-    /// corners is [`Error::InvalidParameter`] (turn corners off and use samples).
+    /// corners is [`Error::InvalidParameter`] (turn corners off and use samples); more points
+    /// than the memory budget holds ([`crate::memory`]) is [`Error::OutOfMemory`], before any
+    /// is made.
     pub fn points(&self, seed: u64) -> Result<Vec<Vec<f64>>> {
+        crate::memory::check(BOX_MEMORY, self.memory_needed()?)?;
         let mut points = Vec::new();
         if self.corners {
             let free: Vec<usize> = (0..self.len())
                 .filter(|&j| self.lo[j] < self.hi[j])
                 .collect();
-            if free.len() >= usize::BITS as usize || (1usize << free.len()) > MAX_CORNERS {
-                return Err(Error::InvalidParameter {
-                    name: "parameter box corners",
-                    value: free.len() as f64,
-                    reason: "more than 2^12 corners: turn corners off and use samples",
-                });
-            }
             for mask in 0..(1usize << free.len()) {
                 let mut p = self.lo.clone();
                 for (bit, &j) in free.iter().enumerate() {

@@ -7,6 +7,10 @@ use qilc::report;
 use qilc::scenario::Scenario;
 
 use super::Res;
+use super::files::{check_writable_names, prepare_dir};
+use super::load::{not_for_estimation, scenario_file};
+use super::progress::phase;
+use qilc::studies::EstimationSpec;
 
 /// `qilc analyze`: a preset or a scenario file, analysed by the library; print, write files.
 pub(super) fn analyze(
@@ -16,11 +20,18 @@ pub(super) fn analyze(
     box_percent: Option<f64>,
     seed: Option<u64>,
     out: Option<PathBuf>,
+    quiet: bool,
 ) -> Res<()> {
     use qilc::scenario::analyze::AnalyzeOptions;
     let path = Path::new(name);
     let scenario = match Scenario::preset(name) {
         Some(s) if !path.exists() => s,
+        None if !path.exists() && name == EstimationSpec::preset().name => {
+            return Err(not_for_estimation(
+                &format!("the preset `{name}`"),
+                "analyze",
+            ));
+        }
         None if !path.exists() => {
             return Err(format!(
                 "`{name}` is neither a scenario file nor a preset (presets: {})",
@@ -28,8 +39,14 @@ pub(super) fn analyze(
             )
             .into());
         }
-        _ => Scenario::from_file(path).map_err(|e| format!("{name}: {e}"))?,
+        _ => phase("reading and checking the scenario", quiet, || {
+            scenario_file(path, "analyze")
+        })?,
     };
+    // Checked before the analysis runs: the directory it writes to.
+    let out = out.unwrap_or_else(|| Path::new("results").join(&scenario.name));
+    let dir = prepare_dir(&out, &out)?;
+    check_writable_names(&out, &dir, &["analysis.csv".into(), "analysis.svg".into()])?;
     let options = AnalyzeOptions {
         run,
         samples,
@@ -37,11 +54,13 @@ pub(super) fn analyze(
         seed,
         ..AnalyzeOptions::default()
     };
-    let analysis = scenario
-        .analyze(&options)
-        .map_err(|e| format!("{}: {e}", scenario.name))?;
+    let analysis = phase(
+        &format!("{}: the convergence analysis", scenario.name),
+        quiet,
+        || scenario.analyze(&options),
+    )
+    .map_err(|e| format!("{}: {e}", scenario.name))?;
     print!("{}", analysis.text());
-    let out = out.unwrap_or_else(|| Path::new("results").join(&scenario.name));
     let [csv, svg] = report::write_analysis(&out, &analysis)?;
     println!("wrote {} and {}", csv.display(), svg.display());
     Ok(())

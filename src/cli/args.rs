@@ -133,9 +133,16 @@ pub(super) enum Command {
         /// The last trial's applied feed-forward, CSV `t,u1..un` (N rows, t = 0 … (N−1)·dt).
         #[arg(long, required_unless_present = "init")]
         input: Option<PathBuf>,
-        /// The last trial's measurements, CSV `t,q1..qn,qd1..qdn` (N rows, t = dt … N·dt).
+        /// The last trial's measurements: a CSV `t,q1..qn,qd1..qdn` on the grid (N rows,
+        /// t = dt … N·dt), a robot's timestamped log read with the scenario's `[measurement]`
+        /// (an RTDE recording, a libfranka-style CSV), or a ROS 2 bag (a rosbag2 directory or
+        /// one `.mcap` file, with --topic) — logs are resampled onto the grid.
         #[arg(long, required_unless_present = "init")]
         measured: Option<PathBuf>,
+        /// The bag's `sensor_msgs/msg/JointState` topic, e.g. `/joint_states` (overrides the
+        /// scenario's `measurement.topic`).
+        #[arg(long, conflicts_with = "init")]
+        topic: Option<String>,
         /// Where to write the next feed-forward CSV.
         #[arg(long)]
         output: PathBuf,
@@ -144,5 +151,10 @@ pub(super) enum Command {
         /// Without this flag such an input is refused.
         #[arg(long, conflicts_with = "init")]
         input_applied: bool,
+        /// Learn also from measurements the plausibility check refuses (a joint outside its
+        /// URDF position limits by more than 10 % of the range, or a jump between samples
+        /// more than 10× what its velocity limit allows): the robot really measured them.
+        #[arg(long, conflicts_with = "init")]
+        accept_implausible: bool,
     },
 }

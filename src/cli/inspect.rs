@@ -66,7 +66,8 @@ pub(super) fn inspect(
         source: &source,
         states: states.as_ref(),
     };
-    dispatch(&source, task)?}
+    dispatch(&source, task)?
+}
 
 /// The inspection at the chain's size.
 struct Inspect<'a> {
@@ -175,7 +176,7 @@ fn inspect_chain<M: Manipulator<NQ, NX>, const NQ: usize, const NX: usize>(
         let parts: Vec<String> = v.iter().map(|x| format!("{x:e}")).collect();
         format!("[{}]", parts.join(","))
     };
-    for row in rows {
+    for (k, row) in rows.iter().enumerate() {
         let q = SVector::<f64, NQ>::from_fn(|j, _| row[j]);
         let qd = SVector::<f64, NQ>::from_fn(|j, _| row[NQ + j]);
         let tau = SVector::<f64, NQ>::from_fn(|j, _| row[2 * NQ + j]);
@@ -186,6 +187,27 @@ fn inspect_chain<M: Manipulator<NQ, NX>, const NQ: usize, const NX: usize>(
         let bias = chain.bias(&q, &qd, th);
         let grav = chain.gravity(&q, th);
         let qdd = chain.forward_dynamics(&q, &qd, &tau, th);
+        // JSON has no NaN or ∞: a state whose dynamics overflow is refused, naming its line.
+        let quantities = [
+            ("m", m.as_slice()),
+            ("bias", bias.as_slice()),
+            ("gravity", grav.as_slice()),
+            ("qdd", qdd.as_slice()),
+        ];
+        if let Some((what, _)) = quantities
+            .iter()
+            .find(|(_, v)| v.iter().any(|x| !x.is_finite()))
+        {
+            return Err(qilc::Error::DataFile {
+                file: states_file.to_string(),
+                line: k + 2,
+                reason: format!(
+                    "the dynamics at this state overflow (`{what}` is not finite): the \
+                     velocities or torques are too large for f64"
+                ),
+            }
+            .into());
+        }
         println!(
             "{{\"m\": [{}], \"bias\": {}, \"gravity\": {}, \"qdd\": {}}}",
             rows_m.join(","),

@@ -5,7 +5,9 @@
 mod analyze;
 mod args;
 mod bench_report;
+mod files;
 mod inspect;
+mod load;
 mod progress;
 mod reproduce;
 mod run;
@@ -52,7 +54,7 @@ pub fn main() -> ExitCode {
             box_percent,
             seed,
             out,
-        } => analyze::analyze(&scenario, run, samples, box_percent, seed, out),
+        } => analyze::analyze(&scenario, run, samples, box_percent, seed, out, quiet),
         Command::Step {
             scenario,
             run,
@@ -60,8 +62,10 @@ pub fn main() -> ExitCode {
             init,
             input,
             measured,
+            topic,
             output,
             input_applied,
+            accept_implausible,
         } => step::step(
             &scenario,
             run.as_deref(),
@@ -70,8 +74,11 @@ pub fn main() -> ExitCode {
                 init,
                 input,
                 measured,
+                topic,
                 output,
                 input_applied,
+                accept_implausible,
+                quiet,
             },
         ),
     };

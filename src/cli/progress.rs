@@ -66,3 +66,68 @@ impl Progress {
         }
     }
 }
+
+/// How long a phase runs silently before it shows that it is still at work.
+pub(super) const SILENT: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// Run `work` as the phase `label`: if it takes longer than [`SILENT`] (2 s), show it — a
+/// spinner with the elapsed time on a terminal, a line every 5 s on a piped standard error —
+/// and say when it ended. Nothing with `quiet`.
+pub(super) fn phase<T>(label: &str, quiet: bool, work: impl FnOnce() -> T) -> T {
+    use std::sync::{Condvar, Mutex};
+    use std::time::{Duration, Instant};
+    if quiet {
+        return work();
+    }
+    let start = Instant::now();
+    let done = (Mutex::new(false), Condvar::new());
+    let terminal = std::io::stderr().is_terminal();
+    std::thread::scope(|scope| {
+        let watcher = scope.spawn(|| {
+            let (lock, signal) = &done;
+            let mut finished = lock.lock().unwrap_or_else(|p| p.into_inner());
+            let mut shown: Option<ProgressBar> = None;
+            let mut next = SILENT;
+            while !*finished {
+                let wait = next.saturating_sub(start.elapsed());
+                let (guard, timeout) = signal
+                    .wait_timeout(finished, wait)
+                    .unwrap_or_else(|p| p.into_inner());
+                finished = guard;
+                if *finished || !timeout.timed_out() {
+                    continue;
+                }
+                let secs = start.elapsed().as_secs();
+                if terminal {
+                    let bar = shown.get_or_insert_with(|| {
+                        let bar = ProgressBar::new_spinner();
+                        bar.set_style(
+                            ProgressStyle::with_template("qilc: {spinner} {msg} ({elapsed})")
+                                .expect("valid template"),
+                        );
+                        bar.enable_steady_tick(Duration::from_millis(120));
+                        bar
+                    });
+                    bar.set_message(label.to_string());
+                    next = start.elapsed() + Duration::from_secs(1);
+                } else {
+                    eprintln!("qilc: {label}… ({secs} s)");
+                    shown.get_or_insert_with(ProgressBar::hidden);
+                    next = start.elapsed() + Duration::from_secs(5);
+                }
+            }
+            if let Some(bar) = shown {
+                bar.finish_and_clear();
+                eprintln!(
+                    "qilc: {label}: done in {:.1} s",
+                    start.elapsed().as_secs_f64()
+                );
+            }
+        });
+        let out = work();
+        *done.0.lock().unwrap_or_else(|p| p.into_inner()) = true;
+        done.1.notify_all();
+        let _ = watcher.join();
+        out
+    })
+}

@@ -7,8 +7,9 @@ use qilc::scenario::Scenario;
 use qilc::studies::EstimationSpec;
 
 use super::Res;
+use super::files::{check_writable_names, prepare_out, update_manifest};
 use super::progress::Progress;
-use super::study::{estimation, run_scenario, trial_count};
+use super::study::{estimation, result_names, run_scenario, trial_count};
 
 /// Run every preset and the estimation study, write their files under `out` and
 /// `out/report.md`, and print each summary and the time taken.
@@ -24,8 +25,16 @@ pub(super) fn reproduce(out: &Path, quiet: bool) -> Res<()> {
          (`qilc scenario NAME` prints it). Error norms are Σ_j ‖e_θ,j‖₂ over the trial, from the \
          plant's true states.\n\n",
     );
+    // Every directory checked before the first trial runs.
+    prepare_out(out, &EstimationSpec::preset().name)?;
     for s in &scenarios {
-        md.push_str(&run_scenario(s, out, &progress)?);
+        let dir = prepare_out(out, &s.name)?;
+        check_writable_names(out, &dir, &result_names(s))?;
+    }
+    for s in &scenarios {
+        let (section, written) = run_scenario(s, out, &progress, quiet)?;
+        md.push_str(&section);
+        update_manifest(&out.join(&s.name), &written)?;
     }
     progress.bar.finish_and_clear();
     md.push_str(&estimation(&EstimationSpec::preset(), out)?);

@@ -1,22 +1,40 @@
 //! One study, as `reproduce` and `run` do it: run a scenario (and its Monte-Carlo seeds) or
 //! the estimation study, write its files, print its summary, and return its report section.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use qilc::report;
 use qilc::scenario::Scenario;
 use qilc::studies::EstimationSpec;
 
 use super::Res;
-use super::progress::Progress;
+use super::progress::{Progress, phase};
 
 /// Run `scenario`, write its files under `out`, print Σ_j ‖e_θ,j‖₂ at trial 0 and at the last
-/// trial of every run (and the Monte-Carlo bands), and return its report section.
-pub(super) fn run_scenario(scenario: &Scenario, out: &Path, progress: &Progress) -> Res<String> {
+/// trial of every run (and the Monte-Carlo bands), and return its report section and the files
+/// written. `quiet`: no progress for the phases after the trials.
+pub(super) fn run_scenario(
+    scenario: &Scenario,
+    out: &Path,
+    progress: &Progress,
+    quiet: bool,
+) -> Res<(String, Vec<PathBuf>)> {
     progress.bar.set_prefix(scenario.name.clone());
     let result = scenario.run(|run, row| progress.trial(scenario, run, row))?;
-    let mut md = report::write_scenario(out, scenario, &result)?;
-    md.push_str(&convergence_check(scenario, &result));
+    progress.bar.set_message("writing files");
+    let (mut md, mut written) = phase(
+        &format!("{}: writing the result files and figures", scenario.name),
+        quiet,
+        || report::write_scenario_files(out, scenario, &result),
+    )?;
+    md.push_str(&phase(
+        &format!(
+            "{}: the convergence analysis of trial 0 for the report",
+            scenario.name
+        ),
+        quiet,
+        || convergence_check(scenario, &result),
+    ));
     println!("{}: Σ_j ‖e_θ,j‖₂ (rad) at trial 0 → last", scenario.name);
     for r in &result.runs {
         let (first, last) = (&r.trials[0], r.last());
@@ -45,9 +63,37 @@ pub(super) fn run_scenario(scenario: &Scenario, out: &Path, progress: &Progress)
         progress.bar.set_message("Monte-Carlo seeds");
         let bands = scenario.monte_carlo(&|| progress.seed(scenario))?;
         md.push_str(&report::write_monte_carlo(out, &scenario.name, &bands)?);
+        let dir = out.join(&scenario.name);
+        written.extend([dir.join("monte_carlo.csv"), dir.join("monte_carlo.svg")]);
         print_bands(&bands);
     }
-    Ok(md)
+    Ok((md, written))
+}
+
+/// Every file name [`run_scenario`] may write in the scenario's directory (for the check, before
+/// any trial runs, that none of them is a directory).
+pub(super) fn result_names(scenario: &Scenario) -> Vec<String> {
+    let mut names: Vec<String> = [
+        "trials.csv",
+        "report.md",
+        "torques.csv",
+        "torques.svg",
+        "tracking.svg",
+        "parameters.svg",
+        "monte_carlo.csv",
+        "monte_carlo.svg",
+        "error_norms.svg",
+        super::files::MANIFEST,
+    ]
+    .map(String::from)
+    .to_vec();
+    for r in &scenario.runs {
+        names.push(format!("input_{}.csv", r.name));
+        if !r.group.is_empty() {
+            names.push(format!("error_norms_{}.svg", r.group));
+        }
+    }
+    names
 }
 
 /// The report's predicted-vs-measured convergence table (a failed analysis is reported, not

@@ -35,11 +35,12 @@ pub fn read_table(
 /// start column must hold finite numbers (others may hold anything). Timestamps are read as
 /// exact decimals (to 10⁻¹² of their unit), so nanosecond epoch stamps keep their digits.
 ///
-/// **A cut last line**: if the text does not end with a newline and its last line has fewer
-/// fields than the header, or one of its needed fields does not parse, the log was cut while
-/// being written: [`LogProblem::Truncated`] naming that line. A last line without a newline that
-/// is complete is accepted (a cut exactly at a field's end, or inside the digits of its last
-/// number, cannot be told from a complete line: end logs with a newline).
+/// **A cut last line**: a text that does not end with a newline was cut while being written —
+/// its last line is refused as [`LogProblem::Truncated`] naming that line, whether it has fewer
+/// fields than the header, a needed field that does not parse, or every field (a cut inside
+/// the digits of its last number cannot be told from a complete line). Loggers end every line
+/// with a newline; a complete file without one is accepted once it is added. The grid CSVs of
+/// `qilc step` follow the same rule ([`crate::hardware::read_measured`]).
 ///
 /// ```
 /// use qilc::logs::{LogProblem, MeasurementSpec, VelocitySource, parse_table};
@@ -286,6 +287,21 @@ fn read_samples(
                     found_reach = Some(ticks.len());
                 }
             }
+        }
+        if cut {
+            // Every field is there and parses, but without the final newline the last
+            // number may still have been cut short (`0.1234` of `0.123456`).
+            return Err(err(
+                line,
+                time,
+                LogProblem::Truncated {
+                    found: fields.len(),
+                    expected: names.len(),
+                    reason: "no final newline, so its last number may be cut short; if the \
+                             file is complete, end it with a newline"
+                        .into(),
+                },
+            ));
         }
         previous = Some((fields[time_col], line));
         ticks.push(stamp);

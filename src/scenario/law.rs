@@ -287,6 +287,16 @@ impl RunSpec {
             per_joint::<NQ>(&field("r"), &self.r)?,
         );
         if self.law == LawKind::QIlc(Law::Original) {
+            // Unused by the original law, but a NaN or negative W is a mistake all the same.
+            if let Some(j) = (0..NQ).find(|&j| !(weights.w[j].is_finite() && weights.w[j] >= 0.0)) {
+                return Err(Error::ScenarioInvalid {
+                    field: field(&format!("w[{j}]")),
+                    reason: format!(
+                        "{} must be finite and ≥ 0 (the original law does not use W; write 0)",
+                        weights.w[j]
+                    ),
+                });
+            }
             weights.w = SVector::zeros();
         }
         weights

@@ -84,6 +84,11 @@ pub struct Scenario {
     /// The parameter box of the convergence analysis (`qilc analyze`), if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub analysis: Option<AnalysisSpec>,
+    /// How `qilc step --measured` reads a real robot's trial log (a timestamped table or a
+    /// ROS 2 bag, resampled onto the grid; [`MeasurementSpec`](crate::logs::MeasurementSpec)).
+    /// How files are read is not part of the learning: it may change between steps.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub measurement: Option<crate::logs::MeasurementSpec>,
     /// The directory relative paths (`robot.urdf`, a CSV reference) are taken from: the
     /// scenario file's (set by [`from_file`](Self::from_file)), else the current directory.
     #[serde(skip)]
@@ -203,6 +208,37 @@ impl Scenario {
             bytes.extend_from_slice(&text);
         }
         Ok(bytes)
+    }
+
+    /// The files the scenario reads besides itself, by field: `robot.urdf` and a CSV
+    /// reference's `reference.file` (relative paths taken from [`base_dir`](Self::base_dir)).
+    pub fn input_files(&self) -> Vec<(&'static str, PathBuf)> {
+        let mut files = Vec::new();
+        if let Some(urdf) = &self.robot.urdf {
+            files.push(("robot.urdf", self.resolve_path(urdf)));
+        }
+        if let ReferenceSpec::Csv { file } = &self.reference {
+            files.push(("reference.file", self.resolve_path(file)));
+        }
+        files
+    }
+
+    /// A fingerprint of what a run's results depend on (FNV-1a, 16 hex digits): the
+    /// [`fingerprint_material`](Self::fingerprint_material) without the `description`,
+    /// `[analysis]`, `[monte_carlo]` and `[measurement]` tables. Monte-Carlo slices carry it,
+    /// so that `qilc merge` refuses slices of different scenarios that share a name.
+    pub fn results_fingerprint(&self) -> Result<String> {
+        let mut s = self.clone();
+        s.description.clear();
+        s.analysis = None;
+        s.monte_carlo = None;
+        s.measurement = None;
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in s.fingerprint_material()? {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+        Ok(format!("{h:016x}"))
     }
 
     /// The robot's joint count (2 for the paper arm).

@@ -104,6 +104,7 @@ fn paper_setting(name: &str, description: &str, runs: Vec<RunSpec>) -> Scenario 
         runs,
         analysis: None,
         base_dir: None,
+        measurement: None,
         robot_cache: Default::default(),
     }
 }
@@ -360,6 +361,7 @@ fn panda_payload() -> Scenario {
         ],
         analysis: None,
         base_dir: None,
+        measurement: None,
         robot_cache: Default::default(),
     }
 }
@@ -418,6 +420,7 @@ fn ur5_swing() -> Scenario {
         ],
         analysis: None,
         base_dir: None,
+        measurement: None,
         robot_cache: Default::default(),
     }
 }

@@ -74,6 +74,39 @@ impl Scenario {
                     .enumerate()
                     .map(|(k, p)| per_joint::<NQ>(&format!("reference.points[{k}]"), p))
                     .collect::<Result<Vec<_>>>()?;
+                // Each field named with the value written, before the library's own checks.
+                for (k, p) in pts.iter().enumerate() {
+                    if let Some(j) = p.iter().position(|v| !v.is_finite()) {
+                        return Err(Error::ScenarioInvalid {
+                            field: format!("reference.points[{k}][{j}]"),
+                            reason: format!("{} is not a finite joint position (rad)", p[j]),
+                        });
+                    }
+                }
+                if durations.len() + 1 != pts.len() {
+                    return Err(Error::ScenarioInvalid {
+                        field: "reference.durations".into(),
+                        reason: format!(
+                            "{} durations for {} points: one per segment between consecutive \
+                             points ({})",
+                            durations.len(),
+                            pts.len(),
+                            pts.len().saturating_sub(1)
+                        ),
+                    });
+                }
+                let dt = grid.dt();
+                for (k, &d) in durations.iter().enumerate() {
+                    if !(d.is_finite() && d >= dt) {
+                        return Err(Error::ScenarioInvalid {
+                            field: format!("reference.durations[{k}]"),
+                            reason: format!(
+                                "{d} s: a segment must be finite and last at least one sample, \
+                                 dt = {dt} s (a shorter one is a jump the grid cannot sample)"
+                            ),
+                        });
+                    }
+                }
                 Reference::waypoints(&grid, &pts, durations).map_err(|e| field("durations", e))
             }
             ReferenceSpec::Csv { file } => {
@@ -150,6 +183,7 @@ pub fn reference_from_csv<const NQ: usize>(
     if has_qd {
         cols.extend(qd_cols.iter().map(String::as_str));
     }
+    crate::table::check_joint_columns(file, text, &["q", "qd"], NQ)?;
     let rows = crate::table::read_columns(file, text, &cols, true)?;
     let n = grid.len();
     if rows.len() != n + 1 {

@@ -438,6 +438,19 @@ impl Scenario {
                     format!("mass {} must be finite and > 0", p.mass),
                 ));
             }
+            // A payload is held at the tip: its centre of mass metres away is a unit mistake
+            // (mm for m) that would otherwise surface as the servo or the simulation failing.
+            let reach = p.com.iter().map(|c| c * c).sum::<f64>().sqrt();
+            if !(reach.is_finite() && reach <= 10.0) {
+                return Err(invalid(
+                    &format!("{field}.com"),
+                    format!(
+                        "{:?} m is {reach} m from the tip link's origin: a payload's centre of \
+                         mass must be finite and within 10 m of it (in metres, not mm)",
+                        p.com
+                    ),
+                ));
+            }
             Ok(out)
         };
         let (truth, nominal) = match robot.kind {

@@ -8,7 +8,7 @@ use super::law::invalid;
 use super::robot::per_joint;
 use super::spec::PlantSpec;
 use crate::discrete::{Pd, TorqueLimit};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::model::serial::JointLimits;
 
 /// Inner servo loop.
@@ -49,7 +49,20 @@ impl ServoSpec {
         limits: Option<&JointLimits<NQ>>,
     ) -> Result<Option<[f64; NQ]>> {
         let max = match (&self.torque_limit, limits) {
-            (Some(v), _) => per_joint::<NQ>("servo.torque_limit", v)?,
+            (Some(v), _) => {
+                let max = per_joint::<NQ>("servo.torque_limit", v)?;
+                // Named with the value written (the symmetric limit's [−τ, τ] would print −2τ).
+                if let Some(j) = (0..NQ).find(|&j| !(max[j].is_finite() && max[j] > 0.0)) {
+                    return Err(Error::ScenarioInvalid {
+                        field: format!("servo.torque_limit[{j}]"),
+                        reason: format!(
+                            "{} N·m: each joint's limit |τ| ≤ value must be finite and > 0",
+                            max[j]
+                        ),
+                    });
+                }
+                max
+            }
             (None, Some(l)) if l.effort.iter().any(|e| e.is_finite()) => l.effort.into(),
             _ => return Ok(None),
         };

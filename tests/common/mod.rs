@@ -78,3 +78,19 @@ pub fn arm_setup(n: usize) -> (TwoLinkArm, Pd<2>, Reference<2>) {
     )
 }
 pub mod step;
+
+/// `../shared/data` beside the repository, where the team's reference data lives: `Some` when
+/// it is there, else `None` after printing a line saying which comparison `what` is skipped (a
+/// user's clone has no `../shared`; `cargo test --release` must pass on the repository alone).
+pub fn shared_data(what: &str) -> Option<std::path::PathBuf> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
+    if dir.join("robots").is_dir() {
+        Some(dir)
+    } else {
+        println!(
+            "skipped: {what} (no {} beside the repository)",
+            dir.display()
+        );
+        None
+    }
+}

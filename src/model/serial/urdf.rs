@@ -369,6 +369,15 @@ pub(crate) fn build<const NQ: usize>(
             ));
         }
     }
+    let mut joint_names = HashMap::new();
+    for j in &robot.joints {
+        if joint_names.insert(j.name.as_str(), ()).is_some() {
+            return Err(err(
+                format!("joint `{}`", j.name),
+                UrdfProblem::Duplicate { what: "joint name" },
+            ));
+        }
+    }
     // The joint whose child each link is, and the joints hanging from each link.
     let mut parent_joint: HashMap<&str, usize> = HashMap::new();
     let mut children: HashMap<&str, Vec<usize>> = HashMap::new();
@@ -394,6 +403,24 @@ pub(crate) fn build<const NQ: usize>(
             ));
         }
         children.entry(j.parent.link.as_str()).or_default().push(k);
+    }
+    // A URDF is a tree: from every link, the parents lead to a link without one. A loop
+    // (through the root or anywhere else) never ends.
+    for l in &robot.links {
+        let mut link = l.name.as_str();
+        let mut steps = 0;
+        while let Some(&k) = parent_joint.get(link) {
+            link = robot.joints[k].parent.link.as_str();
+            steps += 1;
+            if steps > robot.joints.len() {
+                return Err(err(
+                    format!("link `{}`", l.name),
+                    UrdfProblem::Duplicate {
+                        what: "kinematic loop (its parent joints lead back to it: a URDF is a tree)",
+                    },
+                ));
+            }
+        }
     }
     let known = || {
         let mut names: Vec<&str> = robot.links.iter().map(|l| l.name.as_str()).collect();

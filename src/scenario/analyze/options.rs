@@ -255,7 +255,10 @@ pub(super) fn resolve_box(
         return Ok(None);
     };
     let bx = bx.samples(samples);
-    let points = bx.points(options.settings_for(s).get_seed())?.len();
+    // Counted, not made: a scenario is checked (by `qilc run` and `qilc step --init` too)
+    // without allocating the sweep, which must fit in the memory budget all the same.
+    let points = bx.point_count()?;
+    crate::memory::check(crate::analysis::BOX_MEMORY, bx.memory_needed()?)?;
     let summary = BoxSummary {
         percent,
         lo: bx.lo().to_vec(),
