@@ -869,3 +869,39 @@ qd_columns = ["vel_a", "vel_b"]
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+
+    /// Any one glitch sample past the jump bound, at any sample and joint and of any size, is
+    /// refused naming that sample (1-based) and joint; the smooth motion around it never is.
+    #[test]
+    fn any_single_glitch_is_named_with_its_sample_and_joint(
+        at in 1usize..100,
+        joint in 0usize..3,
+        excess in 1.001f64..1e6,
+        down in proptest::bool::ANY,
+    ) {
+        // Three joints, 2 rad/s, dt = 10 ms: a jump bound of 10 · 2 · 0.01 = 0.2 rad.
+        let names = vec!["a".to_string(), "b".into(), "c".into()];
+        let inf = [f64::INFINITY; 3];
+        let p = Plausibility::new(names, &inf.map(|v| -v), &inf, &[2.0; 3], 1.0, 0.01);
+        let smooth: Vec<Vec<f64>> = (0..100)
+            .map(|t| {
+                let q: Vec<f64> = (0..3).map(|j| 0.5 * (0.1 * t as f64 + j as f64).sin()).collect();
+                let qd: Vec<f64> = (0..3).map(|j| 5.0 * (0.1 * t as f64 + j as f64).cos()).collect();
+                [q, qd].concat()
+            })
+            .collect();
+        proptest::prop_assert!(check_plausible(&smooth, &p).is_ok());
+        let mut glitch = smooth.clone();
+        let sign = if down { -1.0 } else { 1.0 };
+        glitch[at][joint] = smooth[at - 1][joint] + sign * 0.2 * excess;
+        match check_plausible(&glitch, &p) {
+            Err(Error::ImplausibleMeasurement { sample, joint: j, .. }) => {
+                proptest::prop_assert_eq!((sample, j), (at + 1, joint + 1));
+            }
+            other => proptest::prop_assert!(false, "{:?}", other),
+        }
+    }
+}

@@ -13,10 +13,11 @@
 //!
 //! One file per class: [`robot`] (`Robot`), [`servo`] (`Servo`), [`reference`]
 //! (`Reference`), [`scenario`] (`Scenario`), [`plant`] (`Plant`), [`stepper`] (`Stepper`);
-//! the functions `linearize`, `simulate`, `step_map` in [`step_map`].
+//! the functions `linearize`, `simulate`, `step_map` in [`step_map`]; `read_log` in [`logs`].
 
 mod arrays;
 mod errors;
+mod logs;
 mod model;
 mod plant;
 mod reference;
@@ -46,5 +47,6 @@ fn qilc_python(m: &Bound<'_, PyModule>) -> PyResult<()> {
     scenario::register(m)?;
     plant::register(m)?;
     stepper::register(m)?;
+    logs::register(m)?;
     Ok(())
 }

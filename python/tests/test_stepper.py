@@ -133,10 +133,12 @@ def test_refusals(tmp_path):
     # The state belongs to another run, another scenario, another grid.
     with pytest.raises(qilc.InputError, match="belongs to run `improved`, not `original`"):
         qilc.Stepper(conv, "original", state).step(u0, y0)
-    other = qilc.Scenario.from_toml(conv.to_toml().replace("seed = 0", "seed = 1"))
-    with pytest.raises(qilc.InputError, match="fingerprint") as e:
+    # Other servo gains change what the run learns with: refused, naming the section (another
+    # plant seed does not, tests/reliability.rs).
+    other = qilc.Scenario.from_toml(conv.to_toml().replace("kp = [50.0, 50.0]", "kp = [60.0, 50.0]"))
+    with pytest.raises(qilc.InputError, match=r"the scenario changed .* learns with: servo") as e:
         qilc.Stepper(other, "improved", state).step(u0, y0)
-    assert str(e.value).startswith(str(state))
+    assert str(e.value).startswith(str(state)) and e.value.kind == "ScenarioChanged"
     # A corrupt state, a missing one.
     bad = tmp_path / "bad.toml"
     bad.write_text("scenario = 'convergence'\ntrial = 'x'\n")
@@ -219,3 +221,48 @@ def test_a_locked_state_is_refused(tmp_path):
     assert stepper.trial == 0
     stepper.step(u0, y0)
     assert stepper.trial == 1
+
+
+def test_a_glitch_sample_is_refused_unless_accepted(tmp_path):
+    """One sample of one joint at 764 rad (a sensor glitch): refused naming the sample and
+    joint, learned from with accept_implausible=True."""
+    scenario = qilc.Scenario.preset("convergence")
+    state = tmp_path / "state.toml"
+    stepper = qilc.Stepper(scenario, "improved", state)
+    u0 = stepper.first_input()
+    y0 = scenario.simulated_plant().run_trial(u0)["measured"]
+    glitch = y0.copy()
+    glitch[56, 1] = 764.0
+    before = state.read_text()
+    with pytest.raises(qilc.InputError, match=r"^.*sample 57 \(t = 0\.57.*joint 2 `joint2`: q jumps by") as e:
+        stepper.step(u0, glitch)
+    assert e.value.kind == "ImplausibleMeasurement"
+    assert state.read_text() == before
+    stepper.step(u0, glitch, accept_implausible=True)
+    assert stepper.trial == 1
+
+
+def test_read_log_gives_the_grid_measurements(tmp_path):
+    """A whitespace-separated log in ms with its own column names, on the grid, read through the
+    scenario's [measurement]: the same y(1..N) as the simulated plant's, to round-off."""
+    base = qilc.Scenario.preset("convergence")
+    toml = base.to_toml() + (
+        '\n[measurement]\ntime_column = "stamp_ms"\ntime_unit = "ms"\n'
+        'q_columns = ["pos_a", "pos_b"]\nqd_columns = ["vel_a", "vel_b"]\n'
+    )
+    scenario = qilc.Scenario.from_toml(toml)
+    stepper = qilc.Stepper(scenario, "improved", tmp_path / "state.toml")
+    u0 = stepper.first_input()
+    y0 = scenario.simulated_plant().run_trial(u0)["measured"]
+    rows = np.vstack([y0[:1], y0])  # the state at t = 0 (its value is not learned from)
+    lines = ["stamp_ms pos_a pos_b vel_a vel_b"]
+    lines += [f"{5000 + 10 * k}.000 " + " ".join(repr(float(v)) for v in r) for k, r in enumerate(rows)]
+    log = tmp_path / "trial0.log"
+    log.write_text("\n".join(lines) + "\n")
+    y = qilc.read_log(log, scenario)
+    assert y.shape == y0.shape
+    np.testing.assert_allclose(y, y0, rtol=0, atol=1e-12)
+    # Cut inside its last number: refused, naming the file and line.
+    log.write_text("\n".join(lines)[:-3])
+    with pytest.raises(qilc.InputError, match="trial0.log"):
+        qilc.read_log(log, scenario)

@@ -33,6 +33,7 @@ from ._qilc import (
     _bench_step,
     _panic_for_tests,
     linearize,
+    read_log,
     simulate,
     step_map,
 )
@@ -64,6 +65,7 @@ __all__ = [
     "Stepper",
     "__version__",
     "linearize",
+    "read_log",
     "simulate",
     "step_map",
 ]

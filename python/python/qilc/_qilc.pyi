@@ -408,11 +408,19 @@ class Stepper:
     def __init__(self, scenario: Scenario, run: Optional[str], state_path: StrPath) -> None: ...
     def first_input(self) -> F64:
         """Write a fresh state (refuses if the file exists); trial 0's u (N, nq)."""
-    def step(self, u: ArrayLike, y: ArrayLike, input_applied: bool = False) -> F64:
+    def step(
+        self,
+        u: ArrayLike,
+        y: ArrayLike,
+        input_applied: bool = False,
+        accept_implausible: bool = False,
+    ) -> F64:
         """Learn from u (N, nq) and y = [q, q̇](1..N) (N, nx); write the state; the next
         u (N, nq). u must be the input the last step returned (InputError kind
         "InputMismatch" otherwise) unless input_applied=True; a state locked by another
-        running step raises InputError kind "StateLocked"."""
+        running step raises InputError kind "StateLocked"; measurements no robot produces
+        (outside the URDF limits by 10 % of the range, jumps past 10× the velocity limit)
+        raise InputError kind "ImplausibleMeasurement" unless accept_implausible=True."""
     @property
     def state(self) -> Optional[LearningState]: ...
     @property
@@ -423,3 +431,9 @@ class Stepper:
     def nq(self) -> int: ...
     @property
     def samples(self) -> int: ...
+
+# Logs ----------------------------------------------------------------------------------------
+
+def read_log(path: Union[str, PathLike], scenario: Scenario, topic: Optional[str] = None) -> F64:
+    """A trial's log (a timestamped table read with the scenario's [measurement], or a ROS 2
+    bag's JointState messages on `topic`) resampled onto the grid: y(1..N), (N, nx)."""
