@@ -636,6 +636,22 @@ fn one_sample_trials_do_not_diverge_by_round_off() {
 }
 
 #[test]
+fn zero_learning_trials_print_numbers_not_nan() {
+    let dir = tmp("zero");
+    let mut sc = Scenario::preset("convergence").unwrap();
+    sc.grid.samples = 50;
+    sc.learning.trials = 0;
+    let file = dir.join("s.toml");
+    std::fs::write(&file, sc.to_toml()).unwrap();
+    let stdout = ok(&qilc(&["--quiet", "run", s(&file), "--out", s(&dir)]));
+    assert!(
+        stdout.contains("(100.00 %)") && !stdout.contains("NaN"),
+        "{stdout}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn tables_without_a_header_say_so() {
     let e = qilc::table::read_columns("r.csv", "0,1,2\n0.01,1,2\n", &["q1", "q2"], true)
         .unwrap_err()
@@ -736,6 +752,9 @@ fn out_problems_are_found_before_any_trial_and_stale_files_are_removed() {
     );
     assert!(!here.join("input_original.csv").exists());
     assert!(here.join("input_improved.csv").exists() && here.join("notes.txt").exists());
+    // The convergence prediction it computed is written (the scenario's own report.md).
+    let report = std::fs::read_to_string(here.join("report.md")).unwrap();
+    assert!(report.contains("predicts"), "{report}");
     let manifest = std::fs::read_to_string(here.join("manifest.txt")).unwrap();
     assert!(
         manifest.contains("input_improved.csv\n") && !manifest.contains("input_original"),
