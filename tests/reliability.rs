@@ -924,3 +924,107 @@ proptest::proptest! {
         }
     }
 }
+
+/// `qilc step --measured BAG/ --topic /joint_states`: a rosbag2 directory (written by the
+/// `rosbags` package, tests/fixtures/logs) of a three-joint arm plus a gripper, read by joint
+/// name; the gripper is listed as ignored. Without a topic the bag is refused, saying how.
+#[test]
+fn step_reads_a_ros2_bag_with_the_topic_given_on_the_command_line() {
+    let dir = tmp("bag");
+    let two = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/robots/two_link.urdf"))
+        .unwrap();
+    let three = two.replace(
+        "</robot>",
+        r#"  <link name="link3">
+    <inertial>
+      <origin xyz="0.5 0 0" rpy="0 0 0"/>
+      <mass value="1"/>
+      <inertia ixx="0.0001" ixy="0" ixz="0" iyy="0.08333333333333333" iyz="0" izz="0.08333333333333333"/>
+    </inertial>
+  </link>
+  <joint name="joint3" type="continuous">
+    <parent link="link2"/>
+    <child link="link3"/>
+    <origin xyz="1 0 0" rpy="0 0 0"/>
+    <axis xyz="0 0 1"/>
+  </joint>
+</robot>"#,
+    );
+    std::fs::write(dir.join("three.urdf"), three).unwrap();
+    let scenario = r#"name = "three"
+[robot]
+urdf = "three.urdf"
+root = "world"
+tip = "link3"
+parameters = "payload"
+[robot.payload]
+mass = 0.5
+com = [0.1, 0.0, 0.0]
+[nominal.payload]
+mass = 0.4
+com = [0.1, 0.0, 0.0]
+[grid]
+dt = 0.01
+samples = 100
+[reference]
+kind = "cosine_swing"
+amplitude = [0.5, 0.3, 0.8]
+[servo]
+kp = [50.0, 50.0, 20.0]
+kd = [10.0, 10.0, 4.0]
+[plant]
+seed = 0
+[learning]
+trials = 2
+first_input = "gravity_compensation"
+linearize_along = "measured"
+[[run]]
+name = "improved"
+law = "improved"
+q = [1000.0, 1000.0, 1000.0]
+w = [200.0, 200.0, 200.0]
+r = [1.0, 1.0, 1.0]
+solver = "riccati"
+[run.schedule]
+kind = "constant"
+"#;
+    let file = dir.join("three.toml");
+    std::fs::write(&file, scenario).unwrap();
+    let (state, u0) = (dir.join("state.toml"), dir.join("u0.csv"));
+    ok(&qilc(&[
+        "step",
+        "--init",
+        "--scenario",
+        s(&file),
+        "--state",
+        s(&state),
+        "--output",
+        s(&u0),
+    ]));
+    let bag = PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/logs/bag_header"
+    ));
+    let u1 = dir.join("u1.csv");
+    let out = qilc(&step_args(s(&file), s(&state), s(&u0), s(&bag), s(&u1)));
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("needs the topic") && stderr(&out).contains("--topic"),
+        "{}",
+        stderr(&out)
+    );
+    let mut args = step_args(s(&file), s(&state), s(&u0), s(&bag), s(&u1));
+    args.extend(["--topic", "/joint_states"]);
+    let stdout = ok(&qilc(&args));
+    assert!(
+        stdout.contains("201 log samples") && stdout.contains("velocities logged"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("ignored joints not in the chain: gripper_finger"),
+        "{stdout}"
+    );
+    let st = LearningState::from_toml(&std::fs::read_to_string(&state).unwrap()).unwrap();
+    assert_eq!(st.trial, 1);
+    let _ = std::fs::remove_dir_all(&dir);
+}
