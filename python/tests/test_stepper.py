@@ -105,9 +105,10 @@ def test_state_file_is_the_cli_s(tmp_path):
     u2_cli = np.array([[float(v) for v in r[1:]] for r in rows[1:]])
     assert np.array_equal(u2, u2_cli)
     # The same state, but for where the emitted input was written (the CLI records its
-    # --output file; the Python Stepper returns the input and writes no file).
+    # --output file; the Python Stepper returns the input and writes no file) and so the
+    # digest of the state's contents.
     def without_input_file(text):
-        return [line for line in text.splitlines() if not line.startswith("input_file")]
+        return [line for line in text.splitlines() if not line.startswith(("input_file", "digest"))]
 
     assert without_input_file(state.read_text()) == without_input_file(state_cli.read_text())
     assert n == len(u2)
