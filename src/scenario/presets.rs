@@ -124,6 +124,7 @@ fn paper_setting(name: &str, description: &str, runs: Vec<RunSpec>) -> Scenario 
         analysis: None,
         task: None,
         base_dir: None,
+        measurement: None,
         robot_cache: Default::default(),
     }
 }
@@ -382,6 +383,7 @@ fn panda_payload() -> Scenario {
         analysis: None,
         task: None,
         base_dir: None,
+        measurement: None,
         robot_cache: Default::default(),
     }
 }
@@ -442,6 +444,7 @@ fn ur5_swing() -> Scenario {
         analysis: None,
         task: None,
         base_dir: None,
+        measurement: None,
         robot_cache: Default::default(),
     }
 }
@@ -543,6 +546,7 @@ fn panda_pick_place() -> Scenario {
             frame: "panda_hand_tcp".into(),
         }),
         base_dir: None,
+        measurement: None,
         robot_cache: Default::default(),
     }
 }
