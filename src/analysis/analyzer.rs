@@ -180,7 +180,15 @@ impl<'a, const NQ: usize, const NX: usize> Analyzer<'a, NQ, NX> {
                     .regularization(*regularization)
                     .weights(nominal)?;
                 let qbar = SampleScale::Constant(weights.stage::<NX>());
-                Self::norm_optimal(nominal, Some(Law::Original), weights, qbar, *gain, filter, settings)
+                Self::norm_optimal(
+                    nominal,
+                    Some(Law::Original),
+                    weights,
+                    qbar,
+                    *gain,
+                    filter,
+                    settings,
+                )
             }
             LinearMap::Operator(op) => {
                 settings.validate()?;
@@ -430,16 +438,25 @@ impl<'a, const NQ: usize, const NX: usize> Analyzer<'a, NQ, NX> {
         dense::input_map(t.nominal, &t.weighted, t.full.as_ref())
     }
 
+    /// The eigenvalues of a dense input map: from its diagonal blocks when it is block lower
+    /// triangular (a causal law with lead ≤ 1; see [`dense::block_triangular_eigenvalues`]),
+    /// else by Schur.
+    fn dense_eigenvalues(&self, m: DMatrix<f64>, what: &'static str) -> Result<Vec<Complex<f64>>> {
+        let eps = self.settings.dense_tolerance;
+        if !self.op.sees_only_weighted()
+            && let Some(v) = dense::block_triangular_eigenvalues(&m, NQ, eps, what)?
+        {
+            return Ok(v);
+        }
+        dense::eigenvalues(m, eps, what)
+    }
+
     /// `ρ(I − L V_true)` (paper eq. 40) and the dominant eigenvalue.
     pub fn spectral_radius(&self, truth: &Linearization<NQ, NX>) -> Result<Estimate> {
         self.check_truth(truth)?;
         const WHAT: &str = "spectral radius of the input map I − L V";
         if let Some(t) = self.dense_true(truth)? {
-            let values = dense::eigenvalues(
-                Self::dense_input_map(&t),
-                self.settings.dense_tolerance,
-                WHAT,
-            )?;
+            let values = self.dense_eigenvalues(Self::dense_input_map(&t), WHAT)?;
             let top = values
                 .into_iter()
                 .max_by(|a, b| a.norm().total_cmp(&b.norm()))
@@ -463,8 +480,8 @@ impl<'a, const NQ: usize, const NX: usize> Analyzer<'a, NQ, NX> {
         const WHAT: &str = "monotone norm of the error map I − V L";
         if let Some(t) = self.dense_true(truth)? {
             // The norm-optimal map without a filter by the short formula; any other by R E R⁻¹.
-            let general = (t.full.is_some() || t.nominal.filter.is_some())
-                .then(|| Self::dense_input_map(&t));
+            let general =
+                (t.full.is_some() || t.nominal.filter.is_some()).then(|| Self::dense_input_map(&t));
             let m = dense::restricted_error_map(t.nominal, &t.weighted, NQ, general)?;
             let s = dense::largest_singular_value(m, self.settings.dense_tolerance, WHAT)?;
             return Ok(Estimate::dense(s, Complex::new(s * s, 0.0)));
@@ -566,7 +583,9 @@ impl<'a, const NQ: usize, const NX: usize> Analyzer<'a, NQ, NX> {
             let lifted = self.nominal.lifted()?;
             let sg = dense::largest_singular_value(lifted.g, tol, "σ_max(G)")?;
             let sh = dense::largest_singular_value(lifted.h, tol, "σ_max(H)")?;
-            let p = d.p.clone().expect("the norm-optimal map's dense form has P");
+            let p =
+                d.p.clone()
+                    .expect("the norm-optimal map's dense form has P");
             let sp = dense::smallest_symmetric_eigenvalue(p, tol, "σ_min(P)")?;
             let mut l = d.l.clone();
             for (j, mut col) in l.column_iter_mut().enumerate() {
@@ -736,7 +755,10 @@ pub(super) struct DenseTruth<'d> {
 }
 
 /// The method for `n` samples: dense while `N·NQ` is within the dense limit (under `Auto`).
-fn resolve_method<const NQ: usize, const NX: usize>(n: usize, settings: &Settings) -> Result<Method> {
+fn resolve_method<const NQ: usize, const NX: usize>(
+    n: usize,
+    settings: &Settings,
+) -> Result<Method> {
     let size = n * NQ;
     Ok(match settings.method {
         Method::Auto if size <= settings.dense_limit => Method::Dense,
@@ -755,7 +777,10 @@ fn resolve_method<const NQ: usize, const NX: usize>(n: usize, settings: &Setting
 }
 
 /// The Q-filter's matrix on `n` stacked input samples (by filtering unit vectors).
-fn dense_filter<const NQ: usize>(filter: Option<&ZeroPhaseFilter>, n: usize) -> Option<DMatrix<f64>> {
+fn dense_filter<const NQ: usize>(
+    filter: Option<&ZeroPhaseFilter>,
+    n: usize,
+) -> Option<DMatrix<f64>> {
     filter.map(|f| {
         dense::matrix_of(n * NQ, n * NQ, |u| {
             flatten(&f.filter_samples::<NQ>(&unflatten::<NQ>(u)))
@@ -774,11 +799,7 @@ impl<const NQ: usize, const NX: usize> Analyzer<'_, NQ, NX> {
         self.check_truth(truth)?;
         const WHAT: &str = "eigenvalues of the input map I − L V";
         match self.dense_true(truth)? {
-            Some(t) => dense::eigenvalues(
-                Self::dense_input_map(&t),
-                self.settings.dense_tolerance,
-                WHAT,
-            ),
+            Some(t) => self.dense_eigenvalues(Self::dense_input_map(&t), WHAT),
             None => Ok(vec![self.spectral_radius(truth)?.eigenvalue]),
         }
     }

@@ -43,7 +43,11 @@ pub(crate) fn full_v<const NQ: usize, const NX: usize>(
 }
 
 /// The matrix of a linear map on `n` stacked numbers, by applying it to each unit vector.
-pub(crate) fn matrix_of(n: usize, m: usize, f: impl Fn(&DVector<f64>) -> DVector<f64>) -> DMatrix<f64> {
+pub(crate) fn matrix_of(
+    n: usize,
+    m: usize,
+    f: impl Fn(&DVector<f64>) -> DVector<f64>,
+) -> DMatrix<f64> {
     let mut out = DMatrix::zeros(m, n);
     let mut unit = DVector::zeros(n);
     for j in 0..n {
@@ -164,6 +168,37 @@ pub(crate) fn eigenvalues(
         }
     }
     Err(not_converged(what, eps))
+}
+
+/// The eigenvalues of a block lower-triangular matrix (blocks `nq × nq`, every entry above
+/// the block diagonal exactly zero): those of its diagonal blocks; `None` if it is not of that
+/// form. The input map of a causal law with lead ≤ 1 (PD-type) is such a matrix, and far from
+/// normal: Schur on the whole matrix would scatter its clustered eigenvalues by round-off
+/// (a perturbation `ε` moves the eigenvalues of an `N`-fold cluster by up to `ε^{1/N}`), while
+/// the diagonal blocks give them exactly.
+pub(crate) fn block_triangular_eigenvalues(
+    m: &DMatrix<f64>,
+    nq: usize,
+    eps: f64,
+    what: &'static str,
+) -> Result<Option<Vec<Complex<f64>>>> {
+    let n = m.nrows();
+    if nq == 0 || !n.is_multiple_of(nq) || m.ncols() != n {
+        return Ok(None);
+    }
+    for c in 0..n {
+        for r in 0..(c / nq) * nq {
+            if m[(r, c)] != 0.0 {
+                return Ok(None);
+            }
+        }
+    }
+    let mut out = Vec::with_capacity(n);
+    for b in 0..n / nq {
+        let block = m.view((b * nq, b * nq), (nq, nq)).into_owned();
+        out.extend(eigenvalues(block, eps, what)?);
+    }
+    Ok(Some(out))
 }
 
 /// The largest singular value (0 for an empty matrix).

@@ -57,7 +57,9 @@ impl<const NX: usize> SampleScale<NX> {
     pub(crate) fn map(&self, f: impl Fn(f64) -> f64 + Copy) -> Self {
         match self {
             SampleScale::Constant(s) => SampleScale::Constant(s.map(f)),
-            SampleScale::PerSample(v) => SampleScale::PerSample(v.iter().map(|s| s.map(f)).collect()),
+            SampleScale::PerSample(v) => {
+                SampleScale::PerSample(v.iter().map(|s| s.map(f)).collect())
+            }
         }
     }
 }
@@ -247,13 +249,21 @@ impl<'a, const NQ: usize, const NX: usize> LearningOperator<'a, NQ, NX> {
         let out = self
             .factor
             .solve(self.lin, &self.factor.solve_adjoint(self.lin, &g));
-        if self.gain == 1.0 { out } else { out * self.gain }
+        if self.gain == 1.0 {
+            out
+        } else {
+            out * self.gain
+        }
     }
 
     /// `L̃ᵀ u = γ Ṽ P⁻¹ u` (`P⁻¹` is symmetric).
     pub fn adjoint_z(&self, u: &DVector<f64>) -> DVector<f64> {
         let out = sensitivity(self.lin, &self.p_inverse(u), &self.sqrt_q);
-        if self.gain == 1.0 { out } else { out * self.gain }
+        if self.gain == 1.0 {
+            out
+        } else {
+            out * self.gain
+        }
     }
 
     /// `P⁻¹ u = F⁻¹ F⁻ᵀ u`.

@@ -16,10 +16,10 @@ use std::sync::Arc;
 
 use nalgebra::SVector;
 
+use super::Weights;
 use super::law::{
     AnalysedMap, LawUpdate, LearningLaw, LinearMap, LinearOperator, Needs, Phase, TrialInput,
 };
-use super::Weights;
 use crate::error::{Error, Result};
 use crate::linearize::Linearization;
 

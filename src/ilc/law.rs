@@ -211,8 +211,7 @@ pub trait LinearOperator<const NQ: usize, const NX: usize>: Send + Sync + std::f
     fn norm(&self) -> SVector<f64, NX>;
 
     /// `L e` along the nominal linearization `lin`, for the error `e(1..N)`.
-    fn apply(&self, lin: &Linearization<NQ, NX>, e: &[SVector<f64, NX>])
-    -> Vec<SVector<f64, NQ>>;
+    fn apply(&self, lin: &Linearization<NQ, NX>, e: &[SVector<f64, NX>]) -> Vec<SVector<f64, NQ>>;
 
     /// The adjoint `Lᵀ Δu` along `lin` (`⟨L e, Δu⟩ = ⟨e, Lᵀ Δu⟩`).
     fn adjoint(

@@ -40,15 +40,15 @@ mod windows;
 pub use clipped::Clipped;
 pub use constraints::{Constraints, Interval, RateLimit};
 pub use dense::Dense;
-pub use ipm::{Ipm, IpmReport, IpmSettings, IpmSolution, IpmStatus};
 pub use gradient::{Gradient, StepSize};
 pub use inversion::{DEFAULT_INVERSION_REGULARIZATION, Inversion};
+pub use ipm::{Ipm, IpmReport, IpmSettings, IpmSolution, IpmStatus};
 pub use law::{
     AnalysedMap, LawUpdate, LearningLaw, LinearMap, LinearOperator, Needs, Phase, TrialInput,
 };
 pub use pd_type::PdType;
-pub use q_filter::{MAX_FILTER_ORDER, QFiltered, ZeroPhaseFilter};
 pub use problem::{StepProblem, StepSolver, StepStatus, TrialContext, Weights};
+pub use q_filter::{MAX_FILTER_ORDER, QFiltered, ZeroPhaseFilter};
 pub use qilc::{Law, QIlc};
 pub use qp::{
     ClarabelQp, CondensedForm, CondensedQp, Qp, QpData, QpForm, QpReport, QpSettings, QpSolution,

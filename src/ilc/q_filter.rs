@@ -200,7 +200,10 @@ impl ZeroPhaseFilter {
         self.sections
             .iter()
             .map(|s| {
-                let (nr, ni) = (s.b[0] + s.b[1] * c1 + s.b[2] * c2, s.b[1] * s1 + s.b[2] * s2);
+                let (nr, ni) = (
+                    s.b[0] + s.b[1] * c1 + s.b[2] * c2,
+                    s.b[1] * s1 + s.b[2] * s2,
+                );
                 let (dr, di) = (1.0 + s.a[0] * c1 + s.a[1] * c2, s.a[0] * s1 + s.a[1] * s2);
                 ((nr * nr + ni * ni) / (dr * dr + di * di)).sqrt()
             })

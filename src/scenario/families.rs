@@ -9,7 +9,9 @@ use serde::{Deserialize, Serialize};
 use super::law::invalid;
 use super::robot::per_joint;
 use crate::error::{Error, Result};
-use crate::ilc::{Gradient, Inversion, PdType, StepSize, TimeWindows, Weights, Window, ZeroPhaseFilter};
+use crate::ilc::{
+    Gradient, Inversion, PdType, StepSize, TimeWindows, Weights, Window, ZeroPhaseFilter,
+};
 
 /// PD-type (Arimoto) ILC, `law = "pd_type"`: `Δu(t) = Γp e_q(t + l) + Γd e_q̇(t + l)`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -108,7 +110,11 @@ fn check_pd<const NQ: usize>(law: &PdType<NQ>) -> Result<()> {
         for (name, v) in [("kp", law.kp()[j]), ("kd", law.kd()[j])] {
             if !v.is_finite() {
                 return Err(Error::InvalidWeight {
-                    name: if name == "kp" { "PD-type Γp" } else { "PD-type Γd" },
+                    name: if name == "kp" {
+                        "PD-type Γp"
+                    } else {
+                        "PD-type Γd"
+                    },
                     joint: j,
                     value: v,
                     reason: "must be finite",
@@ -219,7 +225,10 @@ pub(crate) fn windows<const NQ: usize>(
         if w.from > w.to {
             return Err(Error::ScenarioInvalid {
                 field: f("to"),
-                reason: format!("the window ends ({} s) before it starts ({} s)", w.to, w.from),
+                reason: format!(
+                    "the window ends ({} s) before it starts ({} s)",
+                    w.to, w.from
+                ),
             });
         }
         // Output samples are t = 1..N at t·dt; an instant takes the nearest.

@@ -429,7 +429,9 @@ impl RunSpec {
                     per_joint::<NQ>(&field("w"), &self.w)?,
                     [1.0; NQ],
                 );
-                weights.validate().map_err(invalid(format!("run[{index}]")))?;
+                weights
+                    .validate()
+                    .map_err(invalid(format!("run[{index}]")))?;
                 if !self.r.is_empty() {
                     weights.r = SVector::from(per_joint::<NQ>(&field("r"), &self.r)?);
                 }

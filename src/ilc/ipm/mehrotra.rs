@@ -76,10 +76,9 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
         };
         let rmax = max_abs(&p.r).max(f64::MIN_POSITIVE);
         let mut eps = set.regularization;
-        self.qe_norm =
-            p.e.iter()
-                .enumerate()
-                .fold(0.0f64, |m, (t, e)| m.max(max_abs(&e.component_mul(&p.q(t + 1)))));
+        self.qe_norm = p.e.iter().enumerate().fold(0.0f64, |m, (t, e)| {
+            m.max(max_abs(&e.component_mul(&p.q(t + 1))))
+        });
 
         let mut report = IpmReport {
             status: IpmStatus::NumericalError,
