@@ -217,7 +217,7 @@ impl<'a, const NQ: usize, const NX: usize> Analyzer<'a, NQ, NX> {
                 let dense = if method == Method::Dense {
                     let l_full = dense::matrix_of(n * NX, n * NQ, |e| op.apply_e(e));
                     let mut d = DenseNominal::general(n, op.sqrt_q(), l_full);
-                    d.filter = dense_filter::<NQ>(filter.as_ref(), n);
+                    d.filter = dense::filter_matrix::<NQ>(filter.as_ref(), n);
                     Some(d)
                 } else {
                     None
@@ -261,7 +261,7 @@ impl<'a, const NQ: usize, const NX: usize> Analyzer<'a, NQ, NX> {
         let factor = Factor::new(nominal, &qbar, &weights.r, "Riccati R + BᵀPB")?;
         let dense = if method == Method::Dense {
             let mut d = DenseNominal::new(nominal, &sqrt_q, &weights.r, gain)?;
-            d.filter = dense_filter::<NQ>(filter.as_ref(), nominal.len());
+            d.filter = dense::filter_matrix::<NQ>(filter.as_ref(), nominal.len());
             Some(d)
         } else {
             None
@@ -438,25 +438,18 @@ impl<'a, const NQ: usize, const NX: usize> Analyzer<'a, NQ, NX> {
         dense::input_map(t.nominal, &t.weighted, t.full.as_ref())
     }
 
-    /// The eigenvalues of a dense input map: from its diagonal blocks when it is block lower
-    /// triangular (a causal law with lead ≤ 1; see [`dense::block_triangular_eigenvalues`]),
-    /// else by Schur.
-    fn dense_eigenvalues(&self, m: DMatrix<f64>, what: &'static str) -> Result<Vec<Complex<f64>>> {
-        let eps = self.settings.dense_tolerance;
-        if !self.op.sees_only_weighted()
-            && let Some(v) = dense::block_triangular_eigenvalues(&m, NQ, eps, what)?
-        {
-            return Ok(v);
-        }
-        dense::eigenvalues(m, eps, what)
-    }
-
     /// `ρ(I − L V_true)` (paper eq. 40) and the dominant eigenvalue.
     pub fn spectral_radius(&self, truth: &Linearization<NQ, NX>) -> Result<Estimate> {
         self.check_truth(truth)?;
         const WHAT: &str = "spectral radius of the input map I − L V";
         if let Some(t) = self.dense_true(truth)? {
-            let values = self.dense_eigenvalues(Self::dense_input_map(&t), WHAT)?;
+            let values = dense::input_map_eigenvalues(
+                Self::dense_input_map(&t),
+                NQ,
+                !self.op.sees_only_weighted(),
+                self.settings.dense_tolerance,
+                WHAT,
+            )?;
             let top = values
                 .into_iter()
                 .max_by(|a, b| a.norm().total_cmp(&b.norm()))
@@ -776,18 +769,6 @@ fn resolve_method<const NQ: usize, const NX: usize>(
     })
 }
 
-/// The Q-filter's matrix on `n` stacked input samples (by filtering unit vectors).
-fn dense_filter<const NQ: usize>(
-    filter: Option<&ZeroPhaseFilter>,
-    n: usize,
-) -> Option<DMatrix<f64>> {
-    filter.map(|f| {
-        dense::matrix_of(n * NQ, n * NQ, |u| {
-            flatten(&f.filter_samples::<NQ>(&unflatten::<NQ>(u)))
-        })
-    })
-}
-
 impl<const NQ: usize, const NX: usize> Analyzer<'_, NQ, NX> {
     /// The eigenvalues of the input map `I − L V_true` (paper eq. 40), for plotting the
     /// spectrum against the unit circle: all `N·NQ` of them on the dense path; on the
@@ -799,7 +780,13 @@ impl<const NQ: usize, const NX: usize> Analyzer<'_, NQ, NX> {
         self.check_truth(truth)?;
         const WHAT: &str = "eigenvalues of the input map I − L V";
         match self.dense_true(truth)? {
-            Some(t) => self.dense_eigenvalues(Self::dense_input_map(&t), WHAT),
+            Some(t) => dense::input_map_eigenvalues(
+                Self::dense_input_map(&t),
+                NQ,
+                !self.op.sees_only_weighted(),
+                self.settings.dense_tolerance,
+                WHAT,
+            ),
             None => Ok(vec![self.spectral_radius(truth)?.eigenvalue]),
         }
     }

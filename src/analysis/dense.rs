@@ -170,6 +170,22 @@ pub(crate) fn eigenvalues(
     Err(not_converged(what, eps))
 }
 
+/// The eigenvalues of a dense input map: from its diagonal blocks when `causal` allows and it
+/// is block lower triangular (a causal law with lead ≤ 1; see
+/// [`block_triangular_eigenvalues`]), else by Schur.
+pub(crate) fn input_map_eigenvalues(
+    m: DMatrix<f64>,
+    nq: usize,
+    causal: bool,
+    eps: f64,
+    what: &'static str,
+) -> Result<Vec<Complex<f64>>> {
+    if causal && let Some(v) = block_triangular_eigenvalues(&m, nq, eps, what)? {
+        return Ok(v);
+    }
+    eigenvalues(m, eps, what)
+}
+
 /// The eigenvalues of a block lower-triangular matrix (blocks `nq × nq`, every entry above
 /// the block diagonal exactly zero): those of its diagonal blocks; `None` if it is not of that
 /// form. The input map of a causal law with lead ≤ 1 (PD-type) is such a matrix, and far from
@@ -292,4 +308,16 @@ pub(crate) fn restricted_error_map(
             Ok(y.transpose())
         }
     }
+}
+
+/// The Q-filter's matrix on `n` stacked input samples (by filtering unit vectors).
+pub(crate) fn filter_matrix<const NQ: usize>(
+    filter: Option<&crate::ilc::ZeroPhaseFilter>,
+    n: usize,
+) -> Option<DMatrix<f64>> {
+    filter.map(|f| {
+        matrix_of(n * NQ, n * NQ, |u| {
+            super::analyzer::flatten(&f.filter_samples::<NQ>(&super::analyzer::unflatten::<NQ>(u)))
+        })
+    })
 }

@@ -33,6 +33,7 @@ mod problem;
 mod q_filter;
 mod qilc;
 mod qp;
+mod reference_signal;
 mod riccati;
 mod schedule;
 mod windows;
@@ -54,6 +55,7 @@ pub use qp::{
     ClarabelQp, CondensedForm, CondensedQp, Qp, QpData, QpForm, QpReport, QpSettings, QpSolution,
     SparseForm,
 };
+pub use reference_signal::{OnReference, ReferenceFamily, ReferenceServo};
 pub use riccati::Riccati;
 pub use schedule::{Constant, Schedule, SwitchR};
 pub use windows::{TimeWindows, Window};

@@ -1,16 +1,18 @@
 //! The settings of the law families beyond Q-ILC in a `[[run]]` — `[run.pd_type]`,
 //! `[run.gradient]`, `[run.inversion]` —, the Q-filter on any law (`[run.q_filter]`) and the
 //! point-to-point windows (`[[run.windows]]`), each building its library value next to its
-//! definition and naming its fields in errors.
+//! definition and naming its fields in errors; and the learned signal (`signal = "reference"`).
 
 use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
-use super::law::invalid;
+use super::law::{LawKind, RunSpec, ScheduleSpec, SolverSpec, invalid};
 use super::robot::per_joint;
+use crate::discrete::Pd;
 use crate::error::{Error, Result};
 use crate::ilc::{
-    Gradient, Inversion, PdType, StepSize, TimeWindows, Weights, Window, ZeroPhaseFilter,
+    Gradient, Inversion, LearningLaw, OnReference, PdType, ReferenceFamily, ReferenceServo,
+    StepSize, TimeWindows, Weights, Window, ZeroPhaseFilter,
 };
 
 /// PD-type (Arimoto) ILC, `law = "pd_type"`: `Δu(t) = Γp e_q(t + l) + Γd e_q̇(t + l)`.
@@ -242,4 +244,92 @@ pub(crate) fn windows<const NQ: usize>(
         });
     }
     TimeWindows::new(out).map_err(invalid(field))
+}
+
+/// Which signal a run learns (`signal = "torque"` or `"reference"` in a `[[run]]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SignalSpec {
+    /// The torque feed-forward `u` (the paper's setting).
+    #[default]
+    Torque,
+    /// An offset to the joint position reference the servo tracks
+    /// ([`OnReference`]; docs/design.md#learning-the-reference).
+    Reference,
+}
+
+impl SignalSpec {
+    /// Whether it is the default torque signal.
+    pub fn is_torque(&self) -> bool {
+        *self == SignalSpec::Torque
+    }
+}
+
+impl RunSpec {
+    /// The law of a run with `signal = "reference"`: Q-ILC (Riccati, constant weights),
+    /// gradient or PD-type on the servo's reference offset; settings the reference signal does
+    /// not support yet are refused, naming them.
+    pub(crate) fn reference_law<const NQ: usize, const NX: usize>(
+        &self,
+        index: usize,
+        servo: &Pd<NQ>,
+        dt: f64,
+    ) -> Result<Box<dyn LearningLaw<NQ, NX>>> {
+        let field = |f: &str| format!("run[{index}].{f}");
+        let unsupported = [
+            ("q_filter", self.q_filter.is_some()),
+            ("windows", !self.windows.is_empty()),
+            ("schedule", self.schedule != ScheduleSpec::Constant),
+            ("solver", self.solver != SolverSpec::Riccati),
+            ("clip_feedforward", self.clip_feedforward.is_some()),
+            ("constraints", self.constraints.is_some()),
+        ];
+        for (name, given) in unsupported {
+            if given {
+                return Err(Error::ScenarioInvalid {
+                    field: field(name),
+                    reason: format!("{name} is not available with signal = \"reference\""),
+                });
+            }
+        }
+        let servo = ReferenceServo::new(servo, dt).map_err(invalid("servo"))?;
+        let family = match self.law {
+            LawKind::PdType => {
+                let spec = self.pd_type.as_ref().ok_or(Error::ScenarioInvalid {
+                    field: field("pd_type"),
+                    reason: "law = \"pd_type\" needs a [run.pd_type] table (kp, kd, lead)".into(),
+                })?;
+                ReferenceFamily::PdType(spec.law::<NQ>(&field("pd_type"))?)
+            }
+            LawKind::Gradient => {
+                let spec = self.gradient.as_ref().ok_or(Error::ScenarioInvalid {
+                    field: field("gradient"),
+                    reason: "law = \"gradient\" needs a [run.gradient] table (gain or line_search)"
+                        .into(),
+                })?;
+                let weights = Weights::per_joint(
+                    per_joint::<NQ>(&field("q"), &self.q)?,
+                    per_joint::<NQ>(&field("w"), &self.w)?,
+                    [1.0; NQ],
+                );
+                weights
+                    .validate()
+                    .map_err(invalid(format!("run[{index}]")))?;
+                ReferenceFamily::Gradient(spec.law::<NQ>(&field("gradient"), weights)?)
+            }
+            LawKind::QIlc(law) => ReferenceFamily::NormOptimal {
+                law,
+                weights: self.weights::<NQ>(index)?,
+            },
+            LawKind::Inversion => {
+                return Err(Error::ScenarioInvalid {
+                    field: field("signal"),
+                    reason: "model inversion learns the torque only (Q-ILC, gradient and PD-type \
+                             learn the reference)"
+                        .into(),
+                });
+            }
+        };
+        Ok(Box::new(OnReference::new(servo, family)))
+    }
 }

@@ -7,7 +7,9 @@ use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
 use super::estimator::EstimatorSpec;
-use super::families::{GradientSpec, InversionSpec, PdTypeSpec, QFilterSpec, WindowSpec, windows};
+use super::families::{
+    GradientSpec, InversionSpec, PdTypeSpec, QFilterSpec, SignalSpec, WindowSpec, windows,
+};
 
 use super::robot::per_joint;
 use super::run::Env;
@@ -80,6 +82,10 @@ pub struct RunSpec {
     /// Point-to-point ILC (Q-ILC): windows of the trial weighted by their own `q`, `w`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub windows: Vec<WindowSpec>,
+    /// Which signal the run learns: the torque feed-forward (default) or the servo's
+    /// position reference (`signal = "reference"`: Q-ILC, gradient and PD-type).
+    #[serde(default, skip_serializing_if = "SignalSpec::is_torque")]
+    pub signal: SignalSpec,
 }
 
 /// The limits of the constrained learning step (all optional, symmetric per joint unless an
@@ -395,6 +401,9 @@ impl RunSpec {
     {
         let field = |f: &str| format!("run[{index}].{f}");
         self.check_family(index)?;
+        if self.signal == SignalSpec::Reference {
+            return self.reference_law::<NQ, NX>(index, &env.servo, env.reference.grid().dt());
+        }
         let dt = env.reference.grid().dt();
         let law: Box<dyn LearningLaw<NQ, NX>> = match self.law {
             LawKind::QIlc(law) => {

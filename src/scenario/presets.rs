@@ -28,6 +28,7 @@ impl RunSpec {
             inversion: None,
             q_filter: None,
             windows: Vec::new(),
+            signal: SignalSpec::Torque,
         }
     }
 }

@@ -14,7 +14,9 @@ use serde::{Deserialize, Serialize};
 
 pub use super::analyze::AnalysisSpec;
 pub use super::estimator::{EstimatorSpec, FilterSpec};
-pub use super::families::{GradientSpec, InversionSpec, PdTypeSpec, QFilterSpec, WindowSpec};
+pub use super::families::{
+    GradientSpec, InversionSpec, PdTypeSpec, QFilterSpec, SignalSpec, WindowSpec,
+};
 pub use super::law::{ConstraintSpec, IntervalSpec, LawKind, RunSpec, ScheduleSpec, SolverSpec};
 pub use super::reference::ReferenceSpec;
 pub use super::robot::{NominalSpec, ParameterKind, PayloadSpec, RobotSpec};
