@@ -741,3 +741,20 @@ fn bad_family_settings_are_refused_naming_the_field() {
         }
     }
 }
+
+#[test]
+fn the_laws_preset_learns_with_every_family() {
+    let s = Scenario::preset("laws").unwrap();
+    let result = s.run(|_, _| {}).unwrap();
+    assert_eq!(result.runs.len(), 9);
+    for run in &result.runs {
+        let sum = |k: usize| run.trials[k].e_theta.iter().sum::<f64>();
+        let (first, last) = (sum(0), sum(15));
+        println!("laws preset, {}: {first:.4} → {last:.4e}", run.name);
+        assert!(run.diverged.is_none(), "{}", run.name);
+        // Unfiltered PD-type on the reference learns 9× before it turns (its analysis says
+        // divergent; docs/studies.md); every other family at least 10×.
+        let factor = if run.name == "pd_type-ref" { 0.2 } else { 0.1 };
+        assert!(last < factor * first, "{}: {first} → {last}", run.name);
+    }
+}

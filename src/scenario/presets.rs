@@ -44,6 +44,7 @@ impl Scenario {
             "robustness-mc",
             "panda-payload",
             "ur5-swing",
+            "laws",
         ]
     }
 
@@ -57,6 +58,7 @@ impl Scenario {
             "robustness-mc" => Some(robustness_mc()),
             "panda-payload" => Some(panda_payload()),
             "ur5-swing" => Some(ur5_swing()),
+            "laws" => Some(laws()),
             _ => None,
         }
     }
@@ -426,4 +428,77 @@ fn ur5_swing() -> Scenario {
         base_dir: None,
         robot_cache: Default::default(),
     }
+}
+
+/// The law families side by side (docs/design.md#law-families): the convergence motion on
+/// 100 samples (1 s) with the constrained study's model error (nominal inertias `[0.1, 0.1]`,
+/// 20 % off), 15 trials, raw measurements; each family on the torque and, where it can, on
+/// the servo's position reference (docs/design.md#learning-the-reference). Gains chosen so
+/// that each learns (tests/laws.rs and tests/reference_signal.rs measure the same runs).
+fn laws() -> Scenario {
+    let base = |name: &str, law: LawKind| RunSpec {
+        law,
+        q: Vec::new(),
+        w: Vec::new(),
+        r: Vec::new(),
+        ..RunSpec::new(name, "", Law::Improved, 2, 0.0, 0.0, 0.0)
+    };
+    let pd = |name: &str, kp: f64, kd: f64, lead: usize| RunSpec {
+        pd_type: Some(PdTypeSpec {
+            kp: vec![kp; 2],
+            kd: vec![kd; 2],
+            lead,
+        }),
+        ..base(name, LawKind::PdType)
+    };
+    let gradient = |name: &str, w: f64, gain: Option<f64>| RunSpec {
+        q: vec![1.0; 2],
+        w: vec![w; 2],
+        gradient: Some(GradientSpec {
+            gain,
+            line_search: gain.is_none(),
+            scale: None,
+        }),
+        ..base(name, LawKind::Gradient)
+    };
+    let reference = SignalSpec::Reference;
+    let mut s = paper_setting(
+        "laws",
+        "Law families on the 2-link arm: Q-ILC, PD-type (with a Q-filter), gradient, inversion; torque and reference signals",
+        vec![
+            RunSpec::new("improved", "", Law::Improved, 2, 1000.0, 200.0, 1.0),
+            pd("pd_type", 10.0, 8.0, 1),
+            RunSpec {
+                q_filter: Some(QFilterSpec {
+                    order: 2,
+                    cutoff_hz: 10.0,
+                }),
+                ..pd("pd_type-q", 10.0, 8.0, 1)
+            },
+            gradient("gradient", 0.03, Some(1000.0)),
+            gradient("gradient-ls", 0.03, None),
+            RunSpec {
+                inversion: Some(InversionSpec {
+                    gain: Some(0.8),
+                    regularization: None,
+                }),
+                ..base("inversion", LawKind::Inversion)
+            },
+            RunSpec {
+                signal: reference,
+                ..RunSpec::new("improved-ref", "", Law::Improved, 2, 1000.0, 200.0, 4e-4)
+            },
+            RunSpec {
+                signal: reference,
+                ..pd("pd_type-ref", 0.2, 0.0, 15)
+            },
+            RunSpec {
+                signal: reference,
+                ..gradient("gradient-ref", 0.0, None)
+            },
+        ],
+    );
+    s.grid.samples = 100;
+    s.nominal.inertia = Some([0.1, 0.1]);
+    s
 }
