@@ -380,6 +380,7 @@ fn init_typed<M, const NQ: usize, const NX: usize>(
 where
     M: Manipulator<NQ, NX> + 'static,
 {
+    s.runs[run].check_stepper(run)?;
     let env = s.env::<M, NQ, NX>(models)?;
     let exp = s.experiment_in::<M, NQ, NX>(&env, run)?;
     let u: Vec<Vec<f64>> = exp
@@ -413,6 +414,7 @@ fn step_typed<M, const NQ: usize, const NX: usize>(
 where
     M: Manipulator<NQ, NX> + 'static,
 {
+    s.runs[run].check_stepper(run)?;
     let env = s.env::<M, NQ, NX>(models)?;
     let mut exp = s.experiment_in::<M, NQ, NX>(&env, run)?;
     let bad = |reason: String| Error::DataFile {

@@ -334,6 +334,19 @@ fn a_scenario_learns_the_reference_and_refuses_what_it_cannot() {
     );
     assert!(sum(r, 15) < 0.01 * sum(r, 0));
     assert!(sum(r, 15) < 2.0 * sum(t, 15));
+    // The hardware step writes torques: it refuses the reference run rather than hand a
+    // position interface a torque file; the torque run still steps.
+    let stepper = qilc::hardware::Stepper::new(&s, Some("reference")).unwrap();
+    match stepper.init() {
+        Err(Error::ScenarioInvalid { field, .. }) => assert_eq!(field, "run[1].signal"),
+        other => panic!("expected ScenarioInvalid at run[1].signal, got {other:?}"),
+    }
+    assert!(
+        qilc::hardware::Stepper::new(&s, Some("torque"))
+            .unwrap()
+            .init()
+            .is_ok()
+    );
     for (run, field) in [
         (
             "law = \"inversion\"\nsignal = \"reference\"\n",
