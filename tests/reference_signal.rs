@@ -368,3 +368,29 @@ fn a_scenario_learns_the_reference_and_refuses_what_it_cannot() {
         }
     }
 }
+
+#[test]
+fn ur5_swing_learns_its_reference_twenty_fold() {
+    // The acceptance: ur5-swing's improved run with signal = "reference" learns ≥ 20×
+    // in 15 trials. R on the offset: the torque run's 0.1 over Kp ≈ 3000².
+    let mut s = Scenario::preset("ur5-swing").unwrap();
+    s.learning.trials = 15;
+    let mut run = s.runs[1].clone();
+    run.name = "improved-ref".into();
+    run.signal = qilc::scenario::SignalSpec::Reference;
+    run.r = vec![1e-8; 6];
+    s.runs = vec![s.runs[1].clone(), run];
+    let s = Scenario::from_toml(&s.to_toml()).unwrap();
+    let result = s.run(|_, _| {}).unwrap();
+    let sum = |r: &qilc::scenario::RunResult, k: usize| r.trials[k].e_theta.iter().sum::<f64>();
+    let (t, r) = (&result.runs[0], &result.runs[1]);
+    println!(
+        "ur5-swing, 15 trials: torque {:.4} → {:.3e}, reference {:.4} → {:.3e}",
+        sum(t, 0),
+        sum(t, 15),
+        sum(r, 0),
+        sum(r, 15)
+    );
+    assert!(sum(r, 15) < sum(r, 0) / 20.0);
+    assert!(sum(r, 15) < 2.0 * sum(t, 15));
+}
