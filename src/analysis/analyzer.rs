@@ -218,7 +218,7 @@ impl<'a, const NQ: usize, const NX: usize> Analyzer<'a, NQ, NX> {
                 let dense = if method == Method::Dense {
                     let l_full = dense::matrix_of(n * NX, n * NQ, |e| op.apply_e(e));
                     let mut d = DenseNominal::general(n, op.sqrt_q(), l_full);
-                    d.filter = dense_filter::<NQ>(filter.as_ref(), n);
+                    d.filter = dense::filter_matrix::<NQ>(filter.as_ref(), n);
                     Some(d)
                 } else {
                     None
@@ -262,7 +262,7 @@ impl<'a, const NQ: usize, const NX: usize> Analyzer<'a, NQ, NX> {
         let factor = Factor::new(nominal, &qbar, &weights.r, "Riccati R + BᵀPB")?;
         let dense = if method == Method::Dense {
             let mut d = DenseNominal::new(nominal, &sqrt_q, &weights.r, gain)?;
-            d.filter = dense_filter::<NQ>(filter.as_ref(), nominal.len());
+            d.filter = dense::filter_matrix::<NQ>(filter.as_ref(), nominal.len());
             Some(d)
         } else {
             None
@@ -444,8 +444,10 @@ impl<'a, const NQ: usize, const NX: usize> Analyzer<'a, NQ, NX> {
         self.check_truth(truth)?;
         const WHAT: &str = "spectral radius of the input map I − L V";
         if let Some(t) = self.dense_true(truth)? {
-            let values = dense::eigenvalues(
+            let values = dense::input_map_eigenvalues(
                 Self::dense_input_map(&t),
+                NQ,
+                !self.op.sees_only_weighted(),
                 self.settings.dense_tolerance,
                 WHAT,
             )?;
@@ -768,18 +770,6 @@ fn resolve_method<const NQ: usize, const NX: usize>(
     })
 }
 
-/// The Q-filter's matrix on `n` stacked input samples (by filtering unit vectors).
-fn dense_filter<const NQ: usize>(
-    filter: Option<&ZeroPhaseFilter>,
-    n: usize,
-) -> Option<DMatrix<f64>> {
-    filter.map(|f| {
-        dense::matrix_of(n * NQ, n * NQ, |u| {
-            flatten(&f.filter_samples::<NQ>(&unflatten::<NQ>(u)))
-        })
-    })
-}
-
 impl<const NQ: usize, const NX: usize> Analyzer<'_, NQ, NX> {
     /// The eigenvalues of the input map `I − L V_true` (paper eq. 40), for plotting the
     /// spectrum against the unit circle: all `N·NQ` of them on the dense path; on the
@@ -791,8 +781,10 @@ impl<const NQ: usize, const NX: usize> Analyzer<'_, NQ, NX> {
         self.check_truth(truth)?;
         const WHAT: &str = "eigenvalues of the input map I − L V";
         match self.dense_true(truth)? {
-            Some(t) => dense::eigenvalues(
+            Some(t) => dense::input_map_eigenvalues(
                 Self::dense_input_map(&t),
+                NQ,
+                !self.op.sees_only_weighted(),
                 self.settings.dense_tolerance,
                 WHAT,
             ),
