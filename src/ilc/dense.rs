@@ -33,8 +33,8 @@ impl<const NQ: usize, const NX: usize> StepSolver<NQ, NX> for Dense {
             return stage_weighted(&lifted, stage, w, e);
         }
         // Stacked weights and errors, sample-major then joint.
-        let qd = DVector::from_fn(m, |i, _| problem.stage_weight(i / NQ + 1)[i % NQ]);
-        let wd = DVector::from_fn(m, |i, _| problem.stage_weight(i / NQ + 1)[NQ + i % NQ]);
+        let qd = DVector::from_fn(m, |i, _| w.q[i % NQ]);
+        let wd = DVector::from_fn(m, |i, _| w.w[i % NQ]);
         let e_theta = DVector::from_fn(m, |i, _| e[i / NQ][i % NQ]);
         let e_v = DVector::from_fn(m, |i, _| e[i / NQ][NQ + i % NQ]);
         let qg = scale_rows(&lifted.g, &qd);

@@ -44,11 +44,17 @@ impl QpForm for CondensedForm {
     ) -> Result<QpData> {
         const { assert!(NX == 2 * NQ, "the state is [q; q̇]: NX must be 2·NQ") };
         let d = data(c, problem, Self::NAME)?;
-        if problem.stage_weights().is_some() {
+        let off_diagonal = |q: &nalgebra::SMatrix<f64, NX, NX>| {
+            (0..NX).any(|i| (0..NX).any(|j| i != j && q[(i, j)] != 0.0))
+        };
+        if problem
+            .stage_weights()
+            .is_some_and(|s| s.iter().any(off_diagonal))
+        {
             return Err(crate::Error::InvalidParameter {
                 name: "condensed QP stage weights",
                 value: 0.0,
-                reason: "the condensed form (a test oracle) takes diagonal weights only; the sparse QP and the interior point take per-sample stage weights",
+                reason: "the condensed form (a test oracle) takes diagonal weights only; the sparse QP and the interior point take full per-sample stage weights",
             });
         }
         let n = problem.len();
@@ -62,8 +68,15 @@ impl QpForm for CondensedForm {
         let (g, h) = (&lifted.g, &lifted.h);
         let w = problem.weights();
         let e = problem.error();
-        let qd = DVector::from_fn(nv, |i, _| problem.stage_weight(i / NQ + 1)[i % NQ]);
-        let wd = DVector::from_fn(nv, |i, _| problem.stage_weight(i / NQ + 1)[NQ + i % NQ]);
+        // The diagonal of Q̄(t) (per sample with point-to-point windows).
+        let qd = DVector::from_fn(nv, |i, _| {
+            let k = i % NQ;
+            problem.stage_weight(i / NQ + 1)[(k, k)]
+        });
+        let wd = DVector::from_fn(nv, |i, _| {
+            let k = NQ + i % NQ;
+            problem.stage_weight(i / NQ + 1)[(k, k)]
+        });
         let e_theta = DVector::from_fn(nv, |i, _| e[i / NQ][i % NQ]);
         let e_v = DVector::from_fn(nv, |i, _| e[i / NQ][NQ + i % NQ]);
         let mut qg = g.clone();
