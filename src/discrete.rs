@@ -257,6 +257,7 @@ impl<const NQ: usize> Pd<NQ> {
         let h = dt / model.substeps(dt).max(1) as f64;
         let slope = model.friction_slope();
         let servo_limit = delayed_servo_limit(self.delay_samples);
+        use std::cmp::Ordering::Less;
         const RK4_LIMIT: f64 = 2.785;
         // (margin used, value, sample, mode vector) of the worst sample of each check.
         let mut servo = (f64::NEG_INFINITY, 0.0, 0, nalgebra::DVector::zeros(NQ));
@@ -271,19 +272,19 @@ impl<const NQ: usize> Pd<NQ> {
             };
             let (lam, v) = scaled_modes(&inv, &self.kd);
             let k = dt * lam;
-            if !(k / servo_limit < servo.0) {
+            if (k / servo_limit).partial_cmp(&servo.0) != Some(Less) {
                 servo = (k / servo_limit, k, t, v);
             }
             if slope.iter().any(|&d| d > 0.0) {
                 let (lam, v) = scaled_modes(&inv, &slope);
                 let k = h * lam;
-                if !(k / RK4_LIMIT < friction.0) {
+                if (k / RK4_LIMIT).partial_cmp(&friction.0) != Some(Less) {
                     friction = (k / RK4_LIMIT, k, t, v);
                 }
             }
         }
         let (margin, value, sample, v) = servo;
-        if !(margin < 1.0) {
+        if margin.partial_cmp(&1.0) != Some(Less) {
             let scale = 0.95 / margin;
             return Err(Error::UnstableServo {
                 term: if self.delay_samples == 0 {
@@ -307,7 +308,7 @@ impl<const NQ: usize> Pd<NQ> {
             });
         }
         let (margin, value, sample, v) = friction;
-        if !(margin < 1.0) {
+        if margin.partial_cmp(&1.0) != Some(Less) {
             // Which of the slope's two parts dominates the mode's joints.
             let term = if (0..NQ)
                 .any(|j| v[j].abs() >= 0.3 * v.amax() && model.friction_slope_coulomb(j))

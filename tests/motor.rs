@@ -243,3 +243,32 @@ fn an_unselected_motor_value_is_known_to_model_and_plant_alike() {
     assert_eq!(models.truth.armature()[0], 0.1);
     assert_eq!(models.truth.parameter_count(), 4);
 }
+
+#[test]
+fn the_real_arm_presets_check_and_the_bare_wrist_refuses_a_delay() {
+    for name in Scenario::extra_preset_names() {
+        let s = Scenario::preset(name).unwrap();
+        s.check().unwrap();
+        // And round-trip through TOML.
+        assert_eq!(Scenario::from_toml(&s.to_toml()).unwrap(), s, "{name}");
+    }
+    // Without the drives' armature the Panda's wrist cannot take its gains one sample late.
+    let mut bare = Scenario::preset("panda-delay").unwrap();
+    bare.robot.armature = None;
+    let err = bare.check().unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        matches!(
+            err.root(),
+            Error::UnstableServo {
+                term: "delayed servo",
+                ..
+            }
+        ),
+        "{msg}"
+    );
+    assert!(
+        msg.contains("joints 5 (panda_joint5), 7 (panda_joint7)"),
+        "{msg}"
+    );
+}

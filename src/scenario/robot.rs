@@ -536,13 +536,15 @@ impl Scenario {
         let mut truth = chain.clone();
         let mut nominal = chain;
         type Setter<const N: usize> = fn(SerialChain<N>, [f64; N]) -> Result<SerialChain<N>>;
-        let motor: [(
+        // (kind, field name, the truth's values, the belief's values, how to set them).
+        type MotorField<'a, const N: usize> = (
             ParameterKind,
-            &str,
-            &Option<Vec<f64>>,
-            &Option<Vec<f64>>,
-            Setter<NQ>,
-        ); 3] = [
+            &'a str,
+            &'a Option<Vec<f64>>,
+            &'a Option<Vec<f64>>,
+            Setter<N>,
+        );
+        let motor: [MotorField<'_, NQ>; 3] = [
             (
                 ParameterKind::Armature,
                 "armature",

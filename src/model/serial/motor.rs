@@ -159,7 +159,10 @@ impl<const NQ: usize> SerialChain<NQ> {
             return k;
         }
         let lambda = self.friction_stiffness();
-        if !(lambda > 0.0) || !dt.is_finite() || dt <= 0.0 {
+        if lambda.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
+            || !dt.is_finite()
+            || dt <= 0.0
+        {
             return 1;
         }
         let k = (dt * lambda / SUBSTEP_H_LAMBDA).ceil();
