@@ -734,11 +734,13 @@ fn bad_family_settings_are_refused_naming_the_field() {
         ),
     ];
     for (text, field) in bad {
+        // A field's own value refused (`ScenarioInvalid`) or a library check under the field
+        // (`ScenarioField`, e.g. a NaN gain naming its joint): either way the field is named.
         match Scenario::from_toml(&scenario_with(&text)) {
-            Err(Error::ScenarioInvalid { field: f, reason }) => {
-                assert_eq!(f, field, "{text}: {reason}")
+            Err(e) if e.scenario_field().is_some() => {
+                assert_eq!(e.scenario_field(), Some(field), "{text}: {e}")
             }
-            other => panic!("{text}: expected ScenarioInvalid at {field}, got {other:?}"),
+            other => panic!("{text}: expected an error naming {field}, got {other:?}"),
         }
     }
 }

@@ -20,7 +20,9 @@ fn panda_setting(name: &str, description: &str) -> Scenario {
     let mut s = Scenario::preset("panda-payload").expect("a built-in preset");
     s.name = name.into();
     s.description = description.into();
-    let pick = vec![0.4, -0.5, 0.4, -2.4, 0.4, 1.9, 1.2];
+    // Every joint moves by ≥ 0.28 rad (with the elbow at −2.4, as in panda-payload, its motor
+    // terms come out 56 % off: it barely moves).
+    let pick = vec![0.4, -0.5, 0.4, -2.0, 0.4, 1.9, 1.2];
     s.reference = ReferenceSpec::Waypoints {
         points: vec![PANDA_HOME.to_vec(), pick, PANDA_HOME.to_vec()],
         durations: vec![1.0, 1.0],
@@ -91,7 +93,7 @@ pub(super) fn panda_motor() -> Scenario {
 /// `panda-delay`: the panda-motor arm, its motor terms known to the model (θ = the payload),
 /// behind a servo that acts on the measurement one sample (1 ms) late. (Without the drives'
 /// armature the Panda's wrist cannot take its servo gains with a delay: the sampled-stability
-/// check refuses the mode of joints 5 and 7 at 1.18 ≥ 1.) Runs: the improved law modelling the
+/// check refuses the mode of joints 5 and 7 at 1.23 ≥ 1.) Runs: the improved law modelling the
 /// delay (`modelled`) and ignoring it (`ignored`).
 pub(super) fn panda_delay() -> Scenario {
     let mut s = panda_setting(
