@@ -107,7 +107,11 @@ fn every_preset_round_trips_through_toml_and_qilc_run() {
     ] {
         assert!(names.contains(&preset), "{preset} missing from {names:?}");
     }
-    for name in names {
+    // The real-arm presets are not in `reproduce` (tests/motor.rs checks them and their TOML).
+    for name in names
+        .into_iter()
+        .filter(|n| !Scenario::extra_preset_names().contains(n))
+    {
         let toml = ok(&qilc(&["scenario", name]));
         let file = dir.join(format!("{name}.toml"));
         std::fs::write(&file, &toml).unwrap();

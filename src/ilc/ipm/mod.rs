@@ -249,10 +249,10 @@ struct State {
 /// use qilc::prelude::*;
 /// // One joint (NQ = 1, NX = 2), N = 50, a feed-forward box and a rate limit that bind.
 /// let n = 50;
-/// let lin = Linearization::<1, 2> {
-///     a: vec![SMatrix::from([[1.0, 0.0], [0.01, 0.98]]); n],
-///     b: vec![SMatrix::from([[0.0, 0.05]]); n],
-/// };
+/// let lin = Linearization::<1, 2>::new(
+///     vec![SMatrix::from([[1.0, 0.0], [0.01, 0.98]]); n],
+///     vec![SMatrix::from([[0.0, 0.05]]); n],
+/// );
 /// let e = vec![SVector::from([0.5, 0.0]); n];
 /// let u = vec![SVector::from([0.0]); n];
 /// let x = vec![SVector::from([0.0, 0.0]); n];

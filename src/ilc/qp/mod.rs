@@ -137,10 +137,10 @@ pub type Qp<const NQ: usize> = ClarabelQp<SparseForm, NQ>;
 /// use qilc::prelude::*;
 /// // A small linear system: one joint (NQ = 1, NX = 2), N = 20, a feed-forward box.
 /// let n = 20;
-/// let lin = Linearization::<1, 2> {
-///     a: vec![SMatrix::from([[1.0, 0.0], [0.01, 0.98]]); n], // column-major: [[1, .01], [0, .98]]
-///     b: vec![SMatrix::from([[0.0, 0.05]]); n],
-/// };
+/// let lin = Linearization::<1, 2>::new(
+///     vec![SMatrix::from([[1.0, 0.0], [0.01, 0.98]]); n], // column-major: [[1, .01], [0, .98]]
+///     vec![SMatrix::from([[0.0, 0.05]]); n],
+/// );
 /// let e = vec![SVector::from([0.5, 0.0]); n];
 /// let u = vec![SVector::from([0.0]); n];
 /// let x = vec![SVector::from([0.0, 0.0]); n];
