@@ -43,6 +43,10 @@ impl QpForm for CondensedForm {
         problem: &StepProblem<'_, NQ, NX>,
     ) -> Result<QpData> {
         const { assert!(NX == 2 * NQ, "the state is [q; q̇]: NX must be 2·NQ") };
+        // Its applied-torque rows take the servo on x(t); a delayed servo acts on x(t − d).
+        problem
+            .linearization()
+            .require_undelayed("the condensed QP step")?;
         let d = data(c, problem, Self::NAME)?;
         let off_diagonal = |q: &nalgebra::SMatrix<f64, NX, NX>| {
             (0..NX).any(|i| (0..NX).any(|j| i != j && q[(i, j)] != 0.0))
