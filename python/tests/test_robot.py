@@ -175,7 +175,7 @@ def test_bad_arguments(panda_urdf, tmp_path):
     with pytest.raises(ValueError, match="unknown key `mas`"):
         qilc.Robot.from_urdf(panda_urdf, *PANDA, "payload", payload={"mas": 1.0, "com": [0, 0, 0]})
     # What the library rejects: InputError with its message.
-    with pytest.raises(qilc.InputError, match="non-finite value in q at sample 0, component 2"):
+    with pytest.raises(qilc.InputError, match="non-finite value in q at sample 0, component 3"):
         robot.mass_matrix([0, 0, np.nan, 0, 0, 0, 0])
     with pytest.raises(qilc.InputError, match="no tip link `panda_link99`") as e:
         qilc.Robot.from_urdf(panda_urdf, "panda_link0", "panda_link99")

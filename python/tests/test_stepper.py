@@ -159,7 +159,7 @@ def test_refusals(tmp_path):
     # Non-finite measurements: the library's InputError, the state untouched.
     y_nan = y0.copy()
     y_nan[3, 1] = np.nan
-    with pytest.raises(qilc.InputError, match="non-finite value in measured states at sample 3, component 1"):
+    with pytest.raises(qilc.InputError, match=r"non-finite value in measured states at sample 3, component 2 \(joint2\)"):
         stepper.step(u0, y_nan)
     assert state.read_text() == before
     assert stepper.trial == 0
