@@ -74,14 +74,29 @@ pub(super) const SILENT: std::time::Duration = std::time::Duration::from_secs(2)
 /// spinner with the elapsed time on a terminal, a line every 5 s on a piped standard error —
 /// and say when it ended. Nothing with `quiet`.
 pub(super) fn phase<T>(label: &str, quiet: bool, work: impl FnOnce() -> T) -> T {
-    use std::sync::{Condvar, Mutex};
-    use std::time::{Duration, Instant};
     if quiet {
         return work();
     }
+    let terminal = std::io::stderr().is_terminal();
+    phase_on(label, terminal, &std::sync::Mutex::new(std::io::stderr()), work)
+}
+
+/// [`phase`] writing its lines to `sink` (standard error in the binary; a buffer in the tests).
+/// `terminal` picks the spinner (drawn by indicatif on standard error) over the lines.
+fn phase_on<T, W: std::io::Write + Send>(
+    label: &str,
+    terminal: bool,
+    sink: &std::sync::Mutex<W>,
+    work: impl FnOnce() -> T,
+) -> T {
+    use std::sync::{Condvar, Mutex};
+    use std::time::{Duration, Instant};
     let start = Instant::now();
     let done = (Mutex::new(false), Condvar::new());
-    let terminal = std::io::stderr().is_terminal();
+    let say = |line: String| {
+        let mut sink = sink.lock().unwrap_or_else(|p| p.into_inner());
+        let _ = writeln!(sink, "{line}");
+    };
     std::thread::scope(|scope| {
         let watcher = scope.spawn(|| {
             let (lock, signal) = &done;
@@ -111,17 +126,17 @@ pub(super) fn phase<T>(label: &str, quiet: bool, work: impl FnOnce() -> T) -> T 
                     bar.set_message(label.to_string());
                     next = start.elapsed() + Duration::from_secs(1);
                 } else {
-                    eprintln!("qilc: {label}… ({secs} s)");
+                    say(format!("qilc: {label}… ({secs} s)"));
                     shown.get_or_insert_with(ProgressBar::hidden);
                     next = start.elapsed() + Duration::from_secs(5);
                 }
             }
             if let Some(bar) = shown {
                 bar.finish_and_clear();
-                eprintln!(
+                say(format!(
                     "qilc: {label}: done in {:.1} s",
                     start.elapsed().as_secs_f64()
-                );
+                ));
             }
         });
         let out = work();
@@ -130,4 +145,43 @@ pub(super) fn phase<T>(label: &str, quiet: bool, work: impl FnOnce() -> T) -> T 
         let _ = watcher.join();
         out
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::phase_on;
+    use std::sync::Mutex;
+    use std::time::Duration;
+
+    fn lines(work: Duration) -> (Vec<String>, u32) {
+        let sink = Mutex::new(Vec::<u8>::new());
+        let out = phase_on("a slow phase", false, &sink, || {
+            std::thread::sleep(work);
+            7
+        });
+        let text = String::from_utf8(sink.into_inner().unwrap()).unwrap();
+        (text.lines().map(str::to_string).collect(), out)
+    }
+
+    #[test]
+    fn a_phase_under_two_seconds_is_silent() {
+        let (lines, out) = lines(Duration::from_millis(300));
+        assert_eq!(out, 7);
+        assert!(lines.is_empty(), "{lines:?}");
+    }
+
+    #[test]
+    fn a_slow_phase_shows_itself_after_two_seconds_then_every_five_and_says_when_it_ended() {
+        let (lines, out) = lines(Duration::from_millis(7400));
+        assert_eq!(out, 7);
+        assert_eq!(lines.len(), 3, "{lines:?}");
+        assert_eq!(lines[0], "qilc: a slow phase… (2 s)");
+        assert_eq!(lines[1], "qilc: a slow phase… (7 s)");
+        let done: f64 = lines[2]
+            .strip_prefix("qilc: a slow phase: done in ")
+            .and_then(|s| s.strip_suffix(" s"))
+            .and_then(|s| s.parse().ok())
+            .unwrap_or_else(|| panic!("{:?}", lines[2]));
+        assert!((7.3..9.0).contains(&done), "{done}");
+    }
 }
