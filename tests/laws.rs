@@ -537,6 +537,52 @@ fn every_family_learns_on_the_arm_as_its_analysis_says() {
 }
 
 #[test]
+fn pd_type_spectrum_matrix_free_is_the_dense_one_from_the_diagonal_blocks() {
+    // Past the dense limit the causal PD-type map's spectrum comes from its diagonal blocks
+    // I − K B_t (a Krylov iteration does not converge on it); on a size both paths serve
+    // the two must agree, spectrum and verdict.
+    let n = 100;
+    let (truth, nominal, servo, reference) = arm_first_trial(n);
+    let u: Vec<_> = (0..n)
+        .map(|t| nominal.gravity(&reference.q(t), nominal.parameters()))
+        .collect();
+    let setup = Setup::first_trial(nominal, &truth, servo, reference, u).unwrap();
+    let v_nom = setup.linearize(&nominal, nominal.parameters()).unwrap();
+    let v_true = setup.linearize(&truth, truth.parameters()).unwrap();
+    for (kp, kd) in [(10.0, 8.0), (40.0, 60.0)] {
+        let law = PdType::<2>::new([kp; 2], [kd; 2], 1);
+        let map = &LearningLaw::<2, 4>::analysis(&law)[0];
+        let analyse = |method| {
+            let an = Analyzer::for_map(&v_nom, map, Settings::default().method(method)).unwrap();
+            (an.analyze(&v_true).unwrap(), an.input_map_eigenvalues(&v_true).unwrap())
+        };
+        let (dense, dense_eig) = analyse(Method::Dense);
+        let (free, free_eig) = analyse(Method::MatrixFree);
+        println!(
+            "PD-type Γp {kp} Γd {kd}: ρ dense {:.12} matrix-free {:.12}, verdicts {:?} {:?}",
+            dense.spectral_radius, free.spectral_radius, dense.verdict, free.verdict
+        );
+        assert!((dense.spectral_radius - free.spectral_radius).abs() < 1e-12);
+        assert_eq!(dense.verdict, free.verdict);
+        assert_eq!(dense_eig.len(), 2 * n);
+        assert_eq!(free_eig.len(), 2 * n);
+        let moduli = |v: &[nalgebra::Complex<f64>]| {
+            let mut m: Vec<f64> = v.iter().map(|z| z.norm()).collect();
+            m.sort_by(f64::total_cmp);
+            m
+        };
+        for (a, b) in moduli(&dense_eig).iter().zip(moduli(&free_eig)) {
+            assert!((a - b).abs() < 1e-12, "{a} vs {b}");
+        }
+    }
+    // Γd = 60 puts 1 − Γd·dt/M outside the unit circle: divergent by both.
+    let law = PdType::<2>::new([40.0; 2], [60.0; 2], 1);
+    let map = &LearningLaw::<2, 4>::analysis(&law)[0];
+    let an = Analyzer::for_map(&v_nom, map, Settings::default().method(Method::MatrixFree)).unwrap();
+    assert_eq!(an.analyze(&v_true).unwrap().verdict, Verdict::Divergent);
+}
+
+#[test]
 fn a_q_filtered_pd_law_the_analysis_calls_divergent_diverges_on_the_arm() {
     // Γp = 20, Γd = 15 under a 5 Hz Q-filter: ρ(Q(I − L V)) > 1 on the true arm. The run
     // first learns (the transient of a non-normal map), then grows past its best.
@@ -759,6 +805,26 @@ fn the_laws_preset_learns_with_every_family() {
         // divergent; docs/studies.md); every other family at least 10×.
         let factor = if run.name == "pd_type-ref" { 0.2 } else { 0.1 };
         assert!(last < factor * first, "{}: {first} → {last}", run.name);
+    }
+}
+
+#[test]
+fn the_ur5_laws_preset_learns_ten_times_with_every_family_on_both_signals() {
+    let s = Scenario::preset("laws-ur5").unwrap();
+    let result = s.run(|_, _| {}).unwrap();
+    assert_eq!(result.runs.len(), 9);
+    for run in &result.runs {
+        let sum = |k: usize| run.trials[k].e_theta.iter().sum::<f64>();
+        let (first, last) = (sum(0), sum(15));
+        let to_1 = (0..=15).find(|&k| sum(k) <= 0.01 * first);
+        println!(
+            "laws-ur5 preset, {}: {first:.4} → {last:.4e}, to 1 % at trial {to_1:?}",
+            run.name
+        );
+        assert!(run.diverged.is_none(), "{}", run.name);
+        assert!(last < 0.1 * first, "{}: {first} → {last}", run.name);
+        // No trial after the first is worse than trial 0.
+        assert!((1..=15).all(|k| sum(k) < first), "{}", run.name);
     }
 }
 

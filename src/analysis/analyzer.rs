@@ -451,11 +451,10 @@ impl<'a, const NQ: usize, const NX: usize> Analyzer<'a, NQ, NX> {
                 self.settings.dense_tolerance,
                 WHAT,
             )?;
-            let top = values
-                .into_iter()
-                .max_by(|a, b| a.norm().total_cmp(&b.norm()))
-                .unwrap_or(Complex::new(0.0, 0.0));
-            return Ok(Estimate::dense(top.norm(), top));
+            return Ok(Estimate::dominant(values));
+        }
+        if let Some(values) = self.causal_eigenvalues(truth, WHAT)? {
+            return Ok(Estimate::dominant(values));
         }
         let op = |u: &DVector<f64>| self.input_map(truth, u);
         let e = largest_modulus(self.len() * NQ, &op, &self.settings.krylov(), WHAT)?;
@@ -772,8 +771,8 @@ fn resolve_method<const NQ: usize, const NX: usize>(
 
 impl<const NQ: usize, const NX: usize> Analyzer<'_, NQ, NX> {
     /// The eigenvalues of the input map `I − L V_true` (paper eq. 40), for plotting the
-    /// spectrum against the unit circle: all `N·NQ` of them on the dense path; on the
-    /// matrix-free path only the dominant one (the Krylov iteration finds no more).
+    /// spectrum against the unit circle: all `N·NQ` of them on the dense path and for a causal
+    /// map (`causal.rs`); otherwise matrix-free only the dominant one (Krylov finds no more).
     pub fn input_map_eigenvalues(
         &self,
         truth: &Linearization<NQ, NX>,
@@ -788,7 +787,10 @@ impl<const NQ: usize, const NX: usize> Analyzer<'_, NQ, NX> {
                 self.settings.dense_tolerance,
                 WHAT,
             ),
-            None => Ok(vec![self.spectral_radius(truth)?.eigenvalue]),
+            None => match self.causal_eigenvalues(truth, WHAT)? {
+                Some(values) => Ok(values),
+                None => Ok(vec![self.spectral_radius(truth)?.eigenvalue]),
+            },
         }
     }
 }

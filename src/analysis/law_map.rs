@@ -60,6 +60,14 @@ impl<'a, const NQ: usize, const NX: usize> LawOp<'a, NQ, NX> {
         }
     }
 
+    /// The feed-through `K` of a map `(L e)(t) = K e(t + 1)` (`None` for norm-optimal maps).
+    pub(crate) fn feedthrough(&self) -> Option<nalgebra::SMatrix<f64, NQ, NX>> {
+        match self {
+            LawOp::NormOptimal(_) => None,
+            LawOp::General { map, .. } => map.feedthrough(),
+        }
+    }
+
     /// Whether the map sees only the weighted error components (then `L e = L̃ Q̄^{1/2} e`).
     pub(crate) fn sees_only_weighted(&self) -> bool {
         matches!(self, LawOp::NormOptimal(_))

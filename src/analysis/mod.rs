@@ -134,6 +134,7 @@
 //! ```
 
 mod analyzer;
+mod causal;
 mod dense;
 mod krylov;
 mod law_map;

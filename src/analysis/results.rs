@@ -83,6 +83,15 @@ impl Estimate {
         }
     }
 
+    /// The spectral radius of a spectrum computed whole (0 for an empty one).
+    pub(super) fn dominant(values: Vec<Complex<f64>>) -> Self {
+        let top = values
+            .into_iter()
+            .max_by(|a, b| a.norm().total_cmp(&b.norm()))
+            .unwrap_or_default();
+        Self::dense(top.norm(), top)
+    }
+
     pub(super) fn from_radius(e: Eigen) -> Self {
         Self {
             value: e.value.norm(),

@@ -18,7 +18,7 @@
 
 use std::sync::Arc;
 
-use nalgebra::SVector;
+use nalgebra::{SMatrix, SVector};
 
 use super::law::{
     AnalysedMap, LawUpdate, LearningLaw, LinearMap, LinearOperator, Needs, Phase, TrialInput,
@@ -124,6 +124,17 @@ impl<const NQ: usize, const NX: usize> LinearOperator<NQ, NX> for PdType<NQ> {
 
     fn adjoint(&self, _: &Linearization<NQ, NX>, du: &[SVector<f64, NQ>]) -> Vec<SVector<f64, NX>> {
         self.step_adjoint(du)
+    }
+
+    /// `[Γ_p Γ_d]` for a lead of one sample.
+    fn feedthrough(&self) -> Option<SMatrix<f64, NQ, NX>> {
+        (self.lead == 1).then(|| {
+            SMatrix::from_fn(|i, k| match k {
+                k if k == i => self.kp[i],
+                k if k == i + NQ => self.kd[i],
+                _ => 0.0,
+            })
+        })
     }
 }
 

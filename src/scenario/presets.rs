@@ -52,9 +52,10 @@ impl Scenario {
     }
 
     /// Built-in presets that `qilc reproduce` does not run (`qilc scenario NAME` prints them,
-    /// `qilc run` takes the file): real arm dynamics (motor terms, actuator delay).
+    /// `qilc run` takes the file): real arm dynamics (motor terms, actuator delay) and the law
+    /// families on the UR5.
     pub fn extra_preset_names() -> &'static [&'static str] {
-        &["panda-motor", "panda-delay"]
+        &["panda-motor", "panda-delay", "laws-ur5"]
     }
 
     /// A built-in preset by name (of [`preset_names`](Self::preset_names) or
@@ -63,6 +64,7 @@ impl Scenario {
         match name {
             "panda-motor" => Some(super::real_arm::panda_motor()),
             "panda-delay" => Some(super::real_arm::panda_delay()),
+            "laws-ur5" => Some(laws_ur5()),
             "convergence" => Some(convergence()),
             "weights" => Some(weights()),
             "constrained" => Some(constrained()),
@@ -624,5 +626,80 @@ fn laws() -> Scenario {
     );
     s.grid.samples = 100;
     s.nominal.inertia = Some([0.1, 0.1]);
+    s
+}
+
+/// The law families on the UR5 (docs/studies.md, "Law families"): `ur5-swing`'s arm, servo,
+/// payload error (2 kg believed 1 kg) and swing on 1000 samples (2 s at 500 Hz), 15 trials,
+/// raw measurements. The model-free and gradient laws' gains follow the servo: the torque that
+/// moves joint `j` by one radian at low frequency is about its `Kp_j`, so PD-type's `Γ = Kp/2,
+/// Kd/2` halves the slow error per trial, and gradient ILC weighs joint `j`'s error by `Kp_j²`
+/// (without it the wrist, 30× more sensitive than the shoulder, takes the whole step). On the
+/// reference the same argument gives `R_j = 0.1 / Kp_j²` and `Γ = 0.5`.
+fn laws_ur5() -> Scenario {
+    let mut s = ur5_swing();
+    s.name = "laws-ur5".into();
+    s.description = "Law families on the UR5 (ur5-swing's arm and payload error): Q-ILC, PD-type (with a Q-filter), gradient, inversion; torque and reference signals".into();
+    s.grid.samples = 1000;
+    s.learning.trials = 15;
+    let kp = s.servo.kp.clone();
+    let kd = s.servo.kd.clone();
+    let base = |name: &str, law: LawKind| RunSpec {
+        law,
+        q: Vec::new(),
+        w: Vec::new(),
+        r: Vec::new(),
+        ..RunSpec::new(name, "", Law::Improved, 6, 0.0, 0.0, 0.0)
+    };
+    let half = |v: &[f64]| v.iter().map(|x| 0.5 * x).collect::<Vec<_>>();
+    let pd = |name: &str, kp: Vec<f64>, kd: Vec<f64>| RunSpec {
+        pd_type: Some(PdTypeSpec { kp, kd, lead: 1 }),
+        ..base(name, LawKind::PdType)
+    };
+    let gradient = |name: &str, q: Vec<f64>, gain: Option<f64>| RunSpec {
+        q,
+        w: vec![0.0; 6],
+        gradient: Some(GradientSpec {
+            gain,
+            line_search: gain.is_none(),
+            scale: None,
+        }),
+        ..base(name, LawKind::Gradient)
+    };
+    let kp2: Vec<f64> = kp.iter().map(|k| k * k).collect();
+    let reference = SignalSpec::Reference;
+    s.runs = vec![
+        RunSpec::new("improved", "", Law::Improved, 6, 1e6, 3e5, 0.1),
+        pd("pd_type", half(&kp), half(&kd)),
+        RunSpec {
+            q_filter: Some(QFilterSpec {
+                order: 2,
+                cutoff_hz: 10.0,
+            }),
+            ..pd("pd_type-q", half(&kp), half(&kd))
+        },
+        gradient("gradient", kp2.clone(), Some(1.0)),
+        gradient("gradient-ls", kp2, None),
+        RunSpec {
+            inversion: Some(InversionSpec {
+                gain: Some(0.8),
+                regularization: None,
+            }),
+            ..base("inversion", LawKind::Inversion)
+        },
+        RunSpec {
+            signal: reference,
+            r: kp.iter().map(|k| 0.1 / (k * k)).collect(),
+            ..RunSpec::new("improved-ref", "", Law::Improved, 6, 1e6, 3e5, 0.0)
+        },
+        RunSpec {
+            signal: reference,
+            ..pd("pd_type-ref", vec![0.5; 6], vec![0.0; 6])
+        },
+        RunSpec {
+            signal: reference,
+            ..gradient("gradient-ref", vec![1.0; 6], None)
+        },
+    ];
     s
 }
