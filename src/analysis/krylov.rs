@@ -60,14 +60,52 @@ pub(crate) fn largest_symmetric(
     krylov(n, op, s, true, what)
 }
 
-/// The eigenvalue of largest modulus of a general operator on `R^n`.
+/// The Krylov dimension a general operator is tried again with when the settings' dimension
+/// did not converge within its restarts.
+pub(crate) const RETRY_DIMENSION: usize = 100;
+
+/// The eigenvalue of largest modulus of a general operator on `R^n`. When the iteration does
+/// not converge within `s.max_restarts`, it runs once more with a wider search space,
+/// `max(2.5·m, RETRY_DIMENSION)` directions (memory `n` per direction): a non-normal map whose
+/// dominant eigenvalues cluster (Q-ILC on the servo's reference with a light `R`: many input
+/// directions the output barely sees) needs more directions than restarts can make up for. The
+/// error, if that fails too, counts the applications of both.
 pub(crate) fn largest_modulus(
     n: usize,
     op: &Operator<'_>,
     s: &KrylovSettings,
     what: &'static str,
 ) -> Result<Eigen> {
-    krylov(n, op, s, false, what)
+    let wider = (s.dimension * 5 / 2).max(RETRY_DIMENSION).min(n);
+    match krylov(n, op, s, false, what) {
+        Err(Error::EigenNotConverged { applications, .. }) if wider > s.dimension => {
+            let s = KrylovSettings {
+                dimension: wider,
+                ..*s
+            };
+            let spent = applications;
+            krylov(n, op, &s, false, what)
+                .map(|e| Eigen {
+                    applications: e.applications + spent,
+                    ..e
+                })
+                .map_err(|e| match e {
+                    Error::EigenNotConverged {
+                        what,
+                        applications,
+                        residual,
+                        tolerance,
+                    } => Error::EigenNotConverged {
+                        what,
+                        applications: applications + spent,
+                        residual,
+                        tolerance,
+                    },
+                    other => other,
+                })
+        }
+        other => other,
+    }
 }
 
 /// Ritz values (wanted first) with their coefficient vectors in the current basis.
@@ -380,5 +418,59 @@ fn add_orthonormal(columns: &mut Vec<DVector<f64>>, mut c: DVector<f64>) {
     let n = c.norm();
     if n > 1e-8 * n0 {
         columns.push(c / n);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A tight cluster of dominant eigenvalues: `diag(1 − 1e-4·i)` coupled to a fast mode in
+    /// a rotation (so the operator is not symmetric).
+    fn clustered(n: usize) -> impl Fn(&DVector<f64>) -> DVector<f64> {
+        move |x: &DVector<f64>| {
+            let mut y = DVector::from_fn(n, |i, _| (1.0 - 1e-4 * i as f64) * x[i]);
+            let (a, b) = (x[n - 2], x[n - 1]);
+            y[n - 2] = 0.1 * a - 0.2 * b;
+            y[n - 1] = 0.2 * a + 0.1 * b;
+            y
+        }
+    }
+
+    fn settings(dimension: usize, max_restarts: usize) -> KrylovSettings {
+        KrylovSettings {
+            tolerance: 1e-6,
+            dimension,
+            max_restarts,
+            seed: 0,
+            dense_tolerance: 1e-13,
+        }
+    }
+
+    #[test]
+    fn a_general_operator_that_does_not_converge_is_tried_again_wider() {
+        let n = 150;
+        let op = clustered(n);
+        // Too narrow a space and too few restarts on their own…
+        let narrow = krylov(n, &op, &settings(4, 3), false, "test");
+        assert!(
+            matches!(narrow, Err(Error::EigenNotConverged { .. })),
+            "{narrow:?}"
+        );
+        // …and the retry with RETRY_DIMENSION directions finds the dominant eigenvalue 1.
+        let e = largest_modulus(n, &op, &settings(4, 3), "test").unwrap();
+        assert!((e.value.norm() - 1.0).abs() < 1e-4, "{e:?}");
+        assert!(e.applications > 4 * 3, "both attempts counted: {e:?}");
+    }
+
+    #[test]
+    fn a_converging_operator_is_not_retried() {
+        // Well separated: the first attempt converges, its numbers are the answer.
+        let n = 50;
+        let op = |x: &DVector<f64>| DVector::from_fn(n, |i, _| x[i] / (1.0 + i as f64));
+        let once = krylov(n, &op, &settings(10, 50), false, "test").unwrap();
+        let e = largest_modulus(n, &op, &settings(10, 50), "test").unwrap();
+        assert_eq!(e.applications, once.applications);
+        assert!((e.value.norm() - 1.0).abs() < 1e-9);
     }
 }
