@@ -9,8 +9,9 @@ mod common;
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 use qilc::analysis::{Analyzer, Method, Settings, Setup, Verdict};
 use qilc::ilc::{
-    Dense, Gradient, Inversion, Ipm, LearningLaw, PdType, QFiltered, Qp, Riccati, StepProblem,
-    StepSize, StepSolver, TimeWindows, Window, ZeroPhaseFilter,
+    Dense, Gradient, Inversion, Ipm, LearningLaw, OnReference, PdType, QFiltered, Qp,
+    ReferenceFamily, ReferenceServo, Riccati, StepProblem, StepSize, StepSolver, TimeWindows,
+    Window, ZeroPhaseFilter,
 };
 use qilc::prelude::*;
 use qilc::scenario::Scenario;
@@ -549,17 +550,37 @@ fn pd_type_spectrum_matrix_free_is_the_dense_one_from_the_diagonal_blocks() {
     let setup = Setup::first_trial(nominal, &truth, servo, reference, u).unwrap();
     let v_nom = setup.linearize(&nominal, nominal.parameters()).unwrap();
     let v_true = setup.linearize(&truth, truth.parameters()).unwrap();
-    for (kp, kd) in [(10.0, 8.0), (40.0, 60.0)] {
-        let law = PdType::<2>::new([kp; 2], [kd; 2], 1);
-        let map = &LearningLaw::<2, 4>::analysis(&law)[0];
+    let on_reference = |kp: f64| -> Box<dyn LearningLaw<2, 4>> {
+        Box::new(OnReference::new(
+            ReferenceServo::new(&servo, 0.01).unwrap(),
+            ReferenceFamily::PdType(PdType::<2>::new([kp; 2], [0.0; 2], 1)),
+        ))
+    };
+    let cases: Vec<(&str, Box<dyn LearningLaw<2, 4>>)> = vec![
+        (
+            "torque, Γp 10 Γd 8",
+            Box::new(PdType::<2>::new([10.0; 2], [8.0; 2], 1)),
+        ),
+        (
+            "torque, Γp 40 Γd 60",
+            Box::new(PdType::<2>::new([40.0; 2], [60.0; 2], 1)),
+        ),
+        ("reference, Γp 0.2", on_reference(0.2)),
+        ("reference, Γp 0.9", on_reference(0.9)),
+    ];
+    for (name, law) in cases {
+        let map = &law.analysis()[0];
         let analyse = |method| {
             let an = Analyzer::for_map(&v_nom, map, Settings::default().method(method)).unwrap();
-            (an.analyze(&v_true).unwrap(), an.input_map_eigenvalues(&v_true).unwrap())
+            (
+                an.analyze(&v_true).unwrap(),
+                an.input_map_eigenvalues(&v_true).unwrap(),
+            )
         };
         let (dense, dense_eig) = analyse(Method::Dense);
         let (free, free_eig) = analyse(Method::MatrixFree);
         println!(
-            "PD-type Γp {kp} Γd {kd}: ρ dense {:.12} matrix-free {:.12}, verdicts {:?} {:?}",
+            "PD-type on the {name}: ρ dense {:.12} matrix-free {:.12}, verdicts {:?} {:?}",
             dense.spectral_radius, free.spectral_radius, dense.verdict, free.verdict
         );
         assert!((dense.spectral_radius - free.spectral_radius).abs() < 1e-12);
@@ -578,7 +599,8 @@ fn pd_type_spectrum_matrix_free_is_the_dense_one_from_the_diagonal_blocks() {
     // Γd = 60 puts 1 − Γd·dt/M outside the unit circle: divergent by both.
     let law = PdType::<2>::new([40.0; 2], [60.0; 2], 1);
     let map = &LearningLaw::<2, 4>::analysis(&law)[0];
-    let an = Analyzer::for_map(&v_nom, map, Settings::default().method(Method::MatrixFree)).unwrap();
+    let an =
+        Analyzer::for_map(&v_nom, map, Settings::default().method(Method::MatrixFree)).unwrap();
     assert_eq!(an.analyze(&v_true).unwrap().verdict, Verdict::Divergent);
 }
 

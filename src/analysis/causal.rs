@@ -1,6 +1,7 @@
 //! The spectrum of a causal law's input map from its diagonal blocks, matrix-free.
 //!
-//! When the law's map is `(L e)(t) = K e(t + 1)` (PD-type with a lead of one sample,
+//! When the law's map is `(L e)(t) = K e(t + 1)` plus terms in earlier errors only (PD-type
+//! with a lead of one sample, on the torque or on the reference,
 //! [`LinearOperator::feedthrough`](crate::ilc::LinearOperator::feedthrough)) and no Q-filter
 //! follows it, `I − L V` is block lower triangular: the input at `t` first moves the state at
 //! `t + 1` by `B_t`, and the law feeds that error back into the input at `t` by `K`. Its
@@ -25,14 +26,23 @@ impl<const NQ: usize, const NX: usize> Analyzer<'_, NQ, NX> {
         truth: &Linearization<NQ, NX>,
         what: &'static str,
     ) -> Result<Option<Vec<Complex<f64>>>> {
-        let Some(k) = self.filter.is_none().then(|| self.op.feedthrough()).flatten() else {
+        let Some(k) = self
+            .filter
+            .is_none()
+            .then(|| self.op.feedthrough())
+            .flatten()
+        else {
             return Ok(None);
         };
         let mut out = Vec::with_capacity(truth.b.len() * NQ);
         for b in &truth.b {
             let block = SMatrix::<f64, NQ, NQ>::identity() - k * b;
             let block = DMatrix::from_column_slice(NQ, NQ, block.as_slice());
-            out.extend(dense::eigenvalues(block, self.settings.dense_tolerance, what)?);
+            out.extend(dense::eigenvalues(
+                block,
+                self.settings.dense_tolerance,
+                what,
+            )?);
         }
         Ok(Some(out))
     }

@@ -78,7 +78,12 @@ pub(super) fn phase<T>(label: &str, quiet: bool, work: impl FnOnce() -> T) -> T 
         return work();
     }
     let terminal = std::io::stderr().is_terminal();
-    phase_on(label, terminal, &std::sync::Mutex::new(std::io::stderr()), work)
+    phase_on(
+        label,
+        terminal,
+        &std::sync::Mutex::new(std::io::stderr()),
+        work,
+    )
 }
 
 /// [`phase`] writing its lines to `sink` (standard error in the binary; a buffer in the tests).

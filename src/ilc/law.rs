@@ -225,9 +225,9 @@ pub trait LinearOperator<const NQ: usize, const NX: usize>: Send + Sync + std::f
         du: &[SVector<f64, NQ>],
     ) -> Vec<SVector<f64, NX>>;
 
-    /// `K` when the map is `(L e)(t) = K e(t + 1)` exactly (PD-type with a lead of one
-    /// sample). Then `I − L V` is block lower triangular with the diagonal blocks
-    /// `I − K B_t`, and its spectrum is theirs: the analysis takes it from them, where a
+    /// `K` when the map is `(L e)(t) = K e(t + 1)` plus terms in `e(1..t)` only (PD-type with
+    /// a lead of one sample, on the torque or on the reference). Then `I − L V` is block lower
+    /// triangular with the diagonal blocks `I − K B_t`, and its spectrum is theirs: the analysis takes it from them, where a
     /// Krylov iteration could not isolate an eigenvalue of so non-normal a map. `None` (the
     /// default) for any other map.
     fn feedthrough(&self) -> Option<SMatrix<f64, NQ, NX>> {

@@ -33,7 +33,7 @@
 
 use std::sync::Arc;
 
-use nalgebra::{DMatrix, DVector, SVector};
+use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 
 use super::law::{
     AnalysedMap, LawUpdate, LearningLaw, LinearMap, LinearOperator, Needs, Phase, TrialInput,
@@ -365,6 +365,17 @@ impl<const NQ: usize, const NX: usize> LinearOperator<NQ, NX> for OnReference<NQ
             "{inner} on the reference (servo Kp, Kd, dt {})",
             self.servo.dt
         )
+    }
+
+    /// PD-type with a lead of one sample: `(M L_v e)(t) = (Kp + Kd/dt) K e(t + 1) − (Kd/dt) K
+    /// e(t)`, whose map `M L_v V` is block lower triangular (the reference velocity is a
+    /// backward difference) with the feed-through `diag(Kp + Kd/dt) K`.
+    fn feedthrough(&self) -> Option<SMatrix<f64, NQ, NX>> {
+        match &self.family {
+            ReferenceFamily::PdType(pd) => LinearOperator::<NQ, NX>::feedthrough(pd)
+                .map(|k| SMatrix::<f64, NQ, NQ>::from_diagonal(&self.servo.k1()) * k),
+            _ => None,
+        }
     }
 
     fn norm(&self) -> SVector<f64, NX> {
