@@ -12,6 +12,8 @@ use crate::ilc::{LawUpdate, LearningLaw, Needs, StepStatus, TrialContext, TrialI
 use crate::model::Manipulator;
 use crate::plant::{Plant, TrialData};
 use crate::reference::{Reference, split};
+// Issue 20 item 3: the supervisor.
+use crate::supervisor::{Outcome, Supervisor, SupervisorAction, SupervisorEvent, SupervisorState};
 
 /// The feed-forward of the first trial (trial 0).
 #[derive(Debug, Clone, PartialEq)]
@@ -69,6 +71,12 @@ pub struct TrialRecord<const NQ: usize> {
     pub step_solver: Option<&'static str>,
     /// The parameter estimate `θ̂` after this trial, when an estimator runs.
     pub theta_hat: Option<Vec<f64>>,
+    // Issue 20 item 3: the supervisor.
+    /// What the supervisor did to produce this trial's input
+    /// (docs/design.md#the-supervisor): the event of the trial before and the input restored,
+    /// or a step scaled after earlier events, or the fallback to raw. `None` when it changed
+    /// nothing (or is off) and for trial 0.
+    pub supervisor: Option<SupervisorAction>,
 }
 
 impl<const NQ: usize> TrialRecord<NQ> {
@@ -180,6 +188,8 @@ pub struct Experiment<'o, M, const NQ: usize, const NX: usize> {
     estimator: Option<Box<dyn Estimator<M, NQ, NX> + 'o>>,
     theta: Vec<f64>,
     stage_weighting: Option<StageWeighting<'o, NX>>,
+    // Issue 20 item 3: the supervisor (off unless set).
+    supervisor: Supervisor,
 }
 
 impl<'o, M, const NQ: usize, const NX: usize> Experiment<'o, M, NQ, NX>
@@ -220,6 +230,7 @@ where
             estimator: None,
             theta,
             stage_weighting: None,
+            supervisor: Supervisor::off(),
         }
     }
 
@@ -504,6 +515,7 @@ where
     pub fn run<P: Plant<NQ, NX>>(mut self, plant: &mut P) -> Result<Run<NQ, NX>> {
         self.servo.validate()?;
         self.law.validate()?;
+        self.supervisor.validate()?;
         let mut u = self.initial_input()?;
         // Grown as trials finish (a huge trial count must not reserve memory up front).
         let mut records = Vec::with_capacity(self.trials.saturating_add(1).min(1024));
@@ -514,6 +526,8 @@ where
         let mut step_solver = None;
         let mut limit = f64::INFINITY;
         let mut previous: Option<(Vec<SVector<f64, NQ>>, TrialData<NQ, NX>)> = None;
+        let mut supervision = SupervisorState::default();
+        let mut supervisor = None;
         loop {
             let k = records.len();
             let data = match plant.run_trial(&self.reference, &u) {
@@ -526,7 +540,9 @@ where
                 Err(e) => return Err(with_trial(e, k)),
             };
             let start = Instant::now();
-            let estimate = self.estimate(&u, &data).map_err(|e| with_trial(e, k))?;
+            let (estimate, failed) = self
+                .estimate_supervised(&supervision, &u, &data)
+                .map_err(|e| with_trial(e, k))?;
             let estimate_time = start.elapsed();
             let scored = data.truth.as_ref().unwrap_or(&data.measured);
             let (e_theta, e_v, rms_theta, max_theta) = score(&self.reference, scored);
@@ -548,6 +564,7 @@ where
                 step_status,
                 step_solver,
                 theta_hat: estimate.as_ref().map(|e| e.theta.clone()),
+                supervisor: supervisor.take(),
             };
             let norm = record.e_theta_sum();
             for obs in &mut self.observers {
@@ -571,13 +588,14 @@ where
                 return Ok(self.finish(records, u, data, None));
             }
             let start = Instant::now();
-            let (next, used) = self
-                .update(&u, &data, estimate.as_ref())
+            let (next, used, action) = self
+                .update_supervised(&mut supervision, k, &u, &data, estimate.as_ref(), failed)
                 .map_err(|e| with_trial(e, k))?;
             update_time = estimate_time + start.elapsed();
-            weights = used.weights;
-            step_status = used.status;
-            step_solver = used.solver;
+            weights = used.as_ref().and_then(|used| used.weights);
+            step_status = used.as_ref().and_then(|used| used.status);
+            step_solver = used.as_ref().and_then(|used| used.solver);
+            supervisor = action;
             du_norm = next
                 .iter()
                 .zip(&u)
@@ -586,6 +604,140 @@ where
                 .sqrt();
             previous = Some((std::mem::replace(&mut u, next), data));
         }
+    }
+}
+
+// ---- Issue 20 item 3: the supervisor of every law (docs/design.md#the-supervisor). ----
+
+/// One supervised learning update ([`Experiment::learn_supervised`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Supervised<const NQ: usize, const NX: usize> {
+    /// The input of the next trial: `u + s·Δu` (`s` the step scale), or the best input so far
+    /// after an event.
+    pub next_input: Vec<SVector<f64, NQ>>,
+    /// The law's update, when it ran and was used (`None` after an event).
+    pub update: Option<LawUpdate<NQ>>,
+    /// The estimate of the trial, when an estimator runs (and the run has not fallen back).
+    pub estimate: Option<Estimate<NX>>,
+    /// What the supervisor did (`None`: nothing).
+    pub action: Option<SupervisorAction>,
+}
+
+impl<'o, M, const NQ: usize, const NX: usize> Experiment<'o, M, NQ, NX>
+where
+    M: Manipulator<NQ, NX>,
+{
+    /// Supervise the learning ([`Supervisor`]; default: off in the library, on in a scenario's
+    /// runs): a trial that makes things worse, or a step that fails, is followed by the best
+    /// input so far, later steps are scaled down, and an estimating run falls back to raw.
+    /// [`divergence_factor`](Self::divergence_factor) stays the last resort behind it.
+    pub fn supervisor(mut self, supervisor: Supervisor) -> Self {
+        self.supervisor = supervisor;
+        self
+    }
+
+    /// The supervisor's settings.
+    pub fn supervisor_settings(&self) -> &Supervisor {
+        &self.supervisor
+    }
+
+    /// [`learn`](Self::learn) under the supervisor: the estimate (unless the run fell back to
+    /// raw), the supervisor's judgement of trial `trial` (updating `state`), and the next
+    /// input — the law's, scaled, or the best so far after an event. A solver error of the
+    /// estimate or the step is an event, not an error, while the supervisor is on.
+    pub fn learn_supervised(
+        &mut self,
+        state: &mut SupervisorState<NQ>,
+        trial: usize,
+        u: &[SVector<f64, NQ>],
+        data: &TrialData<NQ, NX>,
+    ) -> Result<Supervised<NQ, NX>> {
+        let (estimate, failed) = self.estimate_supervised(state, u, data)?;
+        let (next_input, update, action) =
+            self.update_supervised(state, trial, u, data, estimate.as_ref(), failed)?;
+        Ok(Supervised {
+            next_input,
+            update,
+            estimate,
+            action,
+        })
+    }
+
+    /// The estimate of a trial under the supervisor: none once the run has fallen back; a
+    /// failed estimate is returned as the event it is (the supervisor on) instead of an error.
+    fn estimate_supervised(
+        &mut self,
+        state: &SupervisorState<NQ>,
+        u: &[SVector<f64, NQ>],
+        data: &TrialData<NQ, NX>,
+    ) -> Result<(Option<Estimate<NX>>, Option<SupervisorEvent>)> {
+        if state.fallen_back {
+            self.check_data(u, data)?;
+            return Ok((None, None));
+        }
+        match self.estimate(u, data) {
+            Ok(e) => Ok((e, None)),
+            Err(e) if self.supervisor.is_enabled() && crate::supervisor::is_step_failure(&e) => {
+                self.check_data(u, data)?;
+                Ok((None, Some(SupervisorEvent::StepFailed { reason: e.to_string() })))
+            }
+            Err(e) => Err(e),
+        }
+    }
+
+    /// The next input under the supervisor, from trial `trial`'s data (and a failed estimate,
+    /// `failed`): the law's update scaled by the step scale, or after an event the best input.
+    #[allow(clippy::type_complexity)]
+    fn update_supervised(
+        &mut self,
+        state: &mut SupervisorState<NQ>,
+        trial: usize,
+        u: &[SVector<f64, NQ>],
+        data: &TrialData<NQ, NX>,
+        estimate: Option<&Estimate<NX>>,
+        failed: Option<SupervisorEvent>,
+    ) -> Result<(
+        Vec<SVector<f64, NQ>>,
+        Option<LawUpdate<NQ>>,
+        Option<SupervisorAction>,
+    )> {
+        let sup = self.supervisor;
+        if !sup.is_enabled() {
+            let (next, update) = self.update(u, data, estimate)?;
+            return Ok((next, Some(update), None));
+        }
+        let outcome = Outcome::of(&self.reference, &data.measured, &data.torques);
+        let mut event = failed.or_else(|| sup.judge(state, &outcome));
+        if event.is_none() || state.best.is_none() {
+            sup.keep_best(state, trial, u, &outcome);
+        }
+        let mut passed = None;
+        if event.is_none() {
+            match self.update(u, data, estimate) {
+                Ok(ok) => passed = Some(ok),
+                Err(e) if crate::supervisor::is_step_failure(&e) => {
+                    event = Some(SupervisorEvent::StepFailed {
+                        reason: e.to_string(),
+                    });
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        if let Some((next, update)) = passed {
+            let s = state.step_scale;
+            let next = if s == 1.0 {
+                next
+            } else {
+                u.iter().zip(&update.du).map(|(a, d)| a + d * s).collect()
+            };
+            return Ok((next, Some(update), sup.passed(state)));
+        }
+        let event = event.expect("no update passed: an event");
+        let action = sup.on_event(state, event, self.estimator.is_some());
+        if action.fell_back {
+            self.theta = self.model.parameters().to_vec();
+        }
+        Ok((state.best_input.clone(), None, Some(action)))
     }
 }
 

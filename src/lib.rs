@@ -69,6 +69,8 @@ pub mod report;
 pub mod robot;
 pub mod scenario;
 pub mod studies;
+// Issue 20 item 3: the supervisor of every learning law.
+pub mod supervisor;
 pub mod table;
 pub mod task;
 

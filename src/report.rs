@@ -78,6 +78,14 @@ pub fn trials_csv(result: &ScenarioResult) -> String {
     if tool {
         header.extend(TOOL_COLUMNS.map(String::from));
     }
+    // Issue 20 item 3: the supervisor's columns, when it acted in any run.
+    let supervised = result
+        .runs
+        .iter()
+        .any(|r| r.trials.iter().any(|t| t.supervisor.is_some()));
+    if supervised {
+        header.extend(SUPERVISOR_COLUMNS.map(String::from));
+    }
     let mut rows = vec![header];
     for run in &result.runs {
         for rec in &run.trials {
@@ -115,10 +123,64 @@ pub fn trials_csv(result: &ScenarioResult) -> String {
                     None => row.extend(TOOL_COLUMNS.map(|_| String::new())),
                 }
             }
+            if supervised {
+                row.extend(supervisor_fields(rec.supervisor.as_ref()));
+            }
             rows.push(row);
         }
     }
     csv_text(rows)
+}
+
+// ---- Issue 20 item 3: the supervisor's columns and report lines. ----
+
+/// The supervisor's columns of `trials.csv`, when it acted in any run: the event that made
+/// this trial run the best input (`growth`, `joint_bound`, `torque_bound`, `step_failed`; empty
+/// if none), the trial whose input was restored, the step scale in effect, the events so far,
+/// whether the run has fallen back to raw (0/1), and the event's reason.
+pub const SUPERVISOR_COLUMNS: [&str; 6] = [
+    "supervisor_event",
+    "restored_trial",
+    "step_scale",
+    "supervisor_events",
+    "fallen_back",
+    "supervisor_reason",
+];
+
+fn supervisor_fields(a: Option<&crate::supervisor::SupervisorAction>) -> [String; 6] {
+    match a {
+        None => Default::default(),
+        Some(a) => [
+            a.event.as_ref().map_or("", |e| e.kind()).to_string(),
+            a.restored.map_or(String::new(), |t| t.to_string()),
+            format!("{}", a.step_scale),
+            a.events.to_string(),
+            u8::from(a.fallen_back).to_string(),
+            a.event.as_ref().map_or(String::new(), |e| e.to_string()),
+        ],
+    }
+}
+
+/// The report's lines on the supervisor: one per trial it acted on, per run.
+pub fn supervisor_lines(result: &ScenarioResult) -> String {
+    let mut md = String::new();
+    for r in &result.runs {
+        let acted: Vec<_> = r
+            .trials
+            .iter()
+            .filter_map(|t| t.supervisor.as_ref().filter(|a| a.event.is_some()).map(|a| (t.index, a)))
+            .collect();
+        if acted.is_empty() {
+            continue;
+        }
+        let _ = writeln!(md, "Run `{}`, the supervisor (docs/design.md#the-supervisor):
+", r.name);
+        for (k, a) in acted {
+            let _ = writeln!(md, "* trial {k}: {a}");
+        }
+        md.push('\n');
+    }
+    md
 }
 
 /// The tool-error columns of `trials.csv` (with a `[task]` table).
@@ -356,6 +418,8 @@ pub fn write_scenario_files(
         let _ = writeln!(md, "![{title}]({}/tool_errors.svg)\n", scenario.name);
         md.push_str(&tool_table(result));
     }
+    // Issue 20 item 3: what the supervisor did.
+    md.push_str(&supervisor_lines(result));
     for r in &result.runs {
         if let Some(e) = &r.diverged {
             let _ = writeln!(md, "Run `{}` ended early: {e}.\n", r.name);

@@ -94,6 +94,10 @@ pub struct RunSpec {
     /// position reference (`signal = "reference"`: Q-ILC, gradient and PD-type).
     #[serde(default, skip_serializing_if = "SignalSpec::is_torque")]
     pub signal: SignalSpec,
+    // Issue 20 item 3.
+    /// The supervisor's settings (docs/design.md#the-supervisor); none: the defaults.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub supervisor: Option<super::SupervisorSpec>,
 }
 
 /// The limits of the constrained learning step (all optional, symmetric per joint unless an

@@ -37,6 +37,8 @@ pub mod reference;
 pub mod robot;
 pub mod run;
 mod servo;
+// Issue 20 item 3: `[run.supervisor]`.
+mod supervisor;
 pub mod spec;
 mod task;
 

@@ -23,6 +23,8 @@ pub use super::law::{
 pub use super::reference::ReferenceSpec;
 pub use super::robot::{NominalSpec, ParameterKind, ParameterSelection, PayloadSpec, RobotSpec};
 pub use super::servo::ServoSpec;
+// Issue 20 item 3: `[run.supervisor]`.
+pub use super::supervisor::SupervisorSpec;
 pub use super::task::{OrientationMode, PoseSpec, TaskSpec, TaskWeightSpec};
 pub use crate::estimate::Output;
 use crate::experiment::FirstInput;

@@ -174,7 +174,13 @@ impl Scenario {
         .first_input(self.learning.first_input.first_input())
         .linearize_along(self.learning.linearize_along)
         .keep_diverged(self.learning.keep_diverged)
-        .trials(self.learning.trials);
+        .trials(self.learning.trials)
+        // Issue 20 item 3: the run's supervisor.
+        .supervisor(super::super::SupervisorSpec::supervisor(
+            spec.supervisor.as_ref(),
+            index,
+            self.learning.keep_diverged,
+        )?);
         let exp = match &spec.task_weights {
             Some(tw) => {
                 let weights = self.task_weights_for::<NQ>(index, tw)?;

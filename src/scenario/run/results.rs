@@ -48,6 +48,9 @@ pub struct TrialRow {
     /// The `[task]` frame's error over the trial (from the true states where known), when the
     /// scenario has a `[task]` table.
     pub tool: Option<ToolError>,
+    // Issue 20 item 3: the supervisor.
+    /// What the supervisor did to produce this trial's input (`None`: nothing).
+    pub supervisor: Option<crate::supervisor::SupervisorAction>,
 }
 
 impl TrialRow {
@@ -71,6 +74,7 @@ impl TrialRow {
             theta_hat: r.theta_hat.clone(),
             max_violation: None,
             tool: None,
+            supervisor: r.supervisor.clone(),
         }
     }
 }
