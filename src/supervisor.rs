@@ -9,6 +9,9 @@
 //! sees) and `n*` the best earlier trial's:
 //!
 //! * **growth**: `n_k > growth_factor · n*` (default 1.5);
+//! * **no improvement**: after an event, until a learned trial beats `n*` again (on
+//!   *probation*), a learned trial with `n_k > n*` (the trial that re-runs the best input is
+//!   not judged by this rule: only its noise differs);
 //! * **joint bound**: `max_t |r_j(t) − y_j(t)| > joint_error_bound` for some joint `j`;
 //! * **torque bound**: `max_{t,j} |τ_j(t)| > torque_bound`;
 //! * **step failed**: the estimate or the learning step returned a solver error (infeasible,
@@ -17,8 +20,10 @@
 //! Each is an *event*: the next input is the best input so far, `step_scale := caution ·
 //! step_scale` (default 0.5: every later step is `u + step_scale · Δu`, for every law), and
 //! after `fallback_after` events (default 2) a run with an estimator uses the raw measurements
-//! and the nominal θ from then on. A trial that is not an event and beats `n*` becomes the
-//! best. When nothing happens the law's update passes through untouched, to the bit.
+//! and the nominal θ from then on — with the step scale back at 1: the raw law is the robust
+//! one the estimating run must not do worse than. A trial that is not an event and beats `n*`
+//! becomes the best. When nothing happens the law's update passes through untouched, to the
+//! bit.
 
 use nalgebra::SVector;
 
@@ -172,14 +177,21 @@ impl Supervisor {
         if !self.enabled {
             return None;
         }
-        if let Some(best) = state.best
-            && !(outcome.norm <= self.growth_factor * best.norm)
-        {
-            return Some(SupervisorEvent::Growth {
-                norm: outcome.norm,
-                best: best.norm,
-                best_trial: best.trial,
-            });
+        if let Some(best) = state.best {
+            if !(outcome.norm <= self.growth_factor * best.norm) {
+                return Some(SupervisorEvent::Growth {
+                    norm: outcome.norm,
+                    best: best.norm,
+                    best_trial: best.trial,
+                });
+            }
+            if state.probation && !state.rerun && !(outcome.norm <= best.norm) {
+                return Some(SupervisorEvent::NoImprovement {
+                    norm: outcome.norm,
+                    best: best.norm,
+                    best_trial: best.trial,
+                });
+            }
         }
         if let Some(bound) = self.joint_error_bound
             && let Some(j) = (0..NQ).find(|&j| !(outcome.max_error[j] <= bound))
@@ -202,7 +214,8 @@ impl Supervisor {
     }
 
     /// Keep trial `trial` (input `u`) as the best when it is not an event and beats the best
-    /// so far (the first trial always does).
+    /// so far (the first trial always does); a learned trial that does ends the probation.
+    /// Call it once per judged trial: it clears the re-run flag.
     pub fn keep_best<const NQ: usize>(
         &self,
         state: &mut SupervisorState<NQ>,
@@ -219,7 +232,9 @@ impl Supervisor {
                 norm: outcome.norm,
             });
             state.best_input = u.to_vec();
+            state.probation &= state.rerun;
         }
+        state.rerun = false;
     }
 
     /// Count an event: scale the step down, fall back when `estimating` and the count reaches
@@ -232,8 +247,13 @@ impl Supervisor {
     ) -> SupervisorAction {
         state.events += 1;
         state.step_scale *= self.caution;
+        state.probation = true;
+        state.rerun = true;
         let fell_back = estimating && !state.fallen_back && state.events >= self.fallback_after;
-        state.fallen_back |= fell_back;
+        if fell_back {
+            state.fallen_back = true;
+            state.step_scale = 1.0;
+        }
         SupervisorAction {
             event: Some(event),
             restored: state.best.map(|b| b.trial),
@@ -332,6 +352,10 @@ pub struct SupervisorState<const NQ: usize> {
     pub step_scale: f64,
     /// Whether an estimation-based run has fallen back to the raw measurements and θ nominal.
     pub fallen_back: bool,
+    /// On probation: since the last event no learned trial has beaten the best.
+    pub probation: bool,
+    /// The next trial to judge re-runs the best input (the last step was an event).
+    pub rerun: bool,
 }
 
 impl<const NQ: usize> Default for SupervisorState<NQ> {
@@ -342,6 +366,8 @@ impl<const NQ: usize> Default for SupervisorState<NQ> {
             events: 0,
             step_scale: 1.0,
             fallen_back: false,
+            probation: false,
+            rerun: false,
         }
     }
 }
@@ -351,6 +377,15 @@ impl<const NQ: usize> Default for SupervisorState<NQ> {
 pub enum SupervisorEvent {
     /// The trial's error norm grew past `growth_factor` × the best trial's.
     Growth {
+        /// The trial's measured error norm (rad).
+        norm: f64,
+        /// The best trial's (rad).
+        best: f64,
+        /// The best trial's index.
+        best_trial: usize,
+    },
+    /// On probation, a learned trial did not beat the best.
+    NoImprovement {
         /// The trial's measured error norm (rad).
         norm: f64,
         /// The best trial's (rad).
@@ -382,10 +417,12 @@ pub enum SupervisorEvent {
 }
 
 impl SupervisorEvent {
-    /// A short name: `growth`, `joint_bound`, `torque_bound` or `step_failed`.
+    /// A short name: `growth`, `no_improvement`, `joint_bound`, `torque_bound` or
+    /// `step_failed`.
     pub fn kind(&self) -> &'static str {
         match self {
             Self::Growth { .. } => "growth",
+            Self::NoImprovement { .. } => "no_improvement",
             Self::JointBound { .. } => "joint_bound",
             Self::TorqueBound { .. } => "torque_bound",
             Self::StepFailed { .. } => "step_failed",
@@ -403,6 +440,14 @@ impl std::fmt::Display for SupervisorEvent {
             } => write!(
                 f,
                 "error Σ‖e_θ‖ = {norm:.6} rad grew past the bound over trial {best_trial}'s {best:.6}"
+            ),
+            Self::NoImprovement {
+                norm,
+                best,
+                best_trial,
+            } => write!(
+                f,
+                "error Σ‖e_θ‖ = {norm:.6} rad after a cautious step is not below trial {best_trial}'s {best:.6}"
             ),
             Self::JointBound {
                 joint,
@@ -532,16 +577,30 @@ mod tests {
         let a = s.on_event(&mut st, ev(), true);
         assert_eq!((a.step_scale, a.events, a.fell_back), (0.5, 1, false));
         assert_eq!(a.restored, Some(0));
+        // The fallback starts the raw law at its full step.
         let a = s.on_event(&mut st, ev(), true);
-        assert_eq!((a.step_scale, a.events, a.fell_back), (0.25, 2, true));
+        assert_eq!((a.step_scale, a.events, a.fell_back), (1.0, 2, true));
         let a = s.on_event(&mut st, ev(), true);
         assert!(!a.fell_back && a.fallen_back);
-        assert_eq!(s.passed(&st).unwrap().step_scale, 0.125);
+        assert_eq!(s.passed(&st).unwrap().step_scale, 0.5);
         // Without an estimator there is nothing to fall back from.
         let mut raw = SupervisorState::<2>::default();
         for _ in 0..3 {
             assert!(!s.on_event(&mut raw, ev(), false).fallen_back);
         }
+        // On probation, a learned trial that does not beat the best is an event; the re-run of
+        // the best input is not judged by that rule.
+        let mut st = SupervisorState::<2>::default();
+        s.keep_best(&mut st, 0, &[SVector::zeros()], &outcome(1.0));
+        s.on_event(&mut st, ev(), false);
+        assert!(st.probation && st.rerun);
+        assert_eq!(s.judge(&st, &outcome(1.01)), None, "the re-run");
+        s.keep_best(&mut st, 1, &[SVector::zeros()], &outcome(1.01));
+        assert!(st.probation && !st.rerun);
+        assert_eq!(s.judge(&st, &outcome(1.01)).unwrap().kind(), "no_improvement");
+        s.keep_best(&mut st, 2, &[SVector::zeros()], &outcome(0.9));
+        assert!(!st.probation, "a learned trial beat the best");
+        assert_eq!(s.judge(&st, &outcome(1.2)), None);
         // Off: no events.
         assert_eq!(Supervisor::off().judge(&st, &outcome(100.0)), None);
     }

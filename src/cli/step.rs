@@ -184,6 +184,10 @@ pub(super) fn step(
         new_state.trial,
         output.display()
     );
+    // Issue 20 item 3: every action of the supervisor.
+    if let Some(s) = new_state.supervisor.as_ref().filter(|s| !s.action.is_empty()) {
+        println!("{} (events so far: {})", s.action, s.events);
+    }
     Ok(())
 }
 

@@ -189,6 +189,10 @@ impl LearningState {
         for (name, digest) in &self.sections {
             h.text(name).text(digest);
         }
+        // Issue 20 item 3: the supervisor's record, when there is one (older states unchanged).
+        if let Some(s) = &self.supervisor {
+            h.text("supervisor").text(&s.digest());
+        }
         h.hex()
     }
 
