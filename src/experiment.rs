@@ -679,7 +679,12 @@ where
             Ok(e) => Ok((e, None)),
             Err(e) if self.supervisor.is_enabled() && crate::supervisor::is_step_failure(&e) => {
                 self.check_data(u, data)?;
-                Ok((None, Some(SupervisorEvent::StepFailed { reason: e.to_string() })))
+                Ok((
+                    None,
+                    Some(SupervisorEvent::StepFailed {
+                        reason: e.to_string(),
+                    }),
+                ))
             }
             Err(e) => Err(e),
         }

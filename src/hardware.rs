@@ -27,9 +27,9 @@ mod supervise;
 
 pub use grid_files::{read_input, read_measured};
 pub use paths::{resolve, same_file};
-pub use supervise::SupervisorRecord;
 pub use plausible::{Plausibility, check_plausible};
 pub use sections::{LEGACY_NOTE, learning_sections, legacy_fingerprint, sections_fingerprint};
+pub use supervise::SupervisorRecord;
 
 use std::collections::BTreeMap;
 use std::io::Write as _;
@@ -634,8 +634,14 @@ where
         torques,
         truth: None,
     };
-    let (next_input, supervisor) =
-        supervise::learn(&mut exp, state.supervisor.as_ref(), state.trial, s.grid.samples, &u, &data)?;
+    let (next_input, supervisor) = supervise::learn(
+        &mut exp,
+        state.supervisor.as_ref(),
+        state.trial,
+        s.grid.samples,
+        &u,
+        &data,
+    )?;
     let next_input: Vec<Vec<f64>> = next_input
         .iter()
         .map(|v| v.iter().copied().collect())

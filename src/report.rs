@@ -168,13 +168,22 @@ pub fn supervisor_lines(result: &ScenarioResult) -> String {
         let acted: Vec<_> = r
             .trials
             .iter()
-            .filter_map(|t| t.supervisor.as_ref().filter(|a| a.event.is_some()).map(|a| (t.index, a)))
+            .filter_map(|t| {
+                t.supervisor
+                    .as_ref()
+                    .filter(|a| a.event.is_some())
+                    .map(|a| (t.index, a))
+            })
             .collect();
         if acted.is_empty() {
             continue;
         }
-        let _ = writeln!(md, "Run `{}`, the supervisor (docs/design.md#the-supervisor):
-", r.name);
+        let _ = writeln!(
+            md,
+            "Run `{}`, the supervisor (docs/design.md#the-supervisor):
+",
+            r.name
+        );
         for (k, a) in acted {
             let _ = writeln!(md, "* trial {k}: {a}");
         }

@@ -178,14 +178,15 @@ impl Supervisor {
             return None;
         }
         if let Some(best) = state.best {
-            if !(outcome.norm <= self.growth_factor * best.norm) {
+            if past(outcome.norm, self.growth_factor * best.norm) {
                 return Some(SupervisorEvent::Growth {
                     norm: outcome.norm,
+                    factor: self.growth_factor,
                     best: best.norm,
                     best_trial: best.trial,
                 });
             }
-            if state.probation && !state.rerun && !(outcome.norm <= best.norm) {
+            if state.probation && !state.rerun && past(outcome.norm, best.norm) {
                 return Some(SupervisorEvent::NoImprovement {
                     norm: outcome.norm,
                     best: best.norm,
@@ -194,7 +195,7 @@ impl Supervisor {
             }
         }
         if let Some(bound) = self.joint_error_bound
-            && let Some(j) = (0..NQ).find(|&j| !(outcome.max_error[j] <= bound))
+            && let Some(j) = (0..NQ).find(|&j| past(outcome.max_error[j], bound))
         {
             return Some(SupervisorEvent::JointBound {
                 joint: j,
@@ -203,7 +204,7 @@ impl Supervisor {
             });
         }
         if let Some(bound) = self.torque_bound
-            && !(outcome.peak_torque <= bound)
+            && past(outcome.peak_torque, bound)
         {
             return Some(SupervisorEvent::TorqueBound {
                 peak: outcome.peak_torque,
@@ -280,6 +281,11 @@ impl Supervisor {
     }
 }
 
+/// `v > bound`, or `v` NaN.
+fn past(v: f64, bound: f64) -> bool {
+    v.is_nan() || v > bound
+}
+
 /// Whether an error of the estimate or the learning step is a *step failure* the supervisor
 /// takes over (a solver's: infeasible, not converged, a matrix that lost definiteness; a filter
 /// or a model simulation that diverged) rather than a fault of the input.
@@ -316,12 +322,21 @@ impl<const NQ: usize> Outcome<NQ> {
             let (q, _) = split::<f64, NQ, NX>(x);
             let e = reference.q(t + 1) - q;
             sq += e.component_mul(&e);
-            max_error = max_error.zip_map(&e, |m, v| if v.abs() > m || v.is_nan() { v.abs() } else { m });
+            max_error = max_error.zip_map(&e, |m, v| {
+                if v.abs() > m || v.is_nan() {
+                    v.abs()
+                } else {
+                    m
+                }
+            });
         }
-        let peak_torque = torques
-            .iter()
-            .flat_map(|t| t.iter())
-            .fold(0.0f64, |m, v| if v.abs() > m || v.is_nan() { v.abs() } else { m });
+        let peak_torque = torques.iter().flat_map(|t| t.iter()).fold(0.0f64, |m, v| {
+            if v.abs() > m || v.is_nan() {
+                v.abs()
+            } else {
+                m
+            }
+        });
         Self {
             norm: sq.map(f64::sqrt).sum(),
             max_error,
@@ -379,6 +394,8 @@ pub enum SupervisorEvent {
     Growth {
         /// The trial's measured error norm (rad).
         norm: f64,
+        /// The growth factor it passed.
+        factor: f64,
         /// The best trial's (rad).
         best: f64,
         /// The best trial's index.
@@ -435,11 +452,12 @@ impl std::fmt::Display for SupervisorEvent {
         match self {
             Self::Growth {
                 norm,
+                factor,
                 best,
                 best_trial,
             } => write!(
                 f,
-                "error Σ‖e_θ‖ = {norm:.6} rad grew past the bound over trial {best_trial}'s {best:.6}"
+                "error Σ‖e_θ‖ = {norm:.6} rad grew past {factor} × trial {best_trial}'s {best:.6}"
             ),
             Self::NoImprovement {
                 norm,
@@ -486,14 +504,26 @@ pub struct SupervisorAction {
 
 impl std::fmt::Display for SupervisorAction {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match (&self.event, self.restored) {
-            (Some(e), Some(r)) => write!(f, "supervisor: {e}; running trial {r}'s input again")?,
-            (Some(e), None) => write!(f, "supervisor: {e}")?,
-            (None, _) => write!(f, "supervisor: step scaled")?,
+        let Some(e) = &self.event else {
+            write!(f, "supervisor: the law's step × {}", self.step_scale)?;
+            if self.fallen_back {
+                write!(
+                    f,
+                    ", from the raw measurements and the nominal model (fallen back)"
+                )?;
+            }
+            return Ok(());
+        };
+        write!(f, "supervisor: {e}")?;
+        if let Some(r) = self.restored {
+            write!(f, "; running trial {r}'s input again")?;
         }
-        write!(f, "; step scale {}", self.step_scale)?;
+        write!(f, "; later steps × {}", self.step_scale)?;
         if self.fell_back {
-            write!(f, "; fell back to the raw measurements and the nominal model")?;
+            write!(
+                f,
+                "; fell back to the raw measurements and the nominal model"
+            )?;
         }
         Ok(())
     }
@@ -517,7 +547,10 @@ mod tests {
             Err(Error::InvalidParameter { name, .. }) => name,
             other => panic!("expected InvalidParameter, got {other:?}"),
         };
-        assert_eq!(field(Supervisor::new().growth_factor(1.0)), "supervisor.growth_factor");
+        assert_eq!(
+            field(Supervisor::new().growth_factor(1.0)),
+            "supervisor.growth_factor"
+        );
         assert_eq!(
             field(Supervisor::new().growth_factor(f64::NAN)),
             "supervisor.growth_factor"
@@ -551,7 +584,13 @@ mod tests {
         let s = s.joint_error_bound(None);
         assert_eq!(s.judge(&st, &outcome(1.0)), None);
         s.keep_best(&mut st, 0, &u0, &outcome(1.0));
-        assert_eq!(st.best, Some(Best { trial: 0, norm: 1.0 }));
+        assert_eq!(
+            st.best,
+            Some(Best {
+                trial: 0,
+                norm: 1.0
+            })
+        );
         // 1.5 × 1.0 is not past the bound; just above is.
         assert_eq!(s.judge(&st, &outcome(1.5)), None);
         assert_eq!(s.judge(&st, &outcome(1.5000001)).unwrap().kind(), "growth");
@@ -597,7 +636,10 @@ mod tests {
         assert_eq!(s.judge(&st, &outcome(1.01)), None, "the re-run");
         s.keep_best(&mut st, 1, &[SVector::zeros()], &outcome(1.01));
         assert!(st.probation && !st.rerun);
-        assert_eq!(s.judge(&st, &outcome(1.01)).unwrap().kind(), "no_improvement");
+        assert_eq!(
+            s.judge(&st, &outcome(1.01)).unwrap().kind(),
+            "no_improvement"
+        );
         s.keep_best(&mut st, 2, &[SVector::zeros()], &outcome(0.9));
         assert!(!st.probation, "a learned trial beat the best");
         assert_eq!(s.judge(&st, &outcome(1.2)), None);

@@ -43,7 +43,26 @@ fn presets_are_unchanged_to_the_bit_with_the_supervisor_on() {
 #[test]
 #[ignore = "several minutes; run with --ignored"]
 fn robot_presets_are_unchanged_to_the_bit_with_the_supervisor_on() {
-    unchanged(&["panda-payload", "ur5-swing", "panda-pick-place", "robustness-mc"]);
+    unchanged(&["panda-payload", "ur5-swing", "panda-pick-place"]);
+}
+
+/// (a) The robustness study over its 20 noise seeds: every seed's trials the same to the bit.
+#[test]
+fn robustness_seeds_are_unchanged_to_the_bit_with_the_supervisor_on() {
+    let preset = Scenario::preset("robustness-mc").unwrap();
+    let seeds = 0..preset.monte_carlo.unwrap().seeds as u64;
+    let on = preset.monte_carlo_values(seeds.clone(), &|| {}).unwrap();
+    let off = switched(preset, false)
+        .monte_carlo_values(seeds, &|| {})
+        .unwrap();
+    let bits = |v: &qilc::scenario::SeedValues| {
+        v.per_seed
+            .iter()
+            .flat_map(|(_, runs)| runs.iter().flatten().map(|x| x.to_bits()))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(on.per_seed.len(), 20);
+    assert_eq!(bits(&on), bits(&off));
 }
 
 fn unchanged(names: &[&str]) {
@@ -55,12 +74,23 @@ fn unchanged(names: &[&str]) {
         let acted: Vec<_> = on
             .runs
             .iter()
-            .flat_map(|r| r.trials.iter().filter(|t| t.supervisor.is_some()).map(|t| (&r.name, t.index)))
+            .flat_map(|r| {
+                r.trials
+                    .iter()
+                    .filter(|t| t.supervisor.is_some())
+                    .map(|t| (&r.name, t.index))
+            })
             .collect();
-        assert!(acted.is_empty(), "{name}: the supervisor acted at {acted:?}");
+        assert!(
+            acted.is_empty(),
+            "{name}: the supervisor acted at {acted:?}"
+        );
         assert_eq!(norms(&on), norms(&off), "{name}");
         let trials: usize = on.runs.iter().map(|r| r.trials.len()).sum();
-        println!("{name}: {} runs, {trials} trials equal to the bit", on.runs.len());
+        println!(
+            "{name}: {} runs, {trials} trials equal to the bit",
+            on.runs.len()
+        );
     }
 }
 
@@ -91,8 +121,16 @@ fn the_weights_study_keeps_its_divergence_and_the_supervisor_would_catch_it() {
     for (k, t) in r.trials.iter().enumerate() {
         if let Some(a) = t.supervisor.as_ref().filter(|a| a.event.is_some()) {
             let best = a.restored.unwrap();
-            assert_eq!(e_on[k].to_bits(), e_on[best].to_bits(), "trial {k} re-runs trial {best}");
-            assert!(e_on[k - 1] > e_on[best], "trial {} was worse than the best", k - 1);
+            assert_eq!(
+                e_on[k].to_bits(),
+                e_on[best].to_bits(),
+                "trial {k} re-runs trial {best}"
+            );
+            assert!(
+                e_on[k - 1] > e_on[best],
+                "trial {} was worse than the best",
+                k - 1
+            );
         }
     }
     assert!(*e_on.last().unwrap() < 0.1 * e.last().unwrap());
@@ -109,7 +147,8 @@ fn trial_norms(r: &qilc::scenario::RunResult) -> Vec<f64> {
 #[test]
 fn the_ukf_on_a_wrong_model_is_caught_and_falls_back_to_raw() {
     let mut s = Scenario::preset("panda-motor").unwrap();
-    s.runs.retain(|r| r.name == "raw" || r.name == "ukf-payload");
+    s.runs
+        .retain(|r| r.name == "raw" || r.name == "ukf-payload");
     let result = s.run(|_, _| {}).unwrap();
     let raw = trial_norms(&result.runs[0]);
     let run = &result.runs[1];
@@ -127,7 +166,10 @@ fn the_ukf_on_a_wrong_model_is_caught_and_falls_back_to_raw() {
     }
     let events: Vec<_> = actions.iter().filter(|(_, a)| a.event.is_some()).collect();
     assert_eq!(events.len(), 2, "{actions:?}");
-    assert!(matches!(events[0].1.event, Some(SupervisorEvent::Growth { best_trial: 0, .. })));
+    assert!(matches!(
+        events[0].1.event,
+        Some(SupervisorEvent::Growth { best_trial: 0, .. })
+    ));
     assert_eq!(events[0].1.restored, Some(0));
     let (k_fb, fb) = events[1];
     assert!(fb.fell_back && fb.fallen_back && fb.step_scale == 1.0);
@@ -159,7 +201,13 @@ fn falling_back_after_one_event_keeps_every_later_trial_below_trial_0() {
     println!("fallback_after = 1: {e:?}");
     assert!(e[1] > 1.5 * e[0], "trial 1 grows: {e:?}");
     assert!(e[2..].iter().all(|&v| v <= e[0] * 1.001), "{e:?}");
-    assert!(result.runs[0].trials[2].supervisor.as_ref().unwrap().fell_back);
+    assert!(
+        result.runs[0].trials[2]
+            .supervisor
+            .as_ref()
+            .unwrap()
+            .fell_back
+    );
 }
 
 /// A Q-ILC law whose `fail_at`-th update fails as the Riccati step does on an absurd θ̂.
@@ -238,15 +286,25 @@ fn a_failed_step_hands_over_to_the_supervisor() {
     println!("{e:?}");
     // Updates after trials 0, 1 pass; the one after trial 2 fails: trial 3 runs trial 2's
     // input (the best so far: the law converges), and learning continues from there.
-    let a = run.trials[3].supervisor.as_ref().expect("an action at trial 3");
+    let a = run.trials[3]
+        .supervisor
+        .as_ref()
+        .expect("an action at trial 3");
     match &a.event {
         Some(SupervisorEvent::StepFailed { reason }) => {
-            assert!(reason.contains("Riccati R + BᵀPB") && reason.contains("17"), "{reason}")
+            assert!(
+                reason.contains("Riccati R + BᵀPB") && reason.contains("17"),
+                "{reason}"
+            )
         }
         other => panic!("expected a failed step, got {other:?}"),
     }
     assert_eq!((a.restored, a.step_scale, a.events), (Some(2), 0.5, 1));
-    let bits = |u: &[SVector<f64, 2>]| u.iter().flat_map(|v| v.iter().map(|x| x.to_bits())).collect::<Vec<_>>();
+    let bits = |u: &[SVector<f64, 2>]| {
+        u.iter()
+            .flat_map(|v| v.iter().map(|x| x.to_bits()))
+            .collect::<Vec<_>>()
+    };
     assert_eq!(bits(&plant.inputs[3]), bits(&plant.inputs[2]));
     assert_eq!(run.trials[3].du_norm, 0.0);
     assert!(run.trials[1..3].iter().all(|t| t.supervisor.is_none()));
@@ -299,27 +357,47 @@ fn the_stepper_keeps_the_supervisor_state_digest_checked() {
         let (next, new_state) = stepper.step(&state, &u, &data.measured).unwrap();
         let text = new_state.to_toml();
         let loaded = LearningState::from_toml(&text).unwrap();
-        assert_eq!(loaded, LearningState { digest: loaded.digest.clone(), ..new_state.clone() });
+        assert_eq!(
+            loaded,
+            LearningState {
+                digest: loaded.digest.clone(),
+                ..new_state.clone()
+            }
+        );
         let rec = loaded.supervisor.as_ref().unwrap();
         if rec.events > seen_events {
             seen_events = rec.events;
-            assert!(!rec.action.is_empty(), "the action is in the state for the message");
+            assert!(
+                !rec.action.is_empty(),
+                "the action is in the state for the message"
+            );
         }
         u = next;
         state = loaded;
     }
     assert_eq!(seen_events, events);
     // The stepped inputs gave the same trials as the run: compare the last trial's input.
-    let bits = |rows: &[Vec<f64>]| rows.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>();
+    let bits = |rows: &[Vec<f64>]| {
+        rows.iter()
+            .flatten()
+            .map(|v| v.to_bits())
+            .collect::<Vec<_>>()
+    };
     assert_eq!(bits(&u), bits(&run.runs[0].last_input));
     // A best input edited in the file is refused (the state's digest)…
     let text = state.to_toml();
     let rec = state.supervisor.as_ref().unwrap();
     let first = format!("{:?}", rec.best_input[0][0]);
-    let line = text.lines().find(|l| l.contains("best_input =")).expect("best_input in the file");
+    let line = text
+        .lines()
+        .find(|l| l.contains("best_input ="))
+        .expect("best_input in the file");
     assert!(line.contains(&first), "{line}");
     let edited = text.replacen(&first, &format!("{:?}", rec.best_input[0][0] + 1.0), 1);
-    assert!(matches!(LearningState::from_toml(&edited), Err(Error::StateEdited { .. })));
+    assert!(matches!(
+        LearningState::from_toml(&edited),
+        Err(Error::StateEdited { .. })
+    ));
     // … and one resealed by hand, by its own digest.
     let mut resealed = state.clone();
     resealed.supervisor.as_mut().unwrap().best_input[0][0] += 1.0;
@@ -355,7 +433,11 @@ fn bad_supervisor_settings_name_the_field() {
             Err(e) => e,
             Ok(()) => panic!("{table} accepted"),
         };
-        assert_eq!(e.scenario_field(), Some("run[0].supervisor"), "{table}: {e}");
+        assert_eq!(
+            e.scenario_field(),
+            Some("run[0].supervisor"),
+            "{table}: {e}"
+        );
         match e.root() {
             Error::InvalidParameter { name, .. } => assert_eq!(*name, field, "{e}"),
             other => panic!("{table}: {other:?}"),
@@ -369,8 +451,17 @@ fn bad_supervisor_settings_name_the_field() {
         other => panic!("{other:?}"),
     }
     // Non-finite bounds, through the library.
-    let e = Supervisor::new().torque_bound(Some(f64::NAN)).validate().unwrap_err();
-    assert!(matches!(e, Error::InvalidParameter { name: "supervisor.torque_bound", .. }));
+    let e = Supervisor::new()
+        .torque_bound(Some(f64::NAN))
+        .validate()
+        .unwrap_err();
+    assert!(matches!(
+        e,
+        Error::InvalidParameter {
+            name: "supervisor.torque_bound",
+            ..
+        }
+    ));
     // A valid table round-trips through the scenario's TOML.
     let s = Scenario::from_toml(&with("growth_factor = 2.0\ntorque_bound = 80.0")).unwrap();
     assert_eq!(s.runs[0].supervisor.unwrap().torque_bound, Some(80.0));

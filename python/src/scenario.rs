@@ -222,7 +222,11 @@ impl Scenario {
     ///   (N·m), "update_time" (K,) (s, the learning step that produced the trial's input),
     ///   "theta_hat" (K, np) or None (the estimate after each trial; NaN in a row without
     ///   one), "max_violation" (K,) or None (N·m, when the robot has limits), "step_solver"
-    ///   list[str | None] (K) or None, "tool_pos_rms_mm", "tool_pos_max_mm",
+    ///   list[str | None] (K) or None, "supervisor" list[dict | None] (K) or None (what the
+    ///   supervisor did to produce each trial's input: "event" (`growth`, `no_improvement`,
+    ///   `joint_bound`, `torque_bound`, `step_failed` or None), "reason", "restored_trial",
+    ///   "step_scale", "events", "fell_back", "fallen_back"; None when it never acted),
+    ///   "tool_pos_rms_mm", "tool_pos_max_mm",
     ///   "tool_rot_max_deg" (K,) or None (the `[task]` frame's error over each trial, from the
     ///   true states: RMS and largest position error in mm, largest orientation error in
     ///   degrees; None without a `[task]` table); and the last trial's "last_input" u (N, nq),
@@ -433,10 +437,43 @@ fn run_dict<'py>(
         .any(|t| t.step_solver.is_some())
         .then(|| run.trials.iter().map(|t| t.step_solver).collect());
     d.set_item("step_solver", solvers)?;
+    // Issue 20 item 3: what the supervisor did per trial (None when it never acted).
+    let supervisor = if run.trials.iter().any(|t| t.supervisor.is_some()) {
+        let rows = run
+            .trials
+            .iter()
+            .map(|t| {
+                t.supervisor
+                    .as_ref()
+                    .map(|a| supervisor_dict(py, a))
+                    .transpose()
+            })
+            .collect::<PyResult<Vec<_>>>()?;
+        Some(rows)
+    } else {
+        None
+    };
+    d.set_item("supervisor", supervisor)?;
     d.set_item("last_input", arrays::matrix(py, &run.last_input, nq)?)?;
     d.set_item("last_torques", arrays::matrix(py, &run.last_torques, nq)?)?;
     d.set_item("last_command", arrays::matrix(py, &run.last_command, nq)?)?;
     d.set_item("last_states", arrays::matrix(py, &run.last_states, 2 * nq)?)?;
+    Ok(d)
+}
+
+/// Issue 20 item 3: one supervisor action as a dict.
+fn supervisor_dict<'py>(
+    py: Python<'py>,
+    a: &qilc::supervisor::SupervisorAction,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("event", a.event.as_ref().map(|e| e.kind()))?;
+    d.set_item("reason", a.event.as_ref().map(|e| e.to_string()))?;
+    d.set_item("restored_trial", a.restored)?;
+    d.set_item("step_scale", a.step_scale)?;
+    d.set_item("events", a.events)?;
+    d.set_item("fell_back", a.fell_back)?;
+    d.set_item("fallen_back", a.fallen_back)?;
     Ok(d)
 }
 

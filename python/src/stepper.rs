@@ -158,7 +158,9 @@ impl Stepper {
     }
 
     /// The learning state in the file, as a dict (`scenario`, `fingerprint`, `run`, `trial`,
-    /// `samples`, `schedule`, `theta`, `estimator`), or None when there is no file yet.
+    /// `samples`, `schedule`, `theta`, `estimator`, `supervisor`: the supervisor's state —
+    /// `best_trial`, `best_norm`, `events`, `step_scale`, `fallen_back`, `probation` and the
+    /// last step's `action` — or None with it off), or None when there is no file yet.
     #[getter]
     fn state<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
         if !self.path.exists() {
@@ -174,6 +176,22 @@ impl Stepper {
         d.set_item("schedule", arrays::vector(py, s.schedule)?)?;
         d.set_item("theta", arrays::vector(py, s.theta)?)?;
         d.set_item("estimator", arrays::vector(py, s.estimator)?)?;
+        // Issue 20 item 3: the supervisor's state (None with it off).
+        let sup = match &s.supervisor {
+            Some(r) => {
+                let v = PyDict::new(py);
+                v.set_item("best_trial", r.best_trial)?;
+                v.set_item("best_norm", r.best_norm)?;
+                v.set_item("events", r.events)?;
+                v.set_item("step_scale", r.step_scale)?;
+                v.set_item("fallen_back", r.fallen_back)?;
+                v.set_item("probation", r.probation)?;
+                v.set_item("action", r.action.clone())?;
+                Some(v)
+            }
+            None => None,
+        };
+        d.set_item("supervisor", sup)?;
         Ok(Some(d))
     }
 

@@ -185,7 +185,11 @@ pub(super) fn step(
         output.display()
     );
     // Issue 20 item 3: every action of the supervisor.
-    if let Some(s) = new_state.supervisor.as_ref().filter(|s| !s.action.is_empty()) {
+    if let Some(s) = new_state
+        .supervisor
+        .as_ref()
+        .filter(|s| !s.action.is_empty())
+    {
         println!("{} (events so far: {})", s.action, s.events);
     }
     Ok(())

@@ -94,7 +94,7 @@ impl SupervisorRecord {
             (None, None) => None,
             _ => {
                 return Err(bad(
-                    "best_trial and best_norm (finite, ≥ 0) come together".into(),
+                    "best_trial and best_norm (finite, ≥ 0) come together".into()
                 ));
             }
         };

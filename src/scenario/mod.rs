@@ -38,8 +38,8 @@ pub mod robot;
 pub mod run;
 mod servo;
 // Issue 20 item 3: `[run.supervisor]`.
-mod supervisor;
 pub mod spec;
+mod supervisor;
 mod task;
 
 use std::path::{Path, PathBuf};

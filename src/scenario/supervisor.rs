@@ -43,7 +43,11 @@ pub struct SupervisorSpec {
 impl SupervisorSpec {
     /// The supervisor of run `index` from its table (if any), validated; errors name
     /// `run[index].supervisor` and the field.
-    pub fn supervisor(spec: Option<&Self>, index: usize, keep_diverged: bool) -> Result<Supervisor> {
+    pub fn supervisor(
+        spec: Option<&Self>,
+        index: usize,
+        keep_diverged: bool,
+    ) -> Result<Supervisor> {
         let d = Self::default();
         let spec = spec.unwrap_or(&d);
         let mut s = Supervisor::new().enabled(spec.enabled.unwrap_or(!keep_diverged));

@@ -277,6 +277,27 @@ def step_map(
 
 # Scenarios ----------------------------------------------------------------------------------
 
+class SupervisorAction(TypedDict):
+    """What the supervisor did to produce a trial's input (issue 20 item 3)."""
+    event: Optional[str]
+    """growth, no_improvement, joint_bound, torque_bound, step_failed, or None."""
+    reason: Optional[str]
+    restored_trial: Optional[int]
+    step_scale: float
+    events: int
+    fell_back: bool
+    fallen_back: bool
+
+class SupervisorStateDict(TypedDict):
+    """The supervisor's part of a learning state (issue 20 item 3)."""
+    best_trial: Optional[int]
+    best_norm: Optional[float]
+    events: int
+    step_scale: float
+    fallen_back: bool
+    probation: bool
+    action: str
+
 class RunRecords(TypedDict):
     name: str
     group: str
@@ -306,6 +327,8 @@ class RunRecords(TypedDict):
     max_violation: Optional[F64]
     """(K,) worst excess over the actuator or rate limit (N·m), or None."""
     step_solver: Optional[list[Optional[str]]]
+    supervisor: Optional[list[Optional[SupervisorAction]]]
+    """(K) what the supervisor did to produce each trial's input, or None if it never acted."""
     tool_pos_rms_mm: Optional[F64]
     """(K,) RMS position error of the `[task]` frame (mm), or None without `[task]`."""
     tool_pos_max_mm: Optional[F64]
@@ -431,6 +454,7 @@ class LearningState(TypedDict):
     schedule: F64
     theta: F64
     estimator: F64
+    supervisor: Optional[SupervisorStateDict]
 
 class Stepper:
     """The learning step between trials on a real robot (`qilc step`), with the learning
