@@ -975,7 +975,8 @@ fn kill_9_at_random_points_of_a_step_leaves_the_old_or_the_new_state() {
 #[test]
 fn numerical_faults_leave_the_state_at_the_last_good_trial_and_say_how_to_resume() {
     let dir = tmp("numfault");
-    let scenario = noisy_scenario();
+    // With the supervisor off (issue 20 item 3: on, a failed step re-runs the best input).
+    let scenario = unsupervised(noisy_scenario());
     let (file, state, u0, y0) = first_trial(&dir, &scenario, None);
     let u1 = dir.join("u1.csv");
     let y_text = std::fs::read_to_string(&y0).unwrap();
@@ -1055,7 +1056,7 @@ fn numerical_faults_leave_the_state_at_the_last_good_trial_and_say_how_to_resume
     }
     // A QP that hits its iteration limit.
     let qp_dir = tmp("numfault-qp");
-    let mut qp = noisy_scenario();
+    let mut qp = unsupervised(noisy_scenario());
     qp.runs[0].solver = qilc::scenario::SolverSpec::Qp;
     qp.runs[0].constraints = Some(qilc::scenario::ConstraintSpec {
         applied_torque: Some(vec![60.0, 30.0]),
@@ -1078,8 +1079,34 @@ fn numerical_faults_leave_the_state_at_the_last_good_trial_and_say_how_to_resume
         "{err}"
     );
     assert_eq!(snapshot(&qp_dir), before);
+    // Supervised, the step that cannot be solved hands over: the next input is the best so far
+    // (trial 0's), the step says so and the learning goes on.
+    let sup_dir = tmp("numfault-supervised");
+    qp.runs[0].supervisor = None;
+    let (file, state, u0, y0) = first_trial(&sup_dir, &qp, None);
+    let u1 = sup_dir.join("u1.csv");
+    let out = qilc(&step_args(s(&file), s(&state), s(&u0), s(&y0), s(&u1)));
+    let said = ok(&out);
+    assert!(
+        said.contains("supervisor: the learning step failed") && said.contains("did not converge"),
+        "{said}"
+    );
+    assert_eq!(std::fs::read(&u1).unwrap(), std::fs::read(&u0).unwrap());
+    assert_eq!(read_state(&state).supervisor.unwrap().events, 1);
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&qp_dir);
+    let _ = std::fs::remove_dir_all(&sup_dir);
+}
+
+/// The scenario with every run's supervisor off.
+fn unsupervised(mut s: Scenario) -> Scenario {
+    for r in &mut s.runs {
+        r.supervisor = Some(qilc::scenario::SupervisorSpec {
+            enabled: Some(false),
+            ..Default::default()
+        });
+    }
+    s
 }
 
 #[test]

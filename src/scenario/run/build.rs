@@ -92,7 +92,8 @@ impl Scenario {
             + 3 * n * (2 * nq + 2 * nx) // this trial, the last, and the recorder's copies
             + trials * (4 * nq + np + 32) // records
             + n * (nx * nx + nx * nq + nx) // linearization and the trajectory along it
-            + n * (nq * nx + 2 * nq); // Riccati gains and the step
+            + n * (nq * nx + 2 * nq) // Riccati gains and the step
+            + n * nq; // the supervisor's best input (issue 20 item 3)
         // The [task] frame's desired poses (12 numbers a sample), and a task-weighted run's
         // stage weights along the trial (NX² a sample).
         if self.task.is_some() {
