@@ -227,7 +227,8 @@ impl Supervisor {
         if !self.enabled {
             return;
         }
-        if state.best.is_none_or(|b| outcome.norm < b.norm) {
+        // A trial whose error overflowed (absurd measurements accepted) is never the best.
+        if outcome.norm.is_finite() && state.best.is_none_or(|b| outcome.norm < b.norm) {
             state.best = Some(Best {
                 trial,
                 norm: outcome.norm,
@@ -643,6 +644,10 @@ mod tests {
         s.keep_best(&mut st, 2, &[SVector::zeros()], &outcome(0.9));
         assert!(!st.probation, "a learned trial beat the best");
         assert_eq!(s.judge(&st, &outcome(1.2)), None);
+        // An error that overflowed is never the best.
+        let mut inf = SupervisorState::<2>::default();
+        s.keep_best(&mut inf, 0, &[SVector::zeros()], &outcome(f64::INFINITY));
+        assert_eq!(inf.best, None);
         // Off: no events.
         assert_eq!(Supervisor::off().judge(&st, &outcome(100.0)), None);
     }
