@@ -12,6 +12,10 @@ use crate::ilc::{LawUpdate, LearningLaw, Needs, StepStatus, TrialContext, TrialI
 use crate::model::Manipulator;
 use crate::plant::{Plant, TrialData};
 use crate::reference::{Reference, split};
+// Issue 20 item 3: the supervisor (its methods in experiment/supervised.rs).
+mod supervised;
+use crate::supervisor::{Supervisor, SupervisorAction, SupervisorState};
+pub use supervised::Supervised;
 
 /// The feed-forward of the first trial (trial 0).
 #[derive(Debug, Clone, PartialEq)]
@@ -69,6 +73,12 @@ pub struct TrialRecord<const NQ: usize> {
     pub step_solver: Option<&'static str>,
     /// The parameter estimate `θ̂` after this trial, when an estimator runs.
     pub theta_hat: Option<Vec<f64>>,
+    // Issue 20 item 3: the supervisor.
+    /// What the supervisor did to produce this trial's input
+    /// (docs/design.md#the-supervisor): the event of the trial before and the input restored,
+    /// or a step scaled after earlier events, or the fallback to raw. `None` when it changed
+    /// nothing (or is off) and for trial 0.
+    pub supervisor: Option<SupervisorAction>,
 }
 
 impl<const NQ: usize> TrialRecord<NQ> {
@@ -180,6 +190,8 @@ pub struct Experiment<'o, M, const NQ: usize, const NX: usize> {
     estimator: Option<Box<dyn Estimator<M, NQ, NX> + 'o>>,
     theta: Vec<f64>,
     stage_weighting: Option<StageWeighting<'o, NX>>,
+    // Issue 20 item 3: the supervisor (off unless set).
+    supervisor: Supervisor,
 }
 
 impl<'o, M, const NQ: usize, const NX: usize> Experiment<'o, M, NQ, NX>
@@ -220,6 +232,7 @@ where
             estimator: None,
             theta,
             stage_weighting: None,
+            supervisor: Supervisor::off(),
         }
     }
 
@@ -504,6 +517,7 @@ where
     pub fn run<P: Plant<NQ, NX>>(mut self, plant: &mut P) -> Result<Run<NQ, NX>> {
         self.servo.validate()?;
         self.law.validate()?;
+        self.supervisor.validate()?;
         let mut u = self.initial_input()?;
         // Grown as trials finish (a huge trial count must not reserve memory up front).
         let mut records = Vec::with_capacity(self.trials.saturating_add(1).min(1024));
@@ -514,6 +528,8 @@ where
         let mut step_solver = None;
         let mut limit = f64::INFINITY;
         let mut previous: Option<(Vec<SVector<f64, NQ>>, TrialData<NQ, NX>)> = None;
+        let mut supervision = SupervisorState::default();
+        let mut supervisor = None;
         loop {
             let k = records.len();
             let data = match plant.run_trial(&self.reference, &u) {
@@ -526,7 +542,9 @@ where
                 Err(e) => return Err(with_trial(e, k)),
             };
             let start = Instant::now();
-            let estimate = self.estimate(&u, &data).map_err(|e| with_trial(e, k))?;
+            let (estimate, failed) = self
+                .estimate_supervised(&supervision, &u, &data)
+                .map_err(|e| with_trial(e, k))?;
             let estimate_time = start.elapsed();
             let scored = data.truth.as_ref().unwrap_or(&data.measured);
             let (e_theta, e_v, rms_theta, max_theta) = score(&self.reference, scored);
@@ -548,6 +566,7 @@ where
                 step_status,
                 step_solver,
                 theta_hat: estimate.as_ref().map(|e| e.theta.clone()),
+                supervisor: supervisor.take(),
             };
             let norm = record.e_theta_sum();
             for obs in &mut self.observers {
@@ -571,13 +590,14 @@ where
                 return Ok(self.finish(records, u, data, None));
             }
             let start = Instant::now();
-            let (next, used) = self
-                .update(&u, &data, estimate.as_ref())
+            let (next, used, action) = self
+                .update_supervised(&mut supervision, k, &u, &data, estimate.as_ref(), failed)
                 .map_err(|e| with_trial(e, k))?;
             update_time = estimate_time + start.elapsed();
-            weights = used.weights;
-            step_status = used.status;
-            step_solver = used.solver;
+            weights = used.as_ref().and_then(|used| used.weights);
+            step_status = used.as_ref().and_then(|used| used.status);
+            step_solver = used.as_ref().and_then(|used| used.solver);
+            supervisor = action;
             du_norm = next
                 .iter()
                 .zip(&u)

@@ -37,7 +37,9 @@ pub mod reference;
 pub mod robot;
 pub mod run;
 mod servo;
+// Issue 20 item 3: `[run.supervisor]`.
 pub mod spec;
+mod supervisor;
 mod task;
 
 use std::path::{Path, PathBuf};
