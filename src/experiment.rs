@@ -7,7 +7,7 @@ use nalgebra::{SMatrix, SVector};
 
 use crate::discrete::{Pd, StepMap, check_input};
 use crate::error::{Error, Result};
-use crate::estimate::{Estimate, Estimator};
+use crate::estimate::{Estimate, EstimateCheck, Estimator, Verdict};
 use crate::ilc::{LawUpdate, LearningLaw, Needs, StepStatus, TrialContext, TrialInput, Weights};
 use crate::model::Manipulator;
 use crate::plant::{Plant, TrialData};
@@ -69,6 +69,14 @@ pub struct TrialRecord<const NQ: usize> {
     pub step_solver: Option<&'static str>,
     /// The parameter estimate `θ̂` after this trial, when an estimator runs.
     pub theta_hat: Option<Vec<f64>>,
+    // --- checked estimates (issue 20 item 2) ---
+    /// The parameters `θ` the learning step after this trial uses (θ̂ if it passed the check,
+    /// else the θ used before), when an estimator runs.
+    pub theta_used: Option<Vec<f64>>,
+    /// Whether this trial's θ̂ failed the check (and so was not used).
+    pub theta_rejected: bool,
+    /// The check's replay errors `[E(θ̂), E(θ_used)]` (rad RMS), when it ran.
+    pub replay_errors: Option<[f64; 2]>,
 }
 
 impl<const NQ: usize> TrialRecord<NQ> {
@@ -180,6 +188,9 @@ pub struct Experiment<'o, M, const NQ: usize, const NX: usize> {
     estimator: Option<Box<dyn Estimator<M, NQ, NX> + 'o>>,
     theta: Vec<f64>,
     stage_weighting: Option<StageWeighting<'o, NX>>,
+    // --- checked estimates (issue 20 item 2) ---
+    estimate_check: Option<EstimateCheck>,
+    verdict: Option<Verdict>,
 }
 
 impl<'o, M, const NQ: usize, const NX: usize> Experiment<'o, M, NQ, NX>
@@ -220,8 +231,26 @@ where
             estimator: None,
             theta,
             stage_weighting: None,
+            estimate_check: Some(EstimateCheck::default()),
+            verdict: None,
         }
     }
+
+    // --- checked estimates (issue 20 item 2) ---
+
+    /// The check each estimate θ̂ must pass before the law uses it
+    /// (docs/design.md#bounded-and-checked-estimates); `None`: every θ̂ is used. Default:
+    /// [`EstimateCheck::default`].
+    pub fn estimate_check(mut self, check: Option<EstimateCheck>) -> Self {
+        self.estimate_check = check;
+        self
+    }
+
+    /// The last check's outcome (`None` before any, without an estimator or with the check off).
+    pub fn verdict(&self) -> Option<&Verdict> {
+        self.verdict.as_ref()
+    }
+    // --- end checked estimates ---
 
     /// Hand the law per-sample stage weights `Q̄_t = f(x̄)(t − 1)` computed along each trial's
     /// states `x̄(1..N)` (measured, or estimated with an estimator) where the trial is
@@ -379,7 +408,22 @@ where
             return Ok(None);
         };
         let est = estimator.estimate(&self.model, &self.servo, &self.reference, u, data)?;
-        self.theta.clone_from(&est.theta);
+        // --- checked estimates (issue 20 item 2): a rejected θ̂ leaves θ_used in place ---
+        self.verdict = match &self.estimate_check {
+            Some(check) => Some(check.judge(
+                &self.model,
+                &self.servo,
+                &self.reference,
+                u,
+                data,
+                &est.theta,
+                &self.theta,
+            )?),
+            None => None,
+        };
+        if self.verdict.is_none_or(|v| v.accepted) {
+            self.theta.clone_from(&est.theta);
+        }
         Ok(Some(est))
     }
 
@@ -548,6 +592,12 @@ where
                 step_status,
                 step_solver,
                 theta_hat: estimate.as_ref().map(|e| e.theta.clone()),
+                theta_used: estimate.as_ref().map(|_| self.theta.clone()),
+                theta_rejected: estimate.is_some() && self.verdict.is_some_and(|v| !v.accepted),
+                replay_errors: estimate
+                    .as_ref()
+                    .and(self.verdict)
+                    .map(|v| [v.error_estimate, v.error_used]),
             };
             let norm = record.e_theta_sum();
             for obs in &mut self.observers {

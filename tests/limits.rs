@@ -228,6 +228,8 @@ fn scenario(
                 state_process_std: vec![1e-4; 2 * nq],
                 parameter_process_std: vec![1e-4; robot.np()],
                 prior_std: vec![0.3; robot.np()],
+                bounds: None,
+                check: None,
             });
             r
         })

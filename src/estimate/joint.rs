@@ -40,6 +40,7 @@
 
 use nalgebra::{DMatrix, DVector, SVector};
 
+use super::bounds::ParameterBounds;
 use super::filter::{FilterRun, GaussianFilter, Process, StateSpace, rts_smooth};
 use super::gaussian::Gaussian;
 use super::output::{Output, remove_disturbance_response};
@@ -480,6 +481,8 @@ pub struct JointEstimator<F, const NQ: usize, const NX: usize> {
     log: Vec<bool>,
     phi: DVector<f64>,
     phi_cov: DMatrix<f64>,
+    /// The physical bounds each trial's final estimate is projected onto (none: unbounded).
+    bounds: Option<ParameterBounds>,
 }
 
 impl<F, const NQ: usize, const NX: usize> JointEstimator<F, NQ, NX>
@@ -522,7 +525,44 @@ where
             log,
             phi,
             phi_cov: DMatrix::from_diagonal(&std.component_mul(&std)),
+            bounds: None,
         })
+    }
+
+    /// Project each trial's final estimate onto the physical set `C` of `bounds`
+    /// (docs/design.md#bounded-and-checked-estimates): `θ̂ ← Π_C(θ̂)`, the mean moved, the
+    /// covariance kept. An estimate inside `C` is untouched bit for bit. Errors: bounds for
+    /// another parameter count.
+    pub fn with_bounds(mut self, bounds: ParameterBounds) -> Result<Self> {
+        if bounds.count() != self.phi.len() {
+            return Err(Error::LengthMismatch {
+                what: "parameter bounds (one set per model)",
+                expected: self.phi.len(),
+                found: bounds.count(),
+            });
+        }
+        self.bounds = Some(bounds);
+        Ok(self)
+    }
+
+    /// Move the carried mean onto `C` (no-op without bounds or inside `C`).
+    fn project_belief(&mut self) {
+        let Some(bounds) = &self.bounds else { return };
+        let before = self.theta();
+        let mut theta = before.clone();
+        if !bounds.project(&mut theta) {
+            return;
+        }
+        for (k, (&new, &old)) in theta.iter().zip(&before).enumerate() {
+            if new.to_bits() != old.to_bits() {
+                // A logged parameter stays > 0 (the log's bounds are open at 0).
+                self.phi[k] = if self.log[k] {
+                    new.max(f64::MIN_POSITIVE).ln()
+                } else {
+                    new
+                };
+            }
+        }
     }
 
     /// The filter.
@@ -681,6 +721,7 @@ where
         let np = self.phi.len();
         self.phi = last.mean.rows(NX, np).clone_owned();
         self.phi_cov = last.cov.view((NX, NX), (np, np)).clone_owned();
+        self.project_belief();
         Ok(JointTrial { run, smoothed })
     }
 }

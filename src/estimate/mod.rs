@@ -16,12 +16,16 @@
 //!   parameters kept physical (log parameterisation), implementing [`Estimator`];
 //! * [`nees`], [`chi2_average_band`]: consistency checks.
 
+mod bounds;
+mod check;
 mod consistency;
 mod filter;
 mod gaussian;
 mod joint;
 mod output;
 
+pub use bounds::{BoundValues, ParameterBounds};
+pub use check::{EstimateCheck, Verdict, replay_error};
 pub use consistency::{chi2_average_band, chi2_quantile, nees, normal_quantile};
 pub use filter::{
     Ekf, FilterRun, GaussianFilter, Jacobians, Prediction, Process, StateSpace, Ukf, Update,

@@ -6,7 +6,10 @@ use serde::{Deserialize, Serialize};
 use super::law::invalid;
 use super::run::Env;
 use crate::error::{Error, Result};
-use crate::estimate::{Ekf, Estimator, JointEstimator, JointSettings, Output, Ukf};
+use crate::estimate::{
+    BoundValues, Ekf, EstimateCheck, Estimator, JointEstimator, JointSettings, Output,
+    ParameterBounds, Ukf,
+};
 use crate::model::Manipulator;
 
 /// A joint estimator of states and parameters (observer-based Q-ILC, paper eq. 28), starting
@@ -29,6 +32,112 @@ pub struct EstimatorSpec {
     /// Prior σ of each parameter at trial 0 (of ln θ for positive ones, of θ otherwise).
     #[serde(alias = "inertia_log_std")]
     pub prior_std: Vec<f64>,
+    // --- bounded and checked estimates (issue 20 item 2) ---
+    /// The physical bounds θ̂ is projected onto after each trial (`[run.estimator.bounds]`);
+    /// absent: the defaults of [`BoundsSpec`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bounds: Option<BoundsSpec>,
+    /// The check of θ̂ against the trial before the law uses it (`[run.estimator.check]`);
+    /// absent: on, with the defaults of [`CheckSpec`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub check: Option<CheckSpec>,
+}
+
+/// `[run.estimator.bounds]`: the physical set θ̂ is projected onto
+/// (docs/design.md#bounded-and-checked-estimates); every field optional.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoundsSpec {
+    /// Largest payload mass (kg); default 20.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub payload_mass_max: Option<f64>,
+    /// Largest distance of the payload's centre of mass from the tip frame (m); default 0.5.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub payload_radius: Option<f64>,
+    /// Smallest payload or link mass (kg, > 0); default 1e-6.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mass_min: Option<f64>,
+    /// `false`: no projection (default `true`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub enabled: Option<bool>,
+}
+
+/// `[run.estimator.check]`: accept θ̂ only if its closed-loop replay of the trial is not worse
+/// than θ_used's by more than `margin` (relative) + `tolerance` (rad RMS)
+/// (docs/design.md#bounded-and-checked-estimates); every field optional.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CheckSpec {
+    /// Relative margin; default 0.05.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub margin: Option<f64>,
+    /// Absolute allowance (rad RMS); default 1e-6.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tolerance: Option<f64>,
+    /// `false`: every estimate is used unchecked (default `true`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub enabled: Option<bool>,
+}
+
+impl BoundsSpec {
+    /// The bounds' values (defaults filled in), or `None` when switched off; errors name the
+    /// field under `field`.
+    pub fn values(&self, field: &str) -> Result<Option<BoundValues>> {
+        if self.enabled == Some(false) {
+            return Ok(None);
+        }
+        let d = BoundValues::default();
+        let v = BoundValues {
+            payload_mass_max: self.payload_mass_max.unwrap_or(d.payload_mass_max),
+            payload_radius: self.payload_radius.unwrap_or(d.payload_radius),
+            mass_min: self.mass_min.unwrap_or(d.mass_min),
+        };
+        v.validate().map_err(|e| named(field, e))?;
+        Ok(Some(v))
+    }
+}
+
+impl CheckSpec {
+    /// The check (defaults filled in), or `None` when switched off; errors name the field under
+    /// `field`.
+    pub fn check(&self, field: &str) -> Result<Option<EstimateCheck>> {
+        if self.enabled == Some(false) {
+            return Ok(None);
+        }
+        let d = EstimateCheck::default();
+        let c = EstimateCheck {
+            margin: self.margin.unwrap_or(d.margin),
+            tolerance: self.tolerance.unwrap_or(d.tolerance),
+        };
+        c.validate().map_err(|e| named(field, e))?;
+        Ok(Some(c))
+    }
+}
+
+/// An [`Error::InvalidParameter`] of a bound or check value as a scenario error naming
+/// `field.<name>`.
+fn named(field: &str, e: Error) -> Error {
+    match e {
+        Error::InvalidParameter {
+            name,
+            value,
+            reason,
+        } => Error::ScenarioInvalid {
+            field: format!("{field}.{name}"),
+            reason: format!("{reason} (got {value})"),
+        },
+        other => other,
+    }
+}
+
+impl EstimatorSpec {
+    /// The check this run's estimates pass before the law uses them (`None`: switched off);
+    /// `field` names the estimator's table in errors.
+    pub fn estimate_check(&self, field: &str) -> Result<Option<EstimateCheck>> {
+        self.check
+            .unwrap_or_default()
+            .check(&format!("{field}.check"))
+    }
 }
 
 /// Which filter.
@@ -105,13 +214,19 @@ impl EstimatorSpec {
             .positive_parameters(env.models.nominal.positive_parameters());
         let prior = per_parameter(&f("prior_std"), &self.prior_std, &names)?;
         let theta0 = env.models.nominal.parameters();
+        let bounds = match self.bounds.unwrap_or_default().values(&f("bounds"))? {
+            Some(v) => ParameterBounds::from_names(&names, &v).map_err(invalid(field))?,
+            None => ParameterBounds::none(names.len()),
+        };
         Ok(match self.filter {
             FilterSpec::Ukf => Box::new(
                 JointEstimator::<Ukf, NQ, NX>::new(Ukf::default(), theta0, prior, settings)
+                    .and_then(|e| e.with_bounds(bounds))
                     .map_err(invalid(field))?,
             ),
             FilterSpec::Ekf => Box::new(
                 JointEstimator::<Ekf, NQ, NX>::new(Ekf::new(), theta0, prior, settings)
+                    .and_then(|e| e.with_bounds(bounds))
                     .map_err(invalid(field))?,
             ),
         })

@@ -259,6 +259,8 @@ fn robustness() -> Scenario {
                     state_process_std: vec![1e-3; 4],
                     parameter_process_std: vec![1e-3; 2],
                     prior_std: vec![1.0, 1.0],
+                    bounds: None,
+                    check: None,
                 }),
                 ..law("ukf")
             },
@@ -316,6 +318,8 @@ fn panda_payload() -> Scenario {
         state_process_std: vec![1e-5; 14],
         parameter_process_std: vec![1e-5; 4],
         prior_std: vec![1.0, 0.1, 0.1, 0.1],
+        bounds: None,
+        check: None,
     };
     Scenario {
         name: "panda-payload".into(),

@@ -40,6 +40,8 @@ fn ukf(parameter_process_std: Vec<f64>, prior_std: Vec<f64>) -> EstimatorSpec {
         state_process_std: vec![1e-5; 14],
         parameter_process_std,
         prior_std,
+        bounds: None,
+        check: None,
     }
 }
 

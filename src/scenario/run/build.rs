@@ -183,7 +183,11 @@ impl Scenario {
             None => exp,
         };
         Ok(match &spec.estimator {
-            Some(e) => exp.estimator_boxed(e.estimator(&format!("run[{index}].estimator"), env)?),
+            Some(e) => {
+                let field = format!("run[{index}].estimator");
+                exp.estimator_boxed(e.estimator(&field, env)?)
+                    .estimate_check(e.estimate_check(&field)?)
+            }
             None => exp,
         })
     }
