@@ -18,10 +18,14 @@
 //! learner sees the same data a simulated run gives it: a sequence of steps driven by the
 //! simulated plant reproduces `qilc run` to the bit.
 
+mod checked;
+mod digest;
 mod paths;
 mod plausible;
 mod sections;
 
+use digest::first_difference;
+pub use digest::input_digest;
 pub use paths::{resolve, same_file};
 pub use plausible::{Plausibility, check_plausible};
 pub use sections::{LEGACY_NOTE, learning_sections, legacy_fingerprint, sections_fingerprint};
@@ -84,6 +88,15 @@ pub struct LearningState {
     /// ([`learning_sections`]), so that a refusal names the section that changed.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub sections: BTreeMap<String, String>,
+    // --- checked estimates (issue 20 item 2) ---
+    /// The last step's estimate θ̂ (empty: no estimator, or no step yet); [`theta`](Self::theta)
+    /// is the θ the law used, which differs from it when θ̂ was rejected.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub theta_hat: Vec<f64>,
+    /// Whether the last step's θ̂ failed the check (docs/design.md#bounded-and-checked-estimates)
+    /// and so left `theta` as it was.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub theta_rejected: bool,
 }
 
 impl LearningState {
@@ -124,45 +137,6 @@ impl LearningState {
         sealed.digest = self.contents_digest();
         toml::to_string(&sealed).expect("a learning state always serialises")
     }
-}
-
-/// FNV-1a (64 bit) of an input's sample count, widths and the bit patterns of its values, as
-/// 16 hex digits. Equal for the input a step emitted and the same input read back from its CSV
-/// file (the CSV writer prints every `f64` so that it parses back to the same bits).
-pub fn input_digest(u: &[Vec<f64>]) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    let mut eat = |bytes: [u8; 8]| {
-        for b in bytes {
-            h ^= u64::from(b);
-            h = h.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-    };
-    eat((u.len() as u64).to_le_bytes());
-    for row in u {
-        eat((row.len() as u64).to_le_bytes());
-        for v in row {
-            eat(v.to_bits().to_le_bytes());
-        }
-    }
-    format!("{h:016x}")
-}
-
-/// The first `(sample, joint, a, b)` where two inputs differ (`a` from `expected`), if any;
-/// a missing sample or joint reads as NaN.
-fn first_difference(
-    expected: &[Vec<f64>],
-    found: &[Vec<f64>],
-) -> Option<(usize, crate::error::JointId, f64, f64)> {
-    let rows = expected.len().max(found.len());
-    (0..rows).find_map(|t| {
-        let (a, b) = (expected.get(t), found.get(t));
-        let width = a.map_or(0, Vec::len).max(b.map_or(0, Vec::len));
-        (0..width).find_map(|j| {
-            let x = a.and_then(|r| r.get(j)).copied().unwrap_or(f64::NAN);
-            let y = b.and_then(|r| r.get(j)).copied().unwrap_or(f64::NAN);
-            (x.to_bits() != y.to_bits()).then_some((t, j.into(), x, y))
-        })
-    })
 }
 
 /// An exclusive lock on a learning state, held while a step reads and replaces it: a second
@@ -508,6 +482,8 @@ where
         input_file: String::new(),
         digest: String::new(),
         sections,
+        theta_hat: Vec::new(),
+        theta_rejected: false,
     };
     Ok((u, state))
 }
@@ -642,6 +618,8 @@ where
         fingerprint: sections_fingerprint(&learning_sections(s, run)?),
         sections: learning_sections(s, run)?,
         digest: String::new(),
+        theta_hat: checked::theta_hat(&learned),
+        theta_rejected: exp.verdict().is_some_and(|v| !v.accepted),
         ..state.clone()
     };
     Ok((next_input, next))

@@ -78,6 +78,11 @@ pub fn trials_csv(result: &ScenarioResult) -> String {
     if tool {
         header.extend(TOOL_COLUMNS.map(String::from));
     }
+    // --- checked estimates (issue 20 item 2): the θ used, whether θ̂ was rejected ---
+    if estimates {
+        header.extend(result.parameter_names.iter().map(|p| format!("{p}_used")));
+        header.push("theta_rejected".into());
+    }
     let mut rows = vec![header];
     for run in &result.runs {
         for rec in &run.trials {
@@ -114,6 +119,18 @@ pub fn trials_csv(result: &ScenarioResult) -> String {
                     ),
                     None => row.extend(TOOL_COLUMNS.map(|_| String::new())),
                 }
+            }
+            // --- checked estimates (issue 20 item 2) ---
+            if estimates {
+                match &rec.theta_used {
+                    Some(th) => row.extend(th.iter().map(|t| format!("{t:.9e}"))),
+                    None => row.extend(result.parameter_names.iter().map(|_| String::new())),
+                }
+                row.push(if run.estimator.is_some() {
+                    u8::from(rec.theta_rejected).to_string()
+                } else {
+                    String::new()
+                });
             }
             rows.push(row);
         }
@@ -327,7 +344,7 @@ pub fn write_scenario_files(
         .collect();
     if !estimating.is_empty() {
         md.push_str("| run | parameter | truth | nominal (trial 0 belief) | estimate after the last trial |\n|---|---|---:|---:|---:|\n");
-        for r in estimating {
+        for r in &estimating {
             let first = r.trials.first().and_then(|t| t.theta_hat.clone());
             let last = r.last().theta_hat.clone();
             for (k, p) in result.parameter_names.iter().enumerate() {
@@ -344,6 +361,31 @@ pub fn write_scenario_files(
             }
         }
         md.push('\n');
+    }
+    // --- checked estimates (issue 20 item 2): the trials whose θ̂ failed the check ---
+    for r in &estimating {
+        let rejected: Vec<String> = r
+            .trials
+            .iter()
+            .filter(|t| t.theta_rejected)
+            .map(|t| t.index.to_string())
+            .collect();
+        if rejected.is_empty() {
+            continue;
+        }
+        let used = r.last().theta_used.as_ref().map_or("–".into(), |v| {
+            v.iter()
+                .map(|x| format!("{x:.6}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        });
+        let _ = writeln!(
+            md,
+            "Run `{}`: θ̂ rejected by the replay check (docs/design.md#bounded-and-checked-estimates) after trial{} {} — the previous θ stayed in use; θ used after the last trial: [{used}].\n",
+            r.name,
+            if rejected.len() == 1 { "" } else { "s" },
+            rejected.join(", ")
+        );
     }
     if let Some(task) = &scenario.task
         && result

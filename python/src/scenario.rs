@@ -221,7 +221,9 @@ impl Scenario {
     ///   trial, from the true states), "e_theta_sum" (K,), "du_norm" (K,), "peak_torque" (K,)
     ///   (N·m), "update_time" (K,) (s, the learning step that produced the trial's input),
     ///   "theta_hat" (K, np) or None (the estimate after each trial; NaN in a row without
-    ///   one), "max_violation" (K,) or None (N·m, when the robot has limits), "step_solver"
+    ///   one), "theta_used" (K, np) or None (the θ the step after each trial used: θ̂ if it
+    ///   passed the check, else the θ before), "theta_rejected" (K,) 0/1 or None (without an
+    ///   estimator), "max_violation" (K,) or None (N·m, when the robot has limits), "step_solver"
     ///   list[str | None] (K) or None, "tool_pos_rms_mm", "tool_pos_max_mm",
     ///   "tool_rot_max_deg" (K,) or None (the `[task]` frame's error over each trial, from the
     ///   true states: RMS and largest position error in mm, largest orientation error in
@@ -405,6 +407,24 @@ fn run_dict<'py>(
         None
     };
     d.set_item("theta_hat", theta_hat)?;
+    // --- checked estimates (issue 20 item 2): the θ each step used, whether θ̂ was rejected ---
+    let theta_used = if run.trials.iter().any(|t| t.theta_used.is_some()) {
+        let v: Vec<f64> = run
+            .trials
+            .iter()
+            .flat_map(|t| t.theta_used.clone().unwrap_or_else(|| vec![f64::NAN; np]))
+            .collect();
+        Some(arrays::array(py, v, &[k, np])?)
+    } else {
+        None
+    };
+    d.set_item("theta_used", theta_used)?;
+    let rejected = if run.estimator.is_some() {
+        Some(scalar(&|t| f64::from(u8::from(t.theta_rejected)))?)
+    } else {
+        None
+    };
+    d.set_item("theta_rejected", rejected)?;
     let violation = if run.trials.iter().any(|t| t.max_violation.is_some()) {
         Some(scalar(&|t| t.max_violation.unwrap_or(f64::NAN))?)
     } else {

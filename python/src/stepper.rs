@@ -158,7 +158,8 @@ impl Stepper {
     }
 
     /// The learning state in the file, as a dict (`scenario`, `fingerprint`, `run`, `trial`,
-    /// `samples`, `schedule`, `theta`, `estimator`), or None when there is no file yet.
+    /// `samples`, `schedule`, `theta`, `estimator`, `theta_hat`, `theta_rejected`), or None
+    /// when there is no file yet.
     #[getter]
     fn state<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
         if !self.path.exists() {
@@ -174,6 +175,9 @@ impl Stepper {
         d.set_item("schedule", arrays::vector(py, s.schedule)?)?;
         d.set_item("theta", arrays::vector(py, s.theta)?)?;
         d.set_item("estimator", arrays::vector(py, s.estimator)?)?;
+        // Checked estimates (issue 20 item 2): the last θ̂ and whether the check rejected it.
+        d.set_item("theta_hat", arrays::vector(py, s.theta_hat)?)?;
+        d.set_item("theta_rejected", s.theta_rejected)?;
         Ok(Some(d))
     }
 

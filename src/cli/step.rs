@@ -184,6 +184,10 @@ pub(super) fn step(
         new_state.trial,
         output.display()
     );
+    // Checked estimates (issue 20 item 2): what the step did with θ̂.
+    if let Some(note) = new_state.estimate_note() {
+        println!("{note}");
+    }
     Ok(())
 }
 

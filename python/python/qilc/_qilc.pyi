@@ -303,6 +303,12 @@ class RunRecords(TypedDict):
     """(K,) seconds of the learning step that produced the trial's input."""
     theta_hat: Optional[F64]
     """(K, np) the estimate after each trial (NaN rows without one), or None."""
+    # --- checked estimates (issue 20 item 2) ---
+    theta_used: Optional[F64]
+    """(K, np) the θ the step after each trial used (θ̂ if it passed the check, else the θ
+    before), or None."""
+    theta_rejected: Optional[F64]
+    """(K,) 1 where the trial's θ̂ failed the check, else 0; None without an estimator."""
     max_violation: Optional[F64]
     """(K,) worst excess over the actuator or rate limit (N·m), or None."""
     step_solver: Optional[list[Optional[str]]]
@@ -431,6 +437,10 @@ class LearningState(TypedDict):
     schedule: F64
     theta: F64
     estimator: F64
+    # checked estimates (issue 20 item 2): the last θ̂ (empty before the first step or without
+    # an estimator) and whether the check rejected it (then ``theta`` is the θ before).
+    theta_hat: F64
+    theta_rejected: bool
 
 class Stepper:
     """The learning step between trials on a real robot (`qilc step`), with the learning

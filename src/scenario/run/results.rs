@@ -48,6 +48,14 @@ pub struct TrialRow {
     /// The `[task]` frame's error over the trial (from the true states where known), when the
     /// scenario has a `[task]` table.
     pub tool: Option<ToolError>,
+    // --- checked estimates (issue 20 item 2) ---
+    /// The θ the learning step after this trial used (with an estimator): θ̂ if it passed the
+    /// check, else the θ used before.
+    pub theta_used: Option<Vec<f64>>,
+    /// Whether this trial's θ̂ failed the check.
+    pub theta_rejected: bool,
+    /// The check's replay errors `[E(θ̂), E(θ_used)]` (rad RMS), when it ran.
+    pub replay_errors: Option<[f64; 2]>,
 }
 
 impl TrialRow {
@@ -71,6 +79,9 @@ impl TrialRow {
             theta_hat: r.theta_hat.clone(),
             max_violation: None,
             tool: None,
+            theta_used: r.theta_used.clone(),
+            theta_rejected: r.theta_rejected,
+            replay_errors: r.replay_errors,
         }
     }
 }

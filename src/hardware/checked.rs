@@ -1,0 +1,40 @@
+//! The learning state's record of the estimate check (issue 20 item 2,
+//! docs/design.md#bounded-and-checked-estimates): the last θ̂ and whether it was rejected, and
+//! the sentence `qilc step` prints about it.
+
+use super::LearningState;
+use crate::experiment::Learned;
+
+/// The θ̂ a step's estimate produced (empty without an estimator).
+pub(super) fn theta_hat<const NQ: usize, const NX: usize>(learned: &Learned<NQ, NX>) -> Vec<f64> {
+    learned
+        .estimate
+        .as_ref()
+        .map_or(Vec::new(), |e| e.theta.clone())
+}
+
+impl LearningState {
+    /// What the last step did with its estimate, for `qilc step`'s message: `None` without an
+    /// estimator (or before the first step), else a sentence naming θ̂ and, when the check
+    /// rejected it, that the previous θ stays in use.
+    pub fn estimate_note(&self) -> Option<String> {
+        if self.theta_hat.is_empty() {
+            return None;
+        }
+        let list = |v: &[f64]| {
+            v.iter()
+                .map(|x| format!("{x:.6}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        Some(if self.theta_rejected {
+            format!(
+                "θ̂ = [{}] rejected: its replay of the trial is worse than the θ in use; θ stays [{}]",
+                list(&self.theta_hat),
+                list(&self.theta)
+            )
+        } else {
+            format!("θ̂ = [{}] passed the check and is used", list(&self.theta_hat))
+        })
+    }
+}
