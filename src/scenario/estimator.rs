@@ -131,6 +131,14 @@ fn named(field: &str, e: Error) -> Error {
 }
 
 impl EstimatorSpec {
+    /// Check the `bounds` and `check` tables' values (`field` names the estimator's table).
+    pub fn validate_checks(&self, field: &str) -> Result<()> {
+        self.bounds
+            .unwrap_or_default()
+            .values(&format!("{field}.bounds"))?;
+        self.estimate_check(field).map(|_| ())
+    }
+
     /// The check this run's estimates pass before the law uses them (`None`: switched off);
     /// `field` names the estimator's table in errors.
     pub fn estimate_check(&self, field: &str) -> Result<Option<EstimateCheck>> {

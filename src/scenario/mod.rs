@@ -195,6 +195,10 @@ impl Scenario {
                     reason: format!("`{}` names two runs", run.name),
                 });
             }
+            // Checked estimates (issue 20 item 2): the bounds' and the check's values.
+            if let Some(e) = &run.estimator {
+                e.validate_checks(&format!("run[{i}].estimator"))?;
+            }
         }
         Ok(())
     }

@@ -13,7 +13,7 @@
 use serde::{Deserialize, Serialize};
 
 pub use super::analyze::AnalysisSpec;
-pub use super::estimator::{EstimatorSpec, FilterSpec};
+pub use super::estimator::{BoundsSpec, CheckSpec, EstimatorSpec, FilterSpec};
 pub use super::families::{
     GradientSpec, InversionSpec, PdTypeSpec, QFilterSpec, SignalSpec, WindowSpec,
 };
