@@ -97,6 +97,9 @@ pub struct LearningState {
     /// and so left `theta` as it was.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub theta_rejected: bool,
+    /// The check's replay errors `[E(θ̂), E(θ_used)]` of the last step (rad RMS; empty: none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub replay_errors: Vec<f64>,
 }
 
 impl LearningState {
@@ -484,6 +487,7 @@ where
         sections,
         theta_hat: Vec::new(),
         theta_rejected: false,
+        replay_errors: Vec::new(),
     };
     Ok((u, state))
 }
@@ -620,6 +624,7 @@ where
         digest: String::new(),
         theta_hat: checked::theta_hat(&learned),
         theta_rejected: exp.verdict().is_some_and(|v| !v.accepted),
+        replay_errors: checked::replay_errors(exp.verdict()),
         ..state.clone()
     };
     Ok((next_input, next))

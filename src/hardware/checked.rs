@@ -3,7 +3,13 @@
 //! the sentence `qilc step` prints about it.
 
 use super::LearningState;
+use crate::estimate::Verdict;
 use crate::experiment::Learned;
+
+/// `[E(θ̂), E(θ_used)]` of a check that ran (empty otherwise).
+pub(super) fn replay_errors(verdict: Option<&Verdict>) -> Vec<f64> {
+    verdict.map_or(Vec::new(), |v| vec![v.error_estimate, v.error_used])
+}
 
 /// The θ̂ a step's estimate produced (empty without an estimator).
 pub(super) fn theta_hat<const NQ: usize, const NX: usize>(learned: &Learned<NQ, NX>) -> Vec<f64> {
@@ -27,14 +33,21 @@ impl LearningState {
                 .collect::<Vec<_>>()
                 .join(", ")
         };
+        let errors = match self.replay_errors.as_slice() {
+            [hat, used] => format!(" (replay error {hat:.3e} rad against {used:.3e})"),
+            _ => String::new(),
+        };
         Some(if self.theta_rejected {
             format!(
-                "θ̂ = [{}] rejected: its replay of the trial is worse than the θ in use; θ stays [{}]",
+                "θ̂ = [{}] rejected: its replay of the trial is worse than the θ in use{errors}; θ stays [{}]",
                 list(&self.theta_hat),
                 list(&self.theta)
             )
         } else {
-            format!("θ̂ = [{}] passed the check and is used", list(&self.theta_hat))
+            format!(
+                "θ̂ = [{}] passed the check{errors} and is used",
+                list(&self.theta_hat)
+            )
         })
     }
 }
