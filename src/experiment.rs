@@ -411,6 +411,7 @@ where
         // --- checked estimates (issue 20 item 2): a rejected θ̂ leaves θ_used in place ---
         self.verdict = match &self.estimate_check {
             Some(check) => Some(check.judge(
+                estimator.bound_excess(),
                 &self.model,
                 &self.servo,
                 &self.reference,
@@ -423,8 +424,14 @@ where
         };
         if self.verdict.is_none_or(|v| v.accepted) {
             self.theta.clone_from(&est.theta);
+            Ok(Some(est))
+        } else {
+            // The estimate is rejected as a whole: its states came from the same fit, so the
+            // law learns from the measurements (with θ_used); the record keeps θ̂.
+            let mut est = est;
+            est.states.clone_from(&data.measured);
+            Ok(Some(est))
         }
-        Ok(Some(est))
     }
 
     fn check_data(&self, u: &[SVector<f64, NQ>], data: &TrialData<NQ, NX>) -> Result<()> {

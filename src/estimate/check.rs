@@ -11,8 +11,13 @@
 //!
 //! ```text
 //! E(θ) = sqrt( 1/(N·n) Σ_{t=1..N} ‖y_q(t) − q(t; θ)‖² )                (rad, RMS)
-//! accept θ̂  ⇔  E(θ̂) ≤ (1 + margin) · E(θ_used) + tolerance
+//! accept θ̂  ⇔  E(θ̂) ≤ (1 + margin) · E(θ_used) + tolerance   and   b ≤ bound_sigmas
 //! ```
+//!
+//! with `b = max_k |θ̂_k − Π_C(θ̂)_k| / σ_k` how far outside the physical bounds the data put
+//! the estimator's θ̂ before the projection moved it, in its own standard deviations: a θ̂ the
+//! bounds had to pull back by more than its uncertainty says the model cannot explain the trial
+//! with physical parameters, whatever the projected value replays.
 //!
 //! A filter's best one-step fit does not pass this by construction: the replay integrates the
 //! whole trial through the servo, so an estimate that explains the missing armature by a
@@ -35,6 +40,10 @@ pub struct EstimateCheck {
     pub margin: f64,
     /// Absolute allowance (rad RMS) on top. Default 1e-6 rad.
     pub tolerance: f64,
+    /// Largest move of the bounds' projection, in the estimate's own σ, that still counts as
+    /// inside the physical set (an estimate the data put further outside is rejected whatever
+    /// its replay). Default 3.
+    pub bound_sigmas: f64,
 }
 
 impl Default for EstimateCheck {
@@ -42,6 +51,7 @@ impl Default for EstimateCheck {
         Self {
             margin: 0.05,
             tolerance: 1e-6,
+            bound_sigmas: 3.0,
         }
     }
 }
@@ -55,6 +65,9 @@ pub struct Verdict {
     pub error_estimate: f64,
     /// `E(θ_used)`, the replay error with the parameters used so far (rad RMS; +∞ if diverged).
     pub error_used: f64,
+    /// How far outside the physical bounds the estimator's θ̂ lay before they moved it, in its
+    /// own σ ([`Estimator::bound_excess`](super::Estimator::bound_excess)).
+    pub bound_excess: f64,
 }
 
 /// `E(θ)`: the RMS position error (rad) between the measured trial and the model's closed-loop
@@ -112,7 +125,11 @@ where
 impl EstimateCheck {
     /// Check the values: finite and ≥ 0 (the error names the field).
     pub fn validate(&self) -> Result<()> {
-        for (name, value) in [("margin", self.margin), ("tolerance", self.tolerance)] {
+        for (name, value) in [
+            ("margin", self.margin),
+            ("tolerance", self.tolerance),
+            ("bound_sigmas", self.bound_sigmas),
+        ] {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(Error::InvalidParameter {
                     name,
@@ -124,10 +141,12 @@ impl EstimateCheck {
         Ok(())
     }
 
-    /// Judge the estimate `theta_hat` of a trial against `theta_used` (module docs).
+    /// Judge the estimate `theta_hat` of a trial against `theta_used` (module docs);
+    /// `bound_excess` is how far the bounds had to move it, in its own σ.
     #[allow(clippy::too_many_arguments)]
     pub fn judge<M, const NQ: usize, const NX: usize>(
         &self,
+        bound_excess: f64,
         model: &M,
         servo: &Pd<NQ>,
         reference: &Reference<NQ>,
@@ -141,13 +160,15 @@ impl EstimateCheck {
     {
         let error_estimate = replay_error(model, servo, reference, u, data, theta_hat)?;
         let error_used = replay_error(model, servo, reference, u, data, theta_used)?;
-        let accepted = error_estimate.is_finite()
+        let accepted = bound_excess <= self.bound_sigmas
+            && error_estimate.is_finite()
             && (error_used.is_infinite()
                 || error_estimate <= (1.0 + self.margin) * error_used + self.tolerance);
         Ok(Verdict {
             accepted,
             error_estimate,
             error_used,
+            bound_excess,
         })
     }
 }
@@ -170,13 +191,18 @@ mod tests {
         let check = EstimateCheck::default();
         let wrong = [0.1, 1.0];
         let v = check
-            .judge(&truth, &servo, &reference, &u, &data, truth.parameters(), &wrong)
+            .judge(0.0, &truth, &servo, &reference, &u, &data, truth.parameters(), &wrong)
             .unwrap();
         assert!(v.accepted && v.error_estimate < 1e-12 && v.error_used > 1e-3, "{v:?}");
         let v = check
-            .judge(&truth, &servo, &reference, &u, &data, &wrong, truth.parameters())
+            .judge(0.0, &truth, &servo, &reference, &u, &data, &wrong, truth.parameters())
             .unwrap();
         assert!(!v.accepted, "{v:?}");
+        // The right parameters, but put there by a projection 4 σ away: rejected.
+        let v = check
+            .judge(4.0, &truth, &servo, &reference, &u, &data, truth.parameters(), &wrong)
+            .unwrap();
+        assert!(!v.accepted && v.error_estimate < 1e-12, "{v:?}");
         let bad = EstimateCheck {
             margin: -0.1,
             ..check

@@ -483,6 +483,8 @@ pub struct JointEstimator<F, const NQ: usize, const NX: usize> {
     phi_cov: DMatrix<f64>,
     /// The physical bounds each trial's final estimate is projected onto (none: unbounded).
     bounds: Option<ParameterBounds>,
+    /// How far the last trial's estimate lay outside the bounds, in its own σ (0: inside).
+    bound_excess: f64,
 }
 
 impl<F, const NQ: usize, const NX: usize> JointEstimator<F, NQ, NX>
@@ -526,6 +528,7 @@ where
             phi,
             phi_cov: DMatrix::from_diagonal(&std.component_mul(&std)),
             bounds: None,
+            bound_excess: 0.0,
         })
     }
 
@@ -545,16 +548,23 @@ where
         Ok(self)
     }
 
-    /// Move the carried mean onto `C` (no-op without bounds or inside `C`).
+    /// Move the carried mean onto `C` (no-op without bounds or inside `C`), and record how far
+    /// outside it was: `max_k |θ̂_k − Π_C(θ̂)_k| / σ_k` with `σ_k² = P_θ,kk` (the delta-method
+    /// covariance before the move; 0 inside `C`).
     fn project_belief(&mut self) {
+        self.bound_excess = 0.0;
         let Some(bounds) = &self.bounds else { return };
         let before = self.theta();
         let mut theta = before.clone();
         if !bounds.project(&mut theta) {
             return;
         }
+        let cov = self.theta_covariance();
         for (k, (&new, &old)) in theta.iter().zip(&before).enumerate() {
             if new.to_bits() != old.to_bits() {
+                let sigma = cov[(k, k)].max(0.0).sqrt();
+                let excess = (new - old).abs() / sigma.max(f64::MIN_POSITIVE);
+                self.bound_excess = self.bound_excess.max(excess);
                 // A logged parameter stays > 0 (the log's bounds are open at 0).
                 self.phi[k] = if self.log[k] {
                     new.max(f64::MIN_POSITIVE).ln()
@@ -733,6 +743,10 @@ where
 {
     fn name(&self) -> &'static str {
         self.filter.name()
+    }
+
+    fn bound_excess(&self) -> f64 {
+        self.bound_excess
     }
 
     /// `[φ̂; vec(P_φ)]`: the (e.g. log-) parameter estimate and its covariance, row-major.

@@ -73,6 +73,13 @@ where
         Vec::new()
     }
 
+    /// How far the last estimate lay outside the physical bounds before they moved it, in its
+    /// own standard deviations, `max_k |θ̂_k − Π_C(θ̂)_k| / σ_k` (0: inside, or no bounds;
+    /// docs/design.md#bounded-and-checked-estimates). Default: 0.
+    fn bound_excess(&self) -> f64 {
+        0.0
+    }
+
     /// Restore a belief saved by [`state`](Estimator::state). Default: accepts only an empty one.
     fn restore(&mut self, state: &[f64]) -> Result<()> {
         crate::error::no_state("estimator state", state)

@@ -74,6 +74,9 @@ pub struct CheckSpec {
     /// Absolute allowance (rad RMS); default 1e-6.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tolerance: Option<f64>,
+    /// Reject an estimate the bounds moved by more than this many of its σ; default 3.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bound_sigmas: Option<f64>,
     /// `false`: every estimate is used unchecked (default `true`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub enabled: Option<bool>,
@@ -108,6 +111,7 @@ impl CheckSpec {
         let c = EstimateCheck {
             margin: self.margin.unwrap_or(d.margin),
             tolerance: self.tolerance.unwrap_or(d.tolerance),
+            bound_sigmas: self.bound_sigmas.unwrap_or(d.bound_sigmas),
         };
         c.validate().map_err(|e| named(field, e))?;
         Ok(Some(c))
