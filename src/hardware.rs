@@ -97,9 +97,10 @@ pub struct LearningState {
     /// and so left `theta` as it was.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub theta_rejected: bool,
-    /// The check's replay errors `[E(θ̂), E(θ_used)]` of the last step (rad RMS; empty: none).
+    /// The last step's check: `[E(θ̂), E(θ_used), b]`, the replay errors (rad RMS) and how far
+    /// the bounds moved θ̂ (its σ); empty: none.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub replay_errors: Vec<f64>,
+    pub estimate_check: Vec<f64>,
 }
 
 impl LearningState {
@@ -487,7 +488,7 @@ where
         sections,
         theta_hat: Vec::new(),
         theta_rejected: false,
-        replay_errors: Vec::new(),
+        estimate_check: Vec::new(),
     };
     Ok((u, state))
 }
@@ -624,7 +625,7 @@ where
         digest: String::new(),
         theta_hat: checked::theta_hat(&learned),
         theta_rejected: exp.verdict().is_some_and(|v| !v.accepted),
-        replay_errors: checked::replay_errors(exp.verdict()),
+        estimate_check: checked::estimate_check(exp.verdict()),
         ..state.clone()
     };
     Ok((next_input, next))

@@ -158,7 +158,7 @@ impl Stepper {
     }
 
     /// The learning state in the file, as a dict (`scenario`, `fingerprint`, `run`, `trial`,
-    /// `samples`, `schedule`, `theta`, `estimator`, `theta_hat`, `theta_rejected`, `replay_errors`), or None
+    /// `samples`, `schedule`, `theta`, `estimator`, `theta_hat`, `theta_rejected`, `estimate_check`), or None
     /// when there is no file yet.
     #[getter]
     fn state<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
@@ -178,7 +178,7 @@ impl Stepper {
         // Checked estimates (issue 20 item 2): the last θ̂ and whether the check rejected it.
         d.set_item("theta_hat", arrays::vector(py, s.theta_hat)?)?;
         d.set_item("theta_rejected", s.theta_rejected)?;
-        d.set_item("replay_errors", arrays::vector(py, s.replay_errors)?)?;
+        d.set_item("estimate_check", arrays::vector(py, s.estimate_check)?)?;
         Ok(Some(d))
     }
 

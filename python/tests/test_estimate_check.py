@@ -33,22 +33,23 @@ def test_the_absurd_payload_on_mujocos_armature_is_rejected_and_the_run_converge
         u = stepper.step(u, out["measured"])
         state = stepper.state
         hat, used = state["theta_hat"], state["theta"]
-        e_hat, e_used = state["replay_errors"]
+        e_hat, e_used, excess = state["estimate_check"]
         print(
             f"trial {trial}: Σ‖e_θ‖ {errors[-1]:.4f} rad, θ̂ {np.round(hat, 4)}, θ used {np.round(used, 4)}, "
-            f"E(θ̂) {e_hat:.3e} E(θ_used) {e_used:.3e}, rejected {state['theta_rejected']}"
+            f"E(θ̂) {e_hat:.3e} E(θ_used) {e_used:.3e}, bounds moved it {excess:.1f} σ, "
+            f"rejected {state['theta_rejected']}"
         )
         if trial == 0:
             # The UKF's payload explains the armature: a first moment far beyond the true
-            # m·c = [0.075, 0, 0] kg·m (without the bounds m·c_z = 2.05 kg·m; the projection
-            # onto the 0.5 m ball keeps ‖m c‖ ≤ 0.5 m), and its replay is worse than the
-            # nominal payload's.
+            # m·c = [0.075, 0, 0] kg·m (without the bounds m·c_z = 2.05 kg·m); the bounds pull
+            # it back onto the 0.5 m ball by many of its σ, and the check rejects it.
             assert np.linalg.norm(hat[1:]) > 0.3, hat
-            assert np.linalg.norm(hat[1:]) <= 0.5 * hat[0] + 1e-12, hat
-            assert state["theta_rejected"] and e_hat > 1.05 * e_used
+            assert abs(np.linalg.norm(hat[1:]) - 0.5 * hat[0]) < 1e-9 * hat[0], hat
+            assert excess > 3.0
+            assert state["theta_rejected"]
             assert np.array_equal(used, NOMINAL_PAYLOAD)
         if state["theta_rejected"]:
-            assert e_hat > 1.05 * e_used + 1e-6
+            assert excess > 3.0 or e_hat > 1.05 * e_used + 1e-6
     out = plant.run_trial(u)
     errors.append(float(np.linalg.norm(out["truth"][:, :7] - reference.q[1:], axis=0).sum()))
     print("Σ‖e_θ‖ per trial:", np.round(errors, 4))

@@ -6,9 +6,11 @@ use super::LearningState;
 use crate::estimate::Verdict;
 use crate::experiment::Learned;
 
-/// `[E(θ̂), E(θ_used)]` of a check that ran (empty otherwise).
-pub(super) fn replay_errors(verdict: Option<&Verdict>) -> Vec<f64> {
-    verdict.map_or(Vec::new(), |v| vec![v.error_estimate, v.error_used])
+/// `[E(θ̂), E(θ_used), b]` of a check that ran (empty otherwise).
+pub(super) fn estimate_check(verdict: Option<&Verdict>) -> Vec<f64> {
+    verdict.map_or(Vec::new(), |v| {
+        vec![v.error_estimate, v.error_used, v.bound_excess]
+    })
 }
 
 /// The θ̂ a step's estimate produced (empty without an estimator).
@@ -33,13 +35,16 @@ impl LearningState {
                 .collect::<Vec<_>>()
                 .join(", ")
         };
-        let errors = match self.replay_errors.as_slice() {
-            [hat, used] => format!(" (replay error {hat:.3e} rad against {used:.3e})"),
+        let errors = match self.estimate_check.as_slice() {
+            [hat, used, b] if *b > 0.0 => format!(
+                " (replay error {hat:.3e} rad against {used:.3e}; the bounds moved it by {b:.1} σ)"
+            ),
+            [hat, used, _] => format!(" (replay error {hat:.3e} rad against {used:.3e})"),
             _ => String::new(),
         };
         Some(if self.theta_rejected {
             format!(
-                "θ̂ = [{}] rejected: its replay of the trial is worse than the θ in use{errors}; θ stays [{}]",
+                "θ̂ = [{}] rejected by the check{errors}; θ stays [{}]",
                 list(&self.theta_hat),
                 list(&self.theta)
             )

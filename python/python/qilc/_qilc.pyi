@@ -441,8 +441,9 @@ class LearningState(TypedDict):
     # an estimator) and whether the check rejected it (then ``theta`` is the θ before).
     theta_hat: F64
     theta_rejected: bool
-    replay_errors: F64
-    """[E(θ̂), E(θ_used)] of the last step's check (rad RMS), empty without one."""
+    estimate_check: F64
+    """[E(θ̂), E(θ_used), b] of the last step's check: the replay errors (rad RMS) and how far
+    the bounds moved θ̂ (in its σ); empty without one."""
 
 class Stepper:
     """The learning step between trials on a real robot (`qilc step`), with the learning
