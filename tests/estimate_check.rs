@@ -48,12 +48,20 @@ fn assert_unchanged(name: &str) {
             .filter(|t| t.theta_rejected)
             .map(|t| t.index)
             .collect();
-        assert!(rejected.is_empty(), "{name}/{}: rejected after {rejected:?}", run.name);
+        assert!(
+            rejected.is_empty(),
+            "{name}/{}: rejected after {rejected:?}",
+            run.name
+        );
         // The check ran after every trial and θ used is θ̂.
         for t in &run.trials {
             let [hat, used] = t.replay_errors.expect("the check ran");
             assert!(hat.is_finite() && used.is_finite());
-            assert_eq!(t.theta_used, t.theta_hat, "{name}/{} trial {}", run.name, t.index);
+            assert_eq!(
+                t.theta_used, t.theta_hat,
+                "{name}/{} trial {}",
+                run.name, t.index
+            );
         }
         let worst = run
             .trials
@@ -201,7 +209,10 @@ fn bounds_and_check_tables_parse_strictly_with_line_and_field() {
     let bad = text.replace("margin = 0.1", "margni = 0.1");
     let e = Scenario::from_toml(&bad).unwrap_err().to_string();
     let line = bad.lines().position(|l| l.starts_with("margni")).unwrap() + 1;
-    assert!(e.contains("margni") && e.contains(&format!("line {line}")), "{e}");
+    assert!(
+        e.contains("margni") && e.contains(&format!("line {line}")),
+        "{e}"
+    );
     // A value out of range: the error names the field.
     let bad = text.replace("margin = 0.1", "margin = -0.1");
     let e = Scenario::from_toml(&bad)

@@ -66,7 +66,11 @@ impl BoundValues {
             );
         }
         if !(self.payload_radius.is_finite() && self.payload_radius >= 0.0) {
-            return bad("payload_radius", self.payload_radius, "must be finite and ≥ 0");
+            return bad(
+                "payload_radius",
+                self.payload_radius,
+                "must be finite and ≥ 0",
+            );
         }
         Ok(())
     }
@@ -146,7 +150,8 @@ impl ParameterBounds {
                 });
             }
             if let Some(link) = name.strip_suffix("_ixx")
-                && let (Some(b), Some(c)) = (index(&format!("{link}_iyy")), index(&format!("{link}_izz")))
+                && let (Some(b), Some(c)) =
+                    (index(&format!("{link}_iyy")), index(&format!("{link}_izz")))
             {
                 constraints.push(Constraint::Triangle { diag: [k, b, c] });
             }

@@ -191,16 +191,46 @@ mod tests {
         let check = EstimateCheck::default();
         let wrong = [0.1, 1.0];
         let v = check
-            .judge(0.0, &truth, &servo, &reference, &u, &data, truth.parameters(), &wrong)
+            .judge(
+                0.0,
+                &truth,
+                &servo,
+                &reference,
+                &u,
+                &data,
+                truth.parameters(),
+                &wrong,
+            )
             .unwrap();
-        assert!(v.accepted && v.error_estimate < 1e-12 && v.error_used > 1e-3, "{v:?}");
+        assert!(
+            v.accepted && v.error_estimate < 1e-12 && v.error_used > 1e-3,
+            "{v:?}"
+        );
         let v = check
-            .judge(0.0, &truth, &servo, &reference, &u, &data, &wrong, truth.parameters())
+            .judge(
+                0.0,
+                &truth,
+                &servo,
+                &reference,
+                &u,
+                &data,
+                &wrong,
+                truth.parameters(),
+            )
             .unwrap();
         assert!(!v.accepted, "{v:?}");
         // The right parameters, but put there by a projection 4 σ away: rejected.
         let v = check
-            .judge(4.0, &truth, &servo, &reference, &u, &data, truth.parameters(), &wrong)
+            .judge(
+                4.0,
+                &truth,
+                &servo,
+                &reference,
+                &u,
+                &data,
+                truth.parameters(),
+                &wrong,
+            )
             .unwrap();
         assert!(!v.accepted && v.error_estimate < 1e-12, "{v:?}");
         let bad = EstimateCheck {

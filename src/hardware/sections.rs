@@ -192,7 +192,9 @@ impl LearningState {
         // Checked estimates (issue 20 item 2): hashed only when present, so that states
         // written before them keep their digest.
         if !self.theta_hat.is_empty() || self.theta_rejected || !self.estimate_check.is_empty() {
-            h.text("theta_hat").numbers(&self.theta_hat).text("theta_rejected");
+            h.text("theta_hat")
+                .numbers(&self.theta_hat)
+                .text("theta_rejected");
             h.eat(&[u8::from(self.theta_rejected)]);
             h.text("estimate_check").numbers(&self.estimate_check);
         }
