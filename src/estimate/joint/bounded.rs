@@ -3,9 +3,10 @@
 
 use super::JointEstimator;
 use crate::error::{Error, Result};
+use crate::estimate::GaussianFilter;
 use crate::estimate::ParameterBounds;
 
-impl<F, const NQ: usize, const NX: usize> JointEstimator<F, NQ, NX> {
+impl<F: GaussianFilter, const NQ: usize, const NX: usize> JointEstimator<F, NQ, NX> {
     /// Project each trial's final estimate onto the physical set `C` of `bounds`
     /// (docs/design.md#bounded-and-checked-estimates): `θ̂ ← Π_C(θ̂)`, the mean moved, the
     /// covariance kept. An estimate inside `C` is untouched bit for bit. Errors: bounds for
