@@ -822,10 +822,11 @@ fn robustness_study_ukf_fed_law_beats_raw_measurements() {
     let dir = std::env::temp_dir().join(format!("qilc-robustness-{}", std::process::id()));
     qilc::report::write_scenario(&dir, &scenario, &results).unwrap();
     let csv = std::fs::read_to_string(dir.join("robustness/trials.csv")).unwrap();
-    assert!(csv.starts_with("law,trial,e_theta_j1,e_theta_j2,e_v_j1,e_v_j2,du_norm,peak_torque,update_ms,estimator,I1_hat,I2_hat\n"));
+    assert!(csv.starts_with("law,trial,e_theta_j1,e_theta_j2,e_v_j1,e_v_j2,du_norm,peak_torque,update_ms,estimator,I1_hat,I2_hat,I1_used,I2_used,theta_rejected\n"));
     assert_eq!(csv.lines().count(), 1 + 2 * (last + 1));
-    assert!(csv.lines().nth(1).unwrap().ends_with(",raw,,"));
+    assert!(csv.lines().nth(1).unwrap().ends_with(",raw,,,,,"));
     assert!(csv.lines().last().unwrap().starts_with("ukf,15,"));
+    assert!(csv.lines().last().unwrap().ends_with(",0"));
     let _ = std::fs::remove_dir_all(&dir);
 }
 
