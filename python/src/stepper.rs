@@ -158,9 +158,10 @@ impl Stepper {
     }
 
     /// The learning state in the file, as a dict (`scenario`, `fingerprint`, `run`, `trial`,
-    /// `samples`, `schedule`, `theta`, `estimator`, `supervisor`: the supervisor's state —
-    /// `best_trial`, `best_norm`, `events`, `step_scale`, `fallen_back`, `probation` and the
-    /// last step's `action` — or None with it off), or None when there is no file yet.
+    /// `samples`, `schedule`, `theta`, `estimator`, `theta_hat`, `theta_rejected`,
+    /// `estimate_check`, `supervisor`: the supervisor's state — `best_trial`, `best_norm`,
+    /// `events`, `step_scale`, `fallen_back`, `probation` and the last step's `action` — or
+    /// None with it off), or None when there is no file yet.
     #[getter]
     fn state<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
         if !self.path.exists() {
@@ -192,6 +193,10 @@ impl Stepper {
             None => None,
         };
         d.set_item("supervisor", sup)?;
+        // Checked estimates (issue 20 item 2): the last θ̂ and whether the check rejected it.
+        d.set_item("theta_hat", arrays::vector(py, s.theta_hat)?)?;
+        d.set_item("theta_rejected", s.theta_rejected)?;
+        d.set_item("estimate_check", arrays::vector(py, s.estimate_check)?)?;
         Ok(Some(d))
     }
 

@@ -192,6 +192,10 @@ pub(super) fn step(
     {
         println!("{} (events so far: {})", s.action, s.events);
     }
+    // Checked estimates (issue 20 item 2): what the step did with θ̂.
+    if let Some(note) = new_state.estimate_note() {
+        println!("{note}");
+    }
     Ok(())
 }
 

@@ -40,6 +40,9 @@
 
 use nalgebra::{DMatrix, DVector, SVector};
 
+use super::bounds::ParameterBounds;
+mod bounded;
+
 use super::filter::{FilterRun, GaussianFilter, Process, StateSpace, rts_smooth};
 use super::gaussian::Gaussian;
 use super::output::{Output, remove_disturbance_response};
@@ -480,6 +483,10 @@ pub struct JointEstimator<F, const NQ: usize, const NX: usize> {
     log: Vec<bool>,
     phi: DVector<f64>,
     phi_cov: DMatrix<f64>,
+    /// The physical bounds each trial's final estimate is projected onto (none: unbounded).
+    bounds: Option<ParameterBounds>,
+    /// How far the last trial's estimate lay outside the bounds, in its own σ (0: inside).
+    bound_excess: f64,
 }
 
 impl<F, const NQ: usize, const NX: usize> JointEstimator<F, NQ, NX>
@@ -522,6 +529,8 @@ where
             log,
             phi,
             phi_cov: DMatrix::from_diagonal(&std.component_mul(&std)),
+            bounds: None,
+            bound_excess: 0.0,
         })
     }
 
@@ -681,6 +690,7 @@ where
         let np = self.phi.len();
         self.phi = last.mean.rows(NX, np).clone_owned();
         self.phi_cov = last.cov.view((NX, NX), (np, np)).clone_owned();
+        self.project_belief();
         Ok(JointTrial { run, smoothed })
     }
 }
@@ -692,6 +702,10 @@ where
 {
     fn name(&self) -> &'static str {
         self.filter.name()
+    }
+
+    fn bound_excess(&self) -> f64 {
+        self.bound_excess
     }
 
     /// `[φ̂; vec(P_φ)]`: the (e.g. log-) parameter estimate and its covariance, row-major.

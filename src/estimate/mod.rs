@@ -16,12 +16,16 @@
 //!   parameters kept physical (log parameterisation), implementing [`Estimator`];
 //! * [`nees`], [`chi2_average_band`]: consistency checks.
 
+mod bounds;
+mod check;
 mod consistency;
 mod filter;
 mod gaussian;
 mod joint;
 mod output;
 
+pub use bounds::{BoundValues, ParameterBounds};
+pub use check::{EstimateCheck, Verdict, replay_error};
 pub use consistency::{chi2_average_band, chi2_quantile, nees, normal_quantile};
 pub use filter::{
     Ekf, FilterRun, GaussianFilter, Jacobians, Prediction, Process, StateSpace, Ukf, Update,
@@ -67,6 +71,13 @@ where
     /// (`qilc step`). Default: none.
     fn state(&self) -> Vec<f64> {
         Vec::new()
+    }
+
+    /// How far the last estimate lay outside the physical bounds before they moved it, in its
+    /// own standard deviations, `max_k |θ̂_k − Π_C(θ̂)_k| / σ_k` (0: inside, or no bounds;
+    /// docs/design.md#bounded-and-checked-estimates). Default: 0.
+    fn bound_excess(&self) -> f64 {
+        0.0
     }
 
     /// Restore a belief saved by [`state`](Estimator::state). Default: accepts only an empty one.

@@ -167,12 +167,16 @@ pub(super) fn learn<M, const NQ: usize, const NX: usize>(
     samples: usize,
     u: &[SVector<f64, NQ>],
     data: &TrialData<NQ, NX>,
-) -> Result<(Vec<SVector<f64, NQ>>, Option<SupervisorRecord>)>
+) -> Result<(Vec<SVector<f64, NQ>>, Option<SupervisorRecord>, Vec<f64>)>
 where
     M: Manipulator<NQ, NX>,
 {
+    let theta_hat =
+        |e: Option<&crate::estimate::Estimate<NX>>| e.map_or(Vec::new(), |e| e.theta.clone());
     if !exp.supervisor_settings().is_enabled() {
-        return Ok((exp.learn(u, data)?.next_input, None));
+        let learned = exp.learn(u, data)?;
+        let hat = theta_hat(learned.estimate.as_ref());
+        return Ok((learned.next_input, None, hat));
     }
     let mut state = match record {
         Some(r) => r.state::<NQ>(samples)?,
@@ -180,5 +184,5 @@ where
     };
     let s = exp.learn_supervised(&mut state, trial, u, data)?;
     let record = SupervisorRecord::from_state(&state, s.action.as_ref());
-    Ok((s.next_input, Some(record)))
+    Ok((s.next_input, Some(record), theta_hat(s.estimate.as_ref())))
 }

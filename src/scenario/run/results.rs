@@ -51,6 +51,14 @@ pub struct TrialRow {
     // Issue 20 item 3: the supervisor.
     /// What the supervisor did to produce this trial's input (`None`: nothing).
     pub supervisor: Option<crate::supervisor::SupervisorAction>,
+    // --- checked estimates (issue 20 item 2) ---
+    /// The θ the learning step after this trial used (with an estimator): θ̂ if it passed the
+    /// check, else the θ used before.
+    pub theta_used: Option<Vec<f64>>,
+    /// Whether this trial's θ̂ failed the check.
+    pub theta_rejected: bool,
+    /// The check's replay errors `[E(θ̂), E(θ_used)]` (rad RMS), when it ran.
+    pub replay_errors: Option<[f64; 2]>,
 }
 
 impl TrialRow {
@@ -75,6 +83,9 @@ impl TrialRow {
             max_violation: None,
             tool: None,
             supervisor: r.supervisor.clone(),
+            theta_used: r.theta_used.clone(),
+            theta_rejected: r.theta_rejected,
+            replay_errors: r.replay_errors,
         }
     }
 }
