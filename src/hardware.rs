@@ -615,7 +615,11 @@ where
         torques,
         truth: None,
     };
-    let (next_input, supervisor, theta_hat) = supervise::learn(
+    let supervise::Stepped {
+        next_input,
+        supervisor,
+        theta_hat,
+    } = supervise::learn(
         &mut exp,
         state.supervisor.as_ref(),
         state.trial,

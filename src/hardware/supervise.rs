@@ -167,7 +167,7 @@ pub(super) fn learn<M, const NQ: usize, const NX: usize>(
     samples: usize,
     u: &[SVector<f64, NQ>],
     data: &TrialData<NQ, NX>,
-) -> Result<(Vec<SVector<f64, NQ>>, Option<SupervisorRecord>, Vec<f64>)>
+) -> Result<Stepped<NQ>>
 where
     M: Manipulator<NQ, NX>,
 {
@@ -176,7 +176,11 @@ where
     if !exp.supervisor_settings().is_enabled() {
         let learned = exp.learn(u, data)?;
         let hat = theta_hat(learned.estimate.as_ref());
-        return Ok((learned.next_input, None, hat));
+        return Ok(Stepped {
+            next_input: learned.next_input,
+            supervisor: None,
+            theta_hat: hat,
+        });
     }
     let mut state = match record {
         Some(r) => r.state::<NQ>(samples)?,
@@ -184,5 +188,19 @@ where
     };
     let s = exp.learn_supervised(&mut state, trial, u, data)?;
     let record = SupervisorRecord::from_state(&state, s.action.as_ref());
-    Ok((s.next_input, Some(record), theta_hat(s.estimate.as_ref())))
+    Ok(Stepped {
+        theta_hat: theta_hat(s.estimate.as_ref()),
+        next_input: s.next_input,
+        supervisor: Some(record),
+    })
+}
+
+/// What one supervised step gives the learning state.
+pub(super) struct Stepped<const NQ: usize> {
+    /// The next trial's input.
+    pub(super) next_input: Vec<SVector<f64, NQ>>,
+    /// The supervisor's record (`None` with it off).
+    pub(super) supervisor: Option<SupervisorRecord>,
+    /// The step's θ̂ (empty without an estimate).
+    pub(super) theta_hat: Vec<f64>,
 }
