@@ -74,7 +74,7 @@
 use nalgebra::Cholesky;
 
 use super::rows::{KINDS, Kind, add_transpose_stage, phi, sign};
-use super::workspace::{Data, Work, max_abs};
+use super::workspace::{Data, Work, max_abs, worse};
 use super::{IpmSettings, M, V};
 
 impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
@@ -239,7 +239,7 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
                         - s.component_mul(&self.dl[k][side][i])
                         - self.c2[k][side][i])
                         .component_mul(&rs.mask[side]);
-                    r2n = r2n.max(max_abs(&r));
+                    r2n = worse(r2n, max_abs(&r));
                     self.r2[k][side][i] = r;
                 }
                 let eta = self.dl[k][0][i] - self.dl[k][1][i];
@@ -250,13 +250,13 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
                 nu = rx;
             } else {
                 self.r1u[t] = ru;
-                worst = worst.max(max_abs(&(ru + p.b[t].tr_mul(&nu))));
+                worst = worse(worst, max_abs(&(ru + p.b[t].tr_mul(&nu))));
                 if t >= 1 {
                     nu = rx + p.a[t].tr_mul(&nu);
                 }
             }
         }
-        worst.max(r2n)
+        worse(worst, r2n)
     }
 
     /// One solve with the factorisation: the direction from `(c1, c2)`, or (`correction`) the

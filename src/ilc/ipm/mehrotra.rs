@@ -43,7 +43,7 @@
 //! ([`IpmSettings::reduced_tolerance`]) is [`IpmStatus::AlmostSolved`].
 
 use super::rows::{KINDS, add_transpose_stage, phi, sign};
-use super::workspace::{Data, Work, max_abs};
+use super::workspace::{Data, Work, max_abs, worse};
 use super::{IpmReport, IpmSettings, IpmStatus, V};
 use crate::ilc::StepProblem;
 
@@ -295,7 +295,7 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
         let n = self.n;
         let (mut pres, mut gap, mut f) = (0.0f64, 0.0, 0.0);
         let (mut hv_norm, mut gl_norm, mut c1_norm, mut dres) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
-        let kscale = 1.0 + p.kpd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let kscale = 1.0 + p.kpd.iter().fold(0.0f64, |m, v| worse(m, v.abs()));
         let mut pending = V::<NQ>::zeros();
         let mut nu = V::<NX>::zeros();
         for t in (0..=n).rev() {
@@ -305,14 +305,14 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
                 let x = &self.x[t];
                 let qx = p.q_mul(t, x);
                 let qe = p.q_mul(t, &p.e[t - 1]);
-                hv_norm = hv_norm.max(max_abs(&qx));
+                hv_norm = worse(hv_norm, max_abs(&qx));
                 f += x.dot(&(qx * 0.5 - qe));
                 cx = qe - qx;
             }
             let mut cu = pending;
             if t < n {
                 let g = p.r.component_mul(&self.du[t]);
-                hv_norm = hv_norm.max(max_abs(&g));
+                hv_norm = worse(hv_norm, max_abs(&g));
                 f += 0.5 * g.dot(&self.du[t]);
                 cu -= g;
             }
@@ -327,31 +327,31 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
                     let r =
                         (ph * sign(side) + self.s[k][side][i] - h).component_mul(&rs.mask[side]);
                     for j in 0..NQ {
-                        pres = pres.max(r[j].abs() / (1.0 + h[j].abs()));
+                        pres = worse(pres, r[j].abs() / (1.0 + h[j].abs()));
                     }
                     self.rp[k][side][i] = r;
                     gap += self.s[k][side][i].dot(&self.l[k][side][i]);
                 }
                 let eta = self.l[k][1][i] - self.l[k][0][i];
-                gl_norm = gl_norm.max(max_abs(&eta) * kscale);
+                gl_norm = worse(gl_norm, max_abs(&eta) * kscale);
                 add_transpose_stage(rs.kind, &p.kpd, &eta, t, &mut cx, &mut cu, &mut pending);
             }
             self.c1x[t] = cx;
-            c1_norm = c1_norm.max(max_abs(&cx));
+            c1_norm = worse(c1_norm, max_abs(&cx));
             // The reduced dual residual by the adjoint sweep.
             if t == n {
                 nu = cx;
             } else {
                 self.c1u[t] = cu;
-                c1_norm = c1_norm.max(max_abs(&cu));
-                dres = dres.max(max_abs(&(cu + p.b[t].tr_mul(&nu))));
+                c1_norm = worse(c1_norm, max_abs(&cu));
+                dres = worse(dres, max_abs(&(cu + p.b[t].tr_mul(&nu))));
                 if t >= 1 {
                     nu = cx + p.a[t].tr_mul(&nu);
                 }
             }
         }
         self.c1_norm = c1_norm;
-        let dscale = 1.0 + self.qe_norm.max(hv_norm).max(gl_norm);
+        let dscale = 1.0 + worse(worse(self.qe_norm, hv_norm), gl_norm);
         let gap_tol = set.tol_gap_abs.max(set.tol_gap_rel * f.abs());
         (pres, dres / dscale, gap, gap_tol)
     }
@@ -374,7 +374,7 @@ impl<const NQ: usize, const NX: usize> Work<NQ, NX> {
                         rc += self.ds[k][side][i].component_mul(&self.dl[k][side][i]);
                     }
                     let c2 = (rc - l.component_mul(rp)).component_mul(&rs.mask[side]);
-                    norm = norm.max(max_abs(&c2));
+                    norm = worse(norm, max_abs(&c2));
                     self.c2[k][side][i] = c2;
                 }
             }

@@ -399,7 +399,12 @@ impl<const NQ: usize> Ipm<NQ> {
             .and_then(|w| w.downcast::<Work<NQ, NX>>().ok())
             .unwrap_or_default();
         let out = work.setup(&self.constraints, problem).map(|()| {
-            let report = work.solve(problem, &self.settings);
+            let mut report = work.solve(problem, &self.settings);
+            // The final guard, in every build: a step with a non-finite entry is never a
+            // solution, whatever the stopping rule said (it then falls back to Clarabel).
+            if work.du.iter().any(|d| d.iter().any(|v| !v.is_finite())) {
+                report.status = IpmStatus::NumericalError;
+            }
             (report, work.du.clone())
         });
         state.work = Some(work);
@@ -425,7 +430,9 @@ impl<const NQ: usize, const NX: usize> StepSolver<NQ, NX> for Ipm<NQ> {
             }
             _ => None,
         };
-        if let Some(status) = accept {
+        if let Some(status) = accept
+            && du.iter().all(|d| d.iter().all(|v| v.is_finite()))
+        {
             state.last = Some((status, "ipm"));
             return Ok(du);
         }
@@ -442,3 +449,6 @@ impl<const NQ: usize, const NX: usize> StepSolver<NQ, NX> for Ipm<NQ> {
         self.lock().last.map(|(_, s)| s)
     }
 }
+
+#[cfg(test)]
+mod tests;

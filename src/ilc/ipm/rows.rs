@@ -210,6 +210,9 @@ fn side_rhs<const NQ: usize>(
 }
 
 /// The row function `φ` of `kind` at stage `t`, from stage-indexed `x` (`x[0] = 0`) and `u`.
+/// The applied-torque row at `t = 0` is `Δu(0)` alone: `δx(0) = 0` is structural, so the
+/// servo term is left out rather than computed as `K·0` (the transpose,
+/// [`add_transpose_stage`], skips it the same way).
 #[inline(always)]
 pub(super) fn phi<const NQ: usize, const NX: usize>(
     kind: Kind,
@@ -220,6 +223,7 @@ pub(super) fn phi<const NQ: usize, const NX: usize>(
 ) -> V<NQ> {
     match kind {
         Kind::Feedforward => u[t],
+        Kind::Applied if t == 0 => u[0],
         Kind::Applied => u[t] - kpd * x[t],
         Kind::Rate => u[t] - u[t - 1],
         Kind::Angle => V::from_fn(|j, _| x[t][j]),

@@ -194,9 +194,21 @@ fn zeros_pair<const NQ: usize>(p: &mut Pair<NQ>, len: usize, value: f64) {
     }
 }
 
-/// `‖v‖_∞`.
+/// The larger of `m` and `x`, NaN if either is NaN. (`f64::max` returns the other operand
+/// when one is NaN, so a NaN residual folded with it would vanish and a NaN iterate pass the
+/// stopping rule; every norm of the IPM folds with this instead.)
+#[inline(always)]
+pub(super) fn worse(m: f64, x: f64) -> f64 {
+    if m.is_nan() || x.is_nan() {
+        f64::NAN
+    } else {
+        m.max(x)
+    }
+}
+
+/// `‖v‖_∞` (NaN if any entry is NaN).
 pub(super) fn max_abs<const D: usize>(v: &V<D>) -> f64 {
-    v.iter().fold(0.0f64, |m, x| m.max(x.abs()))
+    v.iter().fold(0.0f64, |m, x| worse(m, x.abs()))
 }
 
 impl<const NQ: usize, const NX: usize> Work<NQ, NX> {

@@ -151,19 +151,37 @@ pub(in crate::ilc) struct Data<'p, const NQ: usize, const NX: usize> {
 }
 
 /// The trial context of `problem` (empty when the constraints are empty and there is none);
-/// [`Error::MissingContext`] naming `solver` when the constraints need it and it is missing.
+/// [`Error::MissingContext`] naming `solver` when the constraints need it and it is missing;
+/// [`Error::NonFiniteInput`] (`"servo gain Kp"` / `"servo gain Kd"`, the joint) when the
+/// applied-torque rows need the servo's gains and one is not finite.
 pub(in crate::ilc) fn data<'p, const NQ: usize, const NX: usize>(
     c: &Constraints<NQ>,
     problem: &'p StepProblem<'_, NQ, NX>,
     solver: &'static str,
 ) -> Result<Data<'p, NQ, NX>> {
     match problem.context() {
-        Some(ctx) => Ok(Data {
-            u: ctx.input,
-            xbar: ctx.states,
-            kp: ctx.servo.kp,
-            kd: ctx.servo.kd,
-        }),
+        Some(ctx) => {
+            if c.applied().is_some() {
+                for (what, gains) in [
+                    ("servo gain Kp", &ctx.servo.kp),
+                    ("servo gain Kd", &ctx.servo.kd),
+                ] {
+                    if let Some(j) = gains.iter().position(|g| !g.is_finite()) {
+                        return Err(Error::NonFiniteInput {
+                            what,
+                            sample: 0,
+                            component: j.into(),
+                        });
+                    }
+                }
+            }
+            Ok(Data {
+                u: ctx.input,
+                xbar: ctx.states,
+                kp: ctx.servo.kp,
+                kd: ctx.servo.kd,
+            })
+        }
         None if c.is_empty() => Ok(Data {
             u: &[],
             xbar: &[],
