@@ -69,6 +69,12 @@ pub struct TrialRecord<const NQ: usize> {
     pub step_solver: Option<&'static str>,
     /// The parameter estimate `θ̂` after this trial, when an estimator runs.
     pub theta_hat: Option<Vec<f64>>,
+    // --- soft limits (issue 20 item 4) ---
+    /// The slack of the update that produced this trial's input, when its hard constrained
+    /// step was infeasible and the prediction's limits were softened
+    /// (docs/design.md#soft-limits); `None` otherwise (and for trial 0).
+    pub slack: Option<crate::ilc::Slack>,
+    // --- end soft limits ---
 }
 
 impl<const NQ: usize> TrialRecord<NQ> {
@@ -512,6 +518,7 @@ where
         let mut weights = None;
         let mut step_status = None;
         let mut step_solver = None;
+        let mut slack = None; // soft limits (issue 20 item 4)
         let mut limit = f64::INFINITY;
         let mut previous: Option<(Vec<SVector<f64, NQ>>, TrialData<NQ, NX>)> = None;
         loop {
@@ -548,6 +555,7 @@ where
                 step_status,
                 step_solver,
                 theta_hat: estimate.as_ref().map(|e| e.theta.clone()),
+                slack, // soft limits (issue 20 item 4)
             };
             let norm = record.e_theta_sum();
             for obs in &mut self.observers {
@@ -578,6 +586,7 @@ where
             weights = used.weights;
             step_status = used.status;
             step_solver = used.solver;
+            slack = used.slack; // soft limits (issue 20 item 4)
             du_norm = next
                 .iter()
                 .zip(&u)

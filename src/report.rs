@@ -27,11 +27,39 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> Error {
     }
 }
 
+// --- soft limits (issue 20 item 4) ---
+/// The trials.csv columns of a softened step (present when a run softened one): the largest
+/// violation, the total, and where the largest is (kind, sample, 1-based joint); empty for a
+/// trial whose step was solved hard. docs/design.md#soft-limits.
+pub const SLACK_COLUMNS: [&str; 5] = [
+    "slack",
+    "slack_total",
+    "slack_kind",
+    "slack_sample",
+    "slack_joint",
+];
+
+/// The [`SLACK_COLUMNS`] cells of one trial.
+fn slack_cells(slack: Option<&crate::ilc::Slack>) -> [String; 5] {
+    match slack {
+        Some(s) => [
+            format!("{:.9e}", s.max),
+            format!("{:.9e}", s.total),
+            s.kind.name().to_string(),
+            s.sample.to_string(),
+            (s.joint + 1).to_string(),
+        ],
+        None => Default::default(),
+    }
+}
+// --- end soft limits ---
+
 /// The per-trial CSV of a scenario's runs: `law,trial,e_theta_j1..jn,e_v_j1..jn,du_norm,
 /// peak_torque,update_ms`, then `max_violation` when the robot has limits, `step_solver` when a
 /// run's solver can fall back, `estimator` with one `<parameter>_hat` column per parameter
 /// when a run estimates, and `tool_pos_rms_mm, tool_pos_max_mm, tool_rot_max_deg` (the `[task]`
-/// frame's error) when the scenario has a `[task]` table.
+/// frame's error) when the scenario has a `[task]` table, and [`SLACK_COLUMNS`] when a run
+/// softened a step.
 ///
 /// ```
 /// use qilc::scenario::Scenario;
@@ -78,6 +106,15 @@ pub fn trials_csv(result: &ScenarioResult) -> String {
     if tool {
         header.extend(TOOL_COLUMNS.map(String::from));
     }
+    // --- soft limits (issue 20 item 4) ---
+    let slacks = result
+        .runs
+        .iter()
+        .any(|r| r.trials.iter().any(|t| t.slack.is_some()));
+    if slacks {
+        header.extend(SLACK_COLUMNS.map(String::from));
+    }
+    // --- end soft limits ---
     let mut rows = vec![header];
     for run in &result.runs {
         for rec in &run.trials {
@@ -115,6 +152,11 @@ pub fn trials_csv(result: &ScenarioResult) -> String {
                     None => row.extend(TOOL_COLUMNS.map(|_| String::new())),
                 }
             }
+            // --- soft limits (issue 20 item 4) ---
+            if slacks {
+                row.extend(slack_cells(rec.slack.as_ref()));
+            }
+            // --- end soft limits ---
             rows.push(row);
         }
     }
@@ -356,6 +398,29 @@ pub fn write_scenario_files(
         let _ = writeln!(md, "![{title}]({}/tool_errors.svg)\n", scenario.name);
         md.push_str(&tool_table(result));
     }
+    // --- soft limits (issue 20 item 4) ---
+    for r in &result.runs {
+        let soft: Vec<_> = r
+            .trials
+            .iter()
+            .filter_map(|t| t.slack.map(|s| (t.index, s)))
+            .collect();
+        if let Some((k, worst)) = soft.iter().max_by(|a, b| a.1.max.total_cmp(&b.1.max)) {
+            let _ = writeln!(
+                md,
+                "Run `{}` softened the prediction's limits in {} update(s) (the hard step was \
+                 infeasible; docs/design.md#soft-limits): the largest slack {:.3e} ({}, sample \
+                 {}, joint {}) in the update before trial {k}.\n",
+                r.name,
+                soft.len(),
+                worst.max,
+                worst.kind.name(),
+                worst.sample,
+                worst.joint + 1,
+            );
+        }
+    }
+    // --- end soft limits ---
     for r in &result.runs {
         if let Some(e) = &r.diverged {
             let _ = writeln!(md, "Run `{}` ended early: {e}.\n", r.name);

@@ -178,6 +178,7 @@ impl LearningLaw<2, 4> for DType {
             weights: None,
             status: None,
             solver: None,
+            slack: None,
         })
     }
 }

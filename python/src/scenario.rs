@@ -225,7 +225,10 @@ impl Scenario {
     ///   list[str | None] (K) or None, "tool_pos_rms_mm", "tool_pos_max_mm",
     ///   "tool_rot_max_deg" (K,) or None (the `[task]` frame's error over each trial, from the
     ///   true states: RMS and largest position error in mm, largest orientation error in
-    ///   degrees; None without a `[task]` table); and the last trial's "last_input" u (N, nq),
+    ///   degrees; None without a `[task]` table); "slack", "slack_total" (K,) and
+    ///   "slack_kind" list[str | None] (K) or None (the softened step's largest and total
+    ///   slack and the worst row's kind, NaN/None where solved hard; None when no step was
+    ///   softened); and the last trial's "last_input" u (N, nq),
     ///   "last_torques" τ (N, nq), "last_command" τ̃ before saturation (N, nq),
     ///   "last_states" x(1..N) (N, nx).
     ///
@@ -433,6 +436,28 @@ fn run_dict<'py>(
         .any(|t| t.step_solver.is_some())
         .then(|| run.trials.iter().map(|t| t.step_solver).collect());
     d.set_item("step_solver", solvers)?;
+    // --- soft limits (issue 20 item 4) ---
+    let soft = run.trials.iter().any(|t| t.slack.is_some());
+    let slack = if soft {
+        Some(scalar(&|t| t.slack.map_or(f64::NAN, |s| s.max))?)
+    } else {
+        None
+    };
+    d.set_item("slack", slack)?;
+    let slack_total = if soft {
+        Some(scalar(&|t| t.slack.map_or(f64::NAN, |s| s.total))?)
+    } else {
+        None
+    };
+    d.set_item("slack_total", slack_total)?;
+    let slack_kind: Option<Vec<Option<&str>>> = soft.then(|| {
+        run.trials
+            .iter()
+            .map(|t| t.slack.map(|s| s.kind.name()))
+            .collect()
+    });
+    d.set_item("slack_kind", slack_kind)?;
+    // --- end soft limits ---
     d.set_item("last_input", arrays::matrix(py, &run.last_input, nq)?)?;
     d.set_item("last_torques", arrays::matrix(py, &run.last_torques, nq)?)?;
     d.set_item("last_command", arrays::matrix(py, &run.last_command, nq)?)?;

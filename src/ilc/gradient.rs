@@ -188,6 +188,7 @@ impl<const NQ: usize, const NX: usize> LearningLaw<NQ, NX> for Gradient<NQ> {
             weights: None,
             status: None,
             solver: None,
+            slack: None,
         })
     }
 

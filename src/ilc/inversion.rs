@@ -153,6 +153,7 @@ impl<const NQ: usize, const NX: usize> LearningLaw<NQ, NX> for Inversion {
             weights: None,
             status: None,
             solver: None,
+            slack: None,
         })
     }
 

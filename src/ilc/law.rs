@@ -65,6 +65,11 @@ pub struct LawUpdate<const NQ: usize> {
     pub status: Option<StepStatus>,
     /// Which solver answered, for solvers that delegate (`"ipm"` or `"clarabel"`).
     pub solver: Option<&'static str>,
+    // --- soft limits (issue 20 item 4) ---
+    /// The slack the step used when the hard constrained step was infeasible and the
+    /// prediction's limits were softened (docs/design.md#soft-limits); `None` otherwise.
+    pub slack: Option<crate::ilc::Slack>,
+    // --- end soft limits ---
 }
 
 /// Which weights of a law a convergence analysis is of: a law whose weights change during a

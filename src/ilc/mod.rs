@@ -54,7 +54,7 @@ pub use q_filter::{MAX_FILTER_ORDER, QFiltered, ZeroPhaseFilter};
 pub use qilc::{Law, QIlc};
 pub use qp::{
     ClarabelQp, CondensedForm, CondensedQp, Qp, QpData, QpForm, QpReport, QpSettings, QpSolution,
-    SparseForm,
+    Slack, SoftKind, Softening, SparseForm,
 };
 pub use reference_signal::{OnReference, ReferenceFamily, ReferenceServo};
 pub use riccati::Riccati;

@@ -175,6 +175,7 @@ impl<const NQ: usize, const NX: usize> LearningLaw<NQ, NX> for PdType<NQ> {
             weights: None,
             status: None,
             solver: None,
+            slack: None,
         })
     }
 

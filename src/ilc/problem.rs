@@ -365,4 +365,11 @@ pub trait StepSolver<const NQ: usize, const NX: usize>: Send + Sync {
     fn last_solver(&self) -> Option<&'static str> {
         None
     }
+
+    /// The slack of the last successful [`solve`](Self::solve) when the solver softened the
+    /// prediction's limits of an infeasible step (docs/design.md#soft-limits); `None` (the
+    /// default) otherwise.
+    fn last_slack(&self) -> Option<crate::ilc::Slack> {
+        None
+    }
 }

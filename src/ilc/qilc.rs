@@ -281,6 +281,7 @@ impl<const NQ: usize, const NX: usize> LearningLaw<NQ, NX> for QIlc<NQ, NX> {
             weights: Some(weights),
             status: self.last_status(),
             solver: self.last_solver(),
+            slack: self.solver.last_slack(),
         })
     }
 

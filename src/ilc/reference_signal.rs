@@ -461,6 +461,7 @@ impl<const NQ: usize, const NX: usize> LearningLaw<NQ, NX> for OnReference<NQ> {
             },
             status: None,
             solver: None,
+            slack: None,
         })
     }
 

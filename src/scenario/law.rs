@@ -16,7 +16,7 @@ use super::run::Env;
 use crate::error::{Error, Result};
 use crate::ilc::{
     Clipped, Constant, Constraints, Dense, Interval, Ipm, Law, LearningLaw, QFiltered, QIlc, Qp,
-    Riccati, Schedule, StepSolver, SwitchR, Weights,
+    Riccati, Schedule, Softening, StepSolver, SwitchR, Weights,
 };
 use crate::model::Manipulator;
 use crate::model::serial::JointLimits;
@@ -128,6 +128,16 @@ pub struct ConstraintSpec {
     /// hits it fails with `QpNotConverged`, leaving the learning state at the last good trial.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_iterations: Option<u32>,
+    // --- soft limits (issue 20 item 4; docs/design.md#soft-limits) ---
+    /// Soften the limits on the prediction (applied torque, joint angles and velocities) with
+    /// an exact ℓ1 penalty when the hard step is infeasible (default `true`; the feed-forward
+    /// box and the rate stay hard; a feasible step is never softened).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub soften: Option<bool>,
+    /// `κ` of the penalty `ρ = κ·(1 + g₀)` (default 1000; [`Softening`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub soft_penalty: Option<f64>,
+    // --- end soft limits ---
 }
 
 /// A per-joint interval.
@@ -325,7 +335,26 @@ impl ConstraintSpec {
                 reason: "must be ≥ 1".into(),
             });
         }
+        self.softening()
+            .map(|s| s.validate())
+            .transpose()
+            .map_err(invalid(f("soft_penalty")))?;
         Ok(out)
+    }
+}
+
+impl ConstraintSpec {
+    /// The softening of infeasible steps: on unless `soften = false`, with `soft_penalty` as
+    /// `κ`.
+    pub fn softening(&self) -> Option<Softening> {
+        if self.soften == Some(false) {
+            return None;
+        }
+        let s = Softening::default();
+        Some(match self.soft_penalty {
+            Some(k) => s.penalty_factor(k),
+            None => s,
+        })
     }
 }
 
@@ -541,7 +570,7 @@ impl RunSpec {
                 constraints
                     .check_hold(&nominal.gravity(&env.reference.q(0), nominal.parameters()))
                     .map_err(invalid(field("constraints")))?;
-                let mut qp = Qp::new(constraints)?;
+                let mut qp = Qp::new(constraints)?.soften(c.softening());
                 if let Some(tol) = c.tolerance {
                     qp = qp.tolerance(tol);
                 }
@@ -551,7 +580,9 @@ impl RunSpec {
                 if self.solver == SolverSpec::Clarabel {
                     Box::new(qp) as Box<dyn StepSolver<NQ, NX>>
                 } else {
-                    let mut ipm = Ipm::new(constraints)?.fallback_settings(*qp.qp_settings());
+                    let mut ipm = Ipm::new(constraints)?
+                        .fallback_settings(*qp.qp_settings())
+                        .soften(c.softening());
                     if let Some(tol) = c.tolerance {
                         ipm = ipm.tolerance(tol);
                     }

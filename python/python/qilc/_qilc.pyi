@@ -306,6 +306,16 @@ class RunRecords(TypedDict):
     max_violation: Optional[F64]
     """(K,) worst excess over the actuator or rate limit (N·m), or None."""
     step_solver: Optional[list[Optional[str]]]
+    # --- soft limits (issue 20 item 4) ---
+    slack: Optional[F64]
+    """(K,) largest slack of the softened step that produced the trial's input (NaN where the
+    step was solved hard), or None when no step of the run was softened."""
+    slack_total: Optional[F64]
+    """(K,) its total slack (NaN where solved hard), or None."""
+    slack_kind: Optional[list[Optional[str]]]
+    """(K,) the kind of the worst soft row ("applied_torque", "joint_angle",
+    "joint_velocity"), or None."""
+    # --- end soft limits ---
     tool_pos_rms_mm: Optional[F64]
     """(K,) RMS position error of the `[task]` frame (mm), or None without `[task]`."""
     tool_pos_max_mm: Optional[F64]

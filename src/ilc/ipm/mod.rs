@@ -335,6 +335,13 @@ impl<const NQ: usize> Ipm<NQ> {
         self
     }
 
+    /// Soften the prediction's limits of an infeasible step ([`Qp::soften`]); the softened
+    /// problem is solved by the Clarabel fallback (the IPM has no slack rows).
+    pub fn soften(mut self, soft: Option<crate::ilc::Softening>) -> Self {
+        self.fallback = self.fallback.soften(soft);
+        self
+    }
+
     /// Use these Clarabel settings for the fallback.
     pub fn fallback_settings(mut self, settings: QpSettings) -> Self {
         self.fallback = self.fallback.settings(settings);
@@ -436,9 +443,19 @@ impl<const NQ: usize, const NX: usize> StepSolver<NQ, NX> for Ipm<NQ> {
             state.last = Some((status, "ipm"));
             return Ok(du);
         }
-        let sol = self.fallback.solve_qp(problem)?;
+        // Clarabel on the same problem — softened there if it is infeasible and softening
+        // is on (docs/design.md#soft-limits: the IPM itself has no slack rows).
+        let sol = self.fallback.solve_step(problem)?;
         state.last = Some((sol.report.status, "clarabel"));
         Ok(sol.du)
+    }
+
+    fn last_slack(&self) -> Option<crate::ilc::Slack> {
+        // Only a Clarabel answer can be softened.
+        match self.lock().last {
+            Some((_, "clarabel")) => self.fallback.last_slack(),
+            _ => None,
+        }
     }
 
     fn last_status(&self) -> Option<StepStatus> {

@@ -43,6 +43,7 @@ mod condensed;
 mod layout;
 mod run;
 mod settings;
+mod soft;
 mod sparse;
 
 use std::marker::PhantomData;
@@ -58,6 +59,7 @@ use run::{Warm, run};
 pub use condensed::CondensedForm;
 pub(in crate::ilc) use layout::{Data, command, data};
 pub use settings::{QpData, QpReport, QpSettings, QpSolution};
+pub use soft::{Slack, SoftKind, Softening};
 pub use sparse::SparseForm;
 
 /// Keeps [`QpForm`] implemented by this module's forms only.
@@ -105,6 +107,10 @@ pub struct ClarabelQp<F: QpForm, const NQ: usize> {
     warm: Mutex<Option<Warm>>,
     /// The form.
     form: PhantomData<fn() -> F>,
+    /// Soften the prediction's limits when the hard step is infeasible (`None`: never).
+    soft: Option<Softening>,
+    /// The slack of the last successful solve, when it was softened.
+    last_slack: Mutex<Option<Slack>>,
 }
 
 /// The sparse ("non-condensed") QP solver of a constrained learning step; see the module
@@ -167,6 +173,7 @@ impl<F: QpForm, const NQ: usize> std::fmt::Debug for ClarabelQp<F, NQ> {
             .field("last", &self.last)
             .field("keep_warm", &self.keep_warm)
             .field("warm", &self.warm)
+            .field("soft", &self.soft)
             .finish()
     }
 }
@@ -182,6 +189,8 @@ impl<F: QpForm, const NQ: usize> Clone for ClarabelQp<F, NQ> {
             keep_warm: self.keep_warm,
             warm: Mutex::new(None),
             form: PhantomData,
+            soft: self.soft,
+            last_slack: Mutex::new(self.last_slack()),
         }
     }
 }
@@ -198,6 +207,8 @@ impl<F: QpForm, const NQ: usize> ClarabelQp<F, NQ> {
             keep_warm: F::KEEP_WARM,
             warm: Mutex::new(None),
             form: PhantomData,
+            soft: None,
+            last_slack: Mutex::new(None),
         })
     }
 
@@ -289,13 +300,112 @@ impl<F: QpForm, const NQ: usize> ClarabelQp<F, NQ> {
     }
 }
 
+// --- soft limits (issue 20 item 4; docs/design.md#soft-limits) ---
+impl<F: QpForm, const NQ: usize> ClarabelQp<F, NQ> {
+    /// Soften the limits on the prediction (applied torque, joint angles, joint velocities)
+    /// with an exact ℓ1 penalty when — and only when — the hard step is infeasible
+    /// ([`Error::QpInfeasible`](crate::Error::QpInfeasible)); the feed-forward box and the
+    /// rate stay hard. `None` (the default): never. See [`Softening`] and
+    /// docs/design.md#soft-limits.
+    pub fn soften(mut self, soft: Option<Softening>) -> Self {
+        self.soft = soft;
+        self
+    }
+
+    /// The softening in use.
+    pub fn softening(&self) -> Option<Softening> {
+        self.soft
+    }
+
+    /// The slack of the last successful [`StepSolver::solve`] if it was softened (`None`
+    /// after a hard solve or a failed one).
+    pub fn last_slack(&self) -> Option<Slack> {
+        self.last_slack.lock().ok().and_then(|g| *g)
+    }
+
+    /// Solve the softened QP (whether or not the hard one is feasible) with the softening
+    /// `soft`: the solution (its `du`, and its `report.objective` = `J(Δu)` without the
+    /// penalty) and the slack used (`None` if the constraints have no soft rows). The hard
+    /// rows alone infeasible: [`Error::QpInfeasible`](crate::Error::QpInfeasible).
+    pub fn solve_soft_qp<const NX: usize>(
+        &self,
+        problem: &StepProblem<'_, NQ, NX>,
+        soft: &Softening,
+    ) -> Result<(QpSolution<NQ>, Option<Slack>)> {
+        soft.validate()?;
+        let hard = self.assemble(problem)?;
+        let vars = soft::slack_vars(&self.constraints, problem.len(), hard.n_eq);
+        let nv = hard.a.n;
+        let n_du = problem.len() * NQ;
+        let mut rho = soft::penalty(soft, soft::input_price(problem))?;
+        let solve = |rho: f64| -> Result<(QpSolution<NQ>, Option<Slack>)> {
+            let data = soft::soften(&hard, &vars, rho);
+            // Not on the kept solver: it stays loaded for the hard problems of later trials.
+            let mut sol = run::<NQ>(&data, &self.settings, n_du, None)?;
+            let sigma = &sol.x[nv..];
+            sol.report.objective -= 2.0 * rho * sigma.iter().sum::<f64>();
+            let slack = soft::record(&vars, sigma, rho);
+            Ok((sol, slack))
+        };
+        let mut best = solve(rho)?;
+        for _ in 0..soft.max_raises {
+            let total = best.1.map_or(0.0, |s| s.total);
+            if total <= 1e-12 {
+                break;
+            }
+            rho *= 10.0;
+            let next = solve(rho)?;
+            let next_total = next.1.map_or(0.0, |s| s.total);
+            if next_total >= total * (1.0 - 1e-3) {
+                break;
+            }
+            best = next;
+        }
+        Ok(best)
+    }
+
+    /// The hard step, or, when it is infeasible and softening is on, the softened step (its
+    /// slack kept for [`last_slack`](Self::last_slack)). Softened and still infeasible (the
+    /// hard rows alone): the hard problem's [`Error::QpInfeasible`](crate::Error::QpInfeasible).
+    pub(in crate::ilc) fn solve_step<const NX: usize>(
+        &self,
+        problem: &StepProblem<'_, NQ, NX>,
+    ) -> Result<QpSolution<NQ>> {
+        if let Ok(mut g) = self.last_slack.lock() {
+            *g = None;
+        }
+        let hard = self.solve_qp(problem);
+        let (Err(err @ crate::Error::QpInfeasible { .. }), Some(soft)) = (&hard, &self.soft) else {
+            return hard;
+        };
+        match self.solve_soft_qp(problem, soft) {
+            Ok((sol, slack)) => {
+                if let Ok(mut g) = self.last.lock() {
+                    *g = Some(sol.report);
+                }
+                if let Ok(mut g) = self.last_slack.lock() {
+                    *g = slack;
+                }
+                Ok(sol)
+            }
+            Err(crate::Error::QpInfeasible { .. }) => Err(err.clone()),
+            Err(e) => Err(e),
+        }
+    }
+}
+// --- end soft limits ---
+
 impl<F: QpForm, const NQ: usize, const NX: usize> StepSolver<NQ, NX> for ClarabelQp<F, NQ> {
     fn name(&self) -> &'static str {
         F::NAME
     }
 
     fn solve(&self, problem: &StepProblem<'_, NQ, NX>) -> Result<Vec<SVector<f64, NQ>>> {
-        Ok(self.solve_qp(problem)?.du)
+        Ok(self.solve_step(problem)?.du)
+    }
+
+    fn last_slack(&self) -> Option<Slack> {
+        ClarabelQp::last_slack(self)
     }
 
     fn last_status(&self) -> Option<StepStatus> {

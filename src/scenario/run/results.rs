@@ -48,6 +48,11 @@ pub struct TrialRow {
     /// The `[task]` frame's error over the trial (from the true states where known), when the
     /// scenario has a `[task]` table.
     pub tool: Option<ToolError>,
+    // --- soft limits (issue 20 item 4) ---
+    /// The slack of the softened step that produced this trial's input
+    /// ([`TrialRecord::slack`]).
+    pub slack: Option<crate::ilc::Slack>,
+    // --- end soft limits ---
 }
 
 impl TrialRow {
@@ -71,6 +76,7 @@ impl TrialRow {
             theta_hat: r.theta_hat.clone(),
             max_violation: None,
             tool: None,
+            slack: r.slack, // soft limits (issue 20 item 4)
         }
     }
 }
