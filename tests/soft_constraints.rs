@@ -353,3 +353,52 @@ fn unsolvable_steps_are_typed_errors() {
         Err(Error::InvalidParameter { .. })
     ));
 }
+
+/// The `panda-payload` scenario's `ukf-qp` run (UKF on the payload, the QP with the URDF's
+/// limits and a 1000 N·m/s rate) on an arm with the drive friction of MuJoCo's friction
+/// variant (viscous 1 N·m·s/rad, Coulomb 0.3 N·m on every joint) that the nominal model
+/// lacks, one learning trial.
+fn friction_ukf_qp(soften: Option<bool>) -> qilc::scenario::Scenario {
+    use qilc::scenario::{ConstraintSpec, Scenario, SolverSpec};
+    let mut s = Scenario::preset("panda-payload").unwrap();
+    s.robot.viscous = Some(vec![1.0; 7]);
+    s.robot.coulomb = Some(vec![0.3; 7]);
+    let mut run = s.runs[2].clone();
+    assert_eq!(run.name, "ukf-qp");
+    assert_eq!(run.solver, SolverSpec::Qp);
+    run.constraints = Some(ConstraintSpec {
+        soften,
+        ..run.constraints.unwrap()
+    });
+    s.runs = vec![run];
+    s.learning.trials = 1;
+    s
+}
+
+/// (e) On qilc's own plant the friction the model lacks does not make the hard step
+/// infeasible (unlike MuJoCo's): the run gets past trial 0, nothing is softened, and the run
+/// with softening on is the run with it off, to the bit.
+#[test]
+fn ukf_qp_on_a_friction_arm_gets_past_trial_0_and_softening_stays_idle() {
+    let on = friction_ukf_qp(None).run(|_, _| {}).expect("past trial 0");
+    let off = friction_ukf_qp(Some(false))
+        .run(|_, _| {})
+        .expect("past trial 0");
+    let (a, b) = (&on.runs[0].trials, &off.runs[0].trials);
+    for t in a {
+        eprintln!(
+            "trial {}: Σ‖e_θ‖ = {:.6}, solver {:?}, slack {:?}",
+            t.index,
+            t.e_theta_sum(),
+            t.step_solver,
+            t.slack
+        );
+    }
+    assert_eq!(a.len(), 2);
+    assert!(a.iter().all(|t| t.slack.is_none()));
+    for (x, y) in a.iter().zip(b) {
+        assert_eq!(x.e_theta, y.e_theta);
+    }
+    assert_eq!(on.runs[0].last_input, off.runs[0].last_input);
+    assert!(a[1].e_theta_sum() < a[0].e_theta_sum());
+}
