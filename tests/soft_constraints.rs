@@ -402,3 +402,60 @@ fn ukf_qp_on_a_friction_arm_gets_past_trial_0_and_softening_stays_idle() {
     assert_eq!(on.runs[0].last_input, off.runs[0].last_input);
     assert!(a[1].e_theta_sum() < a[0].e_theta_sum());
 }
+
+/// (e′) A scenario the data make infeasible on qilc's own plant: the `constrained` study's QP
+/// run with a joint-1 angle limit 0.01 rad below where the arm starts (the step cannot move
+/// δq(1) that far in one sample). With softening off the run stops at trial 0 with
+/// `QpInfeasible`; on, it runs every trial, the slack recorded in the records and trials.csv
+/// (kind `joint_angle`, joint 1, worst at sample 1). (The soft limit then pulls the arm down
+/// towards it: the error grows, as the limit asks.)
+#[test]
+fn a_step_infeasible_from_the_start_is_softened_in_a_scenario() {
+    use qilc::scenario::{ConstraintSpec, IntervalSpec, Scenario};
+    let make = |soften: Option<bool>| {
+        let mut s = Scenario::preset("constrained").unwrap();
+        s.learning.trials = 2;
+        let mut run = s.runs.pop().unwrap();
+        assert_eq!(run.name, "qp");
+        run.constraints = Some(ConstraintSpec {
+            soften,
+            joint_angles: Some(IntervalSpec {
+                min: vec![-10.0, -10.0],
+                max: vec![-0.01, 10.0],
+            }),
+            ..run.constraints.unwrap()
+        });
+        s.runs = vec![run];
+        s
+    };
+    let hard = make(Some(false)).run(|_, _| {});
+    assert!(matches!(hard, Err(Error::QpInfeasible { .. })), "{hard:?}");
+    let soft = make(None).run(|_, _| {}).expect("softened");
+    let trials = &soft.runs[0].trials;
+    assert_eq!(trials.len(), 3);
+    for t in trials {
+        eprintln!(
+            "trial {}: Σ‖e_θ‖ = {:.4}, slack {:?}",
+            t.index,
+            t.e_theta_sum(),
+            t.slack
+        );
+    }
+    assert!(trials[0].slack.is_none());
+    for t in &trials[1..] {
+        let s = t.slack.expect("softened");
+        assert_eq!(s.kind, SoftKind::JointAngle);
+        assert_eq!(s.joint, 0);
+        // Where the measured arm is at sample 1 (≈ −0.004 rad) is out of the step's reach.
+        assert_eq!(s.sample, 1, "{s:?}");
+        assert!(s.max > 1e-3 && s.max <= 0.01 && s.total >= s.max, "{s:?}");
+    }
+    let csv = qilc::report::trials_csv(&soft);
+    let header = csv.lines().next().unwrap();
+    assert!(
+        header.ends_with("slack,slack_total,slack_kind,slack_sample,slack_joint"),
+        "{header}"
+    );
+    let row1 = csv.lines().nth(2).unwrap();
+    assert!(row1.contains(",joint_angle,"), "{row1}");
+}
