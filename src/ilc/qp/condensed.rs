@@ -181,6 +181,7 @@ impl QpForm for CondensedForm {
             cones: cones(0, m),
             n_eq: 0,
             constant: constant(problem),
+            strict_infeasibility: false,
         })
     }
 }

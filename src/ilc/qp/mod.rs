@@ -347,14 +347,26 @@ impl<F: QpForm, const NQ: usize> ClarabelQp<F, NQ> {
             let slack = soft::record(&vars, sigma, rho);
             Ok((sol, slack))
         };
-        let mut best = solve(rho)?;
+        let mut first = solve(rho);
+        for _ in 0..soft.max_lowerings {
+            if !matches!(
+                first,
+                Err(crate::Error::QpInfeasible { .. } | crate::Error::QpNotConverged { .. })
+            ) {
+                break;
+            }
+            rho /= 100.0;
+            first = solve(rho);
+        }
+        let mut best = first?;
         for _ in 0..soft.max_raises {
             let total = best.1.map_or(0.0, |s| s.total);
             if total <= 1e-12 {
                 break;
             }
             rho *= 10.0;
-            let next = solve(rho)?;
+            // A failure at the larger ρ keeps the step at the smaller one.
+            let Ok(next) = solve(rho) else { break };
             let next_total = next.1.map_or(0.0, |s| s.total);
             if next_total >= total * (1.0 - 1e-3) {
                 break;

@@ -24,6 +24,10 @@ use super::{QpData, QpReport, QpSettings, QpSolution};
 use crate::error::{Error, Result};
 use crate::ilc::StepStatus;
 
+/// Clarabel's infeasibility tolerances for a softened problem (its defaults are 1e-8; the
+/// reduced ones 5e-5).
+const STRICT_INFEASIBILITY: f64 = 1e-14;
+
 /// A Clarabel solver kept across solves, with what it was built for: reused through Clarabel's
 /// data-update API while the sparsity pattern, the cones and the settings stay the same.
 pub(super) struct Warm {
@@ -72,7 +76,15 @@ pub(super) fn run<const NQ: usize>(
     n_du: usize,
     warm: Option<&Mutex<Option<Warm>>>,
 ) -> Result<QpSolution<NQ>> {
-    let clarabel_settings = settings.clarabel()?;
+    let mut clarabel_settings = settings.clarabel()?;
+    if data.strict_infeasibility {
+        // A softened problem (soft.rs) is feasible by construction; its large linear cost ρ
+        // can make Clarabel's infeasibility test fire falsely, so it must be far stricter.
+        clarabel_settings.tol_infeas_abs = STRICT_INFEASIBILITY;
+        clarabel_settings.tol_infeas_rel = STRICT_INFEASIBILITY;
+        clarabel_settings.reduced_tol_infeas_abs = STRICT_INFEASIBILITY;
+        clarabel_settings.reduced_tol_infeas_rel = STRICT_INFEASIBILITY;
+    }
     // A poisoned lock only means an earlier solve panicked; start afresh then.
     let mut kept = warm.map(|m| m.lock().unwrap_or_else(|p| p.into_inner()));
     let reused = kept
@@ -173,6 +185,7 @@ mod tests {
             cones: vec![SupportedConeT::NonnegativeConeT(2)],
             n_eq: 0,
             constant: 0.0,
+            strict_infeasibility: false,
         };
         match run::<1>(&data, &QpSettings::default(), 2, None) {
             Err(Error::QpSetup { reason }) => assert!(!reason.is_empty()),

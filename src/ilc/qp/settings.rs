@@ -158,6 +158,9 @@ pub struct QpData {
     pub n_eq: usize,
     /// `Σ e(t)ᵀ Q̄ e(t)`, so that `J = zᵀPz + 2qᵀz + constant`.
     pub constant: f64,
+    /// A softened problem (docs/design.md#soft-limits), feasible by construction: solved with
+    /// far stricter infeasibility tolerances (`false` for the hard problems).
+    pub strict_infeasibility: bool,
 }
 
 /// A solved QP: the step, Clarabel's primal and dual vectors and its status.

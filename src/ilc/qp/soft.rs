@@ -52,6 +52,8 @@ pub struct Softening {
     pub penalty_factor: f64,
     /// Tenfold raises of `ρ` while the violation still falls (default 3).
     pub max_raises: u32,
+    /// Hundredfold lowerings of `ρ` when Clarabel fails on the softened problem (default 3).
+    pub max_lowerings: u32,
 }
 
 impl Default for Softening {
@@ -59,6 +61,7 @@ impl Default for Softening {
         Self {
             penalty_factor: 1000.0,
             max_raises: 3,
+            max_lowerings: 3,
         }
     }
 }
@@ -207,6 +210,7 @@ pub(super) fn soften(data: &QpData, vars: &[SlackVar], rho: f64) -> QpData {
         cones,
         n_eq: data.n_eq,
         constant: data.constant,
+        strict_infeasibility: true,
     }
 }
 

@@ -177,6 +177,7 @@ impl QpForm for SparseForm {
             cones: cones(n_eq, m - n_eq),
             n_eq,
             constant: constant(problem),
+            strict_infeasibility: false,
         })
     }
 }

@@ -1,0 +1,48 @@
+"""Soft limits on MuJoCo (issue 20 item 4, docs/design.md#soft-limits): the `panda-payload`
+preset's `ukf-qp` run on MuJoCo's friction variant (1 N·m·s/rad viscous damping, 0.3 N·m dry
+friction on every joint) stopped at trial 0 with "constrained learning step is infeasible
+(Clarabel status PrimalInfeasible)"; with the prediction's limits softened it takes its steps.
+With `soften = false` the same step is still the typed infeasibility error."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+mujoco = pytest.importorskip(
+    "mujoco",
+    reason="qilc.mujoco needs the `mujoco` package (pip install mujoco); python/ci.sh installs it",
+)
+
+import qilc  # noqa: E402
+import qilc.mujoco as qm  # noqa: E402
+
+
+def friction_run(soften: bool, trials: int, tmp_path: Path) -> list[float]:
+    """Σ_j ‖e_θ,j‖₂ of the true states per trial of `ukf-qp` on MuJoCo with friction."""
+    scenario = qilc.Scenario.preset("panda-payload")
+    if not soften:
+        text = scenario.to_toml().replace("from_urdf = true", "from_urdf = true\nsoften = false")
+        scenario = qilc.Scenario.from_toml(text)
+    plant = qm.MujocoPlant(scenario, noise_sigma="scenario", seed=3, damping=1.0, frictionloss=0.3)
+    q_ref = scenario.reference().q[1:]
+    stepper = qilc.Stepper(scenario, "ukf-qp", tmp_path / f"state-{soften}.toml")
+    u = stepper.first_input()
+    errors = []
+    for trial in range(trials + 1):
+        out = plant.run_trial(u)
+        errors.append(float(np.linalg.norm(out["truth"][:, :7] - q_ref, axis=0).sum()))
+        if trial < trials:
+            u = stepper.step(u, out["measured"])
+    return errors
+
+
+def test_ukf_qp_on_mujoco_friction_gets_past_trial_0(tmp_path):
+    with pytest.raises(qilc.QilcError, match="infeasible"):
+        friction_run(False, 1, tmp_path)
+    errors = friction_run(True, 2, tmp_path)
+    print("ukf-qp on MuJoCo friction, Σ‖e_θ‖ per trial:", errors)
+    assert len(errors) == 3
+    assert all(np.isfinite(errors))
