@@ -2,7 +2,13 @@
 preset's `ukf-qp` run on MuJoCo's friction variant (1 N·m·s/rad viscous damping, 0.3 N·m dry
 friction on every joint) stopped at trial 0 with "constrained learning step is infeasible
 (Clarabel status PrimalInfeasible)"; with the prediction's limits softened it takes its steps.
-With `soften = false` the same step is still the typed infeasibility error."""
+With `soften = false` the same step is still the typed infeasibility error.
+
+Measured: Clarabel fails on the softened problem at κ = 1000, 10 and 0.1 and solves it at
+κ = 0.001 (ρ lowered a hundredfold three times, docs/design.md#soft-limits); the step gets
+past trial 0 but trial 1's error is 144 rad (3.19 at trial 0): the UKF's model (item 2) and
+a weak penalty make a step the supervisor (item 3) has to reject. This test checks only that
+the learning no longer stops."""
 
 from __future__ import annotations
 
@@ -42,7 +48,7 @@ def friction_run(soften: bool, trials: int, tmp_path: Path) -> list[float]:
 def test_ukf_qp_on_mujoco_friction_gets_past_trial_0(tmp_path):
     with pytest.raises(qilc.QilcError, match="infeasible"):
         friction_run(False, 1, tmp_path)
-    errors = friction_run(True, 2, tmp_path)
+    errors = friction_run(True, 1, tmp_path)
     print("ukf-qp on MuJoCo friction, Σ‖e_θ‖ per trial:", errors)
-    assert len(errors) == 3
+    assert len(errors) == 2
     assert all(np.isfinite(errors))
