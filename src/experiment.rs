@@ -87,6 +87,12 @@ pub struct TrialRecord<const NQ: usize> {
     pub theta_rejected: bool,
     /// The check's replay errors `[E(θ̂), E(θ_used)]` (rad RMS), when it ran.
     pub replay_errors: Option<[f64; 2]>,
+    // --- soft limits (issue 20 item 4) ---
+    /// The slack of the update that produced this trial's input, when its hard constrained
+    /// step was infeasible and the prediction's limits were softened
+    /// (docs/design.md#soft-limits); `None` otherwise (and for trial 0).
+    pub slack: Option<crate::ilc::Slack>,
+    // --- end soft limits ---
 }
 
 impl<const NQ: usize> TrialRecord<NQ> {
@@ -577,6 +583,7 @@ where
         let mut weights = None;
         let mut step_status = None;
         let mut step_solver = None;
+        let mut slack = None; // soft limits (issue 20 item 4)
         let mut limit = f64::INFINITY;
         let mut previous: Option<(Vec<SVector<f64, NQ>>, TrialData<NQ, NX>)> = None;
         let mut supervision = SupervisorState::default();
@@ -624,6 +631,7 @@ where
                     .as_ref()
                     .and(self.verdict)
                     .map(|v| [v.error_estimate, v.error_used]),
+                slack, // soft limits (issue 20 item 4)
             };
             let norm = record.e_theta_sum();
             for obs in &mut self.observers {
@@ -655,6 +663,7 @@ where
             step_status = used.as_ref().and_then(|used| used.status);
             step_solver = used.as_ref().and_then(|used| used.solver);
             supervisor = action;
+            slack = used.as_ref().and_then(|used| used.slack); // soft limits (issue 20 item 4)
             du_norm = next
                 .iter()
                 .zip(&u)

@@ -335,6 +335,13 @@ impl<const NQ: usize> Ipm<NQ> {
         self
     }
 
+    /// Soften the prediction's limits of an infeasible step ([`Qp::soften`]); the softened
+    /// problem is solved by the Clarabel fallback (the IPM has no slack rows).
+    pub fn soften(mut self, soft: Option<crate::ilc::Softening>) -> Self {
+        self.fallback = self.fallback.soften(soft);
+        self
+    }
+
     /// Use these Clarabel settings for the fallback.
     pub fn fallback_settings(mut self, settings: QpSettings) -> Self {
         self.fallback = self.fallback.settings(settings);
@@ -399,7 +406,12 @@ impl<const NQ: usize> Ipm<NQ> {
             .and_then(|w| w.downcast::<Work<NQ, NX>>().ok())
             .unwrap_or_default();
         let out = work.setup(&self.constraints, problem).map(|()| {
-            let report = work.solve(problem, &self.settings);
+            let mut report = work.solve(problem, &self.settings);
+            // The final guard, in every build: a step with a non-finite entry is never a
+            // solution, whatever the stopping rule said (it then falls back to Clarabel).
+            if work.du.iter().any(|d| d.iter().any(|v| !v.is_finite())) {
+                report.status = IpmStatus::NumericalError;
+            }
             (report, work.du.clone())
         });
         state.work = Some(work);
@@ -425,13 +437,25 @@ impl<const NQ: usize, const NX: usize> StepSolver<NQ, NX> for Ipm<NQ> {
             }
             _ => None,
         };
-        if let Some(status) = accept {
+        if let Some(status) = accept
+            && du.iter().all(|d| d.iter().all(|v| v.is_finite()))
+        {
             state.last = Some((status, "ipm"));
             return Ok(du);
         }
-        let sol = self.fallback.solve_qp(problem)?;
+        // Clarabel on the same problem — softened there if it is infeasible and softening
+        // is on (docs/design.md#soft-limits: the IPM itself has no slack rows).
+        let sol = self.fallback.solve_step(problem)?;
         state.last = Some((sol.report.status, "clarabel"));
         Ok(sol.du)
+    }
+
+    fn last_slack(&self) -> Option<crate::ilc::Slack> {
+        // Only a Clarabel answer can be softened.
+        match self.lock().last {
+            Some((_, "clarabel")) => self.fallback.last_slack(),
+            _ => None,
+        }
     }
 
     fn last_status(&self) -> Option<StepStatus> {
@@ -442,3 +466,6 @@ impl<const NQ: usize, const NX: usize> StepSolver<NQ, NX> for Ipm<NQ> {
         self.lock().last.map(|(_, s)| s)
     }
 }
+
+#[cfg(test)]
+mod tests;

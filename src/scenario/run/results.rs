@@ -59,6 +59,11 @@ pub struct TrialRow {
     pub theta_rejected: bool,
     /// The check's replay errors `[E(θ̂), E(θ_used)]` (rad RMS), when it ran.
     pub replay_errors: Option<[f64; 2]>,
+    // --- soft limits (issue 20 item 4) ---
+    /// The slack of the softened step that produced this trial's input
+    /// ([`TrialRecord::slack`]).
+    pub slack: Option<crate::ilc::Slack>,
+    // --- end soft limits ---
 }
 
 impl TrialRow {
@@ -86,6 +91,7 @@ impl TrialRow {
             theta_used: r.theta_used.clone(),
             theta_rejected: r.theta_rejected,
             replay_errors: r.replay_errors,
+            slack: r.slack, // soft limits (issue 20 item 4)
         }
     }
 }
