@@ -862,6 +862,7 @@ fn bad_input_gives_typed_errors() {
         .method(Method::MatrixFree)
         .krylov_dimension(3)
         .max_restarts(1)
+        .krylov_retry(false)
         .tolerance(1e-14);
     let an = Analyzer::new(&lin, Law::Improved, w, capped).unwrap();
     assert!(matches!(

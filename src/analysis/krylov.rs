@@ -33,6 +33,8 @@ pub(crate) struct KrylovSettings {
     pub tolerance: f64,
     pub dimension: usize,
     pub max_restarts: usize,
+    /// Try a general operator once more, wider, when it does not converge.
+    pub retry: bool,
     pub seed: u64,
     pub dense_tolerance: f64,
 }
@@ -69,7 +71,7 @@ pub(crate) const RETRY_DIMENSION: usize = 100;
 /// `max(2.5·m, RETRY_DIMENSION)` directions (memory `n` per direction): a non-normal map whose
 /// dominant eigenvalues cluster (Q-ILC on the servo's reference with a light `R`: many input
 /// directions the output barely sees) needs more directions than restarts can make up for. The
-/// error, if that fails too, counts the applications of both.
+/// error, if that fails too, counts the applications of both. `s.retry = false` turns it off.
 pub(crate) fn largest_modulus(
     n: usize,
     op: &Operator<'_>,
@@ -78,7 +80,7 @@ pub(crate) fn largest_modulus(
 ) -> Result<Eigen> {
     let wider = (s.dimension * 5 / 2).max(RETRY_DIMENSION).min(n);
     match krylov(n, op, s, false, what) {
-        Err(Error::EigenNotConverged { applications, .. }) if wider > s.dimension => {
+        Err(Error::EigenNotConverged { applications, .. }) if s.retry && wider > s.dimension => {
             let s = KrylovSettings {
                 dimension: wider,
                 ..*s
@@ -442,6 +444,7 @@ mod tests {
             tolerance: 1e-6,
             dimension,
             max_restarts,
+            retry: true,
             seed: 0,
             dense_tolerance: 1e-13,
         }
@@ -461,6 +464,15 @@ mod tests {
         let e = largest_modulus(n, &op, &settings(4, 3), "test").unwrap();
         assert!((e.value.norm() - 1.0).abs() < 1e-4, "{e:?}");
         assert!(e.applications > 4 * 3, "both attempts counted: {e:?}");
+        // Without the retry the narrow attempt's error stands.
+        let off = KrylovSettings {
+            retry: false,
+            ..settings(4, 3)
+        };
+        assert!(matches!(
+            largest_modulus(n, &op, &off, "test"),
+            Err(Error::EigenNotConverged { .. })
+        ));
     }
 
     #[test]

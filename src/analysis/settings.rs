@@ -41,6 +41,7 @@ pub struct Settings {
     pub(super) tolerance: f64,
     pub(super) krylov_dimension: usize,
     pub(super) max_restarts: usize,
+    pub(super) krylov_retry: bool,
     pub(super) dense_tolerance: f64,
     pub(super) margin: f64,
     pub(super) seed: u64,
@@ -49,7 +50,7 @@ pub struct Settings {
 
 impl Default for Settings {
     /// `Auto`, dense limit `N·NQ ≤ 2000`, relative residual tolerance `1e-6`, Krylov dimension
-    /// 40, 300 restarts, dense eigen tolerance `1e-13`, verdict margin `1e-5`, seed 0, 5
+    /// 40, 300 restarts (then one retry with a wider space), dense eigen tolerance `1e-13`, verdict margin `1e-5`, seed 0, 5
     /// predicted trials.
     fn default() -> Self {
         Self {
@@ -58,6 +59,7 @@ impl Default for Settings {
             tolerance: 1e-6,
             krylov_dimension: 40,
             max_restarts: 300,
+            krylov_retry: true,
             dense_tolerance: 1e-13,
             margin: 1e-5,
             seed: 0,
@@ -94,6 +96,13 @@ impl Settings {
     /// Restarts before [`Error::EigenNotConverged`].
     pub fn max_restarts(mut self, restarts: usize) -> Self {
         self.max_restarts = restarts;
+        self
+    }
+
+    /// Whether a spectral radius that does not converge within its restarts is tried once more
+    /// with `max(2.5·dimension, 100)` directions (default true).
+    pub fn krylov_retry(mut self, retry: bool) -> Self {
+        self.krylov_retry = retry;
         self
     }
 
@@ -186,6 +195,7 @@ impl Settings {
             tolerance: self.tolerance,
             dimension: self.krylov_dimension,
             max_restarts: self.max_restarts,
+            retry: self.krylov_retry,
             seed: self.seed,
             dense_tolerance: self.dense_tolerance,
         }
