@@ -411,7 +411,8 @@ fn ukf_qp_on_a_friction_arm_gets_past_trial_0_and_softening_stays_idle() {
 /// towards it: the error grows, as the limit asks.)
 #[test]
 fn a_step_infeasible_from_the_start_is_softened_in_a_scenario() {
-    use qilc::scenario::{ConstraintSpec, IntervalSpec, Scenario};
+    use qilc::scenario::{ConstraintSpec, IntervalSpec, Scenario, SupervisorSpec};
+    use qilc::supervisor::SupervisorEvent;
     let make = |soften: Option<bool>| {
         let mut s = Scenario::preset("constrained").unwrap();
         s.learning.trials = 2;
@@ -428,9 +429,44 @@ fn a_step_infeasible_from_the_start_is_softened_in_a_scenario() {
         s.runs = vec![run];
         s
     };
-    let hard = make(Some(false)).run(|_, _| {});
+    // Hard: every step is infeasible; the supervisor records each failure and keeps the best
+    // input (trial 0's)…
+    let hard = make(Some(false)).run(|_, _| {}).expect("supervised");
+    for t in &hard.runs[0].trials[1..] {
+        let a = t.supervisor.as_ref().expect("an action per failed step");
+        assert!(
+            matches!(&a.event, Some(SupervisorEvent::StepFailed { reason }) if reason.contains("infeasible")),
+            "{a:?}"
+        );
+        assert_eq!(a.restored, Some(0));
+    }
+    // …and without the supervisor the infeasibility ends the run.
+    let mut unsupervised = make(Some(false));
+    unsupervised.runs[0].supervisor = Some(SupervisorSpec {
+        enabled: Some(false),
+        ..Default::default()
+    });
+    let hard = unsupervised.run(|_, _| {});
     assert!(matches!(hard, Err(Error::QpInfeasible { .. })), "{hard:?}");
-    let soft = make(None).run(|_, _| {}).expect("softened");
+    // Softened, the step pulls the arm toward the limit and doubles the error (4.68 → 9.16):
+    // the supervisor re-runs trial 0's input after it…
+    let supervised = make(None).run(|_, _| {}).expect("softened");
+    let t2 = supervised.runs[0].trials[2]
+        .supervisor
+        .as_ref()
+        .expect("acted");
+    assert!(
+        matches!(t2.event, Some(SupervisorEvent::Growth { .. })),
+        "{t2:?}"
+    );
+    assert_eq!(t2.restored, Some(0));
+    // …and without it every step is the softened one.
+    let mut soft = make(None);
+    soft.runs[0].supervisor = Some(SupervisorSpec {
+        enabled: Some(false),
+        ..Default::default()
+    });
+    let soft = soft.run(|_, _| {}).expect("softened");
     let trials = &soft.runs[0].trials;
     assert_eq!(trials.len(), 3);
     for t in trials {

@@ -6,7 +6,7 @@ use nalgebra::SVector;
 use qilc::hardware::{LearningState, Stepper};
 use qilc::ilc::{LawUpdate, LearningLaw, Needs, TrialInput};
 use qilc::prelude::*;
-use qilc::scenario::{Scenario, ScenarioResult, SupervisorSpec};
+use qilc::scenario::{BoundsSpec, CheckSpec, Scenario, ScenarioResult, SupervisorSpec};
 use qilc::supervisor::{Supervisor, SupervisorEvent};
 
 fn switched(mut s: Scenario, enabled: bool) -> Scenario {
@@ -140,20 +140,51 @@ fn trial_norms(r: &qilc::scenario::RunResult) -> Vec<f64> {
     r.trials.iter().map(|t| t.e_theta_sum()).collect()
 }
 
+/// The panda-motor preset's `ukf-payload` run with the bounds and the replay check of its
+/// estimates off (docs/design.md#bounded-and-checked-estimates), so that the supervisor alone
+/// stands between the absurd estimate and the law. (With the bounds alone the estimate stays
+/// physical and the run stalls near 1.8 rad instead of diverging: no supervisor event.)
+fn unchecked_ukf_payload(s: &mut Scenario) {
+    for r in s.runs.iter_mut().filter(|r| r.name == "ukf-payload") {
+        let e = r.estimator.as_mut().unwrap();
+        e.check = Some(CheckSpec {
+            enabled: Some(false),
+            ..Default::default()
+        });
+        e.bounds = Some(BoundsSpec {
+            enabled: Some(false),
+            ..Default::default()
+        });
+    }
+}
+
 /// (b) The panda-motor reproducer: the UKF, estimating the payload on a model without the
-/// drives' armature and friction, drives the arm to 38 rad unsupervised. Supervised, the
-/// growth of trial 1 is caught, the cautious step does not improve, the run falls back to raw
-/// after its second event and ends within 1.5× of the raw run.
+/// drives' armature and friction, drives the arm to 38 rad unsupervised. Supervised (and its
+/// estimates unchecked), the growth of trial 1 is caught, the cautious step does not improve,
+/// the run falls back to raw after its second event and ends within 1.5× of the raw run. With
+/// the check on as well (the default), the check rejects every estimate, the supervisor never
+/// acts, and the run is the raw run.
 #[test]
 fn the_ukf_on_a_wrong_model_is_caught_and_falls_back_to_raw() {
     let mut s = Scenario::preset("panda-motor").unwrap();
     s.runs
         .retain(|r| r.name == "raw" || r.name == "ukf-payload");
+    let checked = s.run(|_, _| {}).unwrap();
+    let raw = trial_norms(&checked.runs[0]);
+    let both = &checked.runs[1];
+    let e_both = trial_norms(both);
+    println!("raw {raw:?}\nukf, checked and supervised {e_both:?}");
+    assert!(both.trials[..15].iter().all(|t| t.theta_rejected));
+    assert!(both.trials.iter().all(|t| t.supervisor.is_none()));
+    for (a, b) in e_both.iter().zip(&raw) {
+        assert!((a - b).abs() <= 1e-3 * b, "{e_both:?} vs raw {raw:?}");
+    }
+    unchecked_ukf_payload(&mut s);
+    s.runs.retain(|r| r.name == "ukf-payload");
     let result = s.run(|_, _| {}).unwrap();
-    let raw = trial_norms(&result.runs[0]);
-    let run = &result.runs[1];
+    let run = &result.runs[0];
     let ukf = trial_norms(run);
-    println!("raw {raw:?}\nukf {ukf:?}");
+    println!("ukf, supervised, unchecked {ukf:?}");
     assert!(run.diverged.is_none());
     assert_eq!(ukf.len(), 16, "the run completes its 15 trials");
     let actions: Vec<_> = run
@@ -182,7 +213,8 @@ fn the_ukf_on_a_wrong_model_is_caught_and_falls_back_to_raw() {
     assert!(ukf[15] < 1.5 * raw[15], "{} vs raw {}", ukf[15], raw[15]);
     // The report and trials.csv say so.
     let csv = qilc::report::trials_csv(&result);
-    assert!(csv.lines().next().unwrap().ends_with("supervisor_reason"));
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    assert!(header.contains(&"supervisor_reason"), "{header:?}");
     assert!(csv.contains(",growth,0,0.5,1,0,"), "{csv}");
 }
 
@@ -191,6 +223,7 @@ fn the_ukf_on_a_wrong_model_is_caught_and_falls_back_to_raw() {
 fn falling_back_after_one_event_keeps_every_later_trial_below_trial_0() {
     let mut s = Scenario::preset("panda-motor").unwrap();
     s.runs.retain(|r| r.name == "ukf-payload");
+    unchecked_ukf_payload(&mut s);
     s.learning.trials = 6;
     s.runs[0].supervisor = Some(SupervisorSpec {
         fallback_after: Some(1),
