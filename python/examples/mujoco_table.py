@@ -105,6 +105,17 @@ def _num(v) -> float:
     return float(v) if v not in ("", None) else float("nan")
 
 
+def _event(action: str) -> str:
+    """The kind of a supervisor event from its message (empty: the law's step passed)."""
+    if "running trial" not in action and "failed" not in action:
+        return ""
+    for key, kind in (("grew past", "growth"), ("not below", "no improvement"),
+                      ("failed", "step failed"), ("torque", "torque bound"), ("joint", "joint bound")):
+        if key in action:
+            return kind
+    return "event"
+
+
 def summarize(rows: list[dict]) -> dict:
     """One cell's numbers from its per-trial rows (trial order)."""
     rows = sorted(rows, key=lambda r: int(r["trial"]))
@@ -113,17 +124,23 @@ def summarize(rows: list[dict]) -> dict:
     worst = int(np.argmax(later)) + 2 if later.size else None
     stepped = [r for r in rows if r["step_s"] not in ("", None)]
     last = stepped[-1] if stepped else {}
-    actions = [f"{int(r['trial'])}: {r['sup_action']}" for r in rows if r["sup_action"]]
+    hats = [r for r in stepped if r["theta_hat_m"] not in ("", None)]
+    events = [f"{int(r['trial'])} {_event(r['sup_action'])}" for r in rows if _event(r["sup_action"])]
+    fell = [int(r["trial"]) for r in rows if "fell back" in r["sup_action"]]
     errors = [f"{int(r['trial'])}: {r['step_error']}" for r in rows if r["step_error"]]
-    rejected = [int(r["trial"]) for r in rows if str(r["theta_rejected"]) == "1"]
+    checked = [r for r in stepped if r["theta_rejected"] not in ("", None) and r["theta_hat_m"] not in ("", None)]
     return {
         "variant": rows[0]["variant"], "run": rows[0]["run"], "e": e,
         "trials": len(e) - 1, "worst": worst,
         "worse_than_0": bool(later.size and (later > e[0]).any()),
-        "m_hat": _num(last.get("theta_hat_m")), "m_used": _num(last.get("theta_used_m")),
-        "rejected": rejected, "events": last.get("sup_events", ""),
-        "fallen_back": str(last.get("sup_fallen_back", "")) == "1",
-        "actions": actions, "errors": errors,
+        "m_hat": _num(hats[-1]["theta_hat_m"]) if hats else float("nan"),
+        "m_hat_trial": int(hats[-1]["trial"]) if hats else None,
+        "m_used": _num(last.get("theta_used_m")),
+        "rejected": sum(str(r["theta_rejected"]) == "1" for r in checked), "checked": len(checked),
+        "has_estimator": any(r["theta_used_m"] not in ("", None) for r in stepped),
+        "events": last.get("sup_events", ""), "event_list": events, "fell_back_after": fell,
+        "errors": errors,
+        "step_s": float(np.mean([_num(r["step_s"]) for r in stepped])) if stepped else float("nan"),
     }
 
 
@@ -134,37 +151,39 @@ def _mass(m: float) -> str:
 
 
 def table(cells: list[dict]) -> str:
-    """The Markdown table of the cells (in variant, run order), with the 1.5× column against
-    the raw run of the same variant."""
+    """The Markdown table of the cells (in variant, run order), with the last trial against
+    the raw run's last trial on the same variant."""
     order = {v: i for i, v in enumerate(VARIANTS)}
     cells = sorted(cells, key=lambda c: (order.get(c["variant"], 99), RUNS.index(c["run"])))
     raw_last = {c["variant"]: c["e"][-1] for c in cells if c["run"] == "raw"}
     out = [
         "| variant | run | trial 0 → last (rad) | worst after trial 1 | > trial 0? | last / raw's last "
-        "| m̂ at the end (kg) | m used | θ̂ rejected | supervisor |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| m̂ of the last θ̂ (kg) | θ̂ rejected | m used at the end | supervisor events | step s |",
+        "|---|---|---|---|---|---:|---|---|---|---|---:|",
     ]
     for c in cells:
         e = c["e"]
         worst = f"{e[c['worst']]:.4f} (trial {c['worst']})" if c["worst"] is not None else "–"
         ratio = raw_last.get(c["variant"])
-        ratio = f"{e[-1] / ratio:.2f}" if ratio and np.isfinite(ratio) else "–"
-        if c["run"] == "raw":
-            ratio = "1"
-        rej = f"{len(c['rejected'])}" + (f" (trials {', '.join(map(str, c['rejected']))})" if c["rejected"] else "")
-        if c["m_hat"] != c["m_hat"]:  # no estimator
-            rej = "–"
-        sup = "off" if c["events"] == "" else f"{c['events']} events"
-        if c["fallen_back"]:
-            sup += ", fell back to raw"
-        if c["actions"]:
-            sup += ": " + "; ".join(a.replace("|", "/") for a in c["actions"])
+        ratio = "1" if c["run"] == "raw" else (f"{e[-1] / ratio:.2f}" if ratio else "–")
+        if c["has_estimator"]:
+            m_hat = _mass(c["m_hat"]) + (f" (trial {c['m_hat_trial']})" if c["m_hat_trial"] != c["trials"] - 1 else "")
+            rej = f"{c['rejected']} of {c['checked']}"
+            used = _mass(c["m_used"])
+        else:
+            m_hat = rej = used = "–"
+        if c["events"] == "":
+            sup = "off"
+        else:
+            sup = f"{c['events']}" + (f": {', '.join(c['event_list'])}" if c["event_list"] else "")
+            if c["fell_back_after"]:
+                sup += f"; fell back to raw after trial {c['fell_back_after'][0]}"
         if c["errors"]:
             sup += " **step error**: " + "; ".join(x.replace("|", "/") for x in c["errors"])
         out.append(
-            f"| {c['variant']} | {c['run']} | {e[0]:.4f} → {e[-1]:.4f} ({c['trials']} trials) | {worst} "
-            f"| {'**yes**' if c['worse_than_0'] else 'no'} | {ratio} | {_mass(c['m_hat'])} "
-            f"| {_mass(c['m_used'])} | {rej} | {sup} |"
+            f"| {c['variant']} | {c['run']} | {e[0]:.4f} → {e[-1]:.4f} | {worst} "
+            f"| {'**yes**' if c['worse_than_0'] else 'no'} | {ratio} | {m_hat} | {rej} | {used} "
+            f"| {sup} | {c['step_s']:.1f} |"
         )
     return "\n".join(out)
 
