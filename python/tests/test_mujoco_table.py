@@ -37,7 +37,9 @@ def test_one_cell_rk4_ukf(tmp_path: Path) -> None:
     m_hat = float(trials[1]["theta_hat_m"])
     assert abs(m_hat - 1.5) < 0.015, m_hat
     assert [r["theta_rejected"] for r in trials[:2]] == ["0", "0"]
-    assert "0 events" in rows[0] and "| no |" in rows[0]
+    cols = [c.strip() for c in rows[0].strip("|").split("|")]
+    # Not above trial 0 after trial 1; both estimates checked and used; the supervisor on, idle.
+    assert cols[4] == "no" and cols[7] == "0 of 2" and cols[9] == "0", cols
     again = subprocess.run([sys.executable, str(SCRIPT), "--from-csv", str(out)],
                            capture_output=True, text=True, check=True).stdout
     assert rows[0] in again.splitlines()
