@@ -147,7 +147,7 @@ def summarize(rows: list[dict]) -> dict:
 def _mass(m: float) -> str:
     if not np.isfinite(m):
         return "–"
-    return f"{m:.3f} ({100 * (m - TRUE_MASS) / TRUE_MASS:+.1f} %)"
+    return f"{m:.4f} ({100 * (m - TRUE_MASS) / TRUE_MASS:+.2f} %)"
 
 
 def table(cells: list[dict]) -> str:
