@@ -236,6 +236,7 @@ pub const TOOL_COLUMNS: [&str; 3] = ["tool_pos_rms_mm", "tool_pos_max_mm", "tool
 
 /// The report's lines on softened steps (docs/design.md#soft-limits): one per run that softened
 /// the prediction's limits, with its largest slack.
+#[cfg(feature = "cli")]
 pub(super) fn slack_lines(result: &ScenarioResult) -> String {
     let mut md = String::new();
     for r in &result.runs {
