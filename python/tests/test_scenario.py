@@ -94,11 +94,26 @@ def test_input_errors(tmp_path):
     assert e.value.kind == "Io"
 
 
+def every_run_with(text: str, table: str) -> str:
+    """`text` with `table` (a `[run.…]` sub-table) appended to every `[[run]]`."""
+    head, *runs = text.split("\n[[run]]\n")
+    return "\n[[run]]\n".join([head] + [r.rstrip("\n") + "\n\n" + table + "\n" for r in runs])
+
+
 def test_solver_error():
     text = convergence_text().replace("q = [1000.0, 1000.0]", "q = [1e308, 1e308]")
+    # Unsupervised, the failed step ends the run with its typed error…
+    unsupervised = every_run_with(text, "[run.supervisor]\nenabled = false")
     with pytest.raises(qilc.SolverError, match="not positive definite") as e:
-        qilc.Scenario.from_toml(text).run()
+        qilc.Scenario.from_toml(unsupervised).run()
     assert e.value.kind == "NotPositiveDefinite" and isinstance(e.value, qilc.QilcError)
+    # …supervised (the default), each failed step is recorded and the best input runs again.
+    r = qilc.Scenario.from_toml(text).run()
+    for name, rec in r["runs"].items():
+        acted = rec["supervisor"]
+        assert acted is not None, name
+        assert acted[1]["event"] == "step_failed" and "not positive definite" in acted[1]["reason"]
+        assert acted[1]["restored_trial"] == 0
 
 
 def test_divergence_error():
