@@ -4,7 +4,9 @@
 //! it is wrong the check rejects the estimate and leaves the previous θ in use; the
 //! `[run.estimator.bounds]` / `[run.estimator.check]` tables parse strictly.
 
-use qilc::scenario::{BoundsSpec, CheckSpec, Scenario, ScenarioResult};
+mod common;
+
+use qilc::scenario::{BoundsSpec, CheckSpec, Scenario};
 
 /// The scenario with only its runs that have an estimator, and bounds and check on (the
 /// defaults) or both off.
@@ -23,18 +25,6 @@ fn estimating(name: &str, on: bool) -> Scenario {
         });
     }
     s
-}
-
-fn bits(r: &ScenarioResult) -> Vec<Vec<u64>> {
-    r.runs
-        .iter()
-        .map(|run| {
-            run.trials
-                .iter()
-                .flat_map(|t| t.e_theta.iter().chain(&t.e_v).map(|v| v.to_bits()))
-                .collect()
-        })
-        .collect()
 }
 
 fn assert_unchanged(name: &str) {
@@ -73,7 +63,11 @@ fn assert_unchanged(name: &str) {
             .fold(0.0f64, f64::max);
         println!("{name}/{}: largest E(θ̂)/E(θ_used) = {worst:.4}", run.name);
     }
-    assert_eq!(bits(&on), bits(&off), "{name}: trial norms differ");
+    assert_eq!(
+        common::trial_bits(&on),
+        common::trial_bits(&off),
+        "{name}: trial norms differ"
+    );
     for (a, b) in on.runs.iter().zip(&off.runs) {
         let ha: Vec<_> = a.trials.iter().map(|t| t.theta_hat.clone()).collect();
         let hb: Vec<_> = b.trials.iter().map(|t| t.theta_hat.clone()).collect();

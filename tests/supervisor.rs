@@ -2,11 +2,13 @@
 //! stops an estimator on a wrong model from driving the arm away, a step that cannot be solved
 //! hands over to it, and `qilc step` keeps its state, digest-checked.
 
+mod common;
+
 use nalgebra::SVector;
 use qilc::hardware::{LearningState, Stepper};
 use qilc::ilc::{LawUpdate, LearningLaw, Needs, TrialInput};
 use qilc::prelude::*;
-use qilc::scenario::{BoundsSpec, CheckSpec, Scenario, ScenarioResult, SupervisorSpec};
+use qilc::scenario::{BoundsSpec, CheckSpec, Scenario, SupervisorSpec};
 use qilc::supervisor::{Supervisor, SupervisorEvent};
 
 fn switched(mut s: Scenario, enabled: bool) -> Scenario {
@@ -17,18 +19,6 @@ fn switched(mut s: Scenario, enabled: bool) -> Scenario {
         });
     }
     s
-}
-
-fn norms(r: &ScenarioResult) -> Vec<Vec<u64>> {
-    r.runs
-        .iter()
-        .map(|run| {
-            run.trials
-                .iter()
-                .flat_map(|t| t.e_theta.iter().chain(&t.e_v).map(|v| v.to_bits()))
-                .collect()
-        })
-        .collect()
 }
 
 /// (a) With the model right (or wrong in the ways the studies are, but learning), the
@@ -85,7 +75,7 @@ fn unchanged(names: &[&str]) {
             acted.is_empty(),
             "{name}: the supervisor acted at {acted:?}"
         );
-        assert_eq!(norms(&on), norms(&off), "{name}");
+        assert_eq!(common::trial_bits(&on), common::trial_bits(&off), "{name}");
         let trials: usize = on.runs.iter().map(|r| r.trials.len()).sum();
         println!(
             "{name}: {} runs, {trials} trials equal to the bit",

@@ -94,3 +94,17 @@ pub fn shared_data(what: &str) -> Option<std::path::PathBuf> {
         None
     }
 }
+
+/// Every run's per-trial `e_θ` and `e_v` norms as bits, for comparing two scenario results to
+/// the bit.
+pub fn trial_bits(r: &qilc::scenario::ScenarioResult) -> Vec<Vec<u64>> {
+    r.runs
+        .iter()
+        .map(|run| {
+            run.trials
+                .iter()
+                .flat_map(|t| t.e_theta.iter().chain(&t.e_v).map(|v| v.to_bits()))
+                .collect()
+        })
+        .collect()
+}
