@@ -22,12 +22,16 @@ if cargo tree -p qilc-python -e normal --prefix none | grep -E '^(clap|plotters|
 fi
 
 # The CLI comparisons call the root crate's binary directly (QILC_BIN) rather than through
-# `cargo run` per call. Built here, once: not a no-op after `cargo test --release`, whose build
-# of the binary compiles its dependencies with the dev-dependencies' features (94 s here).
-start=$(date +%s)
-cargo build --release --quiet --bin qilc
-export QILC_BIN="${CARGO_TARGET_DIR:-$PWD/target}/release/qilc"
-echo "cargo build --release --bin qilc: $(( $(date +%s) - start )) s"
+# `cargo run` per call. .ci/run passes the one `cargo test --release` built (with the
+# dev-dependencies' features: `cargo build` would compile the dependencies again); run alone,
+# this script builds it.
+if [ -z "${QILC_BIN:-}" ] || [ ! -x "$QILC_BIN" ]; then
+  start=$(date +%s)
+  cargo build --release --quiet --bin qilc
+  export QILC_BIN="${CARGO_TARGET_DIR:-$PWD/target}/release/qilc"
+  echo "cargo build --release --bin qilc: $(( $(date +%s) - start )) s"
+fi
+echo "python: the CLI comparisons use $QILC_BIN"
 
 # A fresh venv every time, but always at the same path: maturin hands the interpreter's path to
 # PyO3's build script (PYO3_PYTHON), so a new random path would rebuild pyo3, numpy and the

@@ -30,6 +30,37 @@ pub enum FirstInput<const NQ: usize> {
     Given(Vec<SVector<f64, NQ>>),
 }
 
+impl<const NQ: usize> FirstInput<NQ> {
+    /// The input `u(0..N−1)` this rule gives on `model` (at its current parameters) for
+    /// `reference`.
+    ///
+    /// Errors: a given input of the wrong length or with a non-finite value.
+    pub fn input<M, const NX: usize>(
+        &self,
+        model: &M,
+        reference: &Reference<NQ>,
+    ) -> Result<Vec<SVector<f64, NQ>>>
+    where
+        M: Manipulator<NQ, NX>,
+    {
+        let n = reference.grid().len();
+        let theta = model.parameters();
+        let r = reference;
+        let u: Vec<_> = match self {
+            FirstInput::Zero => vec![SVector::zeros(); n],
+            FirstInput::GravityCompensation => {
+                (0..n).map(|t| model.gravity(&r.q(t), theta)).collect()
+            }
+            FirstInput::ComputedTorque => (0..n)
+                .map(|t| model.inverse_dynamics(&r.q(t), &r.qd(t), &r.qdd(t), theta))
+                .collect(),
+            FirstInput::Given(u) => u.clone(),
+        };
+        check_input(&u, n)?;
+        Ok(u)
+    }
+}
+
 /// The trajectory the step map is linearized along (`"measured"` or `"model"` in scenario
 /// files).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -395,24 +426,7 @@ where
 
     /// The input of trial 0.
     pub fn initial_input(&self) -> Result<Vec<SVector<f64, NQ>>> {
-        let n = self.reference.grid().len();
-        let theta = self.model.parameters();
-        let r = &self.reference;
-        let u: Vec<_> = match &self.first_input {
-            FirstInput::Zero => vec![SVector::zeros(); n],
-            FirstInput::GravityCompensation => {
-                (0..n).map(|t| self.model.gravity(&r.q(t), theta)).collect()
-            }
-            FirstInput::ComputedTorque => (0..n)
-                .map(|t| {
-                    self.model
-                        .inverse_dynamics(&r.q(t), &r.qd(t), &r.qdd(t), theta)
-                })
-                .collect(),
-            FirstInput::Given(u) => u.clone(),
-        };
-        check_input(&u, n)?;
-        Ok(u)
+        self.first_input.input(&self.model, &self.reference)
     }
 
     /// Estimate a finished trial, if an estimator is set; updates the parameters `θ` the next

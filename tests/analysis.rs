@@ -2,7 +2,7 @@
 //! one-step prediction against a real trial of the arm, verdicts against what the paper's runs
 //! do, the parameter-box sweep, and bad input.
 
-mod common;
+use crate::common;
 
 use common::{Lti, random_ltv, rel_diff, rng};
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};

@@ -38,6 +38,39 @@ fn code_lines(text: &str) -> impl Iterator<Item = &str> {
 }
 
 #[test]
+fn every_test_file_is_in_a_test_binary() {
+    // Cargo.toml sets `autotests = false`: a file under tests/ that no binary lists would
+    // never be compiled or run.
+    let suite = std::fs::read_to_string(repo().join("tests/suite.rs")).unwrap();
+    let mut missing = Vec::new();
+    for entry in std::fs::read_dir(repo().join("tests")).unwrap() {
+        let p = entry.unwrap().path();
+        let name = p.file_name().unwrap().to_string_lossy().to_string();
+        if p.extension().is_some_and(|e| e == "rs")
+            && !["suite.rs", "limits.rs"].contains(&name.as_str())
+            && !suite.contains(&format!("#[path = \"{name}\"]"))
+        {
+            missing.push(name);
+        }
+    }
+    assert!(
+        missing.is_empty(),
+        "tests/suite.rs does not list {missing:?}"
+    );
+    let manifest = std::fs::read_to_string(repo().join("Cargo.toml")).unwrap();
+    for path in [
+        "tests/suite.rs",
+        "tests/properties/main.rs",
+        "tests/limits.rs",
+    ] {
+        assert!(
+            manifest.contains(&format!("path = \"{path}\"")),
+            "{path} is not a [[test]]"
+        );
+    }
+}
+
+#[test]
 fn the_learning_laws_never_import_the_models() {
     let mut offenders = Vec::new();
     for file in rust_files(&repo().join("src/ilc")) {

@@ -1,6 +1,6 @@
 //! `qilc reproduce` end to end: the files it writes and the numbers in them.
 
-mod common;
+use crate::common;
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -392,4 +392,36 @@ fn inspect_of_the_shared_panda_equals_the_shipped_one() {
             .join("\n")
     };
     assert_eq!(summary(shipped), summary(shared.to_str().unwrap()));
+}
+
+#[test]
+fn a_preset_name_given_as_a_file_says_how_to_get_the_file() {
+    // `qilc run laws` where no file `laws` exists: the error names the missing file and the
+    // command that writes the preset.
+    let dir = out_dir("preset-hint");
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_qilc"))
+        .current_dir(&dir)
+        .args(["run", "laws", "--out", "results"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("laws: No such file"), "{stderr}");
+    assert!(
+        stderr.contains("`qilc scenario laws > laws.toml`"),
+        "{stderr}"
+    );
+    // A name that is no preset gets the plain error.
+    let out = Command::new(env!("CARGO_BIN_EXE_qilc"))
+        .current_dir(&dir)
+        .args(["run", "no-such-preset", "--out", "results"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && !stderr.contains("built-in preset"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

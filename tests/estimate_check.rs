@@ -4,7 +4,7 @@
 //! it is wrong the check rejects the estimate and leaves the previous θ in use; the
 //! `[run.estimator.bounds]` / `[run.estimator.check]` tables parse strictly.
 
-mod common;
+use crate::common;
 
 use qilc::scenario::{BoundsSpec, CheckSpec, Scenario};
 

@@ -1,7 +1,7 @@
 //! The learning laws: dense = Riccati, monotone convergence on an exact LTI model, the paper's
 //! claim on the convergence preset, and bad input.
 
-mod common;
+use crate::common;
 
 use common::{Lti, arm_setup, random_ltv, rel_diff, rng};
 use nalgebra::SVector;

@@ -11,7 +11,7 @@ use qilc::prelude::*;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
-mod common;
+use crate::common;
 
 /// One step's data for any NQ (linearization, error and trial context).
 type Case<const NQ: usize, const NX: usize> = common::step::StepCase<NQ, NX>;

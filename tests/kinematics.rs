@@ -4,7 +4,7 @@
 //! small-angle logarithm, not qilc's), the joint axes and origins read from the URDF's link frames,
 //! and round trips FK → IK → FK.
 
-mod common;
+use crate::common;
 
 use common::{rng, uniform};
 use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector3};

@@ -4,7 +4,7 @@
 //! against Q-ILC with `R → 0`, point-to-point against the dense formula with the same
 //! time-varying weights — and each learning on the 2-link arm.
 
-mod common;
+use crate::common;
 
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 use qilc::analysis::{Analyzer, Method, Settings, Setup, Verdict};

@@ -1,7 +1,7 @@
 //! The arm's dynamics against an independent Lagrangian derivation, and AD against finite
 //! differences.
 
-mod common;
+use crate::common;
 
 use common::{arm_setup, rel_diff, rng, uniform};
 use nalgebra::SVector;

@@ -10,7 +10,7 @@ use qilc::prelude::*;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
-mod common;
+use crate::common;
 
 type V2 = SVector<f64, 2>;
 type V4 = SVector<f64, 4>;

@@ -4,7 +4,7 @@
 //! the 2-link arm learning the reference as well as the torque, and the scenario's
 //! `signal = "reference"`.
 
-mod common;
+use crate::common;
 
 use nalgebra::{DMatrix, DVector, SVector};
 use qilc::ilc::{

@@ -2,7 +2,7 @@
 //! shipped robots (no outside oracle needed), AD against finite differences, the loader's
 //! counts and errors.
 
-mod common;
+use crate::common;
 
 use common::{rel_diff, rng, uniform};
 use nalgebra::{SMatrix, SVector};

@@ -10,7 +10,7 @@ use qilc::prelude::*;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
-mod common;
+use crate::common;
 
 type Case<const NQ: usize, const NX: usize> = common::step::StepCase<NQ, NX>;
 

@@ -2,7 +2,7 @@
 //! stops an estimator on a wrong model from driving the arm away, a step that cannot be solved
 //! hands over to it, and `qilc step` keeps its state, digest-checked.
 
-mod common;
+use crate::common;
 
 use nalgebra::SVector;
 use qilc::hardware::{LearningState, Stepper};

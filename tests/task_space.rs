@@ -5,7 +5,7 @@
 //! weighting against joint weights of the same trace, `qilc inspect --frame`, and the
 //! `panda-pick-place` preset's claim.
 
-mod common;
+use crate::common;
 
 use nalgebra::{SMatrix, SVector};
 use qilc::Error;

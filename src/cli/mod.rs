@@ -106,5 +106,19 @@ fn read(path: &Path) -> Res<String> {
     } else {
         std::fs::read_to_string(path)
     };
-    text.map_err(|e| format!("{}: {e}", path.display()).into())
+    text.map_err(|e| {
+        let mut message = format!("{}: {e}", path.display());
+        // `qilc run laws` for the preset `laws`: say how to get it as a file.
+        if let Some(name) = path
+            .to_str()
+            .filter(|_| e.kind() == std::io::ErrorKind::NotFound)
+            && qilc::scenario::Scenario::preset(name).is_some()
+        {
+            message.push_str(&format!(
+                "; `{name}` is a built-in preset: `qilc scenario {name} > {name}.toml` writes it \
+                 as a file to run or edit"
+            ));
+        }
+        message.into()
+    })
 }

@@ -343,3 +343,96 @@ impl<const NQ: usize> Constraints<NQ> {
         Ok(())
     }
 }
+
+/// The limits a position interface enforces on the reference it is sent, for a run that
+/// learns the reference (`signal = "reference"`, [`OnReference`](super::OnReference)): with
+/// `q_r = q_d + v` the commanded reference, `q̇_r = q̇_d + v̇` its velocity (`v̇` the backward
+/// difference of the offset, `v̇(−1) = 0`) and `q̈_r = q̈_d + v̈` its acceleration (`v̈` the
+/// backward difference of `v̇`, `v̈(−1) = 0`),
+///
+/// ```text
+/// position      q_min  ≤ q_r(t) + Δv(t)                                  ≤ q_max
+/// velocity      q̇_min  ≤ q̇_r(t) + (Δv(t) − Δv(t−1))/dt                   ≤ q̇_max
+/// acceleration  q̈_min  ≤ q̈_r(t) + (Δv(t) − 2Δv(t−1) + Δv(t−2))/dt²       ≤ q̈_max
+/// ```
+///
+/// for `t = 0..N−1` (`Δv(−1) = Δv(−2) = 0`: the commanded reference starts where the robot
+/// stands). Every part optional, per joint; `±∞` for no bound.
+///
+/// ```
+/// use qilc::ilc::{Interval, ReferenceLimits};
+/// let limits = ReferenceLimits::new()
+///     .position(Interval::new([-2.8, -1.7], [2.8, 1.7]))
+///     .velocity(Interval::symmetric([2.0, 2.0]))
+///     .acceleration(Interval::symmetric([15.0, 15.0]));
+/// limits.validate()?;
+/// assert!(!limits.is_empty());
+/// assert!(ReferenceLimits::new().velocity(Interval::symmetric([0.0, 1.0])).validate().is_err());
+/// # Ok::<(), qilc::Error>(())
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ReferenceLimits<const NQ: usize> {
+    position: Option<Interval<NQ>>,
+    velocity: Option<Interval<NQ>>,
+    acceleration: Option<Interval<NQ>>,
+}
+
+impl<const NQ: usize> ReferenceLimits<NQ> {
+    /// No limits.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Position limits on the commanded reference `q_r + Δv` (rad).
+    pub fn position(mut self, limit: Interval<NQ>) -> Self {
+        self.position = Some(limit);
+        self
+    }
+
+    /// Velocity limits on the commanded reference velocity (rad/s).
+    pub fn velocity(mut self, limit: Interval<NQ>) -> Self {
+        self.velocity = Some(limit);
+        self
+    }
+
+    /// Acceleration limits on the commanded reference acceleration (rad/s²).
+    pub fn acceleration(mut self, limit: Interval<NQ>) -> Self {
+        self.acceleration = Some(limit);
+        self
+    }
+
+    /// The position limits, if set.
+    pub fn position_limits(&self) -> Option<&Interval<NQ>> {
+        self.position.as_ref()
+    }
+
+    /// The velocity limits, if set.
+    pub fn velocity_limits(&self) -> Option<&Interval<NQ>> {
+        self.velocity.as_ref()
+    }
+
+    /// The acceleration limits, if set.
+    pub fn acceleration_limits(&self) -> Option<&Interval<NQ>> {
+        self.acceleration.as_ref()
+    }
+
+    /// True if no limit is set.
+    pub fn is_empty(&self) -> bool {
+        self.position.is_none() && self.velocity.is_none() && self.acceleration.is_none()
+    }
+
+    /// Check every interval ([`Interval::validate`], [`Error::InvalidConstraint`] naming the
+    /// kind and the joint).
+    pub fn validate(&self) -> Result<()> {
+        for (b, what) in [
+            (&self.position, "reference position limits"),
+            (&self.velocity, "reference velocity limits"),
+            (&self.acceleration, "reference acceleration limits"),
+        ] {
+            if let Some(b) = b {
+                b.validate(what)?;
+            }
+        }
+        Ok(())
+    }
+}

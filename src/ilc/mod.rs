@@ -40,7 +40,7 @@ mod schedule;
 mod windows;
 
 pub use clipped::Clipped;
-pub use constraints::{Constraints, Interval, RateLimit};
+pub use constraints::{Constraints, Interval, RateLimit, ReferenceLimits};
 pub use dense::Dense;
 pub use gradient::{Gradient, StepSize};
 pub use inversion::{DEFAULT_INVERSION_REGULARIZATION, Inversion};
@@ -53,8 +53,8 @@ pub use problem::{StepProblem, StepSolver, StepStatus, TrialContext, Weights};
 pub use q_filter::{MAX_FILTER_ORDER, QFiltered, ZeroPhaseFilter};
 pub use qilc::{Law, QIlc};
 pub use qp::{
-    ClarabelQp, CondensedForm, CondensedQp, Qp, QpData, QpForm, QpReport, QpSettings, QpSolution,
-    Slack, SoftKind, Softening, SparseForm,
+    ClarabelQp, Commanded, CondensedForm, CondensedQp, Qp, QpData, QpForm, QpReport, QpSettings,
+    QpSolution, Slack, SoftKind, Softening, SparseForm,
 };
 pub use reference_signal::{OnReference, ReferenceFamily, ReferenceServo};
 pub use riccati::Riccati;

@@ -30,6 +30,13 @@
 //! The trial loop applies `Δu = M Δv`, so a simulated plant (or a torque interface) sees the
 //! same trial as a position interface fed `q_d + v`; [`ReferenceServo::offset`] recovers `v`
 //! from the learned feed-forward.
+//!
+//! **Limits of the position interface** ([`OnReference::with_limits`]): position, velocity and
+//! acceleration limits on the commanded reference `q_d + v + Δv` ([`ReferenceLimits`]) make
+//! the step a QP solved by Clarabel — the norm-optimal family's own objective under the
+//! limits, and for PD-type and gradient the projection of the law's step onto the limits,
+//! `min ‖Δv − Δv_law‖²` (`qp::reference`). The last trial's offset `v = M⁻¹(u − u₀)` needs the
+//! run's first input `u₀`, which the limits are given with.
 
 use std::sync::Arc;
 
@@ -38,10 +45,12 @@ use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 use super::law::{
     AnalysedMap, LawUpdate, LearningLaw, LinearMap, LinearOperator, Needs, Phase, TrialInput,
 };
-use super::{Gradient, Law, PdType, StepSize, Weights};
+use super::qp::{Commanded, Objective, QpReport, QpSettings, solve_reference};
+use super::{Gradient, Law, PdType, ReferenceLimits, StepSize, Weights};
 use crate::discrete::Pd;
 use crate::error::{Error, Result};
 use crate::linearize::Linearization;
+use crate::reference::Reference;
 
 /// The servo model that maps a reference offset to its torque-equivalent feed-forward (see
 /// the module docs).
@@ -165,16 +174,170 @@ pub enum ReferenceFamily<const NQ: usize> {
 /// assert!(LearningLaw::<2, 4>::validate(&law).is_ok());
 /// # Ok::<(), qilc::Error>(())
 /// ```
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct OnReference<const NQ: usize> {
     servo: ReferenceServo<NQ>,
     family: ReferenceFamily<NQ>,
+    limited: Option<Limited<NQ>>,
+}
+
+/// The limits of the position interface and what the step needs to apply them.
+#[derive(Debug, Clone, PartialEq)]
+struct Limited<const NQ: usize> {
+    limits: ReferenceLimits<NQ>,
+    /// The run's first input `u₀(0..N−1)` (`u = u₀ + M v`).
+    origin: Vec<SVector<f64, NQ>>,
+    /// The desired reference `q_d`, `q̇_d`, `q̈_d` at `t = 0..N−1`.
+    desired: Commanded<NQ>,
+    settings: QpSettings,
 }
 
 impl<const NQ: usize> OnReference<NQ> {
     /// `family` learning the reference of `servo`.
     pub fn new(servo: ReferenceServo<NQ>, family: ReferenceFamily<NQ>) -> Self {
-        Self { servo, family }
+        Self {
+            servo,
+            family,
+            limited: None,
+        }
+    }
+
+    /// Respect `limits` on the commanded reference (see the module docs): every step is then a
+    /// QP solved by Clarabel. `origin` is the run's first input `u₀(0..N−1)` (the learned
+    /// feed-forward is `u₀ + M v`), `reference` the desired trajectory on the same grid.
+    ///
+    /// Errors: malformed limits ([`Error::InvalidConstraint`]), `origin` not `N` samples long
+    /// ([`Error::LengthMismatch`]), a non-finite `origin` ([`Error::NonFiniteInput`]).
+    ///
+    /// ```
+    /// use qilc::prelude::*;
+    /// use qilc::ilc::{Interval, LearningLaw, OnReference, PdType, ReferenceFamily, ReferenceLimits, ReferenceServo};
+    /// let grid = Grid::new(0.01, 100)?;
+    /// let reference = Reference::cosine_swing(&grid, [1.0, 0.8]);
+    /// let servo = ReferenceServo::new(&Pd::diagonal([50.0; 2], [10.0; 2]), 0.01)?;
+    /// let law = OnReference::new(servo, ReferenceFamily::PdType(PdType::new([0.5; 2], [0.1; 2], 1)))
+    ///     .with_limits(
+    ///         ReferenceLimits::new().velocity(Interval::symmetric([3.0, 3.0])),
+    ///         vec![nalgebra::SVector::zeros(); 100],
+    ///         &reference,
+    ///     )?;
+    /// assert!(law.limits().is_some());
+    /// # Ok::<(), qilc::Error>(())
+    /// ```
+    pub fn with_limits(
+        mut self,
+        limits: ReferenceLimits<NQ>,
+        origin: Vec<SVector<f64, NQ>>,
+        reference: &Reference<NQ>,
+    ) -> Result<Self> {
+        limits.validate()?;
+        let n = reference.grid().len();
+        if origin.len() != n {
+            return Err(Error::LengthMismatch {
+                what: "reference limits: first input u₀",
+                expected: n,
+                found: origin.len(),
+            });
+        }
+        crate::error::check_finite("reference limits: first input u₀", origin.iter())?;
+        let desired = Commanded {
+            position: (0..n).map(|t| reference.q(t)).collect(),
+            velocity: (0..n).map(|t| reference.qd(t)).collect(),
+            acceleration: (0..n).map(|t| reference.qdd(t)).collect(),
+        };
+        self.limited = Some(Limited {
+            limits,
+            origin,
+            desired,
+            settings: QpSettings::default(),
+        });
+        Ok(self)
+    }
+
+    /// Clarabel's settings for the limited step (no effect without limits).
+    pub fn qp_settings(mut self, settings: QpSettings) -> Self {
+        if let Some(l) = &mut self.limited {
+            l.settings = settings;
+        }
+        self
+    }
+
+    /// The limits on the commanded reference, if any.
+    pub fn limits(&self) -> Option<&ReferenceLimits<NQ>> {
+        self.limited.as_ref().map(|l| &l.limits)
+    }
+
+    /// The commanded reference of the trial whose feed-forward was `u` (`u = u₀ + M v`):
+    /// `q_d + v`, `q̇_d + v̇`, `q̈_d + v̈` at `t = 0..N−1` (`None` without limits, which carry
+    /// `u₀`).
+    ///
+    /// Errors: `u` of another length than the grid ([`Error::LengthMismatch`]).
+    pub fn commanded(&self, u: &[SVector<f64, NQ>]) -> Result<Option<Commanded<NQ>>> {
+        let Some(l) = &self.limited else {
+            return Ok(None);
+        };
+        if u.len() != l.origin.len() {
+            return Err(Error::LengthMismatch {
+                what: "reference limits: trial input u",
+                expected: l.origin.len(),
+                found: u.len(),
+            });
+        }
+        let learned: Vec<_> = u.iter().zip(&l.origin).map(|(a, b)| a - b).collect();
+        let v = self.servo.offset(&learned);
+        let vd = self.servo.velocity(&v);
+        let vdd = self.servo.velocity(&vd);
+        let add = |a: &[SVector<f64, NQ>], b: &[SVector<f64, NQ>]| {
+            a.iter().zip(b).map(|(x, y)| x + y).collect::<Vec<_>>()
+        };
+        Ok(Some(Commanded {
+            position: add(&l.desired.position, &v),
+            velocity: add(&l.desired.velocity, &vd),
+            acceleration: add(&l.desired.acceleration, &vdd),
+        }))
+    }
+
+    /// The step under the limits: the norm-optimal QP, or the projection of the law's own
+    /// step (see the module docs).
+    fn limited_step<const NX: usize>(
+        &self,
+        limited: &Limited<NQ>,
+        trial: &TrialInput<'_, NQ, NX>,
+    ) -> Result<(Vec<SVector<f64, NQ>>, QpReport)> {
+        let commanded = self
+            .commanded(trial.context.input)?
+            .expect("limits are set");
+        if commanded.position.len() != trial.error.len() {
+            return Err(Error::LengthMismatch {
+                what: "tracking error e",
+                expected: commanded.position.len(),
+                found: trial.error.len(),
+            });
+        }
+        let unconstrained;
+        let objective = match (&self.family, trial.linearization) {
+            (ReferenceFamily::NormOptimal { weights, .. }, Some(lin)) => Objective::NormOptimal {
+                lin,
+                k: (self.servo.k1(), self.servo.kd / self.servo.dt),
+                qbar: self.qbar::<NX>(),
+                r: weights.r,
+                error: trial.error,
+            },
+            _ => {
+                unconstrained = self.step_offset(trial.linearization, trial.error)?;
+                Objective::Projection {
+                    target: &unconstrained,
+                }
+            }
+        };
+        let solution = solve_reference(
+            &limited.limits,
+            &commanded,
+            self.servo.dt,
+            &objective,
+            &limited.settings,
+        )?;
+        Ok((solution.du, solution.report))
     }
 
     /// The servo model.
@@ -463,15 +626,21 @@ impl<const NQ: usize, const NX: usize> LearningLaw<NQ, NX> for OnReference<NQ> {
                 reason: "the lead is longer than the trial",
             });
         }
-        let dv = self.step_offset(trial.linearization, trial.error)?;
+        let (dv, report) = match &self.limited {
+            Some(limited) => {
+                let (dv, report) = self.limited_step(limited, trial)?;
+                (dv, Some(report))
+            }
+            None => (self.step_offset(trial.linearization, trial.error)?, None),
+        };
         Ok(LawUpdate {
             du: self.servo.feedforward(&dv),
             weights: match &self.family {
                 ReferenceFamily::NormOptimal { weights, .. } => Some(*weights),
                 _ => None,
             },
-            status: None,
-            solver: None,
+            status: report.map(|r| r.status),
+            solver: report.map(|_| "clarabel"),
             slack: None,
         })
     }
@@ -485,7 +654,7 @@ impl<const NQ: usize, const NX: usize> LearningLaw<NQ, NX> for OnReference<NQ> {
         }
         vec![AnalysedMap {
             phase: Phase::Constant,
-            map: LinearMap::Operator(Arc::new(*self)),
+            map: LinearMap::Operator(Arc::new(self.clone())),
             filter: None,
         }]
     }

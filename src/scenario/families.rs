@@ -6,14 +6,15 @@
 use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
-use super::law::{LawKind, RunSpec, ScheduleSpec, SolverSpec, invalid};
+use super::law::{IntervalSpec, LawKind, RunSpec, ScheduleSpec, SolverSpec, invalid};
 use super::robot::per_joint;
 use crate::discrete::Pd;
 use crate::error::{Error, Result};
 use crate::ilc::{
-    Gradient, Inversion, LearningLaw, OnReference, PdType, ReferenceFamily, ReferenceServo,
-    StepSize, TimeWindows, Weights, Window, ZeroPhaseFilter,
+    Gradient, Interval, Inversion, OnReference, PdType, QpSettings, ReferenceFamily,
+    ReferenceLimits, ReferenceServo, StepSize, TimeWindows, Weights, Window, ZeroPhaseFilter,
 };
+use crate::model::serial::JointLimits;
 
 /// PD-type (Arimoto) ILC, `law = "pd_type"`: `Δu(t) = Γp e_q(t + l) + Γd e_q̇(t + l)`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -265,6 +266,109 @@ impl SignalSpec {
     }
 }
 
+/// The limits of the position interface on the reference a `signal = "reference"` run sends
+/// (`[run.reference_limits]`; [`ReferenceLimits`]): every step is then a QP solved by Clarabel.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceLimitSpec {
+    /// Take the URDF's position and velocity limits (combined with any given below: the
+    /// tighter bound wins).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub from_urdf: bool,
+    /// Position limits on the commanded reference (rad).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position: Option<IntervalSpec>,
+    /// `|q̇_r| ≤ value` on the commanded reference velocity (rad/s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity: Option<Vec<f64>>,
+    /// `|q̈_r| ≤ value` on the commanded reference acceleration (rad/s²).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub acceleration: Option<Vec<f64>>,
+    /// Clarabel's tolerance (default 1e-8).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tolerance: Option<f64>,
+    /// Clarabel's iteration cap (default 200).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_iterations: Option<u32>,
+}
+
+impl ReferenceLimitSpec {
+    /// The limits (with the URDF's when `from_urdf`; `urdf` is `None` for the paper arm) and
+    /// Clarabel's settings; `field` prefixes the names in errors.
+    pub(crate) fn limits<const NQ: usize>(
+        &self,
+        field: &str,
+        urdf: Option<&JointLimits<NQ>>,
+    ) -> Result<(ReferenceLimits<NQ>, QpSettings)> {
+        let f = |name: &str| format!("{field}.{name}");
+        let urdf = match (self.from_urdf, urdf) {
+            (true, None) => {
+                return Err(Error::ScenarioInvalid {
+                    field: f("from_urdf"),
+                    reason: "the robot has no URDF (the paper arm): give the limits explicitly"
+                        .into(),
+                });
+            }
+            (true, Some(l)) => Some(l),
+            (false, _) => None,
+        };
+        let both = |a: Option<Interval<NQ>>, b: Option<Interval<NQ>>| match (a, b) {
+            (Some(a), Some(b)) => Some(a.intersect(&b)),
+            (a, b) => a.or(b),
+        };
+        let sym = |name: &str, v: &Option<Vec<f64>>| -> Result<Option<Interval<NQ>>> {
+            v.as_ref()
+                .map(|v| per_joint::<NQ>(&f(name), v).map(Interval::symmetric))
+                .transpose()
+        };
+        let mut limits = ReferenceLimits::new();
+        let position = self
+            .position
+            .as_ref()
+            .map(|i| i.interval::<NQ>(&f("position")))
+            .transpose()?;
+        let urdf_position = urdf.map(|l| Interval {
+            min: l.lower,
+            max: l.upper,
+        });
+        if let Some(p) = both(position, urdf_position) {
+            limits = limits.position(p);
+        }
+        let urdf_velocity = urdf.map(|l| Interval {
+            min: -l.velocity,
+            max: l.velocity,
+        });
+        if let Some(v) = both(sym("velocity", &self.velocity)?, urdf_velocity) {
+            limits = limits.velocity(v);
+        }
+        if let Some(a) = sym("acceleration", &self.acceleration)? {
+            limits = limits.acceleration(a);
+        }
+        limits.validate().map_err(invalid(field.to_string()))?;
+        if limits.is_empty() {
+            return Err(Error::ScenarioInvalid {
+                field: field.to_string(),
+                reason: "no limit given (position, velocity, acceleration or from_urdf)".into(),
+            });
+        }
+        let mut settings = QpSettings::default();
+        if let Some(tol) = self.tolerance {
+            crate::error::positive("tolerance", tol).map_err(invalid(f("tolerance")))?;
+            settings = settings.tolerance(tol);
+        }
+        if let Some(cap) = self.max_iterations {
+            if cap == 0 {
+                return Err(Error::ScenarioInvalid {
+                    field: f("max_iterations"),
+                    reason: "must be ≥ 1".into(),
+                });
+            }
+            settings = settings.max_iterations(cap);
+        }
+        Ok((limits, settings))
+    }
+}
+
 impl RunSpec {
     /// Refuse a reference-learning run in the hardware step (`qilc step`, Python's
     /// `Stepper`), which writes the torque feed-forward: writing the absolute reference is not
@@ -282,22 +386,31 @@ impl RunSpec {
     }
 
     /// The law of a run with `signal = "reference"`: Q-ILC (Riccati, constant weights),
-    /// gradient or PD-type on the servo's reference offset; settings the reference signal does
-    /// not support yet are refused, naming them.
-    pub(crate) fn reference_law<const NQ: usize, const NX: usize>(
+    /// gradient or PD-type on the servo's reference offset (without the position interface's
+    /// limits; [`OnReference::with_limits`] adds them); settings the reference signal does not
+    /// support yet are refused, naming them.
+    pub(crate) fn reference_law<const NQ: usize>(
         &self,
         index: usize,
         servo: &Pd<NQ>,
         dt: f64,
-    ) -> Result<Box<dyn LearningLaw<NQ, NX>>> {
+    ) -> Result<OnReference<NQ>> {
         let field = |f: &str| format!("run[{index}].{f}");
+        if self.constraints.is_some() {
+            return Err(Error::ScenarioInvalid {
+                field: field("constraints"),
+                reason: "[run.constraints] limits the torque; a run that learns the reference \
+                         takes the position interface's limits in [run.reference_limits]"
+                    .into(),
+            });
+        }
+        let limited_qp = self.solver == SolverSpec::Clarabel && self.reference_limits.is_some();
         let unsupported = [
             ("q_filter", self.q_filter.is_some()),
             ("windows", !self.windows.is_empty()),
             ("schedule", self.schedule != ScheduleSpec::Constant),
-            ("solver", self.solver != SolverSpec::Riccati),
+            ("solver", self.solver != SolverSpec::Riccati && !limited_qp),
             ("clip_feedforward", self.clip_feedforward.is_some()),
-            ("constraints", self.constraints.is_some()),
         ];
         for (name, given) in unsupported {
             if given {
@@ -345,6 +458,6 @@ impl RunSpec {
                 });
             }
         };
-        Ok(Box::new(OnReference::new(servo, family)))
+        Ok(OnReference::new(servo, family))
     }
 }

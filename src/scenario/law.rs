@@ -14,6 +14,7 @@ use super::families::{
 use super::robot::per_joint;
 use super::run::Env;
 use crate::error::{Error, Result};
+use crate::experiment::FirstInput;
 use crate::ilc::{
     Clipped, Constant, Constraints, Dense, Interval, Ipm, Law, LearningLaw, QFiltered, QIlc, Qp,
     Riccati, Schedule, Softening, StepSolver, SwitchR, Weights,
@@ -94,6 +95,10 @@ pub struct RunSpec {
     /// position reference (`signal = "reference"`: Q-ILC, gradient and PD-type).
     #[serde(default, skip_serializing_if = "SignalSpec::is_torque")]
     pub signal: SignalSpec,
+    /// The position interface's limits on the reference a `signal = "reference"` run sends
+    /// (position, velocity, acceleration; the step becomes a QP).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference_limits: Option<super::families::ReferenceLimitSpec>,
     // Issue 20 item 3.
     /// The supervisor's settings (docs/design.md#the-supervisor); none: the defaults.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -446,6 +451,7 @@ impl RunSpec {
         &self,
         index: usize,
         env: &Env<M, NQ, NX>,
+        first_input: &FirstInput<NQ>,
     ) -> Result<Box<dyn LearningLaw<NQ, NX>>>
     where
         M: Manipulator<NQ, NX> + 'static,
@@ -453,7 +459,26 @@ impl RunSpec {
         let field = |f: &str| format!("run[{index}].{f}");
         self.check_family(index)?;
         if self.signal == SignalSpec::Reference {
-            return self.reference_law::<NQ, NX>(index, &env.servo, env.reference.grid().dt());
+            let law = self.reference_law::<NQ>(index, &env.servo, env.reference.grid().dt())?;
+            let Some(spec) = &self.reference_limits else {
+                return Ok(Box::new(law));
+            };
+            let field = field("reference_limits");
+            let (limits, settings) = spec.limits::<NQ>(&field, env.models.limits.as_ref())?;
+            let origin = first_input.input(&env.models.nominal, &env.reference)?;
+            let law = law
+                .with_limits(limits, origin, &env.reference)
+                .map_err(invalid(field))?
+                .qp_settings(settings);
+            return Ok(Box::new(law));
+        }
+        if self.reference_limits.is_some() {
+            return Err(Error::ScenarioInvalid {
+                field: field("reference_limits"),
+                reason: "the limits of a position interface are for signal = \"reference\"; \
+                         a torque run's limits go in [run.constraints]"
+                    .into(),
+            });
         }
         let dt = env.reference.grid().dt();
         let law: Box<dyn LearningLaw<NQ, NX>> = match self.law {

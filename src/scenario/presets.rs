@@ -31,6 +31,7 @@ impl RunSpec {
             windows: Vec::new(),
             task_weights: None,
             signal: SignalSpec::Torque,
+            reference_limits: None,
             supervisor: None,
         }
     }

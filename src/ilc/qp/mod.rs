@@ -41,6 +41,7 @@
 
 mod condensed;
 mod layout;
+mod reference;
 mod run;
 mod settings;
 mod soft;
@@ -58,6 +59,8 @@ use run::{Warm, run};
 
 pub use condensed::CondensedForm;
 pub(in crate::ilc) use layout::{Data, command, data};
+pub use reference::Commanded;
+pub(in crate::ilc) use reference::{Objective, solve as solve_reference};
 pub use settings::{QpData, QpReport, QpSettings, QpSolution};
 pub use soft::{Slack, SoftKind, Softening};
 pub use sparse::SparseForm;

@@ -170,7 +170,7 @@ impl Scenario {
             env.models.nominal.clone(),
             servo,
             env.reference.clone(),
-            spec.law::<M, NQ, NX>(index, env)?,
+            spec.law::<M, NQ, NX>(index, env, &self.learning.first_input.first_input())?,
         )
         .first_input(self.learning.first_input.first_input())
         .linearize_along(self.learning.linearize_along)
