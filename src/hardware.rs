@@ -17,19 +17,25 @@
 //! ([`Pd::torques_from_measurements`](crate::discrete::Pd::torques_from_measurements)), so the
 //! learner sees the same data a simulated run gives it: a sequence of steps driven by the
 //! simulated plant reproduces `qilc run` to the bit.
+//!
+//! A run that learns the position reference (`signal = "reference"`) exchanges the absolute
+//! reference `[qr; q̇r]` per sample instead of the torque ([`Stepper::signal`],
+//! [`Stepper::input_columns`]); the step turns it into the servo model's torque equivalent,
+//! learns as for the torque, and turns the next input back (the `reference_rows` module).
 
 mod checked;
 mod digest;
 mod grid_files;
 mod paths;
 mod plausible;
+mod reference_rows;
 mod sections;
 // Issue 20 item 3: the supervisor's part of the learning state.
 mod supervise;
 
 use digest::first_difference;
 pub use digest::input_digest;
-pub use grid_files::{read_input, read_measured};
+pub use grid_files::{read_input, read_measured, read_reference};
 pub use paths::{resolve, same_file};
 pub use plausible::{Plausibility, check_plausible};
 pub use sections::{LEGACY_NOTE, learning_sections, legacy_fingerprint, sections_fingerprint};
@@ -47,7 +53,8 @@ use crate::error::{Error, Result};
 use crate::model::Manipulator;
 use crate::plant::TrialData;
 use crate::scenario::run::on_robot;
-use crate::scenario::{Models, Scenario};
+use crate::scenario::{Models, Scenario, SignalSpec};
+use reference_rows::ReferenceRows;
 
 /// What persists between learning steps.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -273,7 +280,23 @@ impl<'s> Stepper<'s> {
         on_robot!(self.scenario, plausibility_typed -> Plausibility, run: usize = self.run)
     }
 
-    /// The robot's joint count (the width of the `u` and `y` files).
+    /// What the run's step exchanges with the robot: the torque feed-forward `u`
+    /// ([`SignalSpec::Torque`]) or, for a run that learns the reference, the absolute position
+    /// reference `[qr; q̇r]` ([`SignalSpec::Reference`]).
+    pub fn signal(&self) -> SignalSpec {
+        self.scenario.runs[self.run].signal
+    }
+
+    /// The columns (after `t`) of the step's input, what [`init`](Self::init) and
+    /// [`step`](Self::step) return and `step` takes: `u1..un` for the torque, `qr1..qrn,
+    /// qdr1..qdrn` for the reference (the position reference `qr = q_d + v`, then its velocity
+    /// `q̇r = q̇_d + v̇`).
+    pub fn input_columns(&self) -> Result<Vec<String>> {
+        Ok(reference_rows::columns(self.signal(), self.joints()?))
+    }
+
+    /// The robot's joint count nq (the width of the `u` files; the `y` and reference files
+    /// have 2·nq columns).
     pub fn joints(&self) -> Result<usize> {
         self.scenario.joint_count()
     }
@@ -284,7 +307,9 @@ impl<'s> Stepper<'s> {
         on_robot!(self.scenario, names_typed -> Vec<String>)
     }
 
-    /// The first trial's input `u(0..N−1)` (per sample, per joint) and the initial state.
+    /// The first trial's input `u(0..N−1)` (per sample, per joint) and the initial state; for
+    /// a run that learns the reference, the rows `[qr(t); q̇r(t)] = [q_d(t); q̇_d(t)]` (the
+    /// learned offset starts at zero; [`input_columns`](Self::input_columns)).
     pub fn init(&self) -> Result<(Vec<Vec<f64>>, LearningState)> {
         on_robot!(self.scenario, init_typed -> (Vec<Vec<f64>>, LearningState), run: usize = self.run)
     }
@@ -394,6 +419,12 @@ impl<'s> Stepper<'s> {
     /// One learning step: the next input and the new state from the last trial's input
     /// `u(0..N−1)` and measurements `y(1..N)` (per sample: `[q1..qn, q̇1..q̇n]`).
     ///
+    /// For a run that learns the reference, `u` and the next input are rows `[qr; q̇r]`
+    /// ([`input_columns`](Self::input_columns)): the step learns from the servo model's command
+    /// `u₀ + Kp (qr − q_d) + Kd (q̇r − q̇_d)` and returns `[q_d + v; q̇_d + v̇]` with
+    /// `v = M⁻¹ (u_next − u₀)` (module `reference_rows`). A row of another width is
+    /// [`Error::LengthMismatch`].
+    ///
     /// `u` must be the input the previous step emitted ([`Stepper::check_input`]); when the
     /// robot ran something else (clipped by its driver, edited by hand), say so with
     /// [`Stepper::step_applied`].
@@ -464,6 +495,11 @@ fn vectors<const N: usize>(what: &'static str, rows: &[Vec<f64>]) -> Result<Vec<
         .collect()
 }
 
+/// Per-sample vectors as rows.
+fn rows_of<const N: usize>(v: &[SVector<f64, N>]) -> Vec<Vec<f64>> {
+    v.iter().map(|x| x.iter().copied().collect()).collect()
+}
+
 fn init_typed<M, const NQ: usize, const NX: usize>(
     s: &Scenario,
     models: Models<M, NQ>,
@@ -472,14 +508,15 @@ fn init_typed<M, const NQ: usize, const NX: usize>(
 where
     M: Manipulator<NQ, NX> + 'static,
 {
-    s.runs[run].check_stepper(run)?;
     let env = s.env::<M, NQ, NX>(models)?;
     let exp = s.experiment_in::<M, NQ, NX>(&env, run)?;
-    let u: Vec<Vec<f64>> = exp
-        .initial_input()?
-        .iter()
-        .map(|v| v.iter().copied().collect())
-        .collect();
+    let u0 = exp.initial_input()?;
+    let u = match s.runs[run].signal {
+        SignalSpec::Torque => rows_of(&u0),
+        SignalSpec::Reference => {
+            ReferenceRows::new(&env.servo, &env.reference, u0.clone())?.rows(&u0)
+        }
+    };
     let sections = learning_sections(s, run)?;
     let state = LearningState {
         scenario: s.name.clone(),
@@ -575,7 +612,6 @@ fn step_typed<M, const NQ: usize, const NX: usize>(
 where
     M: Manipulator<NQ, NX> + 'static,
 {
-    s.runs[run].check_stepper(run)?;
     let env = s.env::<M, NQ, NX>(models)?;
     let mut exp = s.experiment_in::<M, NQ, NX>(&env, run)?;
     let bad = |reason: String| Error::DataFile {
@@ -599,7 +635,23 @@ where
     exp.law_mut().restore(&state.schedule).map_err(contents)?;
     exp.restore_estimator(&state.estimator).map_err(contents)?;
     exp.set_theta(&state.theta).map_err(contents)?;
-    let u = vectors::<NQ>("feed-forward input u", u)?;
+    // For the reference: the torque equivalent of the rows [qr; q̇r] the robot ran (u₀ is
+    // trial 0's input, which depends on the nominal model only).
+    let conversion = match s.runs[run].signal {
+        SignalSpec::Torque => None,
+        SignalSpec::Reference => Some(ReferenceRows::new(
+            &env.servo,
+            &env.reference,
+            exp.initial_input()?,
+        )?),
+    };
+    let u = match &conversion {
+        None => vectors::<NQ>("feed-forward input u", u)?,
+        Some(c) => c.feedforward(&vectors::<NX>(
+            "position reference row width [qr1..qrn, qdr1..qdrn]",
+            u,
+        )?)?,
+    };
     let rows = measured;
     let measured = vectors::<NX>("measured states", measured)?;
     if check {
@@ -627,10 +679,10 @@ where
         &u,
         &data,
     )?;
-    let next_input: Vec<Vec<f64>> = next_input
-        .iter()
-        .map(|v| v.iter().copied().collect())
-        .collect();
+    let next_input = match &conversion {
+        None => rows_of(&next_input),
+        Some(c) => c.rows(&next_input),
+    };
     let next = LearningState {
         trial: state.trial + 1,
         schedule: exp.law().state(),

@@ -334,19 +334,12 @@ fn a_scenario_learns_the_reference_and_refuses_what_it_cannot() {
     );
     assert!(sum(r, 15) < 0.01 * sum(r, 0));
     assert!(sum(r, 15) < 2.0 * sum(t, 15));
-    // The hardware step writes torques: it refuses the reference run rather than hand a
-    // position interface a torque file; the torque run still steps.
+    // The hardware step hands the reference run's position interface the absolute reference
+    // [qr; q̇r] (tests/reference_step.rs), the torque run's the torque.
     let stepper = qilc::hardware::Stepper::new(&s, Some("reference")).unwrap();
-    match stepper.init() {
-        Err(Error::ScenarioInvalid { field, .. }) => assert_eq!(field, "run[1].signal"),
-        other => panic!("expected ScenarioInvalid at run[1].signal, got {other:?}"),
-    }
-    assert!(
-        qilc::hardware::Stepper::new(&s, Some("torque"))
-            .unwrap()
-            .init()
-            .is_ok()
-    );
+    assert_eq!(stepper.init().unwrap().0[0].len(), 4);
+    let torque = qilc::hardware::Stepper::new(&s, Some("torque")).unwrap();
+    assert_eq!(torque.init().unwrap().0[0].len(), 2);
     for (run, field) in [
         (
             "law = \"inversion\"\nsignal = \"reference\"\n",

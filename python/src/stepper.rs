@@ -26,17 +26,34 @@ use crate::scenario::Scenario;
 /// the trial's feed-forward u (N, nq) and measurements y = [q, q̇](1..N) (N, nx), writes the
 /// new state and returns the next feed-forward (N, nq). A state from another scenario, run or
 /// grid is refused with InputError, as by `qilc step`.
+///
+/// A run that learns the position reference (`signal = "reference"`) exchanges the absolute
+/// reference instead of the torque: `first_input()` and `step()` return, and `step()` takes,
+/// (N, 2·nq) arrays `[qr1..qrn, qdr1..qdrn]` per sample t = 0..N−1 — the joint reference
+/// qr = q_d + v and its velocity q̇r = q̇_d + v̇ for the learned offset v (see `signal` and
+/// `input_columns`).
 #[pyclass(name = "Stepper", module = "qilc", frozen)]
 pub(crate) struct Stepper {
     scenario: RustScenario,
     run: Option<String>,
     path: PathBuf,
     nq: usize,
+    /// The columns of the step's input (`u1..un`, or `qr1..qrn, qdr1..qdrn`).
+    columns: Vec<String>,
+    signal: qilc::scenario::SignalSpec,
 }
 
 impl Stepper {
     fn stepper(&self) -> qilc::Result<RustStepper<'_>> {
         RustStepper::new(&self.scenario, self.run.as_deref())
+    }
+
+    /// The step's input array, (N, nq) or (N, 2·nq) ([`Self::columns`]), as rows.
+    fn read_input(&self, u: &Bound<'_, PyAny>) -> PyResult<Vec<Vec<f64>>> {
+        let (width, n) = (self.columns.len(), self.scenario.grid.samples);
+        let dim = if width == self.nq { "nq" } else { "2·nq" };
+        let u = arrays::read(u, "u", &[Dim(n, "N"), Dim(width, dim)])?;
+        Ok(u.chunks(width).map(<[f64]>::to_vec).collect())
     }
 
     fn read_state(&self, py: Python<'_>) -> PyResult<LearningState> {
@@ -65,15 +82,21 @@ impl Stepper {
         state_path: PathBuf,
     ) -> PyResult<Self> {
         let scenario = scenario.get().inner.clone();
-        let nq = guarded(py, || {
+        let (nq, columns, signal) = guarded(py, || {
             let stepper = RustStepper::new(&scenario, run.as_deref())?;
-            stepper.joints()
+            Ok((
+                stepper.joints()?,
+                stepper.input_columns()?,
+                stepper.signal(),
+            ))
         })?;
         Ok(Self {
             scenario,
             run,
             path: state_path,
             nq,
+            columns,
+            signal,
         })
     }
 
@@ -81,8 +104,9 @@ impl Stepper {
     /// --
     ///
     /// Start learning: write a fresh learning state to `state_path` and return trial 0's
-    /// feed-forward u(0..N−1), (N, nq). Refuses (InputError) if the state file exists —
-    /// delete it to start over.
+    /// feed-forward u(0..N−1), (N, nq) — for a run that learns the reference its position
+    /// reference [qr, q̇r](0..N−1) = [q_d, q̇_d], (N, 2·nq). Refuses (InputError) if the state
+    /// file exists — delete it to start over.
     fn first_input<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         if self.path.exists() {
             return Err(input_error(
@@ -100,7 +124,7 @@ impl Stepper {
             write_atomically(&self.path, &state.to_toml())?;
             Ok(u)
         })?;
-        arrays::matrix(py, &u, self.nq)
+        arrays::matrix(py, &u, self.columns.len())
     }
 
     /// step(u, y) -> ndarray
@@ -112,6 +136,11 @@ impl Stepper {
     /// atomically and returns the next trial's feed-forward, (N, nq). The GIL is released
     /// during the step, which holds the state's lock (a second step on the same state, from
     /// this or another process, raises InputError kind "StateLocked").
+    ///
+    /// For a run that learns the reference, u is the position reference [qr, q̇r](0..N−1)
+    /// the robot tracked, (N, 2·nq), and so is the result: the step learns from the servo
+    /// model's command u₀ + Kp (qr − q_d) + Kd (q̇r − q̇_d) and returns [q_d + v, q̇_d + v̇]
+    /// for the next offset v.
     ///
     /// `u` must be the input the last step returned (InputError kind "InputMismatch"
     /// otherwise); pass `input_applied=True` when the robot really ran another one.
@@ -130,10 +159,9 @@ impl Stepper {
         accept_implausible: bool,
     ) -> PyResult<Bound<'py, PyAny>> {
         let (nq, n) = (self.nq, self.scenario.grid.samples);
-        let u = arrays::read(u, "u", &[Dim(n, "N"), Dim(nq, "nq")])?;
+        let u = self.read_input(u)?;
         let y = arrays::read(y, "y", &[Dim(n, "N"), Dim(2 * nq, "nx")])?;
         let state = self.read_state(py)?;
-        let u: Vec<Vec<f64>> = u.chunks(nq).map(<[f64]>::to_vec).collect();
         let y: Vec<Vec<f64>> = y.chunks(2 * nq).map(<[f64]>::to_vec).collect();
         // Errors of the step itself are prefixed with the state file, as `qilc step` prints
         // them (the inner result); writing the state names its file already (the outer one).
@@ -154,7 +182,7 @@ impl Stepper {
         })?;
         let next =
             learned.map_err(|e| to_py_prefixed(py, e, Some(&self.path.display().to_string())))?;
-        arrays::matrix(py, &next, nq)
+        arrays::matrix(py, &next, self.columns.len())
     }
 
     /// The learning state in the file, as a dict (`scenario`, `fingerprint`, `run`, `trial`,
@@ -218,6 +246,24 @@ impl Stepper {
         self.nq
     }
 
+    /// What the step exchanges with the robot: "torque" (the feed-forward u, (N, nq)) or
+    /// "reference" (the absolute position reference [qr, q̇r], (N, 2·nq)), the run's `signal`.
+    #[getter]
+    fn signal(&self) -> &'static str {
+        match self.signal {
+            qilc::scenario::SignalSpec::Torque => "torque",
+            qilc::scenario::SignalSpec::Reference => "reference",
+        }
+    }
+
+    /// The columns of the step's input and output arrays (and of `qilc step`'s files after
+    /// `t`): ["u1", …, "un"] for the torque, ["qr1", …, "qrn", "qdr1", …, "qdrn"] for the
+    /// reference.
+    #[getter]
+    fn input_columns(&self) -> Vec<String> {
+        self.columns.clone()
+    }
+
     /// Samples per trial N.
     #[getter]
     fn samples(&self) -> usize {
@@ -250,9 +296,8 @@ fn _bench_step(
 ) -> PyResult<Vec<(f64, f64)>> {
     let s = stepper.get();
     let (nq, n) = (s.nq, s.scenario.grid.samples);
-    let u = arrays::read(u, "u", &[Dim(n, "N"), Dim(nq, "nq")])?;
+    let u = s.read_input(u)?;
     let y = arrays::read(y, "y", &[Dim(n, "N"), Dim(2 * nq, "nx")])?;
-    let u: Vec<Vec<f64>> = u.chunks(nq).map(<[f64]>::to_vec).collect();
     let y: Vec<Vec<f64>> = y.chunks(2 * nq).map(<[f64]>::to_vec).collect();
     detached(py, || {
         let io = |e: std::io::Error| qilc::Error::Io {

@@ -267,3 +267,78 @@ def test_read_log_gives_the_grid_measurements(tmp_path):
     log.write_text("\n".join(lines)[:-3])
     with pytest.raises(qilc.InputError, match="trial0.log"):
         qilc.read_log(log, scenario)
+
+
+def write_grid_csv(path: Path, columns: list[str], rows: np.ndarray, dt: float, first: int) -> None:
+    """A grid file `t,<columns>` with t = (k + first)·dt, values printed exactly."""
+    with open(path, "w") as f:
+        f.write(",".join(["t"] + columns) + "\n")
+        for k, row in enumerate(rows):
+            f.write(",".join([repr(float((k + first) * dt))] + [repr(float(v)) for v in row]) + "\n")
+
+
+def test_a_reference_run_exchanges_the_absolute_reference(tmp_path):
+    """A run with signal = "reference" (the `laws` preset's improved-ref): first_input() and
+    step() return the position reference [qr, q̇r] (N, 2·nq), step() takes it back, and the
+    step is `qilc step`'s on the same files to the bit."""
+    scenario = qilc.Scenario.preset("laws")
+    text = scenario.to_toml()
+    assert "kp = [50.0, 50.0]" in text and "kd = [10.0, 10.0]" in text
+    kp, kd = 50.0, 10.0
+    path = tmp_path / "laws.toml"
+    path.write_text(text)
+    n, dt = scenario.samples, scenario.dt
+    state = tmp_path / "state.toml"
+    stepper = qilc.Stepper(scenario, "improved-ref", state)
+    assert stepper.signal == "reference"
+    assert stepper.input_columns == ["qr1", "qr2", "qdr1", "qdr2"]
+    torque = qilc.Stepper(scenario, "improved", tmp_path / "torque.toml")
+    assert torque.signal == "torque" and torque.input_columns == ["u1", "u2"]
+    u0 = torque.first_input()
+    r0 = stepper.first_input()
+    assert r0.shape == (n, 4)
+    # Trial 0's reference is the scenario's own, q_d and q̇_d at t = 0..N−1.
+    ref = scenario.reference()
+    np.testing.assert_array_equal(r0, np.hstack([ref.q[:n], ref.qd[:n]]))
+    # The robot's servo tracks [qr, q̇r] with u₀: the torque equivalent on the simulated plant.
+    def torque_of(r):
+        return u0 + kp * (r[:, :2] - ref.q[:n]) + kd * (r[:, 2:] - ref.qd[:n])
+
+    plant = scenario.simulated_plant()
+    y0 = plant.run_trial(torque_of(r0))["measured"]
+    # The torque's width is refused naming the shape wanted; the state stays.
+    before = state.read_text()
+    with pytest.raises(ValueError, match=r"`u`: expected a float64 array of shape \(N, 2·nq\) = \(100, 4\), got shape \(100, 2\)"):
+        stepper.step(u0, y0)
+    assert state.read_text() == before
+    # The same step by `qilc step` on files, from a copy of the state.
+    state_cli = tmp_path / "state_cli.toml"
+    state_cli.write_bytes(state.read_bytes())
+    write_grid_csv(tmp_path / "r0.csv", stepper.input_columns, r0, dt, 0)
+    write_grid_csv(tmp_path / "y0.csv", ["q1", "q2", "qd1", "qd2"], y0, dt, 1)
+    out = qilc_cli(
+        "step", "--scenario", str(path), "--run", "improved-ref", "--state", str(state_cli),
+        "--input", str(tmp_path / "r0.csv"), "--measured", str(tmp_path / "y0.csv"),
+        "--output", str(tmp_path / "r1.csv"),
+    )
+    assert "reference for trial 1" in out
+    r1 = stepper.step(r0, y0)
+    assert r1.shape == (n, 4) and stepper.trial == 1
+    rows = list(csv.reader(io.StringIO((tmp_path / "r1.csv").read_text())))
+    assert rows[0] == ["t", "qr1", "qr2", "qdr1", "qdr2"]
+    assert len(rows) == n + 1 and float(rows[-1][0]) == pytest.approx((n - 1) * dt)
+    r1_cli = np.array([[float(v) for v in r[1:]] for r in rows[1:]])
+    assert np.array_equal(r1, r1_cli)
+    # The step moved the reference; its velocity column is the backward difference of the
+    # position offset (v(−1) = 0).
+    v = r1[:, :2] - ref.q[:n]
+    vd = r1[:, 2:] - ref.qd[:n]
+    assert np.abs(v).max() > 1e-4
+    np.testing.assert_allclose(vd, np.diff(v, axis=0, prepend=0.0) / dt, rtol=0, atol=1e-9)
+    # The previous reference is refused; the next step learns from the emitted one.
+    y1 = plant.run_trial(torque_of(r1))["measured"]
+    with pytest.raises(qilc.InputError) as e:
+        stepper.step(r0, y1)
+    assert e.value.kind == "InputMismatch"
+    r2 = stepper.step(r1, y1)
+    assert r2.shape == (n, 4) and stepper.trial == 2

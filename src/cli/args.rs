@@ -135,7 +135,8 @@ pub(super) enum Command {
         /// Start: write the first trial's input and a fresh state (refuses to overwrite a state).
         #[arg(long)]
         init: bool,
-        /// The last trial's applied feed-forward, CSV `t,u1..un` (N rows, t = 0 … (N−1)·dt).
+        /// The last trial's applied feed-forward, CSV `t,u1..un` (N rows, t = 0 … (N−1)·dt);
+        /// for a run with `signal = "reference"` its position reference `t,qr1..qrn,qdr1..qdrn`.
         #[arg(long, required_unless_present = "init")]
         input: Option<PathBuf>,
         /// The last trial's measurements: a CSV `t,q1..qn,qd1..qdn` on the grid (N rows,
@@ -148,7 +149,8 @@ pub(super) enum Command {
         /// scenario's `measurement.topic`).
         #[arg(long, conflicts_with = "init")]
         topic: Option<String>,
-        /// Where to write the next feed-forward CSV.
+        /// Where to write the next feed-forward CSV (the position reference
+        /// `t,qr1..qrn,qdr1..qdrn` for a run with `signal = "reference"`).
         #[arg(long)]
         output: PathBuf,
         /// The `--input` file is what the robot really ran although it is not the input the

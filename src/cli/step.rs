@@ -6,12 +6,12 @@
 use std::path::{Path, PathBuf};
 
 use qilc::hardware::{
-    LEGACY_NOTE, LearningState, StateLock, Stepper, read_input, read_measured, resolve,
-    write_atomically,
+    LEGACY_NOTE, LearningState, StateLock, Stepper, read_input, read_measured, read_reference,
+    resolve, write_atomically,
 };
 use qilc::logs::{Measured, MeasurementSpec, VelocitySource, is_bag, read_log};
 use qilc::report;
-use qilc::scenario::Scenario;
+use qilc::scenario::{Scenario, SignalSpec};
 
 use super::files::check_outputs;
 use super::load::scenario_file;
@@ -22,14 +22,15 @@ use super::{Res, read};
 pub(super) struct StepFiles {
     /// `--init`: write the first trial's input and a fresh state.
     pub(super) init: bool,
-    /// `--input`: the last trial's applied feed-forward (absent with `--init`).
+    /// `--input`: the last trial's applied feed-forward, or for a run that learns the
+    /// reference its position reference (absent with `--init`).
     pub(super) input: Option<PathBuf>,
     /// `--measured`: the last trial's measurements (absent with `--init`): a grid CSV, a
     /// timestamped table read with the scenario's `[measurement]`, or a ROS 2 bag.
     pub(super) measured: Option<PathBuf>,
     /// `--topic`: the bag's `sensor_msgs/msg/JointState` topic (overrides `measurement.topic`).
     pub(super) topic: Option<String>,
-    /// `--output`: where the next feed-forward goes.
+    /// `--output`: where the next feed-forward (or position reference) goes.
     pub(super) output: PathBuf,
     /// `--input-applied`: learn from an input other than the one emitted.
     pub(super) input_applied: bool,
@@ -63,6 +64,34 @@ fn check_paths(
     )
 }
 
+/// A grid file's reader: `(file name, text, nq, dt, N)` to its rows.
+type GridReader = fn(&str, &str, usize, f64, usize) -> qilc::Result<Vec<Vec<f64>>>;
+
+/// The step's input file of a run: its reader, its writer and what the messages call it
+/// (`t,u1..un`, or `t,qr1..qrn,qdr1..qdrn` for a run that learns the reference).
+struct InputFile {
+    read: GridReader,
+    write: fn(&[Vec<f64>], f64) -> String,
+    noun: &'static str,
+}
+
+impl InputFile {
+    fn of(signal: SignalSpec) -> Self {
+        match signal {
+            SignalSpec::Torque => Self {
+                read: read_input,
+                write: report::input_csv,
+                noun: "input",
+            },
+            SignalSpec::Reference => Self {
+                read: read_reference,
+                write: report::reference_csv,
+                noun: "reference",
+            },
+        }
+    }
+}
+
 /// Run `qilc step` on the scenario file and the state file: with `files.init` write the first
 /// input and a fresh state, else learn from the last trial and write the next input and state.
 pub(super) fn step(
@@ -78,6 +107,7 @@ pub(super) fn step(
     check_paths(scenario_file, &scenario, state_file, &files)?;
     let dt = scenario.grid.dt;
     let output = &files.output;
+    let file = InputFile::of(stepper.signal());
     // Held until the step has written everything: a second step on this state (under any of
     // its names) refuses.
     let _lock = StateLock::acquire(state_file)?;
@@ -96,10 +126,11 @@ pub(super) fn step(
         }
         let (u, mut state) = phase("computing trial 0's input", files.quiet, || stepper.init())?;
         state.input_file = output_abs;
-        write_atomically(output, &report::input_csv(&u, dt))?;
+        write_atomically(output, &(file.write)(&u, dt))?;
         write_atomically(state_file, &state.to_toml())?;
         println!(
-            "trial 0 input → {}; state → {}",
+            "trial 0 {} → {}; state → {}",
+            file.noun,
             output.display(),
             state_file.display()
         );
@@ -128,7 +159,7 @@ pub(super) fn step(
     let (nq, n) = (stepper.joints()?, scenario.grid.samples);
     let name = |p: &Path| p.display().to_string();
     let u = read(&input)
-        .and_then(|text| Ok(read_input(&name(&input), &text, nq, dt, n)?))
+        .and_then(|text| Ok((file.read)(&name(&input), &text, nq, dt, n)?))
         .map_err(|e| unchanged(e.to_string()))?;
     let (y, log) = read_measurements(&stepper, &scenario, &measured, files.topic.as_deref())
         .map_err(|e| unchanged(e.to_string()))?;
@@ -144,7 +175,7 @@ pub(super) fn step(
             if stepper.check_input(&state, &u, None).is_err() {
                 let emitted = std::fs::read_to_string(&state.input_file)
                     .ok()
-                    .and_then(|text| read_input(&state.input_file, &text, nq, dt, n).ok());
+                    .and_then(|text| (file.read)(&state.input_file, &text, nq, dt, n).ok());
                 stepper.check_input(&state, &u, emitted.as_deref())?;
             }
             stepper.step(&state, &u, &y)
@@ -172,15 +203,15 @@ pub(super) fn step(
     new_state.input_file = output_abs;
     // Input first, then state: a crash in between leaves the old state, and re-running the
     // step recomputes the same input.
-    write_atomically(output, &report::input_csv(&next, dt))
-        .map_err(|e| unchanged(e.to_string()))?;
+    write_atomically(output, &(file.write)(&next, dt)).map_err(|e| unchanged(e.to_string()))?;
     write_atomically(state_file, &new_state.to_toml()).map_err(|e| unchanged(e.to_string()))?;
     if let Some(m) = log {
         print_log_summary(&measured, &m);
     }
     println!(
-        "learned from trial {} → input for trial {} in {}",
+        "learned from trial {} → {} for trial {} in {}",
         state.trial,
+        file.noun,
         new_state.trial,
         output.display()
     );

@@ -1,13 +1,27 @@
-//! The grid files of `qilc step`: a trial's feed-forward `t,u1..un` and measurements
-//! `t,q1..qn,qd1..qdn` on the scenario's grid (moved out of `hardware.rs`, unchanged).
+//! The grid files of `qilc step`: a trial's feed-forward `t,u1..un` (or, for a run that
+//! learns the reference, its position reference `t,qr1..qrn,qdr1..qdrn`) and measurements
+//! `t,q1..qn,qd1..qdn` on the scenario's grid.
 
 use crate::error::{Error, Result};
 
 /// Read a feed-forward file `t,u1..un` of `n` rows on the grid `t = k·dt`, `k = 0..n−1`
 /// (errors name the file, line and column).
 pub fn read_input(file: &str, text: &str, nq: usize, dt: f64, n: usize) -> Result<Vec<Vec<f64>>> {
-    let cols: Vec<String> = (1..=nq).map(|j| format!("u{j}")).collect();
-    read_on_grid(file, text, &cols, dt, n, 0)
+    read_on_grid(file, text, &["u"], nq, dt, n, 0)
+}
+
+/// Read a position-reference file `t,qr1..qrn,qdr1..qdrn` of `n` rows on the grid `t = k·dt`,
+/// `k = 0..n−1`: per sample the absolute joint reference `qr` and its velocity `q̇r` a position
+/// interface tracks (a run with `signal = "reference"`). The checks of [`read_input`]; errors
+/// name the file, line and column.
+pub fn read_reference(
+    file: &str,
+    text: &str,
+    nq: usize,
+    dt: f64,
+    n: usize,
+) -> Result<Vec<Vec<f64>>> {
+    read_on_grid(file, text, &["qr", "qdr"], nq, dt, n, 0)
 }
 
 /// Read a measurement file `t,q1..qn,qd1..qdn` of `n` rows on the grid `t = k·dt`,
@@ -24,28 +38,24 @@ pub fn read_measured(
     dt: f64,
     n: usize,
 ) -> Result<Vec<Vec<f64>>> {
-    let cols: Vec<String> = (1..=nq)
-        .map(|j| format!("q{j}"))
-        .chain((1..=nq).map(|j| format!("qd{j}")))
-        .collect();
-    read_on_grid(file, text, &cols, dt, n, 1)
+    read_on_grid(file, text, &["q", "qd"], nq, dt, n, 1)
 }
 
+/// The columns `<prefix>1..<prefix>nq` per prefix of `n` rows on the grid `t = (k + first)·dt`.
 fn read_on_grid(
     file: &str,
     text: &str,
-    cols: &[String],
+    prefixes: &[&str],
+    nq: usize,
     dt: f64,
     n: usize,
     first: usize,
 ) -> Result<Vec<Vec<f64>>> {
+    let cols: Vec<String> = prefixes
+        .iter()
+        .flat_map(|p| (1..=nq).map(move |j| format!("{p}{j}")))
+        .collect();
     let names: Vec<&str> = cols.iter().map(String::as_str).collect();
-    let nq = if first == 0 {
-        cols.len()
-    } else {
-        cols.len() / 2
-    };
-    let prefixes: &[&str] = if first == 0 { &["u"] } else { &["q", "qd"] };
     crate::table::check_joint_columns(file, text, prefixes, nq)?;
     let rows = crate::table::read_columns(file, text, &names, true)?;
     if !text.is_empty() && !text.ends_with('\n') {

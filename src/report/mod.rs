@@ -51,6 +51,14 @@ pub fn input_csv(u: &[Vec<f64>], dt: f64) -> String {
     samples_csv(&["u"], nq, u, dt, 0)
 }
 
+/// A position reference as CSV, `t,qr1..qrn,qdr1..qdrn` (per sample the absolute joint
+/// reference `qr` and its velocity `q̇r`: what `qilc step` writes for a run that learns the
+/// reference), one row per sample `t = 0..N−1`, values in their shortest exact form.
+pub fn reference_csv(rows: &[Vec<f64>], dt: f64) -> String {
+    let nq = rows.first().map_or(0, Vec::len) / 2;
+    samples_csv(&["qr", "qdr"], nq, rows, dt, 0)
+}
+
 /// Measured states as CSV, `t,q1..qn,qd1..qdn`, one row per output sample `t = 1..N`, values
 /// in their shortest exact form.
 pub fn measured_csv(y: &[Vec<f64>], dt: f64) -> String {

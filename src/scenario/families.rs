@@ -266,21 +266,6 @@ impl SignalSpec {
 }
 
 impl RunSpec {
-    /// Refuse a reference-learning run in the hardware step (`qilc step`, Python's
-    /// `Stepper`), which writes the torque feed-forward: writing the absolute reference is not
-    /// built yet, and a torque file for a position interface would be silently wrong.
-    pub(crate) fn check_stepper(&self, index: usize) -> Result<()> {
-        if self.signal == SignalSpec::Reference {
-            return Err(Error::ScenarioInvalid {
-                field: format!("run[{index}].signal"),
-                reason: "the hardware step writes torques; learning the reference is simulated \
-                         only (qilc run) for now"
-                    .into(),
-            });
-        }
-        Ok(())
-    }
-
     /// The law of a run with `signal = "reference"`: Q-ILC (Riccati, constant weights),
     /// gradient or PD-type on the servo's reference offset; settings the reference signal does
     /// not support yet are refused, naming them.

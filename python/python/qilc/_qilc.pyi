@@ -481,11 +481,14 @@ class LearningState(TypedDict):
 
 class Stepper:
     """The learning step between trials on a real robot (`qilc step`), with the learning
-    state in ``state_path`` (written atomically)."""
+    state in ``state_path`` (written atomically). For a run with ``signal = "reference"``
+    the inputs and outputs are the absolute position reference [qr, q̇r] (N, 2·nq) instead
+    of the torque u (N, nq): see ``signal`` and ``input_columns``."""
 
     def __init__(self, scenario: Scenario, run: Optional[str], state_path: StrPath) -> None: ...
     def first_input(self) -> F64:
-        """Write a fresh state (refuses if the file exists); trial 0's u (N, nq)."""
+        """Write a fresh state (refuses if the file exists); trial 0's u (N, nq), or for a
+        run that learns the reference its reference [q_d, q̇_d] (N, 2·nq)."""
     def step(
         self,
         u: ArrayLike,
@@ -494,11 +497,14 @@ class Stepper:
         accept_implausible: bool = False,
     ) -> F64:
         """Learn from u (N, nq) and y = [q, q̇](1..N) (N, nx); write the state; the next
-        u (N, nq). u must be the input the last step returned (InputError kind
-        "InputMismatch" otherwise) unless input_applied=True; a state locked by another
-        running step raises InputError kind "StateLocked"; measurements no robot produces
-        (outside the URDF limits by 10 % of the range, jumps past 10× the velocity limit)
-        raise InputError kind "ImplausibleMeasurement" unless accept_implausible=True."""
+        u (N, nq). For a run that learns the reference, u and the result are the position
+        reference [qr, q̇r] (N, 2·nq): the step learns from u₀ + Kp (qr − q_d) + Kd (q̇r − q̇_d)
+        and returns [q_d + v, q̇_d + v̇] for the next offset v. u must be the input the last
+        step returned (InputError kind "InputMismatch" otherwise) unless input_applied=True;
+        a state locked by another running step raises InputError kind "StateLocked";
+        measurements no robot produces (outside the URDF limits by 10 % of the range, jumps
+        past 10× the velocity limit) raise InputError kind "ImplausibleMeasurement" unless
+        accept_implausible=True."""
     @property
     def state(self) -> Optional[LearningState]: ...
     @property
@@ -509,6 +515,12 @@ class Stepper:
     def nq(self) -> int: ...
     @property
     def samples(self) -> int: ...
+    @property
+    def signal(self) -> Literal["torque", "reference"]:
+        """What the step exchanges: the torque u or the absolute position reference."""
+    @property
+    def input_columns(self) -> list[str]:
+        """The input's columns: ["u1", …] or ["qr1", …, "qrn", "qdr1", …, "qdrn"]."""
 
 # Logs ----------------------------------------------------------------------------------------
 
