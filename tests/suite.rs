@@ -47,6 +47,8 @@ mod qp;
 mod reference_limits;
 #[path = "reference_signal.rs"]
 mod reference_signal;
+#[path = "reference_step.rs"]
+mod reference_step;
 #[path = "reliability.rs"]
 mod reliability;
 #[path = "robots.rs"]
