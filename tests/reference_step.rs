@@ -102,10 +102,11 @@ fn stepping_a_reference_run_reproduces_qilc_run() {
 }
 
 /// The same with a UKF estimating the inertias (the robustness preset's) and the computed
-/// torque of the nominal model as the first input `u₀`, which depends on the inertias: the
-/// step must recover `v` with trial 0's `u₀`, not with one recomputed at the estimate.
+/// torque of the nominal model as the first input `u₀`, which depends on the inertias (the
+/// step must recover `v` with trial 0's `u₀`, not with one recomputed at the estimate), and
+/// with the position interface's limits (each step a QP).
 #[test]
-fn stepping_a_reference_run_with_an_estimator_reproduces_qilc_run() {
+fn stepping_reference_runs_with_an_estimator_or_limits_reproduces_qilc_run() {
     let mut s = laws_reference(true);
     s.learning.first_input = qilc::scenario::FirstInputSpec::ComputedTorque;
     s.learning.trials = 6;
@@ -121,9 +122,18 @@ fn stepping_a_reference_run_with_an_estimator_reproduces_qilc_run() {
         .clone();
     run.name = "improved-ref-ukf".into();
     run.estimator = Some(ukf);
+    let mut limited = run.clone();
     s.runs.push(run);
+    limited.name = "improved-ref-limited".into();
+    limited.estimator = None;
+    limited.reference_limits = Some(qilc::scenario::ReferenceLimitSpec {
+        velocity: Some(vec![5.0, 5.0]),
+        acceleration: Some(vec![300.0, 300.0]),
+        ..Default::default()
+    });
+    s.runs.push(limited);
     let s = Scenario::from_toml(&s.to_toml()).unwrap();
-    reproduces(&s, &["improved-ref-ukf"]);
+    reproduces(&s, &["improved-ref-ukf", "improved-ref-limited"]);
 }
 
 /// Step each of `names` on the simulated plant and compare with `qilc run` (see (a)).

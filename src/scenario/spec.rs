@@ -15,7 +15,8 @@ use serde::{Deserialize, Serialize};
 pub use super::analyze::AnalysisSpec;
 pub use super::estimator::{BoundsSpec, CheckSpec, EstimatorSpec, FilterSpec};
 pub use super::families::{
-    GradientSpec, InversionSpec, PdTypeSpec, QFilterSpec, SignalSpec, WindowSpec,
+    GradientSpec, InversionSpec, PdTypeSpec, QFilterSpec, ReferenceLimitSpec, SignalSpec,
+    WindowSpec,
 };
 pub use super::law::{
     ConstraintSpec, DelayModel, IntervalSpec, LawKind, RunSpec, ScheduleSpec, SolverSpec,
