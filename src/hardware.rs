@@ -30,6 +30,7 @@ mod paths;
 mod plausible;
 mod reference_rows;
 mod sections;
+mod softened;
 // Issue 20 item 3: the supervisor's part of the learning state.
 mod supervise;
 
@@ -39,6 +40,7 @@ pub use grid_files::{read_input, read_measured, read_reference};
 pub use paths::{resolve, same_file};
 pub use plausible::{Plausibility, check_plausible};
 pub use sections::{LEGACY_NOTE, learning_sections, legacy_fingerprint, sections_fingerprint};
+pub use softened::SlackRecord;
 pub use supervise::SupervisorRecord;
 
 use std::collections::BTreeMap;
@@ -116,6 +118,9 @@ pub struct LearningState {
     /// the bounds moved θ̂ (its σ); empty: none.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub estimate_check: Vec<f64>,
+    /// The last step's slack when its limits were softened (none: solved hard).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slack: Option<SlackRecord>,
 }
 
 impl LearningState {
@@ -535,6 +540,7 @@ where
         theta_hat: Vec::new(),
         theta_rejected: false,
         estimate_check: Vec::new(),
+        slack: None,
     };
     Ok((u, state))
 }
@@ -674,6 +680,7 @@ where
         next_input,
         supervisor,
         theta_hat,
+        slack,
     } = supervise::learn(
         &mut exp,
         state.supervisor.as_ref(),
@@ -701,6 +708,7 @@ where
         theta_hat,
         theta_rejected: exp.verdict().is_some_and(|v| !v.accepted),
         estimate_check: checked::estimate_check(exp.verdict()),
+        slack: slack.as_ref().map(SlackRecord::from),
         ..state.clone()
     };
     Ok((next_input, next))

@@ -494,4 +494,42 @@ fn a_step_infeasible_from_the_start_is_softened_in_a_scenario() {
     );
     let row1 = csv.lines().nth(2).unwrap();
     assert!(row1.contains(",joint_angle,"), "{row1}");
+    // The hardware step records the same slack in the learning state (and its digest), and
+    // says so; a state from a hard step has none.
+    let mut stepped = make(None);
+    stepped.runs[0].supervisor = Some(SupervisorSpec {
+        enabled: Some(false),
+        ..Default::default()
+    });
+    let stepper = qilc::hardware::Stepper::new(&stepped, None).unwrap();
+    let (u, state) = stepper.init().unwrap();
+    assert!(state.slack.is_none() && state.slack_note().is_none());
+    let data = stepped.simulated_plant().unwrap().run_trial(&u).unwrap();
+    let (_, next) = stepper.step(&state, &u, &data.measured).unwrap();
+    let want = trials[1].slack.unwrap();
+    let rec = next.slack.clone().expect("softened step");
+    assert_eq!(
+        (rec.kind.as_str(), rec.joint, rec.sample),
+        ("joint_angle", 1, want.sample)
+    );
+    assert!(
+        (rec.max - want.max).abs() <= 1e-9 * want.max,
+        "{rec:?} vs {want:?}"
+    );
+    let loaded = qilc::hardware::LearningState::from_toml(&next.to_toml()).unwrap();
+    assert_eq!(loaded.slack, next.slack);
+    let note = loaded.slack_note().unwrap();
+    assert!(
+        note.contains("joint_angle limit") && note.contains("joint 1"),
+        "{note}"
+    );
+    let mut edited = loaded.clone();
+    edited.slack.as_mut().unwrap().max = 0.0;
+    let text = edited
+        .to_toml()
+        .replace(&edited.contents_digest(), &loaded.digest);
+    assert!(matches!(
+        qilc::hardware::LearningState::from_toml(&text),
+        Err(Error::StateEdited { .. })
+    ));
 }

@@ -227,6 +227,10 @@ pub(super) fn step(
     if let Some(note) = new_state.estimate_note() {
         println!("{note}");
     }
+    // Soft limits (issue 20 item 4): a step whose limits had to be softened.
+    if let Some(note) = new_state.slack_note() {
+        println!("{note}");
+    }
     Ok(())
 }
 

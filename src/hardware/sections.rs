@@ -202,6 +202,14 @@ impl LearningState {
             h.eat(&[u8::from(self.theta_rejected)]);
             h.text("estimate_check").numbers(&self.estimate_check);
         }
+        // A softened step's slack, hashed only when present (older states unchanged).
+        if let Some(s) = &self.slack {
+            h.text("slack")
+                .numbers(&[s.max, s.total])
+                .text(&s.kind)
+                .eat(&(s.sample as u64).to_le_bytes())
+                .eat(&(s.joint as u64).to_le_bytes());
+        }
         h.hex()
     }
 

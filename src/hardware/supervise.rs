@@ -180,6 +180,7 @@ where
             next_input: learned.next_input,
             supervisor: None,
             theta_hat: hat,
+            slack: learned.update.slack,
         });
     }
     let mut state = match record {
@@ -192,6 +193,7 @@ where
         theta_hat: theta_hat(s.estimate.as_ref()),
         next_input: s.next_input,
         supervisor: Some(record),
+        slack: s.update.and_then(|u| u.slack),
     })
 }
 
@@ -203,4 +205,6 @@ pub(super) struct Stepped<const NQ: usize> {
     pub(super) supervisor: Option<SupervisorRecord>,
     /// The step's θ̂ (empty without an estimate).
     pub(super) theta_hat: Vec<f64>,
+    /// The slack of a softened step (`None`: solved hard, or no step was used).
+    pub(super) slack: Option<crate::ilc::Slack>,
 }
