@@ -705,3 +705,177 @@ fn a_bag_that_ends_early_or_lacks_the_topic_is_refused() {
     );
     assert!(err.to_string().contains("cut.mcap"), "{err}");
 }
+
+// ---------------------------------------------------------------------------------------
+// Compressed MCAP chunks (written here with the pure-Rust encoders of the decoding crates)
+
+/// zstd, one frame, as ruzstd's encoder writes it.
+fn zstd(data: &[u8]) -> Vec<u8> {
+    ruzstd::encoding::compress_to_vec(data, ruzstd::encoding::CompressionLevel::Fastest)
+}
+
+/// One LZ4 frame (MCAP's lz4 chunks are frames, not bare blocks), with its content checksum.
+fn lz4(data: &[u8]) -> Vec<u8> {
+    use std::io::Write;
+    let info = lz4_flex::frame::FrameInfo::new().content_checksum(true);
+    let mut encoder = lz4_flex::frame::FrameEncoder::with_frame_info(info, Vec::new());
+    encoder.write_all(data).unwrap();
+    encoder.finish().unwrap()
+}
+
+/// `single.mcap` rewritten record by record with the records of each chunk replaced by
+/// `compress(records)` under the chunk compression string `name`. The file ends after its data
+/// section (DataEnd, then a Footer pointing at no summary): the summary's offsets no longer
+/// hold, and MCAP makes it optional. The chunk headers keep their uncompressed size and CRC
+/// (0 in single.mcap: not checked).
+fn recompressed(name: &str, compress: impl Fn(&[u8]) -> Vec<u8>) -> (tempfile::TempDir, PathBuf) {
+    recompressed_with_crc(name, None, compress)
+}
+
+/// [`recompressed`], the chunk headers' CRC of the uncompressed records set to `crc` if given.
+fn recompressed_with_crc(
+    name: &str,
+    crc: Option<u32>,
+    compress: impl Fn(&[u8]) -> Vec<u8>,
+) -> (tempfile::TempDir, PathBuf) {
+    const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+    let bytes = std::fs::read(fixture("single.mcap")).unwrap();
+    assert!(bytes.starts_with(MAGIC));
+    let u64_at = |i: usize| u64::from_le_bytes(bytes[i..i + 8].try_into().unwrap()) as usize;
+    let record = |out: &mut Vec<u8>, opcode: u8, body: &[u8]| {
+        out.push(opcode);
+        out.extend((body.len() as u64).to_le_bytes());
+        out.extend(body);
+    };
+    let mut out = MAGIC.to_vec();
+    let (mut at, mut chunks) = (MAGIC.len(), 0);
+    loop {
+        // A record: opcode (u8), body length (u64), body.
+        let (opcode, len) = (bytes[at], u64_at(at + 1));
+        let start = at + 9;
+        let body = &bytes[start..start + len];
+        at = start + len;
+        match opcode {
+            0x06 => {
+                // Chunk: start and end time, uncompressed size (u64 each), uncompressed CRC
+                // (u32), compression (u32-length string), records (u64-length bytes).
+                let name_len = u32::from_le_bytes(body[28..32].try_into().unwrap()) as usize;
+                assert_eq!(
+                    &body[32..32 + name_len],
+                    b"",
+                    "single.mcap's chunks are stored"
+                );
+                let records = &body[32 + name_len + 8..];
+                assert_eq!(u64_at(start + 32 + name_len), records.len());
+                let packed = compress(records);
+                let mut chunk = body[..28].to_vec();
+                if let Some(crc) = crc {
+                    chunk[24..28].copy_from_slice(&crc.to_le_bytes());
+                }
+                chunk.extend((name.len() as u32).to_le_bytes());
+                chunk.extend(name.as_bytes());
+                chunk.extend((packed.len() as u64).to_le_bytes());
+                chunk.extend(packed);
+                record(&mut out, opcode, &chunk);
+                chunks += 1;
+            }
+            0x0F => {
+                record(&mut out, opcode, &0u32.to_le_bytes()); // DataEnd: no data CRC
+                break;
+            }
+            _ => record(&mut out, opcode, body),
+        }
+    }
+    assert!(chunks > 0, "single.mcap has no chunk");
+    record(&mut out, 0x02, &[0; 20]); // Footer: summary start, summary offset start, CRC = 0
+    out.extend(MAGIC);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join(format!("single-{name}.mcap"));
+    std::fs::write(&path, out).unwrap();
+    (dir, path)
+}
+
+#[test]
+fn zstd_and_lz4_chunks_read_to_the_values_of_the_stored_bag() {
+    let spec = bag_spec(Stamp::Header);
+    let stored = read_log(&fixture("single.mcap"), &spec, &CHAIN, DT, N).unwrap();
+    // The stored file rewritten by `recompressed` reads the same (the rewriting is faithful).
+    let (_d0, same) = recompressed("", |r| r.to_vec());
+    let (_d1, zstd_bag) = recompressed("zstd", zstd);
+    let (_d2, lz4_bag) = recompressed("lz4", lz4);
+    // A chunk of two zstd frames with a skippable frame between them.
+    let (_d3, frames) = recompressed("zstd", |r| {
+        let (a, b) = r.split_at(r.len() / 3);
+        let mut out = zstd(a);
+        out.extend(0x184D_2A50u32.to_le_bytes());
+        out.extend(5u32.to_le_bytes());
+        out.extend(b"skip!");
+        out.extend(zstd(b));
+        out
+    });
+    for path in [&same, &zstd_bag, &lz4_bag, &frames] {
+        let m = read_log(path, &spec, &CHAIN, DT, N).unwrap();
+        let diff = max_diff(&m.y, &stored.y);
+        assert!(diff == 0.0, "{}: max |Δy| = {diff:e}", path.display());
+        assert_eq!(m, stored, "{}", path.display());
+    }
+    // And they really are compressed: the chunks are smaller than the stored records.
+    let size = |p: &Path| std::fs::metadata(p).unwrap().len();
+    assert!(size(&zstd_bag) < size(&same) / 2 && size(&lz4_bag) < size(&same));
+    // The zstd bag rosbags wrote (Python's zstandard) also decodes: the other bag tests read it.
+    let m = read_bag(&fixture("bag_header"), &spec, &CHAIN, DT, N).unwrap();
+    assert!(max_diff(&m.y, &grid_csv()) <= 1e-12);
+}
+
+#[test]
+fn a_corrupt_or_unknown_chunk_compression_is_refused_naming_the_file() {
+    let spec = bag_spec(Stamp::Header);
+    let refused = |path: &Path| -> String {
+        let err = read_log(path, &spec, &CHAIN, DT, N).unwrap_err();
+        let LogProblem::Malformed { reason } = log_problem(&err) else {
+            panic!("{err:?}");
+        };
+        assert!(
+            err.to_string().contains(&path.display().to_string()),
+            "{err}"
+        );
+        reason.clone()
+    };
+    let bad_magic = |packed: Vec<u8>| {
+        let mut packed = packed;
+        packed[0] ^= 0xff;
+        packed
+    };
+    let cut = |packed: Vec<u8>| packed[..packed.len() / 2].to_vec();
+    for (name, compress) in [("zstd", zstd as fn(&[u8]) -> Vec<u8>), ("lz4", lz4)] {
+        for (what, path) in [
+            ("magic", recompressed(name, |r| bad_magic(compress(r)))),
+            ("cut", recompressed(name, |r| cut(compress(r)))),
+        ] {
+            let reason = refused(&path.1);
+            assert!(
+                reason.starts_with("a compressed chunk does not decode")
+                    && reason.contains(&format!("{name} chunk")),
+                "{name} {what}: {reason}"
+            );
+        }
+    }
+    // A zstd frame that decodes to fewer bytes than the chunk header says.
+    let (_d, short) = recompressed("zstd", |r| zstd(&r[..r.len() - 10]));
+    let reason = refused(&short);
+    assert!(
+        reason.contains("fewer than its header's uncompressed size"),
+        "{reason}"
+    );
+    // A chunk that decodes, to records whose CRC is not the one its header holds.
+    let (_d, crc) = recompressed_with_crc("lz4", Some(0xDEAD_BEEF), lz4);
+    let reason = refused(&crc);
+    assert!(
+        reason.starts_with("a chunk's records are corrupt") && reason.contains("DEADBEEF"),
+        "{reason}"
+    );
+    // A compression no decoder is registered for.
+    let (_d, bz2) = recompressed("bz2", |r| r.to_vec());
+    let reason = refused(&bz2);
+    assert!(reason.contains("compressed with `bz2`"), "{reason}");
+}

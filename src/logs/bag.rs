@@ -1,14 +1,18 @@
 //! ROS 2 bags: `sensor_msgs/msg/JointState` from MCAP storage, without a ROS installation.
 //!
-//! The container is streamed by the `mcap` crate (chunks uncompressed, zstd or lz4); the rosbag2
-//! directory's `metadata.yaml` by `yaml-rust2`; the messages by [`decode_joint_state`], a small
-//! decoder of this one message type in ROS 2's CDR encoding.
+//! The container is streamed chunk by chunk by the `mcap` crate's reader, built without its C
+//! decoders: chunks stored uncompressed are read as they are, zstd and lz4 chunks are decoded by
+//! the pure-Rust `ruzstd` and `lz4_flex` registered on the reader (`chunks`), one chunk in
+//! memory at a time; a chunk in any other compression, or one that does not decode or whose
+//! CRC does not match, is refused naming the file. The rosbag2 directory's `metadata.yaml` is
+//! read by `yaml-rust2`; the messages by [`decode_joint_state`], a small decoder of this one
+//! message type in ROS 2's CDR encoding.
 
 use std::path::{Path, PathBuf};
 
-use super::log_error;
 use super::resample::{Samples, resample};
 use super::{LogKind, LogPlace, LogProblem, LogTime, Measured, MeasurementSpec, Stamp, Start};
+use super::{chunks, log_error};
 use crate::error::{Error, Result};
 
 /// The ROS 2 type read.
@@ -84,10 +88,16 @@ fn read(
             path: part_name.clone(),
             reason: e.to_string(),
         })?;
-        let stream = mcap::io::MessageReader::new(std::io::BufReader::new(source));
+        let options = mcap::sans_io::LinearReaderOptions::default().with_validate_chunk_crcs(true);
+        let mut stream =
+            mcap::io::MessageReader::new_with_options(std::io::BufReader::new(source), options);
+        for decompressor in chunks::decompressors() {
+            stream
+                .add_decompressor(decompressor)
+                .map_err(|e| malformed(&part_name, format!("chunk decoders: {e}")))?;
+        }
         for message in stream {
-            let message = message
-                .map_err(|e| malformed(&part_name, format!("not a readable MCAP file: {e}")))?;
+            let message = message.map_err(|e| malformed(&part_name, mcap_problem(&e)))?;
             let channel = &message.channel;
             let schema = channel
                 .schema
@@ -272,6 +282,23 @@ fn read(
     let mut out = resample(&samples, start, spec, dt, n)?;
     out.ignored_joints = ignored;
     Ok(out)
+}
+
+/// What is wrong with an MCAP file the reader stopped on.
+fn mcap_problem(e: &mcap::McapError) -> String {
+    match e {
+        mcap::McapError::UnsupportedCompression(name) => format!(
+            "a chunk is compressed with `{name}`: only uncompressed, zstd and lz4 chunks are \
+             read (rewrite the file with one of those)"
+        ),
+        mcap::McapError::DecompressionError(reason) => {
+            format!("a compressed chunk does not decode: {reason}")
+        }
+        mcap::McapError::BadChunkCrc { .. } => {
+            format!("a chunk's records are corrupt: {e}")
+        }
+        _ => format!("not a readable MCAP file: {e}"),
+    }
 }
 
 fn malformed_type(file: &str, topic: &str, schema: &str, encoding: &str) -> Error {

@@ -54,6 +54,7 @@
 //! timing jitter over the window is reported ([`Jitter`]).
 
 mod bag;
+mod chunks;
 mod resample;
 mod table;
 
