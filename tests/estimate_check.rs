@@ -27,9 +27,17 @@ fn estimating(name: &str, on: bool) -> Scenario {
     s
 }
 
-fn assert_unchanged(name: &str) {
-    let on = estimating(name, true).run(|_, _| {}).unwrap();
-    let off = estimating(name, false).run(|_, _| {}).unwrap();
+/// `name` with its estimating runs, checked and unchecked, over its first `trials` trials
+/// (`None`: all of them).
+fn assert_unchanged(name: &str, trials: Option<usize>) {
+    let shortened = |mut s: Scenario| {
+        if let Some(k) = trials {
+            s.learning.trials = s.learning.trials.min(k);
+        }
+        s
+    };
+    let on = shortened(estimating(name, true)).run(|_, _| {}).unwrap();
+    let off = shortened(estimating(name, false)).run(|_, _| {}).unwrap();
     assert!(!on.runs.is_empty(), "{name} has an estimating run");
     for run in &on.runs {
         let rejected: Vec<usize> = run
@@ -77,7 +85,7 @@ fn assert_unchanged(name: &str) {
 
 #[test]
 fn robustness_is_unchanged_to_the_bit_with_the_check_on() {
-    assert_unchanged("robustness");
+    assert_unchanged("robustness", None);
 }
 
 #[test]
@@ -93,7 +101,9 @@ fn robustness_monte_carlo_is_unchanged_to_the_bit_with_the_check_on() {
 
 #[test]
 fn panda_payload_is_unchanged_to_the_bit_with_the_check_on() {
-    assert_unchanged("panda-payload");
+    // Its first 5 of 15 trials: the check acts trial by trial, and the whole preset twice
+    // (N = 4000, two estimating runs) was the longest test of the suite.
+    assert_unchanged("panda-payload", Some(5));
 }
 
 /// The 2-link URDF whose motors have armature the model believes a thirtieth of and holds
