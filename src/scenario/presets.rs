@@ -50,14 +50,14 @@ impl Scenario {
             "ur5-swing",
             "panda-pick-place",
             "laws",
+            "laws-ur5",
         ]
     }
 
     /// Built-in presets that `qilc reproduce` does not run (`qilc scenario NAME` prints them,
-    /// `qilc run` takes the file): real arm dynamics (motor terms, actuator delay) and the law
-    /// families on the UR5.
+    /// `qilc run` takes the file): real arm dynamics (motor terms, actuator delay).
     pub fn extra_preset_names() -> &'static [&'static str] {
-        &["panda-motor", "panda-delay", "laws-ur5"]
+        &["panda-motor", "panda-delay"]
     }
 
     /// A built-in preset by name (of [`preset_names`](Self::preset_names) or
