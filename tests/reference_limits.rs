@@ -220,20 +220,7 @@ fn the_limited_step_is_the_dense_qp_on_v_m() {
         .qp_settings(QpSettings::default().tolerance(1e-10));
     let got = flat(&step(&mut limited, &lin, &e, &u).unwrap());
     // The oracle: variables Δv (sample-major), P = MᵀVᵀQ̄VM + R, q = −MᵀVᵀQ̄e, rows D Δv ≤ b.
-    let lifted = lin.lifted().unwrap();
-    let v = DMatrix::from_fn(4 * n, 2 * n, |i, j| {
-        let (t, k) = (i / 4, i % 4);
-        if k < 2 {
-            lifted.g[(2 * t + k, j)]
-        } else {
-            lifted.h[(2 * t + k - 2, j)]
-        }
-    });
-    let mm = DMatrix::from_fn(2 * n, 2 * n, |i, j| {
-        let mut x = vec![SVector::<f64, 2>::zeros(); n];
-        x[j / 2][j % 2] = 1.0;
-        servo.feedforward(&x)[i / 2][i % 2]
-    });
+    let (v, mm) = crate::reference_signal::dense_v_m(&lin, &servo);
     let vm = &v * &mm;
     let ReferenceFamily::NormOptimal { weights, .. } = norm_optimal() else {
         unreachable!()

@@ -130,7 +130,10 @@ fn the_reference_to_output_map_is_the_step_maps_derivative_by_finite_differences
 }
 
 /// `V` (interleaved `[G; H]` rows per sample) and `M` as dense matrices.
-fn dense_v_m(lin: &Linearization<2, 4>, m: &ReferenceServo<2>) -> (DMatrix<f64>, DMatrix<f64>) {
+pub(crate) fn dense_v_m(
+    lin: &Linearization<2, 4>,
+    m: &ReferenceServo<2>,
+) -> (DMatrix<f64>, DMatrix<f64>) {
     let n = lin.len();
     let lifted = lin.lifted().unwrap();
     let v = DMatrix::from_fn(4 * n, 2 * n, |i, j| {

@@ -8,8 +8,8 @@
 //! 5e-13 relative (printed per run); the tests allow 1e-9.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
+use crate::common;
 use nalgebra::SVector;
 use qilc::Error;
 use qilc::hardware::{LearningState, Stepper, read_reference};
@@ -395,27 +395,10 @@ fn a_reference_of_the_wrong_width_is_refused() {
 // ---- (e) the command line ----
 
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("qilc-refstep-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    common::tmp_dir("refstep", name)
 }
 
-fn qilc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_qilc"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "qilc failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout.clone()).unwrap()
-}
+use common::{ok, qilc};
 
 fn p(path: &Path) -> &str {
     path.to_str().unwrap()

@@ -1,6 +1,7 @@
 //! The command-line workflow: presets round-trip through TOML and `qilc run`; `qilc step`
 //! driven by the simulated plant reproduces `qilc run`; bad input leaves every file untouched.
 
+use crate::common;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -9,27 +10,10 @@ use qilc::prelude::*;
 use qilc::scenario::Scenario;
 
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("qilc-wf-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    common::tmp_dir("wf", name)
 }
 
-fn qilc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_qilc"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "qilc failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout.clone()).unwrap()
-}
+use common::{ok, qilc};
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()

@@ -108,3 +108,29 @@ pub fn trial_bits(r: &qilc::scenario::ScenarioResult) -> Vec<Vec<u64>> {
         })
         .collect()
 }
+
+/// A fresh directory `qilc-<prefix>-<name>-<pid>` under the system's temporary directory.
+pub fn tmp_dir(prefix: &str, name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("qilc-{prefix}-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Run the `qilc` binary with `args`.
+pub fn qilc(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_qilc"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// Its stdout, after asserting that it succeeded (its stderr in the failure message).
+pub fn ok(out: &std::process::Output) -> String {
+    assert!(
+        out.status.success(),
+        "qilc failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout.clone()).unwrap()
+}
